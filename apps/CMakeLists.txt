@@ -1,0 +1,14 @@
+# Thin command-line tools over the library: each apps/semvs-NAME.cpp is one program.
+add_library(semvs_cli STATIC ${CMAKE_CURRENT_SOURCE_DIR}/common/cli.cpp ${CMAKE_CURRENT_SOURCE_DIR}/common/cli.hpp)
+target_include_directories(semvs_cli PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/common)
+target_link_libraries(semvs_cli PUBLIC semvs::semvs CLI11::CLI11 nlohmann_json::nlohmann_json)
+target_compile_options(semvs_cli PRIVATE -Wall -Wextra)
+
+file(GLOB SEMVS_APP_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/semvs-*.cpp)
+foreach(app_source ${SEMVS_APP_SOURCES})
+  get_filename_component(app ${app_source} NAME_WE)
+  add_executable(${app} ${app_source})
+  target_link_libraries(${app} PRIVATE semvs_cli)
+  target_compile_options(${app} PRIVATE -Wall -Wextra)
+  install(TARGETS ${app} RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+endforeach()

@@ -1,0 +1,8 @@
+# Every dependency is a Debian 12 package (scripts/install-deps.sh installs them).
+find_package(VISP 3.5 REQUIRED COMPONENTS visp_core visp_vision visp_visual_features visp_io visp_vs)
+find_package(Eigen3 3.3 REQUIRED NO_MODULE)
+find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs calib3d)
+find_package(Ceres 2 REQUIRED)
+find_package(yaml-cpp REQUIRED)
+find_package(nlohmann_json 3 REQUIRED)
+find_package(CLI11 REQUIRED)

@@ -1,0 +1,53 @@
+#pragma once
+// What semvs needs from a microscope. A lab implements this for its SEM (or optical microscope); the
+// simulated SEM in devices/sim implements it too. Methods return a Status instead of throwing, so a loop
+// can stop its stage and report.
+
+#include "semvs/core/status.hpp"
+#include "semvs/devices/frame.hpp"
+
+namespace semvs {
+
+struct MicroscopeLimits {
+  double working_distance_min = 1e-3;  // metres
+  double working_distance_max = 50e-3;
+  double magnification_min = 10;
+  double magnification_max = 500000;
+  int scan_speed_min = 1;
+  int scan_speed_max = 8;
+  double frame_timeout = 30.0;  // seconds after which acquire() reports kTimeout
+};
+
+class Microscope {
+ public:
+  virtual ~Microscope() = default;
+
+  // Scans one frame with the current settings. Blocks for the frame time.
+  virtual Status acquire(Frame* frame) = 0;
+
+  virtual double workingDistance() const = 0;  // metres
+  // Refused with kInvalidArgument outside the limits; the setting is then unchanged.
+  virtual Status setWorkingDistance(double metres) = 0;
+  virtual double magnification() const = 0;
+  virtual Status setMagnification(double magnification) = 0;
+  virtual int scanSpeed() const = 0;
+  virtual Status setScanSpeed(int speed) = 0;
+
+  // Time one frame takes at the current scan speed, seconds.
+  virtual double frameTime() const = 0;
+  // Metres per pixel on the sample at the current magnification (x, y).
+  virtual double pixelSizeX() const = 0;
+  virtual double pixelSizeY() const = 0;
+  virtual unsigned width() const = 0;
+  virtual unsigned height() const = 0;
+
+  virtual const MicroscopeLimits& limits() const = 0;
+
+ protected:
+  // Shared limit checks for implementations: kOk, or kInvalidArgument naming the value and the range.
+  static Status checkWorkingDistance(const MicroscopeLimits& l, double wd);
+  static Status checkMagnification(const MicroscopeLimits& l, double m);
+  static Status checkScanSpeed(const MicroscopeLimits& l, int s);
+};
+
+}  // namespace semvs

@@ -1,0 +1,70 @@
+#pragma once
+// What semvs needs from a positioning stage, shaped after the SmarPod API (a 6-DoF parallel-kinematics
+// stage). A lab implements this for its stage; devices/sim/simulated_stage.hpp is the simulated SmarPod.
+//
+// Frames: F is the stage's fixed base frame, P its moving platform (the sample holder). A pose is FMp in
+// the SmarPod convention (StagePose: metres, degrees, R = Rz Ry Rx), with rotations about the pivot point:
+//   FMp = T(c + t) R T(-c),  t = (x, y, z),  c the pivot point in F.
+// Every command passes the reachability check before anything is sent; no command may take the stage out
+// of its limits. Methods return a Status (never throw) so that a real-time loop can react.
+
+#include "semvs/core/pose.hpp"
+#include "semvs/core/status.hpp"
+
+#include <visp3/core/vpColVector.h>
+
+#include <Eigen/Core>
+
+namespace semvs {
+
+struct StageLimits {
+  StagePose min{-6e-3, -6e-3, -3e-3, -8, -8, -15};
+  StagePose max{6e-3, 6e-3, 3e-3, 8, 8, 15};
+  double max_linear_speed = 1e-3;       // m/s
+  double max_angular_speed = 0.1745;    // rad/s (10 deg/s)
+  double max_linear_acceleration = 1e-2;   // m/s^2
+  double max_angular_acceleration = 1.745; // rad/s^2
+  double linear_resolution = 1e-9;      // m
+  double angular_resolution = 1e-6;     // rad
+
+  bool contains(const StagePose& p) const;
+  // kOk, or kPoseUnreachable naming the first coordinate outside and its range.
+  Status check(const StagePose& p) const;
+};
+
+enum class MoveStatus { kStopped, kMoving, kHolding, kVelocityControl, kReferencing };
+enum class PivotMode { kRelative, kFixed };  // relative: moves with the platform; fixed: fixed in F
+enum class TwistFrame { kBase, kPlatform };  // frame in which a velocity command is expressed
+
+struct MoveOptions {
+  bool wait = true;        // block until the target is reached (on the stage's Clock)
+  double hold_time = 0;    // seconds to actively hold the target afterwards (0: none, infinite: < 0)
+};
+
+class Stage {
+ public:
+  virtual ~Stage() = default;
+
+  virtual bool isReferenced() const = 0;
+  virtual Status reference() = 0;
+
+  virtual Status getPose(StagePose* pose) = 0;
+  // Refused with kPoseUnreachable (and nothing moves) when the target is outside the limits or not
+  // reachable from here with the current pivot.
+  virtual Status move(const StagePose& target, const MoveOptions& options = {}) = 0;
+  // Twist (v, w) in m/s and rad/s of the pivot point and the platform, expressed in `frame`. Saturated to
+  // the speed limits (the applied twist is written to `applied` if not null); the motion stops at the
+  // workspace boundary instead of crossing it. A velocity command lasts until the next command or stop().
+  virtual Status setVelocity(const vpColVector& twist, TwistFrame frame, vpColVector* applied = nullptr) = 0;
+  virtual Status stop() = 0;
+
+  virtual Eigen::Vector3d pivot() const = 0;  // metres, in F (fixed) or P (relative)
+  virtual PivotMode pivotMode() const = 0;
+  virtual Status setPivot(const Eigen::Vector3d& pivot, PivotMode mode) = 0;
+
+  virtual bool isPoseReachable(const StagePose& pose) const = 0;
+  virtual MoveStatus moveStatus() = 0;
+  virtual const StageLimits& limits() const = 0;
+};
+
+}  // namespace semvs

@@ -1,0 +1,70 @@
+#pragma once
+// The scene file: a contract between the simulator, the tools and their checks (issue 2). Keys as
+// written in docs/scene-file.md; unknown keys are refused so that a typo does not pass silently.
+//
+//   sem:    image_size [w, h], magnification, px_per_m_per_mag (or px, py), working_distance, aperture,
+//           screen_pixel, scan_speed, projection (parallel|perspective), seed, and optional extras
+//   sample: texture (a relative path is relative to the scene file), texture_pixel_size
+//   stage:  initial_pose, desired_pose ([x, y, z] metres, [rx, ry, rz] degrees)
+
+#include "semvs/core/pose.hpp"
+
+#include <cstdint>
+#include <string>
+
+namespace semvs {
+
+enum class ProjectionKind { kParallel, kPerspective };
+const char* toString(ProjectionKind kind);
+
+struct SemSettings {
+  unsigned width = 1024, height = 768;
+  double magnification = 1000;
+  double px_per_m_per_mag = 8970;  // px = py = this * magnification unless px, py are given
+  double px = 0, py = 0;           // pixels per metre on the sample; 0 means "from px_per_m_per_mag"
+  double working_distance = 5.0e-3;  // metres: the focus plane, and where stage pose zero puts the sample
+  double aperture = 30.0e-6;         // metres (A in DOF = 2 delta WD / (A M))
+  double screen_pixel = 1.0e-4;      // metres (delta)
+  int scan_speed = 2;                // 1 .. 8, Table 1 of seed 002
+  ProjectionKind projection = ProjectionKind::kParallel;
+  uint64_t seed = 1;
+
+  // Optional extras (keys of the same names under sem:).
+  double probe_size = 0;             // d0, metres; 0 means half a pixel at this magnification
+  double perspective_distance = 20e-3;  // metres from the projection centre to the focus plane (perspective)
+  double drift_speed = 2e-10;        // metres per second of slow image drift (random direction); 0 disables
+  double noise_scale = 1.0;          // multiplies Table 1's noise std (0 gives a noise-free image)
+  double brightness_per_wd = 0.0;    // relative brightness change per metre of working distance change
+  double contrast_per_wd = 0.0;      // relative contrast change per metre of working distance change
+  int scan_bands = 16;               // bands of scan lines over which the stage pose is sampled
+
+  // Pixels per metre actually used.
+  double pxPerMetre() const { return px > 0 ? px : px_per_m_per_mag * magnification; }
+  double pyPerMetre() const { return py > 0 ? py : px_per_m_per_mag * magnification; }
+  // DOF = 2 delta WD / (A M), metres.
+  double depthOfField() const { return 2 * screen_pixel * working_distance / (aperture * magnification); }
+};
+
+struct SampleSettings {
+  std::string texture;            // absolute path after loading
+  double texture_pixel_size = 20e-9;  // metres per texture pixel on the sample
+};
+
+struct StageSettings {
+  StagePose initial_pose;
+  StagePose desired_pose;
+};
+
+struct Scene {
+  std::string path;  // the file it came from ("" if built in code)
+  SemSettings sem;
+  SampleSettings sample;
+  StageSettings stage;
+};
+
+// Throws semvs::Error with one line naming the file, the key and what was expected.
+Scene loadScene(const std::string& path);
+// Writes atomically (temporary file, then rename).
+void saveScene(const Scene& scene, const std::string& path);
+
+}  // namespace semvs

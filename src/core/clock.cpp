@@ -1,0 +1,21 @@
+#include "semvs/core/clock.hpp"
+
+#include <thread>
+
+namespace semvs {
+
+SteadyClock::SteadyClock() : start_(std::chrono::steady_clock::now()) {}
+
+double SteadyClock::now() const {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
+}
+
+void SteadyClock::sleepFor(double dt) {
+  if (dt > 0) std::this_thread::sleep_for(std::chrono::duration<double>(dt));
+}
+
+void SimulatedClock::sleepFor(double dt) {
+  if (dt > 0) t_ += dt;
+}
+
+}  // namespace semvs

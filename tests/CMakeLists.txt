@@ -1,0 +1,38 @@
+find_package(GTest REQUIRED)
+include(GoogleTest)
+
+# Shared helpers for tests (tolerances, temporary directories, numeric differentiation).
+file(GLOB SEMVS_TEST_SUPPORT CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/support/*.cpp)
+add_library(semvs_test_support STATIC ${SEMVS_TEST_SUPPORT} ${CMAKE_CURRENT_SOURCE_DIR}/support/test_support.hpp)
+target_include_directories(semvs_test_support PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/support)
+target_link_libraries(semvs_test_support PUBLIC semvs::semvs GTest::gtest)
+target_compile_definitions(semvs_test_support PUBLIC
+  SEMVS_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+  SEMVS_BINARY_DIR="${PROJECT_BINARY_DIR}"
+  SEMVS_TEST_DATA_DIR="${PROJECT_SOURCE_DIR}/data")
+
+# One executable per test file. The file name sets the ctest label:
+#   *_test.cpp            -> unit
+#   *_regression_test.cpp -> regression (closed loops on the simulated SEM)
+#   *_slow_test.cpp       -> slow
+file(GLOB_RECURSE SEMVS_TEST_FILES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*_test.cpp)
+foreach(test_file ${SEMVS_TEST_FILES})
+  get_filename_component(test_name ${test_file} NAME_WE)
+  file(RELATIVE_PATH rel ${CMAKE_CURRENT_SOURCE_DIR} ${test_file})
+  get_filename_component(module ${rel} DIRECTORY)
+  set(label unit)
+  if(test_name MATCHES "_regression_test$")
+    set(label regression)
+  elseif(test_name MATCHES "_slow_test$")
+    set(label slow)
+  endif()
+  add_executable(${test_name} ${test_file})
+  target_compile_options(${test_name} PRIVATE -Wall -Wextra)
+  target_link_libraries(${test_name} PRIVATE semvs_test_support GTest::gtest_main)
+  gtest_discover_tests(${test_name}
+    WORKING_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR}
+    PROPERTIES LABELS "${label};${module}"
+    DISCOVERY_TIMEOUT 60)
+endforeach()
+
+add_subdirectory(package)

@@ -1,0 +1,5 @@
+cmake_minimum_required(VERSION 3.16)
+project(semvs_consumer LANGUAGES CXX)
+find_package(semvs REQUIRED)
+add_executable(semvs_consumer main.cpp)
+target_link_libraries(semvs_consumer PRIVATE semvs::semvs)

@@ -1,0 +1,24 @@
+#pragma once
+// Helpers shared by the tests: numeric differentiation and scratch directories.
+
+#include <Eigen/Core>
+
+#include <functional>
+#include <string>
+
+namespace semvs::test {
+
+// Central-difference Jacobian of f at x with per-coordinate steps h.
+Eigen::MatrixXd numericJacobian(const std::function<Eigen::VectorXd(const Eigen::VectorXd&)>& f,
+                                const Eigen::VectorXd& x, const Eigen::VectorXd& h);
+
+// max |A - B| / max(max |B|, floor): a relative error that is not fooled by near-zero entries.
+double relativeError(const Eigen::MatrixXd& A, const Eigen::MatrixXd& B, double floor = 1e-300);
+
+// A fresh, empty directory under the build tree, named after the running test.
+std::string scratchDirectory(const std::string& name);
+
+// Path of a file in the repository's data/ directory.
+std::string dataPath(const std::string& relative);
+
+}  // namespace semvs::test
