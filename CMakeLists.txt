@@ -18,6 +18,7 @@ if(CCACHE_PROGRAM)
   set(CMAKE_CXX_COMPILER_LAUNCHER "${CCACHE_PROGRAM}")
 endif()
 
+include(GNUInstallDirs)
 include(cmake/SemvsDependencies.cmake)
 
 # One library, one folder per module; a module's sources are picked up by name so that adding a file

@@ -1,0 +1,238 @@
+// semvs-simulate: renders frames of the simulated SEM for a scene: one frame, a focus sweep with its
+// sharpness curve, or a calibration set with ground truth.
+#include "cli.hpp"
+
+#include "semvs/camera/parallel_projection.hpp"
+#include "semvs/camera/perspective_projection.hpp"
+#include "semvs/core/pose.hpp"
+#include "semvs/core/status.hpp"
+#include "semvs/devices/sim/simulation.hpp"
+#include "semvs/features/sharpness.hpp"
+#include "semvs/io/atomic_file.hpp"
+#include "semvs/io/plot.hpp"
+#include "semvs/io/scene.hpp"
+
+#include <nlohmann/json.hpp>
+
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <iostream>
+#include <sstream>
+
+namespace fs = std::filesystem;
+using semvs::Error;
+
+namespace {
+
+const char* kProgram = "semvs-simulate";
+
+std::vector<double> parseNumbers(const std::string& text, char sep, size_t count, const std::string& arg,
+                                 const std::string& expected) {
+  std::vector<double> out;
+  std::stringstream ss(text);
+  std::string item;
+  while (std::getline(ss, item, sep)) {
+    try {
+      size_t used = 0;
+      out.push_back(std::stod(item, &used));
+      if (used != item.size()) throw std::invalid_argument(item);
+    } catch (const std::exception&) {
+      throw CLI::ValidationError(arg, "expected " + expected + ", got '" + text + "'");
+    }
+    if (!std::isfinite(out.back())) throw CLI::ValidationError(arg, "expected " + expected + ", got '" + text + "'");
+  }
+  if (out.size() != count) throw CLI::ValidationError(arg, "expected " + expected + ", got '" + text + "'");
+  return out;
+}
+
+void moveStage(semvs::Simulation& sim, const semvs::StagePose& pose) {
+  const semvs::Status st = sim.stage->move(pose);
+  if (!st) throw Error("stage pose " + pose.toString() + ": " + st.toString());
+}
+
+cv::Mat acquire(semvs::Simulation& sim, semvs::Frame* frame) {
+  const semvs::Status st = sim.sem->acquire(frame);
+  if (!st) throw Error("acquiring a frame: " + st.toString());
+  return semvs::asMat(frame->image).clone();
+}
+
+int renderOneFrame(semvs::Simulation& sim, const std::string& out, const std::vector<double>& pose) {
+  if (!pose.empty()) moveStage(sim, semvs::StagePose::fromArray({pose[0], pose[1], pose[2], pose[3], pose[4], pose[5]}));
+  semvs::Frame frame;
+  const cv::Mat img = acquire(sim, &frame);
+  semvs::writeImageAtomically(out, img);
+  std::cout << "wrote " << out << " (" << img.cols << "x" << img.rows << ", focus error "
+            << (sim.sem->workingDistance() - sim.sem->sampleFocusDistance(frame.timestamp)) << " m, DOF "
+            << sim.sem->depthOfField() << " m)\n";
+  return semvs::cli::kExitOk;
+}
+
+int focusSweep(semvs::Simulation& sim, const std::vector<double>& range, const std::string& dir) {
+  const double from = range[0], to = range[1], step = range[2];
+  if (!(step > 0)) throw CLI::ValidationError("--focus-sweep", "STEP must be positive, got " + std::to_string(step));
+  const double dir_sign = to >= from ? 1.0 : -1.0;
+  const int n = static_cast<int>(std::floor(std::abs(to - from) / step + 1e-9)) + 1;
+  if (n > 100000) throw CLI::ValidationError("--focus-sweep", "more than 100000 frames; use a larger STEP");
+  semvs::ensureDirectory(dir);
+  std::ostringstream csv;
+  csv << "working_distance_m,focus_error_m,normalized_variance,gradient_energy\n";
+  std::vector<double> err_um, nv, ge;
+  const double dof = sim.sem->depthOfField();
+  for (int i = 0; i < n; ++i) {
+    const double wd = from + dir_sign * step * i;
+    const semvs::Status st = sim.sem->setWorkingDistance(wd);
+    if (!st) throw Error("--focus-sweep: working distance " + std::to_string(wd) + " m: " + st.toString());
+    semvs::Frame frame;
+    const cv::Mat img = acquire(sim, &frame);
+    const double err = wd - sim.sem->sampleFocusDistance(frame.timestamp);
+    const double s = semvs::normalizedVariance(img), g = semvs::gradientEnergy(img);
+    char name[64];
+    std::snprintf(name, sizeof name, "frame_%04d.png", i);
+    semvs::writeImageAtomically((fs::path(dir) / name).string(), img);
+    char line[256];
+    std::snprintf(line, sizeof line, "%.9e,%.9e,%.9g,%.9g\n", wd, err, s, g);
+    csv << line;
+    err_um.push_back(err * 1e6), nv.push_back(s), ge.push_back(g);
+    std::fprintf(stderr, "\r%s: frame %d of %d (focus error %+.2f um)", kProgram, i + 1, n, err * 1e6);
+  }
+  std::fprintf(stderr, "\n");
+  semvs::writeFileAtomically((fs::path(dir) / "sweep.csv").string(), csv.str());
+
+  // One plot, each measure normalised to its maximum so both fit on one axis.
+  auto normalised = [](std::vector<double> v) {
+    double m = 0;
+    for (double x : v) m = std::max(m, x);
+    if (m > 0)
+      for (double& x : v) x /= m;
+    return v;
+  };
+  semvs::PlotOptions po;
+  po.title = "Sharpness against focus error (DOF = " + std::to_string(dof * 1e6).substr(0, 5) + " um)";
+  po.x_label = "focus error (um)";
+  po.y_label = "sharpness / max";
+  po.v_lines = {-dof * 0.5e6, dof * 0.5e6};
+  semvs::savePlot((fs::path(dir) / "sweep.png").string(),
+                  {{"normalized variance", err_um, normalised(nv)}, {"gradient energy", err_um, normalised(ge)}}, po);
+  std::cout << "wrote " << n << " frames, " << (fs::path(dir) / "sweep.csv").string() << " and "
+            << (fs::path(dir) / "sweep.png").string() << "\n";
+  return semvs::cli::kExitOk;
+}
+
+nlohmann::json poseJson(const vpHomogeneousMatrix& M) {
+  const semvs::StagePose p = semvs::toStagePose(M);
+  nlohmann::json m = nlohmann::json::array();
+  for (int i = 0; i < 4; ++i) m.push_back({M[i][0], M[i][1], M[i][2], M[i][3]});
+  return {{"xyz_rxyz_deg", {p.x, p.y, p.z, p.rx_deg, p.ry_deg, p.rz_deg}}, {"matrix", m}};
+}
+
+int calibrationSet(const semvs::Scene& scene, int n, const std::string& pattern_file, const std::string& dir) {
+  if (n < 1 || n > 1000) throw CLI::ValidationError("--calibration-set", "expected N in [1, 1000]");
+  const semvs::PatternSpec spec = semvs::loadPatternSpec(pattern_file);
+  semvs::Simulation sim = semvs::makeSimulation(scene, semvs::makePatternTexture(spec));
+  semvs::ensureDirectory(dir);
+  const semvs::SemSettings& s = scene.sem;
+  const double u0 = 0.5 * (s.width - 1.0), v0 = 0.5 * (s.height - 1.0);
+  const auto points = semvs::patternPoints(spec);
+
+  nlohmann::json views = nlohmann::json::array();
+  for (int i = 0; i < n; ++i) {
+    // Rotations about z from 0 to 40 deg and tilts up to 8 deg in changing directions, as in seed 000.
+    const double t = n > 1 ? static_cast<double>(i) / (n - 1) : 0.0;
+    const double rz = 40.0 * t;
+    const double tilt = 8.0 * ((i % 4) / 3.0);
+    const double dir_angle = semvs::deg2rad(97.0 * i);
+    const semvs::StagePose pose{0, 0, 0, tilt * std::cos(dir_angle), tilt * std::sin(dir_angle), rz};
+    moveStage(sim, pose);
+    semvs::Frame frame;
+    const cv::Mat img = acquire(sim, &frame);
+    char name[64];
+    std::snprintf(name, sizeof name, "view_%02d.png", i);
+    semvs::writeImageAtomically((fs::path(dir) / name).string(), img);
+
+    const vpHomogeneousMatrix cMo = sim.sampleInSem(frame.timestamp);
+    nlohmann::json uv = nlohmann::json::array();
+    const Eigen::Matrix4d E = semvs::toEigen(cMo);
+    for (const auto& p : points) {
+      const Eigen::Vector3d cX = E.topLeftCorner<3, 3>() * Eigen::Vector3d(p.x, p.y, p.z) + E.topRightCorner<3, 1>();
+      Eigen::Vector2d q;
+      if (s.projection == semvs::ProjectionKind::kParallel)
+        q = semvs::ParallelProjection(s.pxPerMetre(), s.pyPerMetre(), u0, v0).project(cX);
+      else
+        q = semvs::PerspectiveProjection(s.pxPerMetre() * s.perspective_distance,
+                                         s.pyPerMetre() * s.perspective_distance, u0, v0)
+                .project(cX);
+      uv.push_back({q.x(), q.y()});
+    }
+    views.push_back({{"image", name}, {"stage_pose", pose.toArray()}, {"cMo", poseJson(cMo)}, {"points_px", uv}});
+    std::fprintf(stderr, "\r%s: view %d of %d", kProgram, i + 1, n);
+  }
+  std::fprintf(stderr, "\n");
+
+  nlohmann::json pts = nlohmann::json::array();
+  for (const auto& p : points) pts.push_back({p.x, p.y, p.z});
+  const bool parallel = s.projection == semvs::ProjectionKind::kParallel;
+  nlohmann::json gt = {
+      {"projection", semvs::toString(s.projection)},
+      {"px", parallel ? s.pxPerMetre() : s.pxPerMetre() * s.perspective_distance},
+      {"py", parallel ? s.pyPerMetre() : s.pyPerMetre() * s.perspective_distance},
+      {"px_unit", parallel ? "pixels per metre" : "pixels"},
+      {"u0", u0},
+      {"v0", v0},
+      {"magnification", s.magnification},
+      {"image_size", {s.width, s.height}},
+      {"pattern", {{"type", spec.type == semvs::PatternSpec::Type::kChessboard ? "chessboard" : "circles"},
+                   {"cols", spec.cols}, {"rows", spec.rows}, {"spacing", spec.spacing}}},
+      {"object_points", pts},
+      {"views", views}};
+  semvs::writeFileAtomically((fs::path(dir) / "ground_truth.json").string(), gt.dump(2) + "\n");
+  std::cout << "wrote " << n << " views and " << (fs::path(dir) / "ground_truth.json").string() << "\n";
+  return semvs::cli::kExitOk;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"Renders frames of the simulated SEM for a scene file.", kProgram};
+  std::string scene_file, frame_out, pose_text, sweep_text, out_dir, pattern_file;
+  int calibration_n = 0;
+  app.add_option("--scene", scene_file, "scene file (YAML, see docs/scene-file.md)")->required();
+  auto* frame_opt = app.add_option("--frame", frame_out, "render one frame to this image file");
+  app.add_option("--pose", pose_text, "stage pose x,y,z,rx,ry,rz (metres, degrees) for --frame")->needs(frame_opt);
+  auto* sweep_opt = app.add_option("--focus-sweep", sweep_text, "FROM:TO:STEP working distances in metres");
+  auto* calib_opt = app.add_option("--calibration-set", calibration_n, "render N views of a calibration pattern");
+  auto* pattern_opt = app.add_option("--pattern", pattern_file, "pattern file for --calibration-set");
+  auto* out_opt = app.add_option("--out", out_dir, "output directory for --focus-sweep and --calibration-set");
+  calib_opt->needs(pattern_opt)->needs(out_opt);
+  sweep_opt->needs(out_opt);
+  frame_opt->excludes(sweep_opt)->excludes(calib_opt);
+  sweep_opt->excludes(calib_opt);
+  const int parsed = semvs::cli::parse(app, argc, argv);
+  if (parsed >= 0) return parsed;
+  if (!*frame_opt && !*sweep_opt && !*calib_opt) {
+    semvs::cli::printError(kProgram, "one of --frame, --focus-sweep or --calibration-set is required");
+    return semvs::cli::kExitUsage;
+  }
+
+  std::vector<double> pose, sweep;
+  try {
+    if (!pose_text.empty()) pose = parseNumbers(pose_text, ',', 6, "--pose", "6 numbers x,y,z,rx,ry,rz");
+    if (*sweep_opt) sweep = parseNumbers(sweep_text, ':', 3, "--focus-sweep", "FROM:TO:STEP in metres");
+  } catch (const CLI::ValidationError& e) {
+    semvs::cli::printError(kProgram, e.what());
+    return semvs::cli::kExitUsage;
+  }
+
+  return semvs::cli::run(kProgram, [&]() -> int {
+    const semvs::Scene scene = semvs::loadScene(scene_file);
+    try {
+      if (*calib_opt) return calibrationSet(scene, calibration_n, pattern_file, out_dir);
+      semvs::Simulation sim = semvs::makeSimulation(scene);
+      if (*sweep_opt) return focusSweep(sim, sweep, out_dir);
+      return renderOneFrame(sim, frame_out, pose);
+    } catch (const CLI::ValidationError& e) {
+      semvs::cli::printError(kProgram, e.what());
+      return semvs::cli::kExitUsage;
+    }
+  });
+}
