@@ -9,7 +9,8 @@ target_link_libraries(semvs_test_support PUBLIC semvs::semvs GTest::gtest)
 target_compile_definitions(semvs_test_support PUBLIC
   SEMVS_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
   SEMVS_BINARY_DIR="${PROJECT_BINARY_DIR}"
-  SEMVS_TEST_DATA_DIR="${PROJECT_SOURCE_DIR}/data")
+  SEMVS_TEST_DATA_DIR="${PROJECT_SOURCE_DIR}/data"
+  SEMVS_APPS_DIR="${PROJECT_BINARY_DIR}/apps")
 
 # One executable per test file. The file name sets the ctest label:
 #   *_test.cpp            -> unit

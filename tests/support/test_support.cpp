@@ -1,6 +1,11 @@
 #include "test_support.hpp"
 
+#include <cstdlib>
 #include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <sys/wait.h>
+#include <unistd.h>
 
 namespace semvs::test {
 
@@ -31,5 +36,30 @@ std::string scratchDirectory(const std::string& name) {
 }
 
 std::string dataPath(const std::string& relative) { return std::string(SEMVS_TEST_DATA_DIR) + "/" + relative; }
+
+CommandResult runCommand(const std::string& command_line) {
+  namespace fs = std::filesystem;
+  static int counter = 0;
+  const fs::path dir = fs::path(SEMVS_BINARY_DIR) / "test_scratch" / "commands";
+  fs::create_directories(dir);
+  const std::string stem = (dir / (std::to_string(::getpid()) + "_" + std::to_string(counter++))).string();
+  const std::string full = command_line + " > " + stem + ".out 2> " + stem + ".err < /dev/null";
+  const int status = std::system(full.c_str());
+  CommandResult r;
+  r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  auto slurp = [](const std::string& path) {
+    std::ifstream in(path);
+    std::stringstream ss;
+    ss << in.rdbuf();
+    return ss.str();
+  };
+  r.out = slurp(stem + ".out");
+  r.err = slurp(stem + ".err");
+  fs::remove(stem + ".out");
+  fs::remove(stem + ".err");
+  return r;
+}
+
+std::string app(const std::string& name) { return std::string(SEMVS_APPS_DIR) + "/" + name; }
 
 }  // namespace semvs::test

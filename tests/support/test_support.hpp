@@ -21,4 +21,14 @@ std::string scratchDirectory(const std::string& name);
 // Path of a file in the repository's data/ directory.
 std::string dataPath(const std::string& relative);
 
+struct CommandResult {
+  int exit_code = -1;
+  std::string out;  // standard output
+  std::string err;  // standard error
+};
+// Runs a shell command line, capturing both streams (through temporary files).
+CommandResult runCommand(const std::string& command_line);
+// Path of a semvs tool in the build tree, e.g. app("semvs-simulate").
+std::string app(const std::string& name);
+
 }  // namespace semvs::test

@@ -1,0 +1,111 @@
+// semvs-simulate as a user meets it: usage errors exit 2 with one line naming the argument; a bad scene
+// names the file and the key; the three modes write what they promise.
+#include "test_support.hpp"
+
+#include <nlohmann/json.hpp>
+#include <opencv2/imgcodecs.hpp>
+
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+
+namespace semvs {
+namespace {
+
+namespace fs = std::filesystem;
+
+std::string defaultScene() { return test::dataPath("scenes/default.yaml"); }
+
+int lineCount(const std::string& s) {
+  int n = 0;
+  for (char c : s) n += c == '\n';
+  return n;
+}
+
+TEST(SimulateCli, UsageErrorsExitTwoWithOneLineNamingTheArgument) {
+  const std::string exe = test::app("semvs-simulate");
+  struct Case {
+    std::string args, must_contain;
+  } cases[] = {
+      {"", "--scene"},
+      {"--scene " + defaultScene(), "one of --frame, --focus-sweep or --calibration-set"},
+      {"--scene " + defaultScene() + " --frame /tmp/x.png --pose 1,2,3", "--pose"},
+      {"--scene " + defaultScene() + " --focus-sweep 1:2 --out /tmp/x", "--focus-sweep"},
+      {"--scene " + defaultScene() + " --focus-sweep 4.9e-3:5.1e-3:abc --out /tmp/x", "FROM:TO:STEP"},
+      {"--scene " + defaultScene() + " --calibration-set 3 --out /tmp/x", "--pattern"},
+      {"--scene " + defaultScene() + " --bogus", "--bogus"},
+  };
+  for (const Case& c : cases) {
+    const test::CommandResult r = test::runCommand(exe + " " + c.args);
+    EXPECT_EQ(r.exit_code, 2) << c.args << "\n" << r.err;
+    EXPECT_EQ(lineCount(r.err), 1) << c.args << "\n" << r.err;
+    EXPECT_NE(r.err.find(c.must_contain), std::string::npos) << c.args << "\n" << r.err;
+  }
+}
+
+TEST(SimulateCli, BadSceneNamesTheFileAndTheKey) {
+  const std::string dir = test::scratchDirectory("SimulateCliBadScene");
+  std::ofstream(dir + "/bad.yaml") << "sem:\n  magnification: -5\nsample:\n  texture: "
+                                   << test::dataPath("textures/gold.png") << "\n";
+  const test::CommandResult r =
+      test::runCommand(test::app("semvs-simulate") + " --scene " + dir + "/bad.yaml --frame " + dir + "/f.png");
+  EXPECT_EQ(r.exit_code, 1) << r.err;
+  EXPECT_EQ(lineCount(r.err), 1) << r.err;
+  EXPECT_NE(r.err.find("bad.yaml: key 'sem.magnification': expected a positive number, got '-5'"),
+            std::string::npos)
+      << r.err;
+  EXPECT_FALSE(fs::exists(dir + "/f.png"));
+}
+
+TEST(SimulateCli, RendersOneFrameOfTheSceneSize) {
+  const std::string dir = test::scratchDirectory("SimulateCliFrame");
+  const test::CommandResult r = test::runCommand(test::app("semvs-simulate") + " --scene " + defaultScene() +
+                                                 " --frame " + dir + "/f.png --pose 1e-6,0,0,0,0,2");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const cv::Mat img = cv::imread(dir + "/f.png", cv::IMREAD_UNCHANGED);
+  ASSERT_FALSE(img.empty());
+  EXPECT_EQ(img.cols, 1024);
+  EXPECT_EQ(img.rows, 768);
+  EXPECT_EQ(img.type(), CV_8UC1);
+}
+
+TEST(SimulateCli, FocusSweepWritesFramesCsvAndPlot) {
+  const std::string dir = test::scratchDirectory("SimulateCliSweep");
+  const test::CommandResult r = test::runCommand(test::app("semvs-simulate") + " --scene " + defaultScene() +
+                                                 " --focus-sweep 4.90e-3:5.06e-3:20e-6 --out " + dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  std::ifstream csv(dir + "/sweep.csv");
+  std::string header;
+  std::getline(csv, header);
+  EXPECT_EQ(header, "working_distance_m,focus_error_m,normalized_variance,gradient_energy");
+  int rows = 0;
+  std::string line;
+  while (std::getline(csv, line)) ++rows;
+  EXPECT_EQ(rows, 9);
+  EXPECT_TRUE(fs::exists(dir + "/sweep.png"));
+  EXPECT_TRUE(fs::exists(dir + "/frame_0008.png"));
+}
+
+TEST(SimulateCli, CalibrationSetWritesViewsAndGroundTruth) {
+  const std::string dir = test::scratchDirectory("SimulateCliCalib");
+  const test::CommandResult r = test::runCommand(
+      test::app("semvs-simulate") + " --scene " + defaultScene() + " --calibration-set 4 --pattern " +
+      test::dataPath("patterns/chessboard_9x7_5um.yaml") + " --out " + dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  std::ifstream in(dir + "/ground_truth.json");
+  const nlohmann::json gt = nlohmann::json::parse(in);
+  EXPECT_DOUBLE_EQ(gt.at("px").get<double>(), 8970.0 * 1000);
+  EXPECT_DOUBLE_EQ(gt.at("py").get<double>(), 8970.0 * 1000);
+  ASSERT_EQ(gt.at("views").size(), 4u);
+  for (const auto& v : gt.at("views")) {
+    EXPECT_TRUE(fs::exists(dir + "/" + v.at("image").get<std::string>()));
+    EXPECT_EQ(v.at("points_px").size(), 63u);
+    EXPECT_EQ(v.at("cMo").at("xyz_rxyz_deg").size(), 6u);
+  }
+  // Rotations about z spread from 0 to 40 deg (the stage's rz, seen in the SEM frame as -rz: y_c = -y_F).
+  EXPECT_NEAR(gt["views"][3]["stage_pose"][5].get<double>(), 40.0, 1e-9);
+}
+
+}  // namespace
+}  // namespace semvs
