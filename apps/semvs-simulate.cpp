@@ -40,7 +40,8 @@ std::vector<double> parseNumbers(const std::string& text, char sep, size_t count
     } catch (const std::exception&) {
       throw CLI::ValidationError(arg, "expected " + expected + ", got '" + text + "'");
     }
-    if (!std::isfinite(out.back())) throw CLI::ValidationError(arg, "expected " + expected + ", got '" + text + "'");
+    if (!std::isfinite(out.back()))
+      throw CLI::ValidationError(arg, "expected " + expected + ", got '" + text + "'");
   }
   if (out.size() != count) throw CLI::ValidationError(arg, "expected " + expected + ", got '" + text + "'");
   return out;
@@ -58,7 +59,8 @@ cv::Mat acquire(semvs::Simulation& sim, semvs::Frame* frame) {
 }
 
 int renderOneFrame(semvs::Simulation& sim, const std::string& out, const std::vector<double>& pose) {
-  if (!pose.empty()) moveStage(sim, semvs::StagePose::fromArray({pose[0], pose[1], pose[2], pose[3], pose[4], pose[5]}));
+  if (!pose.empty())
+    moveStage(sim, semvs::StagePose::fromArray({pose[0], pose[1], pose[2], pose[3], pose[4], pose[5]}));
   semvs::Frame frame;
   const cv::Mat img = acquire(sim, &frame);
   semvs::writeImageAtomically(out, img);
@@ -70,7 +72,8 @@ int renderOneFrame(semvs::Simulation& sim, const std::string& out, const std::ve
 
 int focusSweep(semvs::Simulation& sim, const std::vector<double>& range, const std::string& dir) {
   const double from = range[0], to = range[1], step = range[2];
-  if (!(step > 0)) throw CLI::ValidationError("--focus-sweep", "STEP must be positive, got " + std::to_string(step));
+  if (!(step > 0))
+    throw CLI::ValidationError("--focus-sweep", "STEP must be positive, got " + std::to_string(step));
   const double dir_sign = to >= from ? 1.0 : -1.0;
   const int n = static_cast<int>(std::floor(std::abs(to - from) / step + 1e-9)) + 1;
   if (n > 100000) throw CLI::ValidationError("--focus-sweep", "more than 100000 frames; use a larger STEP");
@@ -112,8 +115,9 @@ int focusSweep(semvs::Simulation& sim, const std::vector<double>& range, const s
   po.x_label = "focus error (um)";
   po.y_label = "sharpness / max";
   po.v_lines = {-dof * 0.5e6, dof * 0.5e6};
-  semvs::savePlot((fs::path(dir) / "sweep.png").string(),
-                  {{"normalized variance", err_um, normalised(nv)}, {"gradient energy", err_um, normalised(ge)}}, po);
+  semvs::savePlot(
+      (fs::path(dir) / "sweep.png").string(),
+      {{"normalized variance", err_um, normalised(nv)}, {"gradient energy", err_um, normalised(ge)}}, po);
   std::cout << "wrote " << n << " frames, " << (fs::path(dir) / "sweep.csv").string() << " and "
             << (fs::path(dir) / "sweep.png").string() << "\n";
   return semvs::cli::kExitOk;
@@ -126,7 +130,8 @@ nlohmann::json poseJson(const vpHomogeneousMatrix& M) {
   return {{"xyz_rxyz_deg", {p.x, p.y, p.z, p.rx_deg, p.ry_deg, p.rz_deg}}, {"matrix", m}};
 }
 
-int calibrationSet(const semvs::Scene& scene, int n, const std::string& pattern_file, const std::string& dir) {
+int calibrationSet(const semvs::Scene& scene, int n, const std::string& pattern_file,
+                   const std::string& dir) {
   if (n < 1 || n > 1000) throw CLI::ValidationError("--calibration-set", "expected N in [1, 1000]");
   const semvs::PatternSpec spec = semvs::loadPatternSpec(pattern_file);
   semvs::Simulation sim = semvs::makeSimulation(scene, semvs::makePatternTexture(spec));
@@ -154,7 +159,8 @@ int calibrationSet(const semvs::Scene& scene, int n, const std::string& pattern_
     nlohmann::json uv = nlohmann::json::array();
     const Eigen::Matrix4d E = semvs::toEigen(cMo);
     for (const auto& p : points) {
-      const Eigen::Vector3d cX = E.topLeftCorner<3, 3>() * Eigen::Vector3d(p.x, p.y, p.z) + E.topRightCorner<3, 1>();
+      const Eigen::Vector3d cX =
+          E.topLeftCorner<3, 3>() * Eigen::Vector3d(p.x, p.y, p.z) + E.topRightCorner<3, 1>();
       Eigen::Vector2d q;
       if (s.projection == semvs::ProjectionKind::kParallel)
         q = semvs::ParallelProjection(s.pxPerMetre(), s.pyPerMetre(), u0, v0).project(cX);
@@ -164,7 +170,8 @@ int calibrationSet(const semvs::Scene& scene, int n, const std::string& pattern_
                 .project(cX);
       uv.push_back({q.x(), q.y()});
     }
-    views.push_back({{"image", name}, {"stage_pose", pose.toArray()}, {"cMo", poseJson(cMo)}, {"points_px", uv}});
+    views.push_back(
+        {{"image", name}, {"stage_pose", pose.toArray()}, {"cMo", poseJson(cMo)}, {"points_px", uv}});
     std::fprintf(stderr, "\r%s: view %d of %d", kProgram, i + 1, n);
   }
   std::fprintf(stderr, "\n");
@@ -181,8 +188,11 @@ int calibrationSet(const semvs::Scene& scene, int n, const std::string& pattern_
       {"v0", v0},
       {"magnification", s.magnification},
       {"image_size", {s.width, s.height}},
-      {"pattern", {{"type", spec.type == semvs::PatternSpec::Type::kChessboard ? "chessboard" : "circles"},
-                   {"cols", spec.cols}, {"rows", spec.rows}, {"spacing", spec.spacing}}},
+      {"pattern",
+       {{"type", spec.type == semvs::PatternSpec::Type::kChessboard ? "chessboard" : "circles"},
+        {"cols", spec.cols},
+        {"rows", spec.rows},
+        {"spacing", spec.spacing}}},
       {"object_points", pts},
       {"views", views}};
   semvs::writeFileAtomically((fs::path(dir) / "ground_truth.json").string(), gt.dump(2) + "\n");
@@ -198,11 +208,14 @@ int main(int argc, char** argv) {
   int calibration_n = 0;
   app.add_option("--scene", scene_file, "scene file (YAML, see docs/scene-file.md)")->required();
   auto* frame_opt = app.add_option("--frame", frame_out, "render one frame to this image file");
-  app.add_option("--pose", pose_text, "stage pose x,y,z,rx,ry,rz (metres, degrees) for --frame")->needs(frame_opt);
+  app.add_option("--pose", pose_text, "stage pose x,y,z,rx,ry,rz (metres, degrees) for --frame")
+      ->needs(frame_opt);
   auto* sweep_opt = app.add_option("--focus-sweep", sweep_text, "FROM:TO:STEP working distances in metres");
-  auto* calib_opt = app.add_option("--calibration-set", calibration_n, "render N views of a calibration pattern");
+  auto* calib_opt =
+      app.add_option("--calibration-set", calibration_n, "render N views of a calibration pattern");
   auto* pattern_opt = app.add_option("--pattern", pattern_file, "pattern file for --calibration-set");
-  auto* out_opt = app.add_option("--out", out_dir, "output directory for --focus-sweep and --calibration-set");
+  auto* out_opt =
+      app.add_option("--out", out_dir, "output directory for --focus-sweep and --calibration-set");
   calib_opt->needs(pattern_opt)->needs(out_opt);
   sweep_opt->needs(out_opt);
   frame_opt->excludes(sweep_opt)->excludes(calib_opt);

@@ -4,7 +4,7 @@
 set -euo pipefail
 
 packages=(
-  build-essential cmake ninja-build ccache pkg-config git
+  build-essential cmake ninja-build ccache pkg-config git clang-format
   libvisp-dev visp-images-data
   libeigen3-dev libopencv-dev libceres-dev
   libgtest-dev libgmock-dev libbenchmark-dev

@@ -15,8 +15,8 @@ const char* ParallelProjection::intrinsicName(int i) {
 ParallelProjection::ParallelProjection(double px, double py, double u0, double v0, Distortion distortion)
     : px_(px), py_(py), u0_(u0), v0_(v0), distortion_(distortion) {
   if (!(px > 0) || !(py > 0) || !std::isfinite(px) || !std::isfinite(py))
-    throw Error("ParallelProjection: px and py must be positive pixels per metre, got px=" + std::to_string(px) +
-                " py=" + std::to_string(py));
+    throw Error("ParallelProjection: px and py must be positive pixels per metre, got px=" +
+                std::to_string(px) + " py=" + std::to_string(py));
 }
 
 Eigen::Vector2d ParallelProjection::project(const Eigen::Vector3d& cX) const {

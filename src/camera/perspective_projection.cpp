@@ -8,9 +8,12 @@
 
 namespace semvs {
 
-const char* PerspectiveProjection::intrinsicName(int i) { return ParallelProjection::intrinsicName(i); }
+const char* PerspectiveProjection::intrinsicName(int i) {
+  return ParallelProjection::intrinsicName(i);
+}
 
-PerspectiveProjection::PerspectiveProjection(double px, double py, double u0, double v0, Distortion distortion)
+PerspectiveProjection::PerspectiveProjection(double px, double py, double u0, double v0,
+                                             Distortion distortion)
     : px_(px), py_(py), u0_(u0), v0_(v0), distortion_(distortion) {
   if (!(px > 0) || !(py > 0) || !std::isfinite(px) || !std::isfinite(py))
     throw Error("PerspectiveProjection: px and py must be positive (pixels), got px=" + std::to_string(px) +
@@ -58,7 +61,8 @@ vpCameraParameters PerspectiveProjection::toVisp() const {
 
 vpCameraParameters PerspectiveProjection::toVispWithDistortion() const {
   if (distortion_.skew != 0 || distortion_.s1 != 0 || distortion_.s2 != 0)
-    throw Error("PerspectiveProjection::toVispWithDistortion: ViSP's camera model has no skew or spiral distortion");
+    throw Error(
+        "PerspectiveProjection::toVispWithDistortion: ViSP's camera model has no skew or spiral distortion");
   // k r2 with r2 in pixels equals kud (x^2 + y^2) when px == py; use their mean otherwise.
   const double p = 0.5 * (px_ + py_);
   const double kud = distortion_.k * p * p;

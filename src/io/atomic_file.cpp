@@ -4,13 +4,13 @@
 
 #include <opencv2/imgcodecs.hpp>
 
+#include <unistd.h>
 #include <cerrno>
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <random>
-#include <unistd.h>
 
 namespace semvs {
 namespace fs = std::filesystem;

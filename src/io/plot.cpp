@@ -13,8 +13,8 @@
 namespace semvs {
 namespace {
 
-const cv::Scalar kPalette[] = {{180, 119, 31}, {14, 127, 255}, {44, 160, 44}, {40, 39, 214},
-                               {189, 103, 148}, {75, 86, 140}, {194, 119, 227}, {127, 127, 127}};
+const cv::Scalar kPalette[] = {{180, 119, 31},  {14, 127, 255}, {44, 160, 44},   {40, 39, 214},
+                               {189, 103, 148}, {75, 86, 140},  {194, 119, 227}, {127, 127, 127}};
 
 // "Nice" tick step covering span in about n steps (1, 2 or 5 times a power of ten).
 double niceStep(double span, int n) {
@@ -46,7 +46,9 @@ cv::Mat renderPlot(const std::vector<PlotSeries>& series, const PlotOptions& o) 
   cv::Mat img(o.height, o.width, CV_8UC3, cv::Scalar(255, 255, 255));
   const int left = 90, right = 20, top = o.title.empty() ? 20 : 45, bottom = 60;
   const cv::Rect area(left, top, o.width - left - right, o.height - top - bottom);
-  auto ty = [&](double y) { return o.log_y ? (y > 0 ? std::log10(y) : std::numeric_limits<double>::quiet_NaN()) : y; };
+  auto ty = [&](double y) {
+    return o.log_y ? (y > 0 ? std::log10(y) : std::numeric_limits<double>::quiet_NaN()) : y;
+  };
 
   double x0 = std::numeric_limits<double>::infinity(), x1 = -x0, y0 = x0, y1 = -x0;
   for (const auto& s : series)
@@ -119,7 +121,8 @@ cv::Mat renderPlot(const std::vector<PlotSeries>& series, const PlotOptions& o) 
     }
     flush();
     if (!s.label.empty()) {
-      cv::line(img, {area.x + area.width - 190, legend_y - 5}, {area.x + area.width - 160, legend_y - 5}, c, 2);
+      cv::line(img, {area.x + area.width - 190, legend_y - 5}, {area.x + area.width - 160, legend_y - 5}, c,
+               2);
       cv::putText(img, s.label, {area.x + area.width - 152, legend_y}, font, 0.45, ink, 1, cv::LINE_AA);
       legend_y += 20;
     }
@@ -145,7 +148,8 @@ cv::Mat renderPlot(const std::vector<PlotSeries>& series, const PlotOptions& o) 
     cv::Mat rotated;
     cv::rotate(strip, rotated, cv::ROTATE_90_COUNTERCLOCKWISE);
     const int yy = std::max(0, area.y + (area.height - rotated.rows) / 2);
-    if (yy + rotated.rows <= img.rows && rotated.cols + 4 <= left) rotated.copyTo(img(cv::Rect(4, yy, rotated.cols, rotated.rows)));
+    if (yy + rotated.rows <= img.rows && rotated.cols + 4 <= left)
+      rotated.copyTo(img(cv::Rect(4, yy, rotated.cols, rotated.rows)));
   }
   return img;
 }

@@ -59,7 +59,9 @@ class SceneReader {
     const YAML::Node n = sec.IsDefined() ? sec[key] : YAML::Node();
     if (!n.IsDefined() || n.IsNull()) return def;
     const std::string full = sec_name + "." + key;
-    const std::string expected = positive ? "a positive number" : non_negative ? "a non-negative number" : "a number";
+    const std::string expected = positive       ? "a positive number"
+                                 : non_negative ? "a non-negative number"
+                                                : "a number";
     if (!n.IsScalar()) fail(full, expected, n);
     double v;
     try {
@@ -137,9 +139,9 @@ Scene loadScene(const std::string& path) {
   SemSettings& s = scene.sem;
   const YAML::Node sem = r.section(
       root, "sem", true,
-      {"image_size", "magnification", "px_per_m_per_mag", "px", "py", "working_distance", "aperture", "screen_pixel",
-       "scan_speed", "projection", "seed", "probe_size", "perspective_distance", "drift_speed", "noise_scale",
-       "brightness_per_wd", "contrast_per_wd", "scan_bands"});
+      {"image_size", "magnification", "px_per_m_per_mag", "px", "py", "working_distance", "aperture",
+       "screen_pixel", "scan_speed", "projection", "seed", "probe_size", "perspective_distance",
+       "drift_speed", "noise_scale", "brightness_per_wd", "contrast_per_wd", "scan_bands"});
   if (sem["image_size"].IsDefined()) {
     const auto v = r.list(sem, "sem", "image_size", 2, "[width, height] in pixels, each in [16, 16384]");
     if (v[0] != std::floor(v[0]) || v[1] != std::floor(v[1]) || v[0] < 16 || v[1] < 16 || v[0] > 16384 ||
@@ -152,7 +154,8 @@ Scene loadScene(const std::string& path) {
   s.px_per_m_per_mag = r.number(sem, "sem", "px_per_m_per_mag", s.px_per_m_per_mag, true);
   s.px = r.number(sem, "sem", "px", 0, true);
   s.py = r.number(sem, "sem", "py", 0, true);
-  if ((s.px > 0) != (s.py > 0)) throw Error(path + ": keys 'sem.px' and 'sem.py' go together: give both or neither");
+  if ((s.px > 0) != (s.py > 0))
+    throw Error(path + ": keys 'sem.px' and 'sem.py' go together: give both or neither");
   s.working_distance = r.number(sem, "sem", "working_distance", s.working_distance, true);
   s.aperture = r.number(sem, "sem", "aperture", s.aperture, true);
   s.screen_pixel = r.number(sem, "sem", "screen_pixel", s.screen_pixel, true);
@@ -167,7 +170,8 @@ Scene loadScene(const std::string& path) {
     else
       r.fail("sem.projection", "parallel or perspective", n);
   }
-  s.seed = static_cast<uint64_t>(r.integer(sem, "sem", "seed", static_cast<long>(s.seed), 0, 0x7fffffffffffffffL));
+  s.seed =
+      static_cast<uint64_t>(r.integer(sem, "sem", "seed", static_cast<long>(s.seed), 0, 0x7fffffffffffffffL));
   s.probe_size = r.number(sem, "sem", "probe_size", s.probe_size, false, true);
   s.perspective_distance = r.number(sem, "sem", "perspective_distance", s.perspective_distance, true);
   s.drift_speed = r.number(sem, "sem", "drift_speed", s.drift_speed, false, true);

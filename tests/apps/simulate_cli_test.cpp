@@ -15,7 +15,9 @@ namespace {
 
 namespace fs = std::filesystem;
 
-std::string defaultScene() { return test::dataPath("scenes/default.yaml"); }
+std::string defaultScene() {
+  return test::dataPath("scenes/default.yaml");
+}
 
 int lineCount(const std::string& s) {
   int n = 0;
@@ -48,8 +50,8 @@ TEST(SimulateCli, BadSceneNamesTheFileAndTheKey) {
   const std::string dir = test::scratchDirectory("SimulateCliBadScene");
   std::ofstream(dir + "/bad.yaml") << "sem:\n  magnification: -5\nsample:\n  texture: "
                                    << test::dataPath("textures/gold.png") << "\n";
-  const test::CommandResult r =
-      test::runCommand(test::app("semvs-simulate") + " --scene " + dir + "/bad.yaml --frame " + dir + "/f.png");
+  const test::CommandResult r = test::runCommand(test::app("semvs-simulate") + " --scene " + dir +
+                                                 "/bad.yaml --frame " + dir + "/f.png");
   EXPECT_EQ(r.exit_code, 1) << r.err;
   EXPECT_EQ(lineCount(r.err), 1) << r.err;
   EXPECT_NE(r.err.find("bad.yaml: key 'sem.magnification': expected a positive number, got '-5'"),

@@ -26,8 +26,9 @@ void checkJacobians(const Model& cam, const Eigen::Vector3d& cX, double tol) {
 
   const double s = cX.norm();
   auto fPoint = [&](const Eigen::VectorXd& X) -> Eigen::VectorXd { return cam.project(Eigen::Vector3d(X)); };
-  EXPECT_LT(test::relativeError(dPoint, test::numericJacobian(fPoint, cX, Eigen::Vector3d::Constant(s * 1e-5))),
-            tol);
+  EXPECT_LT(
+      test::relativeError(dPoint, test::numericJacobian(fPoint, cX, Eigen::Vector3d::Constant(s * 1e-5))),
+      tol);
 
   auto fPose = [&](const Eigen::VectorXd& d) -> Eigen::VectorXd {
     const Eigen::Vector3d w = d.tail<3>();
@@ -45,9 +46,10 @@ void checkJacobians(const Model& cam, const Eigen::Vector3d& cX, double tol) {
     return Model(p[0], p[1], p[2], p[3], cam.distortion()).project(cX);
   };
   const Eigen::Vector4d p0 = cam.intrinsics();
-  EXPECT_LT(test::relativeError(dIntr, test::numericJacobian(fIntr, p0, p0.cwiseAbs() * 1e-6 +
-                                                                            Eigen::Vector4d::Constant(1e-3))),
-            tol);
+  EXPECT_LT(
+      test::relativeError(
+          dIntr, test::numericJacobian(fIntr, p0, p0.cwiseAbs() * 1e-6 + Eigen::Vector4d::Constant(1e-3))),
+      tol);
 
   auto fDist = [&](const Eigen::VectorXd& q) -> Eigen::VectorXd {
     Model m = cam;
@@ -55,8 +57,9 @@ void checkJacobians(const Model& cam, const Eigen::Vector3d& cX, double tol) {
     return m.project(cX);
   };
   const Eigen::Vector4d q0 = cam.distortion().toVector();
-  EXPECT_LT(test::relativeError(dDist, test::numericJacobian(fDist, q0, Eigen::Vector4d(1e-10, 1e-4, 1e-7, 1e-7))),
-            tol);
+  EXPECT_LT(
+      test::relativeError(dDist, test::numericJacobian(fDist, q0, Eigen::Vector4d(1e-10, 1e-4, 1e-7, 1e-7))),
+      tol);
 }
 
 TEST(ParallelProjection, ProjectsAsTheModelSays) {

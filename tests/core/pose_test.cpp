@@ -2,8 +2,8 @@
 #include "semvs/core/status.hpp"
 #include "semvs/devices/stage.hpp"
 
-#include <visp3/core/vpRzyxVector.h>
 #include <visp3/core/vpRotationMatrix.h>
+#include <visp3/core/vpRzyxVector.h>
 
 #include <gtest/gtest.h>
 
@@ -30,7 +30,8 @@ TEST(StageLimits, CheckNamesTheCoordinateAndItsRange) {
   EXPECT_TRUE(limits.check(StagePose{1e-3, 0, 0, 0, 0, 10}).isOk());
   const Status st = limits.check(StagePose{0, 0, 4e-3, 0, 0, 0});
   EXPECT_EQ(st.code(), StatusCode::kPoseUnreachable);
-  EXPECT_NE(st.toString().find("z = 0.004 m is outside [-0.003, 0.003] m"), std::string::npos) << st.toString();
+  EXPECT_NE(st.toString().find("z = 0.004 m is outside [-0.003, 0.003] m"), std::string::npos)
+      << st.toString();
   EXPECT_FALSE(limits.contains(StagePose{0, 0, 0, 0, 0, 15.5}));
   EXPECT_FALSE(limits.contains(StagePose{std::nan(""), 0, 0, 0, 0, 0}));
 }

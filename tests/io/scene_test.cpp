@@ -1,8 +1,8 @@
 // The scene file contract: the documented keys load as written, and every bad file gives one line that
 // names the file, the key and what was expected.
+#include "semvs/io/scene.hpp"
 #include "semvs/core/status.hpp"
 #include "semvs/io/atomic_file.hpp"
-#include "semvs/io/scene.hpp"
 #include "test_support.hpp"
 
 #include <gtest/gtest.h>
@@ -95,16 +95,22 @@ TEST_F(SceneFile, BadFilesNameTheFileTheKeyAndTheExpectation) {
   struct Case {
     std::string text, must_contain;
   } cases[] = {
-      {replace(base, "magnification: 1000", "magnification: -3"), "'sem.magnification': expected a positive number, got '-3'"},
-      {replace(base, "magnification: 1000", "magnification: 0"), "'sem.magnification': expected a positive number"},
-      {replace(base, "magnification: 1000", "magnification: lots"), "'sem.magnification': expected a positive number, got 'lots'"},
-      {replace(base, "projection: parallel", "projection: fisheye"), "'sem.projection': expected parallel or perspective, got 'fisheye'"},
+      {replace(base, "magnification: 1000", "magnification: -3"),
+       "'sem.magnification': expected a positive number, got '-3'"},
+      {replace(base, "magnification: 1000", "magnification: 0"),
+       "'sem.magnification': expected a positive number"},
+      {replace(base, "magnification: 1000", "magnification: lots"),
+       "'sem.magnification': expected a positive number, got 'lots'"},
+      {replace(base, "projection: parallel", "projection: fisheye"),
+       "'sem.projection': expected parallel or perspective, got 'fisheye'"},
       {replace(base, "scan_speed: 2", "scan_speed: 9"), "'sem.scan_speed': expected an integer in [1, 8]"},
       {replace(base, "scan_speed: 2", "scan_speed: 2.5"), "'sem.scan_speed'"},
       {replace(base, "image_size: [1024, 768]", "image_size: [1024]"), "'sem.image_size'"},
       {replace(base, "texture: tex.png", "texture: missing.png"), "'sample.texture': file"},
-      {replace(base, "  texture: tex.png\n", ""), "'sample.texture': expected the path of a grayscale image, got nothing"},
-      {replace(base, "initial_pose: [1.0e-6, 0, -2.0e-6, 0.5, 0, 3]", "initial_pose: [1, 2]"), "'stage.initial_pose': expected 6 numbers"},
+      {replace(base, "  texture: tex.png\n", ""),
+       "'sample.texture': expected the path of a grayscale image, got nothing"},
+      {replace(base, "initial_pose: [1.0e-6, 0, -2.0e-6, 0.5, 0, 3]", "initial_pose: [1, 2]"),
+       "'stage.initial_pose': expected 6 numbers"},
       {replace(base, "working_distance: 5.0e-3", "working_distance: .nan"), "'sem.working_distance'"},
       {replace(base, "seed: 1", "sed: 1"), "unknown key 'sem.sed'"},
       {replace(base, "sample:", "sampel:"), "unknown section 'sampel'"},

@@ -1,11 +1,11 @@
 #include "test_support.hpp"
 
+#include <sys/wait.h>
+#include <unistd.h>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
-#include <sys/wait.h>
-#include <unistd.h>
 
 namespace semvs::test {
 
@@ -35,7 +35,9 @@ std::string scratchDirectory(const std::string& name) {
   return dir.string();
 }
 
-std::string dataPath(const std::string& relative) { return std::string(SEMVS_TEST_DATA_DIR) + "/" + relative; }
+std::string dataPath(const std::string& relative) {
+  return std::string(SEMVS_TEST_DATA_DIR) + "/" + relative;
+}
 
 CommandResult runCommand(const std::string& command_line) {
   namespace fs = std::filesystem;
@@ -60,6 +62,8 @@ CommandResult runCommand(const std::string& command_line) {
   return r;
 }
 
-std::string app(const std::string& name) { return std::string(SEMVS_APPS_DIR) + "/" + name; }
+std::string app(const std::string& name) {
+  return std::string(SEMVS_APPS_DIR) + "/" + name;
+}
 
 }  // namespace semvs::test

@@ -12,10 +12,10 @@
 namespace semvs {
 
 struct Distortion {
-  double k = 0;      // radial, 1/px^2
-  double skew = 0;   // gamma, dimensionless
-  double s1 = 0;     // spiral along u, 1/px
-  double s2 = 0;     // spiral along v, 1/px
+  double k = 0;     // radial, 1/px^2
+  double skew = 0;  // gamma, dimensionless
+  double s1 = 0;    // spiral along u, 1/px
+  double s2 = 0;    // spiral along v, 1/px
 
   static constexpr int kNumParameters = 4;
   static const char* parameterName(int i);  // "k", "skew", "s1", "s2"

@@ -14,13 +14,17 @@
 namespace semvs {
 
 constexpr double kPi = 3.14159265358979323846;
-inline constexpr double deg2rad(double deg) { return deg * kPi / 180.0; }
-inline constexpr double rad2deg(double rad) { return rad * 180.0 / kPi; }
+inline constexpr double deg2rad(double deg) {
+  return deg * kPi / 180.0;
+}
+inline constexpr double rad2deg(double rad) {
+  return rad * 180.0 / kPi;
+}
 
 // A SmarPod-style pose: position in metres, rotation in degrees about the fixed x, y, z axes applied in
 // that order, so R = Rz(rz) Ry(ry) Rx(rx).
 struct StagePose {
-  double x = 0, y = 0, z = 0;           // metres
+  double x = 0, y = 0, z = 0;                 // metres
   double rx_deg = 0, ry_deg = 0, rz_deg = 0;  // degrees
 
   static StagePose fromArray(const std::array<double, 6>& a) { return {a[0], a[1], a[2], a[3], a[4], a[5]}; }

@@ -20,12 +20,12 @@ namespace semvs {
 struct StageLimits {
   StagePose min{-6e-3, -6e-3, -3e-3, -8, -8, -15};
   StagePose max{6e-3, 6e-3, 3e-3, 8, 8, 15};
-  double max_linear_speed = 1e-3;       // m/s
-  double max_angular_speed = 0.1745;    // rad/s (10 deg/s)
-  double max_linear_acceleration = 1e-2;   // m/s^2
-  double max_angular_acceleration = 1.745; // rad/s^2
-  double linear_resolution = 1e-9;      // m
-  double angular_resolution = 1e-6;     // rad
+  double max_linear_speed = 1e-3;           // m/s
+  double max_angular_speed = 0.1745;        // rad/s (10 deg/s)
+  double max_linear_acceleration = 1e-2;    // m/s^2
+  double max_angular_acceleration = 1.745;  // rad/s^2
+  double linear_resolution = 1e-9;          // m
+  double angular_resolution = 1e-6;         // rad
 
   bool contains(const StagePose& p) const;
   // kOk, or kPoseUnreachable naming the first coordinate outside and its range.
@@ -37,8 +37,8 @@ enum class PivotMode { kRelative, kFixed };  // relative: moves with the platfor
 enum class TwistFrame { kBase, kPlatform };  // frame in which a velocity command is expressed
 
 struct MoveOptions {
-  bool wait = true;        // block until the target is reached (on the stage's Clock)
-  double hold_time = 0;    // seconds to actively hold the target afterwards (0: none, infinite: < 0)
+  bool wait = true;      // block until the target is reached (on the stage's Clock)
+  double hold_time = 0;  // seconds to actively hold the target afterwards (0: none, infinite: < 0)
 };
 
 class Stage {

@@ -20,8 +20,8 @@ const char* toString(ProjectionKind kind);
 struct SemSettings {
   unsigned width = 1024, height = 768;
   double magnification = 1000;
-  double px_per_m_per_mag = 8970;  // px = py = this * magnification unless px, py are given
-  double px = 0, py = 0;           // pixels per metre on the sample; 0 means "from px_per_m_per_mag"
+  double px_per_m_per_mag = 8970;    // px = py = this * magnification unless px, py are given
+  double px = 0, py = 0;             // pixels per metre on the sample; 0 means "from px_per_m_per_mag"
   double working_distance = 5.0e-3;  // metres: the focus plane, and where stage pose zero puts the sample
   double aperture = 30.0e-6;         // metres (A in DOF = 2 delta WD / (A M))
   double screen_pixel = 1.0e-4;      // metres (delta)
@@ -30,13 +30,13 @@ struct SemSettings {
   uint64_t seed = 1;
 
   // Optional extras (keys of the same names under sem:).
-  double probe_size = 0;             // d0, metres; 0 means half a pixel at this magnification
+  double probe_size = 0;                // d0, metres; 0 means half a pixel at this magnification
   double perspective_distance = 20e-3;  // metres from the projection centre to the focus plane (perspective)
-  double drift_speed = 2e-10;        // metres per second of slow image drift (random direction); 0 disables
-  double noise_scale = 1.0;          // multiplies Table 1's noise std (0 gives a noise-free image)
-  double brightness_per_wd = 0.0;    // relative brightness change per metre of working distance change
-  double contrast_per_wd = 0.0;      // relative contrast change per metre of working distance change
-  int scan_bands = 16;               // bands of scan lines over which the stage pose is sampled
+  double drift_speed = 2e-10;      // metres per second of slow image drift (random direction); 0 disables
+  double noise_scale = 1.0;        // multiplies Table 1's noise std (0 gives a noise-free image)
+  double brightness_per_wd = 0.0;  // relative brightness change per metre of working distance change
+  double contrast_per_wd = 0.0;    // relative contrast change per metre of working distance change
+  int scan_bands = 16;             // bands of scan lines over which the stage pose is sampled
 
   // Pixels per metre actually used.
   double pxPerMetre() const { return px > 0 ? px : px_per_m_per_mag * magnification; }
@@ -46,7 +46,7 @@ struct SemSettings {
 };
 
 struct SampleSettings {
-  std::string texture;            // absolute path after loading
+  std::string texture;                // absolute path after loading
   double texture_pixel_size = 20e-9;  // metres per texture pixel on the sample
 };
 
