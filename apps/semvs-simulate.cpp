@@ -134,7 +134,12 @@ int calibrationSet(const semvs::Scene& scene, int n, const std::string& pattern_
                    const std::string& dir) {
   if (n < 1 || n > 1000) throw CLI::ValidationError("--calibration-set", "expected N in [1, 1000]");
   const semvs::PatternSpec spec = semvs::loadPatternSpec(pattern_file);
-  semvs::Simulation sim = semvs::makeSimulation(scene, semvs::makePatternTexture(spec));
+  // Seed 000 turns the rig 0..40 deg about z, past the SmarPod's +-15 deg: as on a rotation stage under the
+  // sample, widen the simulated stage's rz travel for these views.
+  semvs::SimulatedStageOptions stage_options;
+  stage_options.limits.min.rz_deg = -45;
+  stage_options.limits.max.rz_deg = 45;
+  semvs::Simulation sim = semvs::makeSimulation(scene, semvs::makePatternTexture(spec), stage_options);
   semvs::ensureDirectory(dir);
   const semvs::SemSettings& s = scene.sem;
   const double u0 = 0.5 * (s.width - 1.0), v0 = 0.5 * (s.height - 1.0);

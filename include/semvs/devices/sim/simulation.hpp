@@ -26,7 +26,14 @@ struct Simulation {
 // cMf for a scene whose stage pose zero puts the sample centre on the axis at cZ = working_distance.
 vpHomogeneousMatrix semFromStageBase(double working_distance);
 
-// Loads the texture (or uses `texture` if given) and builds the simulation.
+// Loads the texture (or uses `texture` if given) and builds the simulation, with a SmarPod of the default
+// limits (SimulatedStageOptions{}). Throws semvs::Error naming the scene file and key (initial pose outside
+// the travel, unreadable texture).
 Simulation makeSimulation(const Scene& scene, std::shared_ptr<const SampleTexture> texture = nullptr);
+// The same with the stage's options (limits, pivot, referencing, timings); their initial_pose is replaced by
+// the scene's stage.initial_pose. For set-ups the SmarPod cannot reach, e.g. the calibration views of
+// seed 000 that turn 0..40 deg about z (a rotation stage under the sample): widen limits.max.rz_deg.
+Simulation makeSimulation(const Scene& scene, std::shared_ptr<const SampleTexture> texture,
+                          SimulatedStageOptions stage_options);
 
 }  // namespace semvs
