@@ -12,7 +12,7 @@ sem:
   seed: 1
 sample:
   texture: ../textures/gold.png
-  texture_pixel_size: 50.0e-9
+  texture_pixel_size: 60.0e-9
 stage:
   initial_pose: [12.0e-6, -8.0e-6, 30.0e-6, 1.5, -1.0, 4.0]
   desired_pose: [0, 0, 0, 5.0, 0, 0]
