@@ -97,9 +97,8 @@ int focusSweep(semvs::Simulation& sim, const std::vector<double>& range, const s
     std::snprintf(line, sizeof line, "%.9e,%.9e,%.9g,%.9g\n", wd, err, s, g);
     csv << line;
     err_um.push_back(err * 1e6), nv.push_back(s), ge.push_back(g);
-    std::fprintf(stderr, "\r%s: frame %d of %d (focus error %+.2f um)", kProgram, i + 1, n, err * 1e6);
+    semvs::cli::progress(kProgram, i + 1, n, "focus error " + std::to_string(err * 1e6) + " um");
   }
-  std::fprintf(stderr, "\n");
   semvs::writeFileAtomically((fs::path(dir) / "sweep.csv").string(), csv.str());
 
   // One plot, each measure normalised to its maximum so both fit on one axis.
@@ -177,9 +176,8 @@ int calibrationSet(const semvs::Scene& scene, int n, const std::string& pattern_
     }
     views.push_back(
         {{"image", name}, {"stage_pose", pose.toArray()}, {"cMo", poseJson(cMo)}, {"points_px", uv}});
-    std::fprintf(stderr, "\r%s: view %d of %d", kProgram, i + 1, n);
+    semvs::cli::progress(kProgram, i + 1, n, "view");
   }
-  std::fprintf(stderr, "\n");
 
   nlohmann::json pts = nlohmann::json::array();
   for (const auto& p : points) pts.push_back({p.x, p.y, p.z});

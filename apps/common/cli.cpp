@@ -2,7 +2,9 @@
 
 #include "semvs/core/status.hpp"
 
+#include <cstdio>
 #include <iostream>
+#include <unistd.h>
 
 namespace semvs::cli {
 
@@ -11,6 +13,16 @@ void printError(const std::string& program, const std::string& message) {
   for (char& c : line)
     if (c == '\n') c = ' ';
   std::cerr << program << ": error: " << line << std::endl;
+}
+
+void progress(const std::string& program, int i, int n, const std::string& what) {
+  static const bool tty = ::isatty(2) == 1;
+  if (tty) {
+    std::fprintf(stderr, "\r%s: %d of %d (%s)\033[K%s", program.c_str(), i, n, what.c_str(), i == n ? "\n" : "");
+  } else if (i == n || i == 1 || (n >= 10 && i % (n / 10) == 0)) {
+    std::fprintf(stderr, "%s: %d of %d (%s)\n", program.c_str(), i, n, what.c_str());
+  }
+  std::fflush(stderr);
 }
 
 int parse(CLI::App& app, int argc, char** argv) {

@@ -22,6 +22,10 @@ int parse(CLI::App& app, int argc, char** argv);
 // exit code 1.
 int run(const std::string& program, const std::function<int()>& body);
 
+// Progress of long work on stderr: "PROGRAM: i of n (what)". On a terminal one line is rewritten in place;
+// otherwise (a log file, CI) a line is printed about every tenth of the work, and at the end.
+void progress(const std::string& program, int i, int n, const std::string& what);
+
 // Prints "PROGRAM: error: MESSAGE" on stderr.
 void printError(const std::string& program, const std::string& message);
 

@@ -1,0 +1,244 @@
+// semvs-calibrate: calibrates an SEM (or any camera) from images of a planar pattern with the parallel or the
+// perspective model, or picks the model (auto). docs/calibration.md describes the method and the files.
+//   semvs-calibrate --pattern P.yaml --model parallel|perspective|auto [--distortion none|radial|full]
+//                   [--magnification M] --output calib.yaml [--report report.json] [--plots DIR]
+//                   [--approximate-poses poses.json] [--robust-loss none|huber|cauchy] IMAGES...
+// Progress goes to stderr, a short summary to stdout. Every output file is written atomically; on a failure
+// nothing is written, the previous outputs stay as they were, and the exit code is 1 with a one-line reason.
+#include "cli.hpp"
+
+#include "semvs/calibration/calibration_io.hpp"
+#include "semvs/calibration/calibration_plots.hpp"
+#include "semvs/calibration/calibrator.hpp"
+#include "semvs/calibration/model_selection.hpp"
+#include "semvs/calibration/pattern_detection.hpp"
+#include "semvs/core/pose.hpp"
+#include "semvs/core/status.hpp"
+#include "semvs/devices/sim/sample_texture.hpp"
+#include "semvs/io/atomic_file.hpp"
+
+#include <glog/logging.h>
+#include <nlohmann/json.hpp>
+#include <opencv2/core/utils/logger.hpp>
+
+#include <algorithm>
+#include <array>
+#include <atomic>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+#include <mutex>
+#include <optional>
+#include <thread>
+
+namespace fs = std::filesystem;
+using semvs::Error;
+
+namespace {
+
+const char* kProgram = "semvs-calibrate";
+
+// Fails before any work if an output could not be written, so that a long run does not end in a write error.
+void checkWritableParent(const std::string& path, const std::string& what) {
+  const fs::path parent = fs::path(path).parent_path();
+  if (!parent.empty() && !fs::is_directory(parent))
+    throw Error(what + " '" + path + "': directory '" + parent.string() + "' does not exist");
+  if (fs::is_directory(path)) throw Error(what + " '" + path + "' is a directory");
+}
+
+std::string withStd(const semvs::ParameterEstimate& p) {
+  char buf[128];
+  if (std::isfinite(p.std))
+    std::snprintf(buf, sizeof buf, "%s = %.8g +- %.2g", p.name.c_str(), p.value, p.std);
+  else
+    std::snprintf(buf, sizeof buf, "%s = %.8g (std undetermined)", p.name.c_str(), p.value);
+  return buf;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  // Ceres' solver warnings and OpenCV's decoder warnings are not progress; the tool reports failures itself.
+  FLAGS_minloglevel = 2;
+  cv::utils::logging::setLogLevel(cv::utils::logging::LOG_LEVEL_ERROR);
+  CLI::App app{"Calibrates an SEM from images of a planar pattern (docs/calibration.md).", kProgram};
+  std::string approx_file;
+  std::string pattern_file, model_text = "auto", distortion_text = "none", output, report, plots,
+                            loss_text = "none";
+  double magnification = 0, loss_scale = 1.0;
+  std::vector<std::string> images;
+  app.add_option("--pattern", pattern_file, "pattern file {type: chessboard|circles, cols, rows, spacing}")
+      ->required();
+  app.add_option("--model", model_text, "parallel, perspective or auto (fit both, choose)")
+      ->check(CLI::IsMember({"parallel", "perspective", "auto"}))
+      ->required();
+  app.add_option("--distortion", distortion_text, "none, radial or full (radial k, skew, spiral s1, s2)")
+      ->check(CLI::IsMember({"none", "radial", "full"}));
+  app.add_option("--magnification", magnification, "SEM magnification, to report px/M and py/M")
+      ->check(CLI::PositiveNumber);
+  app.add_option("--robust-loss", loss_text, "none, huber or cauchy")
+      ->check(CLI::IsMember({"none", "huber", "cauchy"}));
+  app.add_option("--robust-scale", loss_scale, "residual (px) where the robust loss bends")
+      ->check(CLI::PositiveNumber);
+  app.add_option("--output", output,
+                 "calibration file (YAML); with the perspective model also a ViSP XML beside it")
+      ->required();
+  app.add_option("--report", report, "JSON report");
+  app.add_option(
+      "--approximate-poses", approx_file,
+      "JSON array, one [x, y, z, rx_deg, ry_deg, rz_deg] pose cMo per image (the report's 'pose'), "
+      "to pick each view's tilt sign (parallel model)");
+  app.add_option("--plots", plots, "directory for residual images and the summary plot");
+  app.add_option("images", images, "pattern images")->required();
+  const int parsed = semvs::cli::parse(app, argc, argv);
+  if (parsed >= 0) return parsed;
+
+  return semvs::cli::run(kProgram, [&]() -> int {
+    checkWritableParent(output, "--output");
+    if (!report.empty()) checkWritableParent(report, "--report");
+    if (!plots.empty() && fs::exists(plots) && !fs::is_directory(plots))
+      throw Error("--plots '" + plots + "' exists and is not a directory");
+    const semvs::PatternSpec spec = semvs::loadPatternSpec(pattern_file);
+    const bool auto_model = model_text == "auto";
+    semvs::CalibrationOptions options;
+    options.model = auto_model ? semvs::CameraModelKind::kParallel : semvs::parseCameraModelKind(model_text);
+    options.distortion = semvs::parseDistortionModel(distortion_text);
+    options.robust_loss = semvs::parseRobustLoss(loss_text);
+    options.robust_loss_scale_px = loss_scale;
+    options.progress = [](const std::string& line) { std::cerr << kProgram << ": " << line << "\n"; };
+
+    // ---- detection ----
+    semvs::CalibrationProblem problem;
+    for (const auto& p : semvs::patternPoints(spec)) problem.object_points.emplace_back(p.x, p.y, p.z);
+    const std::string kind =
+        spec.type == semvs::PatternSpec::Type::kChessboard ? "chessboard" : "circle grid";
+    // Detection dominates the run time (about 0.15 s of CPU per 1024x768 image): one worker per core.
+    std::vector<semvs::PatternDetection> detections(images.size());
+    {
+      std::atomic<size_t> next{0};
+      std::mutex print;
+      const unsigned workers =
+          std::max(1u, std::min<unsigned>(std::thread::hardware_concurrency(), images.size()));
+      auto work = [&]() {
+        for (size_t i = next++; i < images.size(); i = next++) {
+          try {
+            detections[i] = semvs::detectPatternInFile(images[i], spec);
+          } catch (const std::exception& e) {  // a worker must not throw: keep it as the view's reason
+            detections[i].reason = std::string("detection failed (") + e.what() + ")";
+          }
+          std::lock_guard<std::mutex> lock(print);
+          std::cerr << kProgram << ": image " << i + 1 << " of " << images.size() << " (" << images[i]
+                    << "): "
+                    << (detections[i].found ? std::to_string(detections[i].points.size()) + " points"
+                                            : detections[i].reason)
+                    << "\n";
+        }
+      };
+      std::vector<std::thread> pool;
+      for (unsigned w = 1; w < workers; ++w) pool.emplace_back(work);
+      work();
+      for (auto& t : pool) t.join();
+    }
+    for (size_t i = 0; i < images.size(); ++i) {
+      const semvs::PatternDetection& d = detections[i];
+      // A file that cannot be read is a mistake on the command line, not a view without the pattern.
+      if (d.reason == "unreadable image") throw Error("image '" + images[i] + "' cannot be read");
+      semvs::CalibrationView view;
+      view.name = images[i];
+      view.used = d.found;
+      view.reason = d.reason;
+      if (d.found) {
+        if (problem.width == 0) {
+          problem.width = d.width;
+          problem.height = d.height;
+        } else if (d.width != problem.width || d.height != problem.height) {
+          view.used = false;
+          view.reason = "image size " + std::to_string(d.width) + "x" + std::to_string(d.height) +
+                        " differs from " + std::to_string(problem.width) + "x" +
+                        std::to_string(problem.height);
+        }
+        view.points = d.points;
+      }
+      if (!view.used) std::cerr << kProgram << ": " << images[i] << " not used: " << view.reason << "\n";
+      problem.views.push_back(view);
+    }
+    if (problem.usedViewCount() == 0)
+      throw Error("pattern not found in any of the " + std::to_string(images.size()) +
+                  " images (expected a " + std::to_string(spec.cols) + "x" + std::to_string(spec.rows) + " " +
+                  kind + "; check cols and rows in " + pattern_file + ")");
+
+    if (!approx_file.empty()) {
+      std::ifstream in(approx_file);
+      if (!in) throw Error("--approximate-poses '" + approx_file + "' cannot be read");
+      nlohmann::json j;
+      try {
+        in >> j;
+      } catch (const std::exception&) {
+        throw Error("--approximate-poses '" + approx_file + "': not valid JSON");
+      }
+      if (!j.is_array() || j.size() != images.size())
+        throw Error("--approximate-poses '" + approx_file + "': expected an array of " +
+                    std::to_string(images.size()) + " poses, one per image");
+      for (const auto& p : j) {
+        if (!p.is_array() || p.size() != 6)
+          throw Error("--approximate-poses '" + approx_file +
+                      "': each pose is [x, y, z, rx_deg, ry_deg, rz_deg]");
+        std::array<double, 6> a;
+        for (int k = 0; k < 6; ++k) {
+          if (!p[k].is_number() || !std::isfinite(p[k].get<double>()))
+            throw Error("--approximate-poses '" + approx_file + "': non-finite or non-numeric pose entry");
+          a[k] = p[k].get<double>();
+        }
+        options.approximate_poses.push_back(semvs::toHomogeneous(semvs::StagePose::fromArray(a)));
+      }
+    }
+
+    // ---- calibration ----
+    std::optional<semvs::ModelComparison> comparison;
+    semvs::CalibrationResult result;
+    if (auto_model) {
+      comparison = semvs::compareModels(problem, options);
+      result = comparison->chosenResult();
+      std::cerr << kProgram << ": model selection: " << comparison->reason << "\n";
+    } else {
+      result = semvs::calibrate(problem, options);
+    }
+
+    // ---- outputs: everything is formatted first, then each file is published atomically ----
+    const bool perspective = result.model == semvs::CameraModelKind::kPerspective;
+    semvs::CalibrationFile file = semvs::CalibrationFile::from(result, magnification);
+    const std::string xml = perspective ? (fs::path(output).replace_extension(".xml")).string() : "";
+    if (perspective) file.visp_xml = fs::path(xml).filename().string();
+    const std::string report_text =
+        report.empty()
+            ? ""
+            : semvs::calibrationReportJson(result, comparison ? &*comparison : nullptr, magnification);
+    std::vector<std::string> plot_files;
+    if (!plots.empty()) plot_files = semvs::saveCalibrationPlots(result, plots);
+    if (!report.empty()) semvs::writeFileAtomically(report, report_text);
+    if (perspective) semvs::saveVispCameraXml(result, xml);
+    semvs::saveCalibrationYaml(file, output);
+
+    // ---- summary ----
+    std::cout << "model: " << semvs::toString(result.model)
+              << (auto_model ? " (auto: " + comparison->reason + ")" : "") << "\n";
+    std::cout << "views used: " << problem.usedViewCount() << " of " << problem.views.size() << "\n";
+    for (const auto& p : result.intrinsics) std::cout << "  " << withStd(p) << "\n";
+    if (!perspective)
+      std::cout << "  u0, v0 fixed at the image centre (" << result.u0 << ", " << result.v0 << ")\n";
+    for (const auto& p : result.distortion_terms)
+      std::cout << "  " << withStd(p) << (p.significant ? " (significant)" : " (not significant)") << "\n";
+    if (magnification > 0)
+      std::cout << "  px/M = " << result.px / magnification << ", py/M = " << result.py / magnification
+                << (perspective ? " pixels" : " pixels per metre") << "\n";
+    std::printf("rms residual: %.4f px (%d iterations, %s)\n", result.rms_px, result.summary.iterations,
+                result.summary.converged ? "converged" : result.summary.termination.c_str());
+    std::cout << "wrote " << output << (perspective ? ", " + xml : "")
+              << (report.empty() ? "" : ", " + report);
+    if (!plots.empty()) std::cout << ", " << plot_files.size() << " plots in " << plots;
+    std::cout << "\n";
+    return semvs::cli::kExitOk;
+  });
+}
