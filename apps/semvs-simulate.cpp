@@ -146,11 +146,13 @@ int calibrationSet(const semvs::Scene& scene, int n, const std::string& pattern_
 
   nlohmann::json views = nlohmann::json::array();
   for (int i = 0; i < n; ++i) {
-    // Rotations about z from 0 to 40 deg and tilts up to 8 deg in changing directions, as in seed 000.
+    // Rotations about z from 0 to 40 deg and tilts up to 8 deg, as in seed 000. The tilt directions stay
+    // within +-50 deg of the y axis: a parallel projection cannot tell a tilt from its mirror image, and a
+    // real tilt stage also tilts one way (docs/calibration.md).
     const double t = n > 1 ? static_cast<double>(i) / (n - 1) : 0.0;
     const double rz = 40.0 * t;
     const double tilt = 8.0 * ((i % 4) / 3.0);
-    const double dir_angle = semvs::deg2rad(97.0 * i);
+    const double dir_angle = semvs::deg2rad(90.0 + 50.0 * std::sin(1.7 * i));
     const semvs::StagePose pose{0, 0, 0, tilt * std::cos(dir_angle), tilt * std::sin(dir_angle), rz};
     moveStage(sim, pose);
     semvs::Frame frame;

@@ -30,9 +30,12 @@ foreach(test_file ${SEMVS_TEST_FILES})
   add_executable(${test_name} ${test_file})
   target_compile_options(${test_name} PRIVATE -Wall -Wextra)
   target_link_libraries(${test_name} PRIVATE semvs_test_support GTest::gtest_main)
+  # gtest_discover_tests takes one value per property, so the module goes into the test names instead of a
+  # second label: `ctest -R '^calibration\.'` runs one module, `ctest -L regression` one kind.
   gtest_discover_tests(${test_name}
     WORKING_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR}
-    PROPERTIES LABELS "${label};${module}"
+    TEST_PREFIX "${module}."
+    PROPERTIES LABELS ${label}
     DISCOVERY_TIMEOUT 60)
 endforeach()
 

@@ -7,4 +7,4 @@ add_test(NAME package.install_and_consume
     -DWORK_DIR=${CMAKE_CURRENT_BINARY_DIR}/package_check
     -DGENERATOR=${CMAKE_GENERATOR}
     -P ${CMAKE_CURRENT_SOURCE_DIR}/install_and_consume.cmake)
-set_tests_properties(package.install_and_consume PROPERTIES LABELS "unit;package" TIMEOUT 600)
+set_tests_properties(package.install_and_consume PROPERTIES LABELS unit TIMEOUT 600)
