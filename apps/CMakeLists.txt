@@ -3,6 +3,8 @@ add_library(semvs_cli STATIC ${CMAKE_CURRENT_SOURCE_DIR}/common/cli.cpp ${CMAKE_
 target_include_directories(semvs_cli PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/common)
 target_link_libraries(semvs_cli PUBLIC semvs::semvs CLI11::CLI11 nlohmann_json::nlohmann_json)
 target_compile_options(semvs_cli PRIVATE -Wall -Wextra)
+# The tools quiet Ceres' glog output (found with Ceres).
+target_link_libraries(semvs_cli PUBLIC glog::glog)
 
 file(GLOB SEMVS_APP_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/semvs-*.cpp)
 foreach(app_source ${SEMVS_APP_SOURCES})
