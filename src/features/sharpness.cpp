@@ -4,6 +4,8 @@
 
 #include <opencv2/imgproc.hpp>
 
+#include <algorithm>
+#include <cstdint>
 #include <string>
 
 namespace semvs {
@@ -22,6 +24,45 @@ cv::Mat regionAsFloat(const cv::Mat& image, const cv::Rect& roi) {
 
 double meanOfSquares(const cv::Mat& m) {
   return cv::sum(m.mul(m))[0] / static_cast<double>(m.total());
+}
+
+// The interior of a filtered region: OpenCV's border extrapolation would add edges that are not in the image.
+cv::Mat interior(const cv::Mat& m, int margin) {
+  if (m.cols <= 2 * margin || m.rows <= 2 * margin) throw Error("sharpness: region too small for the filter");
+  return m(cv::Rect(margin, margin, m.cols - 2 * margin, m.rows - 2 * margin));
+}
+
+// Normalized variance of an 8-bit region in one pass of exact integer sums, without allocating: this is the
+// per-frame measure of the dynamic autofocus (1 ms budget per 1024x768 frame).
+double normalizedVarianceU8(const cv::Mat& image, const cv::Rect& roi) {
+  const cv::Rect full(0, 0, image.cols, image.rows);
+  const cv::Rect r = roi.area() > 0 ? (roi & full) : full;
+  if (image.empty() || r.area() <= 0)
+    throw Error("normalizedVariance: empty image or region outside the image");
+  uint64_t sum = 0, sum2 = 0;
+  for (int y = r.y; y < r.y + r.height; ++y) {
+    const unsigned char* p = image.ptr<unsigned char>(y) + r.x;
+    // Chunks of at most 65536 pixels keep the uint32 sum of squares exact (65536 * 255^2 < 2^32); the inner
+    // loop then vectorises.
+    for (int x0 = 0; x0 < r.width; x0 += 65536) {
+      const int x1 = std::min(r.width, x0 + 65536);
+      uint32_t s = 0, s2 = 0;
+      for (int x = x0; x < x1; ++x) {
+        const uint32_t v = p[x];
+        s += v;
+        s2 += v * v;
+      }
+      sum += s;
+      sum2 += s2;
+    }
+  }
+  const double n = static_cast<double>(r.area());
+  const double mu = static_cast<double>(sum) / n;
+  if (mu <= 0) return 0.0;
+  // n sum2 - sum^2 exactly (128-bit) before dividing, so that a flat image gives exactly 0.
+  const unsigned __int128 num = static_cast<unsigned __int128>(sum2) * static_cast<uint64_t>(r.area()) -
+                                static_cast<unsigned __int128>(sum) * sum;
+  return static_cast<double>(num) / (n * n) / mu;
 }
 
 }  // namespace
@@ -63,6 +104,7 @@ double gradientEnergy(const cv::Mat& image, const cv::Rect& roi) {
 }
 
 double normalizedVariance(const cv::Mat& image, const cv::Rect& roi) {
+  if (image.type() == CV_8UC1) return normalizedVarianceU8(image, roi);
   const cv::Mat f = regionAsFloat(image, roi);
   cv::Scalar mean, stddev;
   cv::meanStdDev(f, mean, stddev);
@@ -70,19 +112,23 @@ double normalizedVariance(const cv::Mat& image, const cv::Rect& roi) {
   return stddev[0] * stddev[0] / mean[0];
 }
 
+double normalizedVariance(const vpImage<unsigned char>& image, const cv::Rect& roi) {
+  return normalizedVarianceU8(asMat(image), roi);
+}
+
 double tenengrad(const cv::Mat& image, const cv::Rect& roi) {
   const cv::Mat f = regionAsFloat(image, roi);
   cv::Mat gx, gy;
   cv::Sobel(f, gx, CV_32F, 1, 0, 3);
   cv::Sobel(f, gy, CV_32F, 0, 1, 3);
-  return meanOfSquares(gx) + meanOfSquares(gy);
+  return meanOfSquares(interior(gx, 1)) + meanOfSquares(interior(gy, 1));
 }
 
 double laplacianEnergy(const cv::Mat& image, const cv::Rect& roi) {
   const cv::Mat f = regionAsFloat(image, roi);
   cv::Mat lap;
   cv::Laplacian(f, lap, CV_32F, 1);
-  return meanOfSquares(lap);
+  return meanOfSquares(interior(lap, 1));
 }
 
 double brenner(const cv::Mat& image, const cv::Rect& roi) {

@@ -8,10 +8,13 @@
 //   Brenner           mean of (I(x+2) - I(x))^2
 // Sums over pixels are divided by the pixel count (except S, which is defined as a mean already) so that a
 // region and the whole image are on the same scale; the ratios between images are those of the seeds'.
+// Filtered measures (Tenengrad, Laplacian) use the region's interior only, so that no border is invented.
 
 #include <visp3/core/vpImage.h>
 
 #include <opencv2/core/mat.hpp>
+
+#include <string>
 
 namespace semvs {
 
@@ -22,7 +25,9 @@ SharpnessMeasure sharpnessMeasureFromString(const std::string& name);
 
 // An empty roi means the whole image.
 double gradientEnergy(const cv::Mat& image, const cv::Rect& roi = cv::Rect());
+// On an 8-bit image: one pass of exact integer sums, no allocation (the dynamic autofocus' hot path).
 double normalizedVariance(const cv::Mat& image, const cv::Rect& roi = cv::Rect());
+double normalizedVariance(const vpImage<unsigned char>& image, const cv::Rect& roi = cv::Rect());
 double tenengrad(const cv::Mat& image, const cv::Rect& roi = cv::Rect());
 double laplacianEnergy(const cv::Mat& image, const cv::Rect& roi = cv::Rect());
 double brenner(const cv::Mat& image, const cv::Rect& roi = cv::Rect());

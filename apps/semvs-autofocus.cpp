@@ -1,0 +1,231 @@
+// semvs-autofocus: runs one autofocus method on the simulated SEM of a scene, optionally on a moving sample,
+// and reports the focus error against the simulator's ground truth.
+//   static (sweep, golden, fit, servo): frames used, final focus error, DOF, converged;
+//   dynamic: error statistics over the run and the fraction of frames inside the depth of field.
+#include "cli.hpp"
+
+#include "semvs/autofocus/dynamic_autofocus.hpp"
+#include "semvs/autofocus/fit_autofocus.hpp"
+#include "semvs/autofocus/focus_error_stats.hpp"
+#include "semvs/autofocus/golden_autofocus.hpp"
+#include "semvs/autofocus/sample_motion.hpp"
+#include "semvs/autofocus/servo_autofocus.hpp"
+#include "semvs/autofocus/sweep_autofocus.hpp"
+#include "semvs/core/status.hpp"
+#include "semvs/devices/sim/simulation.hpp"
+#include "semvs/io/atomic_file.hpp"
+#include "semvs/io/plot.hpp"
+#include "semvs/io/scene.hpp"
+
+#include <nlohmann/json.hpp>
+
+#include <cmath>
+#include <cstdio>
+#include <iostream>
+#include <sstream>
+
+using semvs::Error;
+
+namespace {
+
+const char* kProgram = "semvs-autofocus";
+
+// One row of the run log, with the ground truth beside what the method saw.
+struct Row {
+  int frame;
+  double t, wd, sharpness, estimate, truth;
+};
+
+void writeLog(const std::string& path, const std::vector<Row>& rows) {
+  std::ostringstream out;
+  out << "frame,time_s,working_distance_m,sharpness,estimate_m,true_focus_m,error_m,estimate_error_m\n";
+  char buf[256];
+  for (const Row& r : rows) {
+    std::snprintf(buf, sizeof buf, "%d,%.6f,%.9e,%.6f,%.9e,%.9e,%.6e,%.6e\n", r.frame, r.t, r.wd, r.sharpness,
+                  r.estimate, r.truth, r.wd - r.truth, r.estimate - r.truth);
+    out << buf;
+  }
+  semvs::writeFileAtomically(path, out.str());
+}
+
+void writePlots(const std::string& dir, const std::vector<Row>& rows, bool dynamic, double dof,
+                const std::string& method) {
+  semvs::ensureDirectory(dir);
+  semvs::PlotSeries sharp{"sharpness", {}, {}}, wd{"working distance (um)", {}, {}},
+      est{"focus estimate (um)", {}, {}}, truth{"true focus distance (um)", {}, {}},
+      err{"working distance - true focus (um)", {}, {}};
+  sharp.markers = wd.markers = true;
+  const double w0 = rows.empty() ? 0.0 : rows.front().truth;  // plotted relative to the first true focus
+  for (const Row& r : rows) {
+    sharp.x.push_back(r.frame), sharp.y.push_back(r.sharpness);
+    wd.x.push_back(r.frame), wd.y.push_back((r.wd - w0) * 1e6);
+    est.x.push_back(r.frame), est.y.push_back((r.estimate - w0) * 1e6);
+    truth.x.push_back(r.frame), truth.y.push_back((r.truth - w0) * 1e6);
+    err.x.push_back(r.frame), err.y.push_back((r.wd - r.truth) * 1e6);
+  }
+  semvs::PlotOptions o;
+  o.x_label = "frame";
+  o.title = method + ": sharpness (normalized variance) per frame";
+  o.y_label = "sharpness";
+  semvs::savePlot(dir + "/sharpness.png", {sharp}, o);
+  o.title = method + ": working distance per frame (relative to the first true focus)";
+  o.y_label = "um";
+  semvs::savePlot(dir + "/working_distance.png", {wd, truth}, o);
+  if (dynamic) {
+    o.title = method + ": true focus distance and tracked working distance";
+    semvs::savePlot(dir + "/focus_tracking.png", {truth, est, wd}, o);
+  }
+  o.title = method + ": focus error per frame (lines: +-DOF/2)";
+  o.h_lines = {-0.5 * dof * 1e6, 0.5 * dof * 1e6};
+  semvs::savePlot(dir + "/focus_error.png", {err}, o);
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{
+      "Autofocus on the simulated SEM of a scene (static searches, closed-loop law, dynamic tracking).",
+      kProgram};
+  std::string scene_file, method, motion_text = "none", json_out, log_out, plots_dir;
+  double initial_defocus = 0;
+  int frames = 0;
+  app.add_option("--scene", scene_file, "scene file (YAML, see docs/scene-file.md)")->required();
+  app.add_option("--method", method, "sweep, golden, fit, servo or dynamic")
+      ->required()
+      ->check(CLI::IsMember({"sweep", "golden", "fit", "servo", "dynamic"}));
+  app.add_option("--initial-defocus", initial_defocus,
+                 "metres: start with the working distance this far from the sample's focus");
+  app.add_option("--motion", motion_text,
+                 "sample motion: none, sine:axis=z,max_speed=10e-6,period=20 or rotate:axis=x,speed_deg=0.2"
+                 "[,pivot=x;y;z]");
+  app.add_option("--frames", frames,
+                 "dynamic: frames to run (default 200); static: frame budget (default "
+                 "per method)");
+  app.add_option("--json", json_out, "write the summary as JSON");
+  app.add_option("--log", log_out, "write the per-frame log as CSV");
+  app.add_option("--plots", plots_dir, "write PNG plots into this directory");
+  const int parsed = semvs::cli::parse(app, argc, argv);
+  if (parsed >= 0) return parsed;
+
+  semvs::SampleMotion motion;
+  try {
+    motion = semvs::parseSampleMotion(motion_text);
+  } catch (const Error& e) {
+    semvs::cli::printError(kProgram, std::string("--motion: ") + e.what());
+    return semvs::cli::kExitUsage;
+  }
+  if (!std::isfinite(initial_defocus)) {
+    semvs::cli::printError(kProgram, "--initial-defocus: expected a finite number of metres");
+    return semvs::cli::kExitUsage;
+  }
+  const bool dynamic = method == "dynamic";
+  if (app.count("--frames") && frames < (dynamic ? 2 : 1)) {
+    semvs::cli::printError(kProgram, std::string("--frames: expected at least ") + (dynamic ? "2" : "1") +
+                                         ", got " + std::to_string(frames));
+    return semvs::cli::kExitUsage;
+  }
+
+  return semvs::cli::run(kProgram, [&]() -> int {
+    const semvs::Scene scene = semvs::loadScene(scene_file);
+    semvs::Simulation sim = semvs::makeSimulation(scene);
+    const double dof = scene.sem.depthOfField();
+    semvs::SimulatedSem& sem = *sim.sem;
+    if (app.count("--initial-defocus")) {
+      const semvs::Status st =
+          sem.setWorkingDistance(sem.sampleFocusDistance(sim.clock->now()) + initial_defocus);
+      if (!st) throw Error("--initial-defocus " + std::to_string(initial_defocus) + ": " + st.toString());
+    }
+    semvs::MovingSampleMicroscope microscope(sem, *sim.stage, motion, sim.clock);
+
+    std::vector<Row> rows;
+    nlohmann::json out;
+    out["method"] = method;
+    out["scene"] = scene_file;
+    out["motion"] = motion.toString();
+    out["dof_m"] = dof;
+    semvs::AutofocusResult summary;
+    if (dynamic) {
+      semvs::DynamicAutofocusOptions options = semvs::improvedOptions();
+      options.scale.depth_of_field = dof;
+      semvs::DynamicRunOptions run;
+      run.frames = frames > 0 ? frames : 200;
+      semvs::FocusErrorStats wd_stats(dof), est_stats(dof);
+      auto hook = [&](const semvs::Frame& f, const semvs::FocusSample& s) {
+        const double truth = sem.sampleFocusDistance(0.5 * (f.scan_start + f.timestamp));
+        rows.push_back({s.frame, f.timestamp, s.working_distance, s.sharpness, s.estimate, truth});
+        wd_stats.add(s.working_distance - truth);
+        est_stats.add(s.estimate - truth);
+      };
+      summary = semvs::runDynamicAutofocus(microscope, options, run, hook).summary;
+      out["frames"] = summary.frames_used;
+      out["error_mean_m"] = wd_stats.mean();
+      out["error_std_m"] = wd_stats.stddev();
+      out["error_max_abs_m"] = wd_stats.maxAbs();
+      out["in_dof_fraction"] = wd_stats.inDofFraction();
+      // The paper's measure: the focus estimate (the dither's centre) against the true focus.
+      out["estimate_error_mean_m"] = est_stats.mean();
+      out["estimate_error_std_m"] = est_stats.stddev();
+      out["estimate_error_max_abs_m"] = est_stats.maxAbs();
+      out["dtheta_m"] = options.dtheta > 0 ? options.dtheta : options.dtheta_dof * dof;
+    } else {
+      semvs::FocusProbeOptions probe;
+      if (frames > 0) probe.max_frames = frames;
+      if (method == "sweep") {
+        semvs::SweepOptions o;
+        if (frames > 0) o.probe.max_frames = frames;
+        summary = semvs::sweepAutofocus(microscope, o);
+      } else if (method == "golden") {
+        semvs::GoldenOptions o;
+        o.scale.depth_of_field = dof;
+        if (frames > 0) o.probe.max_frames = frames;
+        summary = semvs::goldenAutofocus(microscope, o);
+      } else if (method == "fit") {
+        semvs::FitOptions o;
+        o.scale.depth_of_field = dof;
+        if (frames > 0) o.probe.max_frames = frames;
+        summary = semvs::fitAutofocus(microscope, o);
+      } else {
+        semvs::ServoOptions o;
+        o.scale.depth_of_field = dof;
+        if (frames > 0) o.probe.max_frames = frames;
+        summary = semvs::servoAutofocus(microscope, o);
+      }
+      for (const semvs::FocusSample& s : summary.trace) {
+        // Ground truth at mid-scan (the scan took one frame time before the timestamp).
+        const double truth = sem.sampleFocusDistance(s.timestamp - 0.5 * sem.frameTime());
+        rows.push_back({s.frame, s.timestamp, s.working_distance, s.sharpness, s.estimate, truth});
+      }
+      const double final_error = sem.workingDistance() - sem.sampleFocusDistance(sim.clock->now());
+      out["frames_used"] = summary.frames_used;
+      out["final_focus_error_m"] = final_error;
+      out["converged"] = summary.converged;
+      out["final_working_distance_m"] = summary.working_distance;
+    }
+    out["stop_reason"] = semvs::toString(summary.stop);
+    out["restored_last_good_wd"] = summary.restored;
+    if (!summary.status.isOk()) out["status"] = summary.status.toString();
+
+    if (!json_out.empty()) semvs::writeFileAtomically(json_out, out.dump(2) + "\n");
+    if (!log_out.empty()) writeLog(log_out, rows);
+    if (!plots_dir.empty()) writePlots(plots_dir, rows, dynamic, dof, method);
+
+    std::cout << method << ": " << summary.summary() << "\n";
+    if (dynamic) {
+      std::printf(
+          "  error (WD - true focus): mean %.3g m, std %.3g m, max |e| %.3g m, in DOF %.1f %% of %d frames\n",
+          out["error_mean_m"].get<double>(), out["error_std_m"].get<double>(),
+          out["error_max_abs_m"].get<double>(), 100 * out["in_dof_fraction"].get<double>(),
+          summary.frames_used);
+      std::printf("  estimate error: std %.3g m, max |e| %.3g m; DOF %.3g m\n",
+                  out["estimate_error_std_m"].get<double>(), out["estimate_error_max_abs_m"].get<double>(),
+                  dof);
+    } else {
+      std::printf("  final focus error %.3g m (DOF %.3g m, %.2f DOF) after %d frames, %s\n",
+                  out["final_focus_error_m"].get<double>(), dof,
+                  out["final_focus_error_m"].get<double>() / dof, summary.frames_used,
+                  summary.converged ? "converged" : "not converged");
+    }
+    // A device fault is a failed run; not converging is reported, not an error.
+    return summary.status.isOk() ? semvs::cli::kExitOk : semvs::cli::kExitFailure;
+  });
+}

@@ -1,0 +1,45 @@
+#pragma once
+// What every autofocus method returns: how many frames it used, where it left the focus, and why it stopped.
+
+#include "semvs/core/status.hpp"
+
+#include <string>
+#include <vector>
+
+namespace semvs {
+
+enum class AutofocusStop {
+  kConverged,        // the method's own convergence test passed
+  kFinished,         // a fixed-length method (the sweep) or a dynamic run went through all its frames
+  kFrameBudget,      // the frame budget ran out before convergence
+  kFrameTimeout,     // acquire() answered kTimeout
+  kAcquireFailed,    // acquire() failed otherwise
+  kSetFailed,        // setWorkingDistance() was refused or failed
+  kNumericalFailure  // the sharpness was not finite or the model fit was degenerate
+};
+const char* toString(AutofocusStop stop);
+
+// One frame of an autofocus run.
+struct FocusSample {
+  int frame = 0;                // 0-based frame counter within the run
+  double timestamp = 0;         // seconds, the frame's timestamp
+  double working_distance = 0;  // metres, the setting during the scan
+  double sharpness = 0;         // the run's measure
+  double estimate = 0;          // metres, the method's focus estimate after this frame
+};
+
+struct AutofocusResult {
+  int frames_used = 0;
+  double working_distance = 0;  // metres: the final estimate, left set on the microscope
+  double sharpness = 0;         // best sharpness measured during the run
+  bool converged = false;
+  AutofocusStop stop = AutofocusStop::kFrameBudget;
+  Status status;          // the device status that ended the run (ok unless it was a fault)
+  bool restored = false;  // on a fault: the last good working distance was set back
+  std::vector<FocusSample> trace;
+
+  // "converged after 11 frames at WD = 5.00123e-03 m" or "frame timeout after 4 frames: ...".
+  std::string summary() const;
+};
+
+}  // namespace semvs

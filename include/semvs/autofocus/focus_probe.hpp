@@ -1,0 +1,63 @@
+#pragma once
+// The one primitive every static autofocus method is built on: "set this working distance, scan a frame,
+// measure its sharpness". It keeps the settings inside the microscope's limits, counts frames against a
+// budget, records the trace, remembers the last working distance at which a good frame was scanned, and on
+// a fault ends the run cleanly (that working distance set back, the result filled in).
+
+#include "semvs/autofocus/autofocus_result.hpp"
+#include "semvs/devices/frame.hpp"
+#include "semvs/devices/microscope.hpp"
+#include "semvs/features/sharpness.hpp"
+
+#include <opencv2/core/types.hpp>
+
+namespace semvs {
+
+struct FocusProbeOptions {
+  SharpnessMeasure measure = SharpnessMeasure::kNormalizedVariance;  // seed 002's choice for SEM noise
+  cv::Rect roi;         // region measured; empty: the whole frame
+  int max_frames = 40;  // frame budget of one run (a run that needs more stops with kFrameBudget)
+  void validate() const;
+};
+
+class FocusProbe {
+ public:
+  FocusProbe(Microscope& microscope, const FocusProbeOptions& options);
+
+  // Clamps wd into the microscope's working-distance limits.
+  double clamp(double wd) const;
+  // Sets the (clamped) working distance, scans one frame and measures it. On failure returns the status
+  // and records which kind of fault it was (see fault()); nothing else changes.
+  Status measureAt(double wd, double* sharpness);
+
+  int frames() const { return frames_; }
+  bool budgetLeft() const { return frames_ < options_.max_frames; }
+  // Best sample so far (the first one if all are equal); undefined before the first frame.
+  const FocusSample& best() const { return trace_[best_]; }
+  const std::vector<FocusSample>& trace() const { return trace_; }
+  // Marks the latest sample's estimate (for the trace).
+  void setEstimate(double estimate);
+  double lastGoodWorkingDistance() const { return last_good_wd_; }
+  Microscope& microscope() { return microscope_; }
+
+  // Ends a run normally: sets `estimate` (clamped) and fills the result. If that last set fails the result
+  // says so (kSetFailed, last good working distance restored).
+  AutofocusResult finish(double estimate, AutofocusStop stop, bool converged);
+  // Ends a run after the failed measureAt() whose status is `status`: sets the last good working distance
+  // back and fills the result with the fault.
+  AutofocusResult fail(const Status& status);
+
+ private:
+  AutofocusResult baseResult() const;
+
+  Microscope& microscope_;
+  FocusProbeOptions options_;
+  Frame frame_;
+  std::vector<FocusSample> trace_;
+  size_t best_ = 0;
+  int frames_ = 0;
+  double last_good_wd_;
+  AutofocusStop fault_ = AutofocusStop::kAcquireFailed;
+};
+
+}  // namespace semvs

@@ -1,0 +1,75 @@
+#pragma once
+// Moving the sample during an autofocus run, for the dynamic-autofocus experiments of seed 002: a sine
+// velocity along a stage axis (Fig. 8, 9b) or a constant rotation about a stage axis, optionally about a
+// pivot away from the sample centre so that the rotation also moves the sample along the beam (Fig. 10).
+//
+// MovingSampleMicroscope wraps a Microscope and a Stage: before each scan it commands the stage velocity for
+// the middle of the coming frame, so that any autofocus method runs unchanged on a moving sample. It talks
+// only to the Stage interface (a simulator or a real SmarPod).
+
+#include "semvs/core/clock.hpp"
+#include "semvs/devices/microscope.hpp"
+#include "semvs/devices/stage.hpp"
+
+#include <visp3/core/vpColVector.h>
+
+#include <Eigen/Core>
+
+#include <memory>
+#include <string>
+
+namespace semvs {
+
+struct SampleMotion {
+  enum class Kind { kNone, kSine, kRotate } kind = Kind::kNone;
+  int axis = 2;            // 0, 1, 2: x, y, z of the stage base frame F
+  double max_speed = 0;    // sine: peak speed, m/s (v(t) = max_speed sin(2 pi t / period))
+  double period = 20;      // sine: seconds
+  double speed_deg = 0;    // rotate: deg/s
+  bool has_pivot = false;  // rotate: a fixed pivot (metres, in F) set before the motion
+  Eigen::Vector3d pivot = Eigen::Vector3d::Zero();
+
+  // Twist (v, w) in F, m/s and rad/s, t seconds after the motion started.
+  vpColVector twistAt(double t) const;
+  std::string toString() const;
+};
+
+// "none", "sine:axis=z,max_speed=10e-6,period=20" or "rotate:axis=x,speed_deg=0.2[,pivot=x;y;z]".
+// Throws semvs::Error naming the spec and the bad key.
+SampleMotion parseSampleMotion(const std::string& spec);
+
+class MovingSampleMicroscope : public Microscope {
+ public:
+  // Sets the pivot (if the motion has one) now; the motion's time starts at the first acquire().
+  MovingSampleMicroscope(Microscope& inner, Stage& stage, const SampleMotion& motion,
+                         std::shared_ptr<Clock> clock);
+  ~MovingSampleMicroscope() override;  // stops the stage
+
+  // Commands the stage velocity for mid-scan, then scans. A refused stage command ends the scan with that
+  // status (the autofocus sees a failed acquisition).
+  Status acquire(Frame* frame) override;
+  double workingDistance() const override { return inner_.workingDistance(); }
+  Status setWorkingDistance(double metres) override { return inner_.setWorkingDistance(metres); }
+  double magnification() const override { return inner_.magnification(); }
+  Status setMagnification(double m) override { return inner_.setMagnification(m); }
+  int scanSpeed() const override { return inner_.scanSpeed(); }
+  Status setScanSpeed(int s) override { return inner_.setScanSpeed(s); }
+  double frameTime() const override { return inner_.frameTime(); }
+  double pixelSizeX() const override { return inner_.pixelSizeX(); }
+  double pixelSizeY() const override { return inner_.pixelSizeY(); }
+  unsigned width() const override { return inner_.width(); }
+  unsigned height() const override { return inner_.height(); }
+  const MicroscopeLimits& limits() const override { return inner_.limits(); }
+
+  // Time since the motion started (0 before the first scan).
+  double motionTime() const;
+
+ private:
+  Microscope& inner_;
+  Stage& stage_;
+  SampleMotion motion_;
+  std::shared_ptr<Clock> clock_;
+  double t0_ = -1;
+};
+
+}  // namespace semvs

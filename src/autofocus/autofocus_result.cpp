@@ -1,0 +1,37 @@
+#include "semvs/autofocus/autofocus_result.hpp"
+
+#include <cstdio>
+
+namespace semvs {
+
+const char* toString(AutofocusStop stop) {
+  switch (stop) {
+    case AutofocusStop::kConverged:
+      return "converged";
+    case AutofocusStop::kFinished:
+      return "finished";
+    case AutofocusStop::kFrameBudget:
+      return "frame budget exhausted";
+    case AutofocusStop::kFrameTimeout:
+      return "frame timeout";
+    case AutofocusStop::kAcquireFailed:
+      return "acquisition failed";
+    case AutofocusStop::kSetFailed:
+      return "working distance refused";
+    case AutofocusStop::kNumericalFailure:
+      return "numerical failure";
+  }
+  return "?";
+}
+
+std::string AutofocusResult::summary() const {
+  char buf[160];
+  std::snprintf(buf, sizeof buf, "%s after %d frames at WD = %.6e m", toString(stop), frames_used,
+                working_distance);
+  std::string s = buf;
+  if (!status.isOk()) s += ": " + status.toString();
+  if (restored) s += " (last good working distance restored)";
+  return s;
+}
+
+}  // namespace semvs

@@ -1,0 +1,134 @@
+#include "semvs/autofocus/sample_motion.hpp"
+
+#include "semvs/core/pose.hpp"
+
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <sstream>
+
+namespace semvs {
+namespace {
+
+double parseNumber(const std::string& spec, const std::string& key, const std::string& text) {
+  char* end = nullptr;
+  const double v = std::strtod(text.c_str(), &end);
+  if (text.empty() || *end != '\0' || !std::isfinite(v))
+    throw Error("motion '" + spec + "': " + key + " = '" + text + "' is not a number");
+  return v;
+}
+
+int parseAxis(const std::string& spec, const std::string& text) {
+  if (text == "x") return 0;
+  if (text == "y") return 1;
+  if (text == "z") return 2;
+  throw Error("motion '" + spec + "': axis = '" + text + "': expected x, y or z");
+}
+
+}  // namespace
+
+vpColVector SampleMotion::twistAt(double t) const {
+  vpColVector twist(6, 0.0);
+  if (kind == Kind::kSine) twist[axis] = max_speed * std::sin(2 * kPi * t / period);
+  if (kind == Kind::kRotate) twist[3 + axis] = deg2rad(speed_deg);
+  return twist;
+}
+
+std::string SampleMotion::toString() const {
+  const char* ax = axis == 0 ? "x" : axis == 1 ? "y" : "z";
+  char buf[200];
+  if (kind == Kind::kSine) {
+    std::snprintf(buf, sizeof buf, "sine:axis=%s,max_speed=%g,period=%g", ax, max_speed, period);
+  } else if (kind == Kind::kRotate) {
+    std::snprintf(buf, sizeof buf, "rotate:axis=%s,speed_deg=%g", ax, speed_deg);
+    std::string s = buf;
+    if (has_pivot) {
+      std::snprintf(buf, sizeof buf, ",pivot=%g;%g;%g", pivot.x(), pivot.y(), pivot.z());
+      s += buf;
+    }
+    return s;
+  } else {
+    return "none";
+  }
+  return buf;
+}
+
+SampleMotion parseSampleMotion(const std::string& spec) {
+  SampleMotion m;
+  if (spec.empty() || spec == "none") return m;
+  const size_t colon = spec.find(':');
+  const std::string kind = spec.substr(0, colon);
+  if (kind == "sine")
+    m.kind = SampleMotion::Kind::kSine;
+  else if (kind == "rotate")
+    m.kind = SampleMotion::Kind::kRotate;
+  else
+    throw Error("motion '" + spec + "': expected none, sine:... or rotate:...");
+  bool have_speed = false;
+  std::stringstream ss(colon == std::string::npos ? std::string() : spec.substr(colon + 1));
+  std::string item;
+  while (std::getline(ss, item, ',')) {
+    const size_t eq = item.find('=');
+    if (eq == std::string::npos) throw Error("motion '" + spec + "': '" + item + "' is not key=value");
+    const std::string key = item.substr(0, eq), value = item.substr(eq + 1);
+    if (key == "axis") {
+      m.axis = parseAxis(spec, value);
+    } else if (m.kind == SampleMotion::Kind::kSine && key == "max_speed") {
+      m.max_speed = parseNumber(spec, key, value);
+      have_speed = true;
+    } else if (m.kind == SampleMotion::Kind::kSine && key == "period") {
+      m.period = parseNumber(spec, key, value);
+      if (!(m.period > 0)) throw Error("motion '" + spec + "': period must be > 0 (seconds)");
+    } else if (m.kind == SampleMotion::Kind::kRotate && key == "speed_deg") {
+      m.speed_deg = parseNumber(spec, key, value);
+      have_speed = true;
+    } else if (m.kind == SampleMotion::Kind::kRotate && key == "pivot") {
+      std::stringstream ps(value);
+      std::string c;
+      int i = 0;
+      while (std::getline(ps, c, ';')) {
+        if (i > 2) throw Error("motion '" + spec + "': pivot needs three values x;y;z (metres)");
+        m.pivot[i++] = parseNumber(spec, "pivot", c);
+      }
+      if (i != 3) throw Error("motion '" + spec + "': pivot needs three values x;y;z (metres)");
+      m.has_pivot = true;
+    } else {
+      throw Error("motion '" + spec + "': unknown key '" + key + "' for " + kind);
+    }
+  }
+  if (!have_speed)
+    throw Error("motion '" + spec + "': missing " +
+                (m.kind == SampleMotion::Kind::kSine ? "max_speed" : "speed_deg"));
+  return m;
+}
+
+MovingSampleMicroscope::MovingSampleMicroscope(Microscope& inner, Stage& stage, const SampleMotion& motion,
+                                               std::shared_ptr<Clock> clock)
+    : inner_(inner), stage_(stage), motion_(motion), clock_(std::move(clock)) {
+  if (!clock_) throw Error("MovingSampleMicroscope: a clock is needed");
+  if (motion_.has_pivot) {
+    const Status s = stage_.setPivot(motion_.pivot, PivotMode::kFixed);
+    if (!s) throw Error("MovingSampleMicroscope: cannot set the pivot: " + s.toString());
+  }
+}
+
+MovingSampleMicroscope::~MovingSampleMicroscope() {
+  if (motion_.kind != SampleMotion::Kind::kNone) stage_.stop();
+}
+
+double MovingSampleMicroscope::motionTime() const {
+  return t0_ < 0 ? 0.0 : clock_->now() - t0_;
+}
+
+Status MovingSampleMicroscope::acquire(Frame* frame) {
+  if (motion_.kind != SampleMotion::Kind::kNone) {
+    if (t0_ < 0) t0_ = clock_->now();
+    // One command per frame, for the middle of the scan: a piecewise-constant approximation of the profile.
+    const Status s =
+        stage_.setVelocity(motion_.twistAt(motionTime() + 0.5 * inner_.frameTime()), TwistFrame::kBase);
+    if (!s) return s;
+  }
+  return inner_.acquire(frame);
+}
+
+}  // namespace semvs

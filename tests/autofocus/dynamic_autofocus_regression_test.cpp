@@ -1,0 +1,97 @@
+// Dynamic autofocus on the simulated SEM (1000x, scan speed 2: 4.55 Hz, Table 1 noise) with the sample moved
+// by the simulated SmarPod during the run (seed 002's experiments):
+//   sine z motion, 10 um/s peak: error std <= 2 um; 20 um/s: <= 4 um; 40 um/s: inside the DOF in >= 95 % of
+//   frames; a tilted sample rotating 0.2 deg/s about x (about a pivot 2 mm away, so the on-axis point moves
+//   along the beam at 7 um/s): inside the DOF in every frame.
+// Error: the tracked working distance (the focus estimate theta, the centre of the +-dtheta dither) minus the
+// sample's true focus distance, as in the paper's plots; "inside the DOF" is judged on the working distance
+// each frame was actually scanned at (theta +- dtheta), so every such frame is a sharp image. Every frame of
+// the run counts, the start included.
+#include "semvs/autofocus/dynamic_autofocus.hpp"
+#include "semvs/autofocus/focus_error_stats.hpp"
+#include "semvs/autofocus/sample_motion.hpp"
+
+#include "sim_fixture.hpp"
+
+#include <gtest/gtest.h>
+
+#include <cstdio>
+#include <string>
+
+namespace semvs {
+namespace {
+
+struct TrackRun {
+  FocusErrorStats tracked, scanned;
+  DynamicResult result;
+};
+
+TrackRun track(const DynamicAutofocusOptions& base, const std::string& motion, int frames,
+               const StagePose& pose = {}) {
+  Simulation sim = makeSimulation(test::autofocusScene(1000, pose, 3));
+  const double dof = sim.scene.sem.depthOfField();
+  MovingSampleMicroscope microscope(*sim.sem, *sim.stage, parseSampleMotion(motion), sim.clock);
+  DynamicAutofocusOptions options = base;
+  options.scale.depth_of_field = dof;
+  TrackRun run{FocusErrorStats(dof), FocusErrorStats(dof), {}};
+  auto hook = [&](const Frame& f, const FocusSample& s) {
+    const double truth = sim.sem->sampleFocusDistance(0.5 * (f.scan_start + f.timestamp));
+    run.scanned.add(f.working_distance - truth);
+    run.tracked.add(s.estimate - truth);
+  };
+  DynamicRunOptions r;
+  r.frames = frames;
+  run.result = runDynamicAutofocus(microscope, options, r, hook);
+  std::printf(
+      "  %-9s %-45s tracked: mean %+6.2f std %5.2f max %6.2f um | scanned: std %5.2f max %6.2f um, in DOF "
+      "%.1f %% (DOF %.1f um, %zu frames)\n",
+      base.update == DynamicAutofocusOptions::Update::kModel ? "improved" : "paper", motion.c_str(),
+      run.tracked.mean() * 1e6, run.tracked.stddev() * 1e6, run.tracked.maxAbs() * 1e6,
+      run.scanned.stddev() * 1e6, run.scanned.maxAbs() * 1e6, 100 * run.scanned.inDofFraction(), dof * 1e6,
+      run.scanned.count());
+  EXPECT_EQ(run.result.summary.stop, AutofocusStop::kFinished) << run.result.summary.summary();
+  EXPECT_EQ(run.result.summary.frames_used, frames);
+  return run;
+}
+
+// 200 frames at 4.55 Hz: 44 s, more than two periods of the 20 s sine.
+constexpr int kFrames = 200;
+
+TEST(DynamicOnSim, Sine10umPerSecondErrorStdWithin2um) {
+  const TrackRun r = track(improvedOptions(), "sine:axis=z,max_speed=10e-6,period=20", kFrames);
+  EXPECT_LE(r.tracked.stddev(), 2e-6);
+  EXPECT_EQ(r.scanned.inDofFraction(), 1.0);
+}
+
+TEST(DynamicOnSim, Sine20umPerSecondErrorStdWithin4um) {
+  const TrackRun r = track(improvedOptions(), "sine:axis=z,max_speed=20e-6,period=20", kFrames);
+  EXPECT_LE(r.tracked.stddev(), 4e-6);
+  EXPECT_EQ(r.scanned.inDofFraction(), 1.0);
+}
+
+TEST(DynamicOnSim, Sine40umPerSecondInsideDofIn95PercentOfFrames) {
+  const TrackRun r = track(improvedOptions(), "sine:axis=z,max_speed=40e-6,period=20", kFrames);
+  EXPECT_GE(r.scanned.inDofFraction(), 0.95);
+}
+
+TEST(DynamicOnSim, TiltedSampleRotatingInsideDofEveryFrame) {
+  StagePose tilted;
+  tilted.rx_deg = -4;  // 200 frames at 0.2 deg/s end at +4.8 deg, inside the SmarPod's +-8 deg
+  const TrackRun r = track(improvedOptions(), "rotate:axis=x,speed_deg=0.2,pivot=0;2e-3;0", kFrames, tilted);
+  EXPECT_EQ(r.scanned.inDofFraction(), 1.0) << "max |scanned error| " << r.scanned.maxAbs();
+}
+
+// The paper's Algorithm 1 with its parameters, for the table beside the improved method: with alpha read as
+// 4 um per update it follows at most about 9 um/s at 4.5 Hz, so it already lags at 10 um/s peak here. The
+// check is only that the improvement is one.
+TEST(DynamicOnSim, PaperAlgorithmForReference) {
+  for (const char* motion : {"sine:axis=z,max_speed=10e-6,period=20", "sine:axis=z,max_speed=20e-6,period=20",
+                             "sine:axis=z,max_speed=40e-6,period=20"}) {
+    const TrackRun paper = track(paperOptions(), motion, kFrames);
+    const TrackRun improved = track(improvedOptions(), motion, kFrames);
+    EXPECT_LT(improved.tracked.stddev(), paper.tracked.stddev()) << motion;
+  }
+}
+
+}  // namespace
+}  // namespace semvs
