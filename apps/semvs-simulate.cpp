@@ -141,8 +141,9 @@ int calibrationSet(const semvs::Scene& scene, int n, const std::string& pattern_
   semvs::Simulation sim = semvs::makeSimulation(scene, semvs::makePatternTexture(spec), stage_options);
   semvs::ensureDirectory(dir);
   const semvs::SemSettings& s = scene.sem;
-  const double u0 = 0.5 * (s.width - 1.0), v0 = 0.5 * (s.height - 1.0);
+  const double u0 = sim.sem->u0(), v0 = sim.sem->v0();
   const auto points = semvs::patternPoints(spec);
+  const bool parallel = s.projection == semvs::ProjectionKind::kParallel;
 
   nlohmann::json views = nlohmann::json::array();
   for (int i = 0; i < n; ++i) {
@@ -161,19 +162,19 @@ int calibrationSet(const semvs::Scene& scene, int n, const std::string& pattern_
     std::snprintf(name, sizeof name, "view_%02d.png", i);
     semvs::writeImageAtomically((fs::path(dir) / name).string(), img);
 
-    const vpHomogeneousMatrix cMo = sim.sampleInSem(frame.timestamp);
+    // Ground truth is the pose the renderer imaged (slow drift included) at mid-scan; for the perspective
+    // model, in the frame of its centre of projection (on the axis, projectionCentreZ() from the SEM frame).
+    vpHomogeneousMatrix cMo = sim.sem->imagedSamplePose(0.5 * (frame.scan_start + frame.timestamp));
+    if (!parallel) cMo = vpHomogeneousMatrix(0, 0, -sim.sem->projectionCentreZ(), 0, 0, 0) * cMo;
     nlohmann::json uv = nlohmann::json::array();
     const Eigen::Matrix4d E = semvs::toEigen(cMo);
+    const semvs::ParallelProjection parallel_model(s.pxPerMetre(), s.pyPerMetre(), u0, v0);
+    const semvs::PerspectiveProjection perspective_model(s.pxPerMetre() * s.perspective_distance,
+                                                         s.pyPerMetre() * s.perspective_distance, u0, v0);
     for (const auto& p : points) {
       const Eigen::Vector3d cX =
           E.topLeftCorner<3, 3>() * Eigen::Vector3d(p.x, p.y, p.z) + E.topRightCorner<3, 1>();
-      Eigen::Vector2d q;
-      if (s.projection == semvs::ProjectionKind::kParallel)
-        q = semvs::ParallelProjection(s.pxPerMetre(), s.pyPerMetre(), u0, v0).project(cX);
-      else
-        q = semvs::PerspectiveProjection(s.pxPerMetre() * s.perspective_distance,
-                                         s.pyPerMetre() * s.perspective_distance, u0, v0)
-                .project(cX);
+      const Eigen::Vector2d q = parallel ? parallel_model.project(cX) : perspective_model.project(cX);
       uv.push_back({q.x(), q.y()});
     }
     views.push_back(
@@ -183,7 +184,6 @@ int calibrationSet(const semvs::Scene& scene, int n, const std::string& pattern_
 
   nlohmann::json pts = nlohmann::json::array();
   for (const auto& p : points) pts.push_back({p.x, p.y, p.z});
-  const bool parallel = s.projection == semvs::ProjectionKind::kParallel;
   nlohmann::json gt = {
       {"projection", semvs::toString(s.projection)},
       {"px", parallel ? s.pxPerMetre() : s.pxPerMetre() * s.perspective_distance},

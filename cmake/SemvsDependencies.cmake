@@ -1,5 +1,5 @@
 # Every dependency is a Debian 12 package (scripts/install-deps.sh installs them).
-find_package(VISP 3.5 REQUIRED COMPONENTS visp_core visp_vision visp_visual_features visp_io visp_vs)
+find_package(VISP 3.5 REQUIRED COMPONENTS visp_core visp_vision visp_visual_features visp_io visp_vs visp_robot)
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs calib3d)
 find_package(Ceres 2 REQUIRED)

@@ -3,7 +3,9 @@
 #include "test_support.hpp"
 
 #include <nlohmann/json.hpp>
+#include <opencv2/calib3d.hpp>
 #include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
 
 #include <gtest/gtest.h>
 
@@ -107,6 +109,60 @@ TEST(SimulateCli, CalibrationSetWritesViewsAndGroundTruth) {
   }
   // Rotations about z spread from 0 to 40 deg (the stage's rz, seen in the SEM frame as -rz: y_c = -y_F).
   EXPECT_NEAR(gt["views"][3]["stage_pose"][5].get<double>(), 40.0, 1e-9);
+}
+
+// Detected chessboard corners against the ground truth's points_px: no systematic offset (the drift and the
+// centre of projection are in the ground truth), and a spread at the level of the image noise.
+void expectGroundTruthMatchesDetections(const std::string& dir) {
+  std::ifstream in(dir + "/ground_truth.json");
+  const nlohmann::json gt = nlohmann::json::parse(in);
+  const int cols = gt["pattern"]["cols"], rows = gt["pattern"]["rows"];
+  for (const auto& v : gt["views"]) {
+    const cv::Mat img = cv::imread(dir + "/" + v["image"].get<std::string>(), cv::IMREAD_GRAYSCALE);
+    std::vector<cv::Point2f> corners;
+    ASSERT_TRUE(cv::findChessboardCornersSB(img, {cols, rows}, corners)) << v["image"];
+    cv::cornerSubPix(img, corners, {5, 5}, {-1, -1},
+                     cv::TermCriteria(cv::TermCriteria::EPS + cv::TermCriteria::COUNT, 50, 1e-4));
+    cv::Point2d mean(0, 0);
+    double sq = 0;
+    for (const auto& p : v["points_px"]) {
+      const cv::Point2d q(p[0].get<double>(), p[1].get<double>());
+      double best = 1e9;
+      cv::Point2d best_d;
+      for (const auto& c : corners) {
+        const cv::Point2d d = cv::Point2d(c) - q;
+        if (d.dot(d) < best) best = d.dot(d), best_d = d;
+      }
+      mean += best_d;
+      sq += best;
+    }
+    const double n = static_cast<double>(v["points_px"].size());
+    mean /= n;
+    EXPECT_LT(std::hypot(mean.x, mean.y), 0.05) << v["image"] << " offset " << mean;
+    EXPECT_LT(std::sqrt(sq / n), 0.35) << v["image"];
+  }
+}
+
+TEST(SimulateCli, CalibrationGroundTruthMatchesTheRenderedCornersParallel) {
+  const std::string dir = test::scratchDirectory("SimulateCliCalibTruthParallel");
+  const test::CommandResult r = test::runCommand(
+      test::app("semvs-simulate") + " --scene " + defaultScene() + " --calibration-set 4 --pattern " +
+      test::dataPath("patterns/chessboard_9x7_5um.yaml") + " --out " + dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  expectGroundTruthMatchesDetections(dir);
+}
+
+TEST(SimulateCli, CalibrationGroundTruthMatchesTheRenderedCornersPerspective) {
+  const std::string dir = test::scratchDirectory("SimulateCliCalibTruthPerspective");
+  std::ofstream(dir + "/scene.yaml") << "sem:\n  magnification: 100\n  projection: perspective\n"
+                                        "  perspective_distance: 0.01\n  scan_speed: 5\nsample:\n  texture: "
+                                     << test::dataPath("textures/gold.png") << "\n";
+  std::ofstream(dir + "/pattern.yaml") << "type: chessboard\ncols: 9\nrows: 7\nspacing: 60.0e-6\n";
+  const test::CommandResult r =
+      test::runCommand(test::app("semvs-simulate") + " --scene " + dir + "/scene.yaml --calibration-set 3 --pattern " +
+                       dir + "/pattern.yaml --out " + dir + "/set");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  expectGroundTruthMatchesDetections(dir + "/set");
 }
 
 }  // namespace
