@@ -1,0 +1,216 @@
+// semvs-servo: hybrid 6-DoF visual servoing on the simulated SEM. Acquires the desired frames at the scene's
+// stage.desired_pose (as a lab would: the stage is moved there and frames are scanned at the run's scan
+// speed), moves the stage to stage.initial_pose, and servos back; reports the true final pose error.
+#include "cli.hpp"
+
+#include "semvs/control/hybrid_servo.hpp"
+#include "semvs/core/pose.hpp"
+#include "semvs/core/status.hpp"
+#include "semvs/devices/sim/simulation.hpp"
+#include "semvs/io/atomic_file.hpp"
+#include "semvs/io/plot.hpp"
+#include "semvs/io/scene.hpp"
+
+#include <nlohmann/json.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <sstream>
+
+namespace fs = std::filesystem;
+using semvs::Error;
+
+namespace {
+
+const char* kProgram = "semvs-servo";
+constexpr int kDesiredFrames = 8;  // per wobble side, averaged into the references
+
+semvs::StagePose poseError(const semvs::StagePose& p, const semvs::StagePose& d) {
+  return {p.x - d.x, p.y - d.y, p.z - d.z, p.rx_deg - d.rx_deg, p.ry_deg - d.ry_deg, p.rz_deg - d.rz_deg};
+}
+
+struct Row {
+  semvs::ServoIteration it;
+  semvs::StagePose error;  // true stage pose minus desired at the end of the iteration's frame
+};
+
+// I - I* as an 8-bit image: 128 + difference, clipped.
+cv::Mat differenceImage(const cv::Mat& a, const cv::Mat& b) {
+  cv::Mat d = a - b, out;
+  d.convertTo(out, CV_8U, 1.0, 128.0);
+  return out;
+}
+
+void writePlots(const std::string& dir, const std::vector<Row>& rows) {
+  semvs::ensureDirectory(dir);
+  std::vector<double> it;
+  for (const Row& r : rows) it.push_back(r.it.iteration);
+  auto series = [&](const std::string& label, const std::function<double(const Row&)>& f) {
+    semvs::PlotSeries s;
+    s.label = label;
+    s.x = it;
+    for (const Row& r : rows) s.y.push_back(f(r));
+    return s;
+  };
+  semvs::PlotOptions o;
+  o.x_label = "iteration";
+  o.title = "translation error (true stage pose - desired)";
+  o.y_label = "um";
+  semvs::savePlot(dir + "/error_translation.png",
+                  {series("x", [](const Row& r) { return r.error.x * 1e6; }),
+                   series("y", [](const Row& r) { return r.error.y * 1e6; }),
+                   series("z", [](const Row& r) { return r.error.z * 1e6; })},
+                  o);
+  o.title = "rotation error (true stage pose - desired)";
+  o.y_label = "deg";
+  semvs::savePlot(dir + "/error_rotation.png",
+                  {series("rx", [](const Row& r) { return r.error.rx_deg; }),
+                   series("ry", [](const Row& r) { return r.error.ry_deg; }),
+                   series("rz", [](const Row& r) { return r.error.rz_deg; })},
+                  o);
+  o.title = "|error| per DoF (log)";
+  o.y_label = "um, deg";
+  o.log_y = true;
+  semvs::savePlot(dir + "/error_log.png",
+                  {series("|x| um", [](const Row& r) { return std::abs(r.error.x) * 1e6; }),
+                   series("|y| um", [](const Row& r) { return std::abs(r.error.y) * 1e6; }),
+                   series("|z| um", [](const Row& r) { return std::abs(r.error.z) * 1e6; }),
+                   series("|rx| deg", [](const Row& r) { return std::abs(r.error.rx_deg); }),
+                   series("|ry| deg", [](const Row& r) { return std::abs(r.error.ry_deg); }),
+                   series("|rz| deg", [](const Row& r) { return std::abs(r.error.rz_deg); })},
+                  o);
+  o.log_y = false;
+  o.title = "stage command: linear velocity of the pivot (F)";
+  o.y_label = "um/s";
+  semvs::savePlot(dir + "/velocity_linear.png",
+                  {series("vx", [](const Row& r) { return r.it.command(0) * 1e6; }),
+                   series("vy", [](const Row& r) { return r.it.command(1) * 1e6; }),
+                   series("vz", [](const Row& r) { return r.it.command(2) * 1e6; })},
+                  o);
+  o.title = "stage command: angular velocity (F)";
+  o.y_label = "deg/s";
+  semvs::savePlot(dir + "/velocity_angular.png",
+                  {series("wx", [](const Row& r) { return semvs::rad2deg(r.it.command(3)); }),
+                   series("wy", [](const Row& r) { return semvs::rad2deg(r.it.command(4)); }),
+                   series("wz", [](const Row& r) { return semvs::rad2deg(r.it.command(5)); })},
+                  o);
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"Hybrid 6-DoF visual servoing on the simulated SEM for a scene file.", kProgram};
+  std::string scene_file, json_out, log_out, plots_dir;
+  int max_iterations = 300;
+  app.add_option("--scene", scene_file, "scene file (YAML, see docs/scene-file.md)")->required();
+  app.add_option("--json", json_out, "write the run's summary as JSON to this file");
+  app.add_option("--log", log_out, "write a CSV log (one row per iteration) to this file");
+  app.add_option("--plots", plots_dir, "write error and velocity plots and I - I* images to this directory");
+  app.add_option("--max-iterations", max_iterations, "iteration budget (frames)")
+      ->check(CLI::Range(1, 100000));
+  const int parsed = semvs::cli::parse(app, argc, argv);
+  if (parsed >= 0) return parsed;
+
+  return semvs::cli::run(kProgram, [&]() -> int {
+    const auto wall0 = std::chrono::steady_clock::now();
+    semvs::Scene scene = semvs::loadScene(scene_file);
+    semvs::HybridServoOptions options;
+    options.max_iterations = max_iterations;
+    options.validate();
+
+    // Start at the desired pose, acquire the references there, then go to the start pose.
+    const semvs::StagePose start = scene.stage.initial_pose, desired_pose = scene.stage.desired_pose;
+    semvs::Scene at_desired = scene;
+    at_desired.stage.initial_pose = desired_pose;
+    semvs::Simulation sim = semvs::makeSimulation(at_desired);
+    const vpHomogeneousMatrix cMs_desired = sim.sampleInSem(sim.clock->now());
+    semvs::DesiredView desired;
+    semvs::Status st = semvs::acquireDesired(*sim.sem, options, kDesiredFrames, cMs_desired, &desired);
+    if (!st) throw Error("acquiring the desired frames: " + st.toString());
+    cv::Mat desired_clean, start_clean, end_clean;
+    sim.sem->renderNoiseFree(cMs_desired, &desired_clean);
+    st = sim.stage->move(start);
+    if (!st) throw Error("stage.initial_pose " + start.toString() + ": " + st.toString());
+    sim.sem->renderNoiseFree(sim.sampleInSem(sim.clock->now()), &start_clean);
+    const double sim_t0 = sim.clock->now();
+
+    const semvs::PhotometricCamera camera{scene.sem.pxPerMetre(), scene.sem.pyPerMetre(), sim.sem->u0(),
+                                          sim.sem->v0()};
+    semvs::HybridServo servo(*sim.sem, *sim.stage, sim.cMf, camera, semvs::BeamModel::fromSettings(scene.sem),
+                             options);
+    servo.setDesired(desired);
+    std::vector<Row> rows;
+    const semvs::ServoSummary summary = servo.run([&](const semvs::ServoIteration& it) {
+      Row r{it, poseError(sim.stage->currentPose(), desired_pose)};
+      rows.push_back(r);
+      // The depth error the law acts on (hybrid), else the measured focus-error difference.
+      const double depth_err = !std::isfinite(it.focus_error) ? NAN
+                               : options.law == semvs::ServoLaw::kHybrid
+                                   ? it.step(2) * 1e6
+                                   : (it.focus_error - it.desired_focus_error) * 1e6;
+      std::printf(
+          "iter %3d %-8s photometric_rms %7.2f  sharpness_error_um %+7.3f  |v| %.3e m/s  |w| %.3e rad/s\n",
+          it.iteration, it.phase.c_str(), it.photometric_rms, depth_err, it.command.head<3>().norm(),
+          it.command.tail<3>().norm());
+      std::fflush(stdout);
+    });
+    const semvs::StagePose final_error = poseError(sim.stage->currentPose(), desired_pose);
+    const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0).count();
+    std::printf("%s\nfinal pose error: %s\n", summary.toString().c_str(), final_error.toString().c_str());
+
+    if (!log_out.empty()) {
+      std::ostringstream csv;
+      csv << "iteration,time_s,phase,parity,photometric_rms,focus_error_m,desired_focus_error_m,err_x_m,err_"
+             "y_m,"
+             "err_z_m,err_rx_deg,err_ry_deg,err_rz_deg,cmd_vx,cmd_vy,cmd_vz,cmd_wx,cmd_wy,cmd_wz,step_x_m,"
+             "step_y_m,"
+             "step_z_m,step_rx_rad,step_ry_rad,step_rz_rad,mu\n";
+      for (const Row& r : rows) {
+        char buf[1024];
+        const semvs::ServoIteration& i = r.it;
+        std::snprintf(
+            buf, sizeof buf,
+            "%d,%.6f,%s,%d,%.6g,%.6g,%.6g,%.6g,%.6g,%.6g,%.6g,%.6g,%.6g,%.6g,%.6g,%.6g,%.6g,%.6g,%.6g,"
+            "%.6g,%.6g,%.6g,%.6g,%.6g,%.6g,%.3g\n",
+            i.iteration, i.time, i.phase.c_str(), i.parity, i.photometric_rms, i.focus_error,
+            i.desired_focus_error, r.error.x, r.error.y, r.error.z, r.error.rx_deg, r.error.ry_deg,
+            r.error.rz_deg, i.command(0), i.command(1), i.command(2), i.command(3), i.command(4),
+            i.command(5), i.step(0), i.step(1), i.step(2), i.step(3), i.step(4), i.step(5), i.mu);
+        csv << buf;
+      }
+      semvs::writeFileAtomically(log_out, csv.str());
+    }
+    if (!plots_dir.empty()) {
+      writePlots(plots_dir, rows);
+      sim.sem->renderNoiseFree(sim.sampleInSem(sim.clock->now()), &end_clean);
+      semvs::writeImageAtomically(plots_dir + "/diff_start.png", differenceImage(start_clean, desired_clean));
+      semvs::writeImageAtomically(plots_dir + "/diff_end.png", differenceImage(end_clean, desired_clean));
+    }
+    if (!json_out.empty()) {
+      nlohmann::json j;
+      j["converged"] = summary.converged;
+      j["iterations"] = summary.iterations;
+      j["registration_moves"] = summary.registration_moves;
+      j["sim_time_s"] = sim.clock->now() - sim_t0;
+      j["wall_time_s"] = wall;
+      j["final_pose_error"] = {{"x_m", final_error.x},         {"y_m", final_error.y},
+                               {"z_m", final_error.z},         {"rx_deg", final_error.rx_deg},
+                               {"ry_deg", final_error.ry_deg}, {"rz_deg", final_error.rz_deg}};
+      j["jacobian_singular_values"] = summary.jacobian_singular_values;
+      j["jacobian_singular_values_units"] =
+          "stage twist columns per um and per mrad; photometric rows RMS grey levels, depth row um of focus "
+          "error";
+      j["photometric_singular_values"] = summary.photometric_singular_values;
+      j["stage_limit_violations"] = summary.stage_limit_violations + sim.stage->limitInterventions();
+      j["limit_interventions"] = summary.limit_interventions;
+      j["stop_reason"] = semvs::toString(summary.stop_reason);
+      j["stop_message"] = summary.message;
+      j["final_true_focus_error_m"] = sim.sem->focusError(sim.clock->now());
+      semvs::writeFileAtomically(json_out, j.dump(2) + "\n");
+    }
+    return summary.converged ? semvs::cli::kExitOk : semvs::cli::kExitFailure;
+  });
+}

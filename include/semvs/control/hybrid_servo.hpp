@@ -1,0 +1,229 @@
+#pragma once
+// The hybrid 6-DoF positioning loop of seed 000 on the device interfaces: the SEM is fixed, the sample rides
+// on the stage, and the image alone brings the sample to the pose where the desired image was taken.
+//
+//   photometric feature (5 DoF: vx, vy, wx, wy, wz of the sample in the SEM frame)
+//   + depth from sharpness with a focus wobble (vz; the wobble resolves the side of focus)
+//   -> sample twist u in c -> stage command xi = (cV_F FJ(q))^-1 u -> saturation, limits -> setVelocity.
+//
+// Phases (docs/servo.md): a look-and-move coarse registration (rotation search + phase correlation) for
+// starts far outside the photometric basin, then Levenberg-Marquardt photometric servoing coarse-to-fine
+// over an image pyramid (heavily smoothed small images first, the full noisy image last).
+// Every device call's Status is checked; any failure, a blank or saturated frame, or a divergence stops
+// the stage in the same iteration and is reported.
+
+#include "semvs/control/coarse_registration.hpp"
+#include "semvs/control/eye_to_hand.hpp"
+#include "semvs/control/levenberg_marquardt_law.hpp"
+#include "semvs/core/pose.hpp"
+#include "semvs/core/status.hpp"
+#include "semvs/devices/microscope.hpp"
+#include "semvs/devices/stage.hpp"
+#include "semvs/features/defocus.hpp"
+#include "semvs/features/photometric.hpp"
+
+#include <array>
+#include <functional>
+#include <string>
+#include <vector>
+
+namespace semvs {
+
+enum class ServoLaw {
+  kHybrid,           // photometric for 5 DoF, depth from sharpness (focus wobble)
+  kPhotometricOnly,  // the photometric law alone: vz stays 0 (depth is not observed)
+};
+
+enum class StopReason {
+  kConverged,
+  kIterationBudget,
+  kDiverged,
+  kLostTexture,   // blank or saturated frame
+  kFrameFailure,  // acquire() failed (timeout, communication)
+  kStageFault,    // a stage command or query failed
+  kStageLimit,    // the next command would leave the stage's limits
+  kNumericalFailure,
+  kRegistrationFailed,
+};
+const char* toString(StopReason reason);
+
+// One rung of the coarse-to-fine ladder.
+struct PyramidStage {
+  int level = 0;               // image pyramid level (cv::pyrDown this many times)
+  double smoothing_sigma = 0;  // extra Gaussian smoothing at that level, pixels of the level
+  GradientSource gradient = GradientSource::kDesired;
+  // DoFs of the sample twist in the SEM frame the photometric law drives here (vx, vy, vz, wx, wy, wz).
+  std::array<bool, 6> dofs{true, true, false, true, true, true};
+  double exit_translation_px = 0.3;  // leave for the next rung when the step is below this (level pixels)
+  double exit_rotation_deg = 0.02;   // ... and the in-plane rotation step below this
+  int max_iterations = 40;           // at most this many iterations on this rung
+};
+
+// level 2 (smoothed 1 px, mean gradient, vx vy wz, at most 30 iterations), level 1 (smoothed 1 px, mean
+// gradient, 5 DoF, 40), level 0 (no smoothing, desired gradient: constant J^T J, 5 DoF, until convergence).
+std::vector<PyramidStage> defaultPyramid();
+
+struct HybridServoOptions {
+  ServoLaw law = ServoLaw::kHybrid;
+  int max_iterations = 300;  // closed-loop iterations (frames), the look-and-move steps included
+
+  // Coarse registration (look-and-move with Stage::move) before the closed loop.
+  bool coarse_registration = true;
+  CoarseRegistrationOptions registration;
+  int max_registration_moves = 4;
+  double registration_done_px = 2.0;  // stop moving when the estimated shift is below this (level 0)
+  double registration_done_deg = 0.2;
+  double min_registration_response = 0.15;  // a weaker correlation peak means "no match": stop
+
+  // Coarse to fine (defaultPyramid(): 3 DoF on the smoothed quarter image, then all 5 at half and full size).
+  std::vector<PyramidStage> pyramid = defaultPyramid();
+  LevenbergMarquardtOptions lm;
+  double photometric_gain = 0.5;  // fraction of the LM step commanded per cycle (lambda = gain / T)
+
+  // Depth (hybrid law).
+  double depth_gain = 0.4;          // fraction of the focus-error difference corrected per wobble pair
+  double depth_gain_fine = 0.15;    // the same on the finest rung, where f^'s noise (~0.5 um) dominates
+  double depth_gain_settle = 0.06;  // ... once the running mean of the depth error is within settle_band:
+  double settle_band = 1e-6;        // the loop then averages f^ over more pairs (out of focus it is noisier)
+  double depth_filter = 0.3;        // weight of the newest f^ in the running mean used for convergence
+  double wobble = 8e-6;             // metres of working distance either side of W (<= DOF / 4)
+  // Far from the desired depth the precise estimate (slope from the desired pair) saturates; a second
+  // one on the frame binned 2^depth_far_level and smoothed, with each pair's own slope, stays monotonic.
+  // It takes over when it says the depth error exceeds far_switch (docs/servo.md).
+  int depth_far_level = 2;
+  double depth_far_smoothing = 1.0;  // pixels of that level
+  double far_switch = 16e-6;         // metres
+  int depth_level = 1;  // sharpness measured on the frame binned 2^level x 2^level (noise averaging)
+
+  double max_linear_speed = 100e-6;  // m/s, besides the stage's own limits
+  double max_angular_speed = 0.05;   // rad/s
+
+  // Convergence: the remaining displacement estimated by the full-size Gauss-Newton step, held for
+  // `converge_consecutive` iterations on the finest rung.
+  double converge_translation = 4e-9;  // m (x, y in the SEM frame)
+  double converge_rotation_z = 2e-5;   // rad (about the beam)
+  double converge_rotation_xy = 5e-4;  // rad
+  double converge_depth = 0.3e-6;      // m, |f^ - f^*| (running mean)
+  int converge_consecutive = 6;
+  double stall_speed = 0;  // stop (not converged) when |command| stays below this ... (0: off)
+
+  // Safety.
+  double divergence_ratio = 3.0;      // photometric RMS above this times the rung's best: diverged
+  int divergence_patience = 3;        // ... for this many consecutive iterations
+  double lost_texture_min_std = 2.0;  // grey levels: a flatter frame is blank
+  double saturated_fraction = 0.5;    // fraction of pixels at 0 or 255 that makes a frame lost
+
+  void validate() const;  // throws semvs::Error naming the bad field
+};
+
+// What the servo knows about the goal. A lab acquires these at the desired pose (acquireDesired).
+struct DesiredView {
+  cv::Mat image_plus;           // CV_32F, at working distance W + wobble
+  cv::Mat image_minus;          // CV_32F, at W - wobble
+  double working_distance = 0;  // W, metres
+  double wobble = 0;
+  vpHomogeneousMatrix cMs;  // the desired sample pose in the SEM frame (its plane gives Z per pixel)
+  // Means over the single frames of each side of the WobbleSample measures (the loop compares single
+  // frames with them: the noise's share of G, which depends on the blur through clipping, is then the
+  // same). Required by setDesired().
+  WobbleSample plus, minus;
+};
+
+// Acquires `frames` frames at W + wobble and at W - wobble (options.wobble) at the microscope's current
+// scan speed (the one the loop will run at), averages them into the references, records the per-frame
+// sharpness measures with the options' depth levels, and restores W.
+Status acquireDesired(Microscope& sem, const HybridServoOptions& options, int frames,
+                      const vpHomogeneousMatrix& cMs, DesiredView* out);
+
+struct ServoIteration {
+  int iteration = 0;
+  double time = 0;             // clock time at the end of the frame
+  std::string phase;           // "register", "level2", "level1", "level0"
+  int parity = 0;              // +1: frame at W + wobble, -1: at W - wobble
+  double photometric_rms = 0;  // grey levels, on the rung's image
+  double focus_error = 0;      // f^ (NaN until the first wobble pair)
+  double desired_focus_error = 0;
+  Vector6d step = Vector6d::Zero();     // estimated remaining sample displacement in c (LM step; vz: depth)
+  Vector6d command = Vector6d::Zero();  // stage twist sent (pivot, F)
+  double mu = 0;
+  StagePose pose;  // the stage's reported pose at the frame
+};
+
+struct ServoSummary {
+  bool converged = false;
+  StopReason stop_reason = StopReason::kIterationBudget;
+  std::string message;
+  int iterations = 0;
+  int registration_moves = 0;
+  double start_time = 0, end_time = 0;  // clock times
+  // Singular values of the Jacobian actually used on the finest rung (J = -L cV_F FJ with the depth row),
+  // columns scaled to um and mrad and the photometric rows by 1/sqrt(N): grey levels (RMS) per um / mrad,
+  // the depth row in um of focus error per um.
+  std::vector<double> jacobian_singular_values;
+  std::vector<double> photometric_singular_values;  // the photometric block alone (one ~0: vz unseen)
+  int stage_limit_violations = 0;  // commands the stage had to saturate or refused for its limits
+  int limit_interventions = 0;     // commands this loop scaled down to stay inside the limits
+  std::vector<ServoIteration> history;
+  std::string toString() const;  // "converged in 57 iterations (converged: ...)"
+};
+
+class HybridServo {
+ public:
+  // cMf: the stage base in the SEM frame; camera: level-0 intrinsics of the SEM image; beam: the SEM's
+  // defocus model at its settings.
+  HybridServo(Microscope& sem, Stage& stage, const vpHomogeneousMatrix& cMf, const PhotometricCamera& camera,
+              const BeamModel& beam, const HybridServoOptions& options = {});
+
+  // Prepares the references of every rung (allocates; done once).
+  void setDesired(const DesiredView& desired);
+
+  // Runs the loop until a stop criterion; the stage is stopped on return, whatever the reason.
+  ServoSummary run(const std::function<void(const ServoIteration&)>& on_iteration = {});
+
+  // One fine iteration's features and law without device I/O: the frame (CV_8U, level 0) taken at parity
+  // (+1/-1), the stage pose and pivot; fills the sample-frame step and the stage command. Used by run() and
+  // by the benchmark; does not allocate after the first call.
+  void fineStep(const cv::Mat& frame, int parity, int rung, const StagePose& pose, ServoIteration* out);
+
+  const HybridServoOptions& options() const { return options_; }
+
+ private:
+  struct Rung {
+    PyramidStage stage;
+    PhotometricReference ref_plus, ref_minus;
+  };
+  bool frameLost(const cv::Mat& image, std::string* why) const;
+  // Depth error f - f* of a wobble pair; sets *focus_error to the current pair's precise estimate.
+  double depthError(const WobbleSample& plus, const WobbleSample& minus, double* focus_error) const;
+  void buildPyramid(const cv::Mat& frame, int levels);
+  Status applyCommand(const Vector6d& u, const StagePose& pose, ServoIteration* it, ServoSummary* summary);
+  void jacobianReport(const PhotometricNormalEquations& eq, const Matrix6d& M, ServoSummary* summary) const;
+
+  Microscope& sem_;
+  Stage& stage_;
+  vpHomogeneousMatrix cMf_;
+  PhotometricCamera camera_;
+  BeamModel beam_;
+  HybridServoOptions options_;
+  DesiredView desired_;
+  std::vector<Rung> rungs_;
+  LevenbergMarquardtLaw lm_;
+  // Depth: the desired pair's measures and the last current frame's.
+  double desired_focus_error_ = 0;
+  double desired_dG_dvariance_ = 0;
+  WobbleMeter meter_;
+  WobbleSample last_sample_;
+  double desired_far_focus_error_ = 0;
+  int last_parity_ = 0;
+  double focus_error_ = 0;
+  bool have_focus_ = false;
+  double filtered_depth_error_ = 0;
+  double depth_error_ = 0;  // the depth error the law uses (depthError)
+  bool have_filtered_ = false;
+  // Buffers kept between iterations (no allocation in the loop).
+  std::vector<cv::Mat> pyramid_;
+  PhotometricNormalEquations eq_;
+  double frame_time_ = 0.2;
+};
+
+}  // namespace semvs

@@ -1,0 +1,602 @@
+#include "semvs/control/hybrid_servo.hpp"
+
+#include "semvs/features/sharpness.hpp"
+
+#include <Eigen/Eigenvalues>
+#include <opencv2/imgproc.hpp>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <limits>
+#include <sstream>
+
+namespace semvs {
+
+const char* toString(StopReason r) {
+  switch (r) {
+    case StopReason::kConverged:
+      return "converged";
+    case StopReason::kIterationBudget:
+      return "iteration budget exhausted";
+    case StopReason::kDiverged:
+      return "diverged";
+    case StopReason::kLostTexture:
+      return "lost texture";
+    case StopReason::kFrameFailure:
+      return "frame failure";
+    case StopReason::kStageFault:
+      return "stage fault";
+    case StopReason::kStageLimit:
+      return "stage limit";
+    case StopReason::kNumericalFailure:
+      return "numerical failure";
+    case StopReason::kRegistrationFailed:
+      return "registration failed";
+  }
+  return "?";
+}
+
+std::string ServoSummary::toString() const {
+  std::ostringstream os;
+  os << (converged ? "converged" : "not converged") << " after " << iterations << " iterations ("
+     << semvs::toString(stop_reason) << (message.empty() ? "" : ": " + message) << ")";
+  return os.str();
+}
+
+std::vector<PyramidStage> defaultPyramid() {
+  std::vector<PyramidStage> p(3);
+  p[0].level = 2, p[0].smoothing_sigma = 1.0, p[0].gradient = GradientSource::kMean;
+  p[0].dofs = {true, true, false, false, false, true};
+  p[0].exit_translation_px = 0.25, p[0].exit_rotation_deg = 0.02, p[0].max_iterations = 30;
+  p[1].level = 1, p[1].smoothing_sigma = 1.0, p[1].gradient = GradientSource::kMean;
+  p[1].exit_translation_px = 0.25, p[1].exit_rotation_deg = 0.01, p[1].max_iterations = 40;
+  p[2].level = 0, p[2].smoothing_sigma = 0.0, p[2].gradient = GradientSource::kDesired;
+  p[2].exit_translation_px = 0, p[2].exit_rotation_deg = 0, p[2].max_iterations = 1000;
+  return p;
+}
+
+void HybridServoOptions::validate() const {
+  auto bad = [](const std::string& what) { throw Error("HybridServoOptions." + what); };
+  if (max_iterations < 1) bad("max_iterations: must be >= 1");
+  registration.validate();
+  lm.validate();
+  if (max_registration_moves < 0) bad("max_registration_moves: must be >= 0");
+  if (pyramid.empty()) bad("pyramid: needs at least one rung");
+  for (std::size_t i = 0; i < pyramid.size(); ++i) {
+    const PyramidStage& p = pyramid[i];
+    if (p.level < 0 || p.level > 5) bad("pyramid[" + std::to_string(i) + "].level: must be in [0, 5]");
+    if (!(p.smoothing_sigma >= 0)) bad("pyramid[" + std::to_string(i) + "].smoothing_sigma: must be >= 0");
+    if (p.max_iterations < 1) bad("pyramid[" + std::to_string(i) + "].max_iterations: must be >= 1");
+  }
+  if (!(photometric_gain > 0 && photometric_gain <= 1)) bad("photometric_gain: must be in (0, 1]");
+  if (!(depth_gain > 0 && depth_gain <= 1)) bad("depth_gain: must be in (0, 1]");
+  if (!(depth_gain_fine > 0 && depth_gain_fine <= 1)) bad("depth_gain_fine: must be in (0, 1]");
+  if (!(depth_gain_settle > 0 && depth_gain_settle <= 1)) bad("depth_gain_settle: must be in (0, 1]");
+  if (!(settle_band >= 0)) bad("settle_band: must be >= 0");
+  if (!(depth_filter > 0 && depth_filter <= 1)) bad("depth_filter: must be in (0, 1]");
+  if (depth_far_level < depth_level || depth_far_level > 5)
+    bad("depth_far_level: must be in [depth_level, 5]");
+  if (!(depth_far_smoothing > 0)) bad("depth_far_smoothing: must be positive");
+  if (!(far_switch > 0)) bad("far_switch: must be positive");
+  if (!(wobble > 0)) bad("wobble: must be positive");
+  if (depth_level < 0 || depth_level > 4) bad("depth_level: must be in [0, 4]");
+  if (!(max_linear_speed > 0) || !(max_angular_speed > 0))
+    bad("max_linear_speed/max_angular_speed: must be positive");
+  if (converge_consecutive < 1) bad("converge_consecutive: must be >= 1");
+  if (!(divergence_ratio > 1)) bad("divergence_ratio: must be > 1");
+  if (!(saturated_fraction > 0 && saturated_fraction <= 1)) bad("saturated_fraction: must be in (0, 1]");
+}
+
+namespace {
+
+cv::Mat pyramidLevel(const cv::Mat& image, int level) {
+  cv::Mat f;
+  image.convertTo(f, CV_32F);
+  for (int l = 0; l < level; ++l) {
+    cv::Mat d;
+    cv::pyrDown(f, d);
+    f = d;
+  }
+  return f;
+}
+
+// Twist at the sample point p (on the axis) <-> twist at c's origin: u0 = T u_p, T = [I, [p]x; 0, I].
+// The LM law works at p: a rotation about the sample does not move its centre, which keeps the rotation and
+// translation columns apart (about c's origin they differ only by the 5 mm lever arm).
+Matrix6d pointToOrigin(double Zp) {
+  Matrix6d T = Matrix6d::Identity();
+  // v0 = v_p + p x w = v_p + [p]x w with p = (0, 0, Zp): (-Zp wy, Zp wx, 0).
+  T(0, 4) = -Zp;
+  T(1, 3) = Zp;
+  return T;
+}
+
+}  // namespace
+
+Status acquireDesired(Microscope& sem, const HybridServoOptions& options, int frames,
+                      const vpHomogeneousMatrix& cMs, DesiredView* out) {
+  if (!out || frames < 1)
+    return Status(StatusCode::kInvalidArgument, "acquireDesired: needs an output and frames >= 1");
+  options.validate();
+  const double W = sem.workingDistance(), wobble = options.wobble;
+  WobbleMeter meter(options.depth_level, options.depth_far_level, options.depth_far_smoothing);
+  Status result;
+  for (int side : {+1, -1}) {
+    Status s = sem.setWorkingDistance(W + side * wobble);
+    if (!s) {
+      result = s;
+      break;
+    }
+    cv::Mat acc;
+    WobbleSample mean;
+    Frame f;
+    for (int k = 0; k < frames; ++k) {
+      s = sem.acquire(&f);
+      if (!s) {
+        result = s;
+        break;
+      }
+      const WobbleSample w = meter.measure(asMat(f.image));
+      mean.G += w.G / frames, mean.G_far += w.G_far / frames,
+          mean.dG_dvariance_far += w.dG_dvariance_far / frames;
+      cv::Mat img;
+      asMat(f.image).convertTo(img, CV_32F);
+      if (acc.empty())
+        acc = img;
+      else
+        acc += img;
+    }
+    if (!result) break;
+    acc /= frames;
+    (side > 0 ? out->image_plus : out->image_minus) = acc;
+    (side > 0 ? out->plus : out->minus) = mean;
+  }
+  const Status restore_wd = sem.setWorkingDistance(W);
+  if (!result) return result;
+  if (!restore_wd) return restore_wd;
+  out->working_distance = W;
+  out->wobble = wobble;
+  out->cMs = cMs;
+  return Status::ok();
+}
+
+HybridServo::HybridServo(Microscope& sem, Stage& stage, const vpHomogeneousMatrix& cMf,
+                         const PhotometricCamera& camera, const BeamModel& beam,
+                         const HybridServoOptions& options)
+    : sem_(sem),
+      stage_(stage),
+      cMf_(cMf),
+      camera_(camera),
+      beam_(beam),
+      options_(options),
+      lm_(options.lm),
+      meter_(options.depth_level, options.depth_far_level, options.depth_far_smoothing) {
+  options_.validate();
+  beam_.validate();
+}
+
+void HybridServo::setDesired(const DesiredView& d) {
+  if (d.image_plus.empty() || d.image_minus.empty() || d.image_plus.size() != d.image_minus.size())
+    throw Error("HybridServo::setDesired: needs the two desired images, of the same size");
+  if (!(d.wobble > 0) || !(d.working_distance > 0))
+    throw Error("HybridServo::setDesired: wobble and working_distance must be positive");
+  desired_ = d;
+  rungs_.clear();
+  const DepthPlane plane = DepthPlane::fromPose(d.cMs, PhotometricModel::kParallel);
+  for (const PyramidStage& p : options_.pyramid) {
+    PhotometricOptions po;
+    po.model = PhotometricModel::kParallel;
+    po.gradient = p.gradient;
+    po.smoothing_sigma = p.smoothing_sigma;
+    po.border = std::max(4, 10 >> p.level);
+    const PhotometricCamera cam = camera_.atLevel(p.level);
+    Rung r;
+    r.stage = p;
+    r.ref_plus = PhotometricReference(pyramidLevel(d.image_plus, p.level), cam, plane, po);
+    r.ref_minus = PhotometricReference(pyramidLevel(d.image_minus, p.level), cam, plane, po);
+    rungs_.push_back(std::move(r));
+  }
+  // The desired pair: its slope dG/dvar (averaged, low-noise frames) serves the current pairs too; its focus
+  // errors come from the per-frame means, as the current pairs' do.
+  if (!(d.plus.G > 0 && d.minus.G > 0))
+    throw Error("HybridServo::setDesired: the desired view has no per-frame sharpness (use acquireDesired)");
+  cv::Mat bp, bm;
+  binImage(d.image_plus, options_.depth_level, &bp);
+  binImage(d.image_minus, options_.depth_level, &bm);
+  desired_dG_dvariance_ = 0.5 * (measureDefocus(bp).dG_dvariance + measureDefocus(bm).dG_dvariance);
+  BeamModel fine = beam_, far = beam_;
+  fine.pixel_size = beam_.pixel_size * std::ldexp(1.0, options_.depth_level);
+  far.pixel_size = beam_.pixel_size * std::ldexp(1.0, options_.depth_far_level);
+  desired_focus_error_ = focusErrorFromWobble(d.plus.G, d.minus.G, desired_dG_dvariance_, fine, d.wobble);
+  desired_far_focus_error_ = focusErrorFromWobble(
+      d.plus.G_far, d.minus.G_far, 0.5 * (d.plus.dG_dvariance_far + d.minus.dG_dvariance_far), far, d.wobble);
+  if (!std::isfinite(desired_focus_error_) || !std::isfinite(desired_far_focus_error_))
+    throw Error("HybridServo::setDesired: the desired images have no texture (no sharpness slope)");
+  int levels = 1;
+  for (const PyramidStage& p : options_.pyramid) levels = std::max(levels, p.level + 1);
+  pyramid_.assign(static_cast<std::size_t>(levels), cv::Mat());
+}
+
+void HybridServo::buildPyramid(const cv::Mat& frame, int levels) {
+  if (static_cast<int>(pyramid_.size()) < levels) pyramid_.resize(static_cast<std::size_t>(levels));
+  pyramid_[0] = frame;  // a header: no copy
+  for (int l = 1; l < levels; ++l) {
+    // pyrDown into the kept buffer: OpenCV reuses it when the size and type match (no allocation).
+    cv::Mat& dst = pyramid_[static_cast<std::size_t>(l)];
+    if (dst.data == frame.data) dst = cv::Mat();
+    cv::pyrDown(pyramid_[static_cast<std::size_t>(l - 1)], dst);
+  }
+}
+
+bool HybridServo::frameLost(const cv::Mat& image, std::string* why) const {
+  // A sparse look (every 4th pixel of every 4th row) is enough to tell a blank or saturated frame.
+  double sum = 0, sum2 = 0;
+  long n = 0, extreme_hi = 0, extreme_lo = 0;
+  for (int i = 0; i < image.rows; i += 4) {
+    const unsigned char* p = image.ptr<unsigned char>(i);
+    for (int j = 0; j < image.cols; j += 4) {
+      const double v = p[j];
+      sum += v, sum2 += v * v, ++n;
+      extreme_hi += p[j] == 255;
+      extreme_lo += p[j] == 0;
+    }
+  }
+  const double mean = sum / n, sd = std::sqrt(std::max(0.0, sum2 / n - mean * mean));
+  char buf[200];
+  // Saturation first: a saturated frame is also flat.
+  if (extreme_hi > options_.saturated_fraction * n) {
+    std::snprintf(buf, sizeof buf, "saturated frame (%.0f %% of pixels at 255)", 100.0 * extreme_hi / n);
+    *why = buf;
+    return true;
+  }
+  if (sd < options_.lost_texture_min_std) {
+    std::snprintf(buf, sizeof buf, "blank frame (grey-level std %.2f < %.2f, mean %.1f)", sd,
+                  options_.lost_texture_min_std, mean);
+    *why = buf;
+    return true;
+  }
+  if (extreme_lo > options_.saturated_fraction * n) {
+    std::snprintf(buf, sizeof buf, "blank frame (%.0f %% of pixels at 0)", 100.0 * extreme_lo / n);
+    *why = buf;
+    return true;
+  }
+  return false;
+}
+
+double HybridServo::depthError(const WobbleSample& p, const WobbleSample& m, double* focus_error) const {
+  // Near the goal: the precise estimate (fine level, slope of the desired pair). It is linear in f only to
+  // first order: far out of focus the frames' slope is much smaller than the desired pair's and it
+  // saturates (at f = -66 um it read -18 um), so that f^ - f^* can even cross zero at a false depth. The far
+  // estimate (coarser, smoothed, each pair's own slope) stays monotonic; it takes over beyond far_switch.
+  BeamModel fine = beam_, far = beam_;
+  fine.pixel_size = beam_.pixel_size * std::ldexp(1.0, options_.depth_level);
+  far.pixel_size = beam_.pixel_size * std::ldexp(1.0, options_.depth_far_level);
+  const double f = focusErrorFromWobble(p.G, m.G, desired_dG_dvariance_, fine, desired_.wobble);
+  const double ff = focusErrorFromWobble(p.G_far, m.G_far, 0.5 * (p.dG_dvariance_far + m.dG_dvariance_far),
+                                         far, desired_.wobble);
+  *focus_error = f;
+  if (!std::isfinite(f)) return std::numeric_limits<double>::quiet_NaN();
+  const double e_far = ff - desired_far_focus_error_;
+  if (std::isfinite(e_far) && std::abs(e_far) > options_.far_switch) return e_far;
+  return f - desired_focus_error_;
+}
+
+void HybridServo::fineStep(const cv::Mat& frame, int parity, int rung_index, const StagePose& pose,
+                           ServoIteration* out) {
+  if (rungs_.empty()) throw Error("HybridServo::fineStep: setDesired() first");
+  const Rung& rung = rungs_[static_cast<std::size_t>(rung_index)];
+  buildPyramid(frame, rung.stage.level + 1);
+
+  // Depth: this frame's sharpness with the previous frame's (the other wobble side) gives the focus error.
+  const WobbleSample sample = meter_.measure(frame);
+  if (last_parity_ == -parity) {
+    double f = 0;
+    const double e = parity > 0 ? depthError(sample, last_sample_, &f) : depthError(last_sample_, sample, &f);
+    if (std::isfinite(e)) {
+      focus_error_ = f;
+      depth_error_ = e;
+      have_focus_ = true;
+      filtered_depth_error_ =
+          have_filtered_ ? (1 - options_.depth_filter) * filtered_depth_error_ + options_.depth_filter * e
+                         : e;
+      have_filtered_ = true;
+    }
+  }
+  last_sample_ = sample;
+  last_parity_ = parity;
+
+  // Photometric: normal equations at the rung, LM step for the sample twist at the sample point.
+  const PhotometricReference& ref = parity > 0 ? rung.ref_plus : rung.ref_minus;
+  ref.accumulate(pyramid_[static_cast<std::size_t>(rung.stage.level)], &eq_);
+  const double Zp = ref.plane().a;
+  const Matrix6d T = pointToOrigin(Zp);
+  const Matrix6d Hp = T.transpose() * eq_.JtJ * T;
+  const Vector6d gp = T.transpose() * eq_.Jte;
+  // The law returns the camera displacement that cancels e (e + L d = 0); the sample moves by -d.
+  Vector6d step = -lm_.step(Hp, gp, eq_.squared_error / std::max<long>(1, eq_.count), rung.stage.dofs);
+  if (options_.law == ServoLaw::kHybrid && have_focus_) step(2) = depth_error_;
+
+  // Velocity of the sample (twist at p, in c), then at c's origin, then the stage command.
+  Vector6d u_p = step * (options_.photometric_gain / frame_time_);
+  const bool finest = rung_index + 1 == static_cast<int>(rungs_.size());
+  const bool settled = have_filtered_ && std::abs(filtered_depth_error_) < options_.settle_band;
+  const double kz = !finest   ? options_.depth_gain
+                    : settled ? options_.depth_gain_settle
+                              : options_.depth_gain_fine;
+  u_p(2) = options_.law == ServoLaw::kHybrid && have_focus_ ? step(2) * (kz / frame_time_) : 0.0;
+  const Vector6d u = T * u_p;
+  const Eigen::Vector3d q = pivotInBase(pose, stage_.pivot(), stage_.pivotMode());
+  const Matrix6d M = semTwistFromStageCommand(cMf_, q);
+  out->command = M.fullPivLu().solve(u);
+  out->step = step;
+  out->parity = parity;
+  out->photometric_rms = eq_.rmsError();
+  out->focus_error = have_focus_ ? focus_error_ : std::numeric_limits<double>::quiet_NaN();
+  out->desired_focus_error = desired_focus_error_;
+  out->mu = lm_.mu();
+  out->pose = pose;
+}
+
+void HybridServo::jacobianReport(const PhotometricNormalEquations& eq, const Matrix6d& M,
+                                 ServoSummary* summary) const {
+  Vector6d s;
+  s << 1e-6, 1e-6, 1e-6, 1e-3, 1e-3, 1e-3;  // per um, per mrad of stage command
+  const Matrix6d S = s.asDiagonal();
+  const Matrix6d Hs = S * M.transpose() * eq.JtJ * M * S / std::max<long>(1, eq.count);
+  // Depth row: f = W - cZ, df = -e_z^T M xi, in um of focus error.
+  Eigen::Matrix<double, 1, 6> r = -M.row(2) * S / 1e-6;
+  Matrix6d Ht = Hs;
+  if (options_.law == ServoLaw::kHybrid) Ht += r.transpose() * r;
+  auto sv = [](const Matrix6d& H) {
+    Eigen::SelfAdjointEigenSolver<Matrix6d> es(H);
+    std::vector<double> v;
+    for (int i = 5; i >= 0; --i) v.push_back(std::sqrt(std::max(0.0, es.eigenvalues()(i))));
+    return v;
+  };
+  summary->jacobian_singular_values = sv(Ht);
+  summary->photometric_singular_values = sv(Hs);
+}
+
+Status HybridServo::applyCommand(const Vector6d& xi_in, const StagePose& pose, ServoIteration* it,
+                                 ServoSummary* summary) {
+  const StageLimits& lim = stage_.limits();
+  Vector6d xi = xi_in;
+  // Saturation: one factor for the whole twist, so that the direction of the motion is kept.
+  const double vmax = std::min(options_.max_linear_speed, lim.max_linear_speed);
+  const double wmax = std::min(options_.max_angular_speed, lim.max_angular_speed);
+  double k = 1;
+  const double vn = xi.head<3>().norm(), wn = xi.tail<3>().norm();
+  if (vn > vmax) k = std::min(k, vmax / vn);
+  if (wn > wmax) k = std::min(k, wmax / wn);
+  xi *= k;
+  // Limits: the pose one cycle and a half ahead must stay inside, else halve the command.
+  const double horizon = 1.5 * frame_time_;
+  auto predicted = [&](const Vector6d& c) {
+    StagePose p = pose;
+    p.x += c(0) * horizon, p.y += c(1) * horizon, p.z += c(2) * horizon;
+    const Eigen::Vector3d w = c.tail<3>() * horizon;
+    const Eigen::Matrix3d R0 =
+        rotationFromXyzFixed(deg2rad(pose.rx_deg), deg2rad(pose.ry_deg), deg2rad(pose.rz_deg));
+    const Eigen::Matrix3d R = (w.norm() > 0 ? Eigen::AngleAxisd(w.norm(), w.normalized()).toRotationMatrix()
+                                            : Eigen::Matrix3d::Identity()) *
+                              R0;
+    const Eigen::Vector3d a = xyzFixedFromRotation(R);
+    p.rx_deg = rad2deg(a.x()), p.ry_deg = rad2deg(a.y()), p.rz_deg = rad2deg(a.z());
+    return p;
+  };
+  int halvings = 0;
+  while (!(lim.contains(predicted(xi)) && stage_.isPoseReachable(predicted(xi)))) {
+    if (++halvings > 12) {
+      stage_.stop();
+      return Status(StatusCode::kPoseUnreachable, "the next command would leave the stage's workspace: " +
+                                                      lim.check(predicted(xi)).message());
+    }
+    xi *= 0.5;
+  }
+  if (halvings > 0) ++summary->limit_interventions;
+  vpColVector cmd(6), applied(6);
+  for (int i = 0; i < 6; ++i) cmd[i] = xi(i);
+  const Status s = stage_.setVelocity(cmd, TwistFrame::kBase, &applied);
+  if (!s) return s;
+  double diff = 0;
+  for (int i = 0; i < 6; ++i)
+    diff = std::max(diff, std::abs(applied[i] - cmd[i]) / std::max(1e-12, std::abs(cmd[i])));
+  if (diff > 1e-6) ++summary->stage_limit_violations;
+  it->command = xi;
+  return Status::ok();
+}
+
+ServoSummary HybridServo::run(const std::function<void(const ServoIteration&)>& on_iteration) {
+  if (rungs_.empty()) throw Error("HybridServo::run: setDesired() first");
+  ServoSummary summary;
+  frame_time_ = sem_.frameTime();
+  lm_.reset();
+  have_focus_ = false;
+  have_filtered_ = false;
+  last_parity_ = 0;
+  const double W = desired_.working_distance;
+  const double delta = desired_.wobble;
+  Frame frame;
+  int iteration = 0;
+  bool first_frame = true;
+
+  auto finish = [&](StopReason reason, const std::string& message) {
+    const Status st = stage_.stop();
+    sem_.setWorkingDistance(W);
+    summary.stop_reason = reason;
+    summary.converged = reason == StopReason::kConverged;
+    summary.message = message;
+    if (!st && reason != StopReason::kStageFault) summary.message += "; stop() answered: " + st.toString();
+    summary.iterations = iteration;
+    summary.end_time = frame.timestamp;
+    return summary;
+  };
+  // One frame at W + side * delta, with every check; returns false (after stopping the stage) on failure.
+  StopReason fail_reason = StopReason::kFrameFailure;
+  std::string fail_message;
+  auto grab = [&](int side, StagePose* pose) {
+    Status s = sem_.setWorkingDistance(W + side * delta);
+    if (!s) {
+      fail_reason = StopReason::kFrameFailure;
+      fail_message = "setWorkingDistance: " + s.toString();
+      return false;
+    }
+    s = sem_.acquire(&frame);
+    if (!s) {
+      fail_reason = StopReason::kFrameFailure;
+      fail_message = "acquire: " + s.toString();
+      return false;
+    }
+    if (first_frame) summary.start_time = frame.scan_start, first_frame = false;
+    std::string why;
+    if (frameLost(asMat(frame.image), &why)) {
+      fail_reason = StopReason::kLostTexture;
+      fail_message = why + " at frame " + std::to_string(frame.index);
+      return false;
+    }
+    s = stage_.getPose(pose);
+    if (!s) {
+      fail_reason = StopReason::kStageFault;
+      fail_message = "getPose: " + s.toString();
+      return false;
+    }
+    return true;
+  };
+
+  // --- Look-and-move coarse registration ----------------------------------------------------------------
+  if (options_.coarse_registration) {
+    for (int move = 0; move <= options_.max_registration_moves; ++move) {
+      StagePose pose;
+      if (iteration + 2 > options_.max_iterations)
+        return finish(StopReason::kIterationBudget, "during registration");
+      if (!grab(+1, &pose)) return finish(fail_reason, fail_message);
+      ++iteration;
+      cv::Mat plus;
+      asMat(frame.image).convertTo(plus, CV_32F);
+      if (!grab(-1, &pose)) return finish(fail_reason, fail_message);
+      ++iteration;
+      const WobbleSample sp = meter_.measure(plus);
+      const WobbleSample sm = meter_.measure(asMat(frame.image));
+      double f = 0;
+      const double e_depth = depthError(sp, sm, &f);
+      const CoarseRegistration reg =
+          registerCoarse(plus, desired_.image_plus, camera_.u0, camera_.v0, options_.registration);
+      ServoIteration it;
+      it.iteration = iteration;
+      it.time = frame.timestamp;
+      it.phase = "register";
+      it.parity = -1;
+      it.focus_error = f;
+      it.desired_focus_error = desired_focus_error_;
+      it.pose = pose;
+      const double dz = options_.law == ServoLaw::kHybrid && std::isfinite(e_depth) ? e_depth : 0.0;
+      it.step << reg.du / camera_.px, reg.dv / camera_.py, dz, 0, 0, reg.angle_rad;
+      if (reg.response < options_.min_registration_response) {
+        char buf[160];
+        std::snprintf(buf, sizeof buf, "correlation peak %.3f < %.3f: the desired view is not in sight",
+                      reg.response, options_.min_registration_response);
+        summary.history.push_back(it);
+        if (on_iteration) on_iteration(it);
+        return finish(StopReason::kRegistrationFailed, buf);
+      }
+      const bool done = std::hypot(reg.du, reg.dv) < options_.registration_done_px &&
+                        std::abs(rad2deg(reg.angle_rad)) < options_.registration_done_deg &&
+                        std::abs(dz) < 4 * options_.wobble;
+      summary.history.push_back(it);
+      if (on_iteration) on_iteration(it);
+      if (done || move == options_.max_registration_moves) break;
+      // The in-plane rigid motion about the optical axis (and the depth step) as one stage move.
+      vpHomogeneousMatrix D;
+      D.buildFrom(it.step(0), it.step(1), dz, 0, 0, reg.angle_rad);
+      const StagePose target = displacePlatformInSem(pose, stage_.pivot(), cMf_, D);
+      if (!stage_.isPoseReachable(target))
+        return finish(StopReason::kStageLimit,
+                      "registration move to " + target.toString() + " is not reachable");
+      MoveOptions mo;
+      mo.wait = true;
+      const Status s = stage_.move(target, mo);
+      if (!s) return finish(StopReason::kStageFault, "move: " + s.toString());
+      ++summary.registration_moves;
+    }
+  }
+
+  // --- Closed loop, coarse to fine -----------------------------------------------------------------------
+  std::size_t rung = 0;
+  int on_rung = 0, small_steps = 0, converged_count = 0, diverging = 0;
+  double best_rms = std::numeric_limits<double>::infinity();
+  int parity = +1;
+  lm_.reset();
+  while (iteration < options_.max_iterations) {
+    StagePose pose;
+    if (!grab(parity, &pose)) return finish(fail_reason, fail_message);
+    ++iteration;
+    ServoIteration it;
+    it.iteration = iteration;
+    it.time = frame.timestamp;
+    it.phase = "level" + std::to_string(rungs_[rung].stage.level);
+    fineStep(asMat(frame.image), parity, static_cast<int>(rung), pose, &it);
+    if (!it.command.allFinite() || !it.step.allFinite()) {
+      summary.history.push_back(it);
+      return finish(StopReason::kNumericalFailure, "the control law produced a non-finite command");
+    }
+    ++on_rung;
+
+    // Divergence: the photometric error grows far above the best seen on this rung.
+    best_rms = std::min(best_rms, it.photometric_rms);
+    diverging = it.photometric_rms > options_.divergence_ratio * best_rms ? diverging + 1 : 0;
+    if (diverging >= options_.divergence_patience) {
+      summary.history.push_back(it);
+      if (on_iteration) on_iteration(it);
+      char buf[200];
+      std::snprintf(buf, sizeof buf, "photometric RMS %.2f is %.1f times the best %.2f on %s",
+                    it.photometric_rms, it.photometric_rms / best_rms, best_rms, it.phase.c_str());
+      return finish(StopReason::kDiverged, buf);
+    }
+
+    const PyramidStage& ps = rungs_[rung].stage;
+    const bool finest = rung + 1 == rungs_.size();
+    const Matrix6d M = semTwistFromStageCommand(cMf_, pivotInBase(pose, stage_.pivot(), stage_.pivotMode()));
+    if (finest) jacobianReport(eq_, M, &summary);
+    const double pix = std::ldexp(1.0, ps.level) / camera_.px;
+    const bool depth_ok = options_.law != ServoLaw::kHybrid ||
+                          (have_filtered_ && std::abs(filtered_depth_error_) < options_.converge_depth);
+    if (finest) {
+      const bool small = std::abs(it.step(0)) < options_.converge_translation &&
+                         std::abs(it.step(1)) < options_.converge_translation &&
+                         std::abs(it.step(5)) < options_.converge_rotation_z &&
+                         std::abs(it.step(3)) < options_.converge_rotation_xy &&
+                         std::abs(it.step(4)) < options_.converge_rotation_xy && depth_ok;
+      converged_count = small ? converged_count + 1 : 0;
+      if (converged_count >= options_.converge_consecutive) {
+        summary.history.push_back(it);
+        if (on_iteration) on_iteration(it);
+        return finish(StopReason::kConverged, "the estimated remaining displacement is below the tolerances");
+      }
+    } else {
+      const bool small = std::hypot(it.step(0), it.step(1)) < ps.exit_translation_px * pix &&
+                         std::abs(rad2deg(it.step(5))) < ps.exit_rotation_deg;
+      small_steps = small ? small_steps + 1 : 0;
+    }
+
+    const Status s = applyCommand(it.command, pose, &it, &summary);
+    summary.history.push_back(it);
+    if (on_iteration) on_iteration(it);
+    if (!s) {
+      return finish(
+          s.code() == StatusCode::kPoseUnreachable ? StopReason::kStageLimit : StopReason::kStageFault,
+          "setVelocity: " + s.toString());
+    }
+    if (!finest && (small_steps >= 2 || on_rung >= ps.max_iterations)) {
+      ++rung;
+      on_rung = 0, small_steps = 0, diverging = 0;
+      best_rms = std::numeric_limits<double>::infinity();
+      lm_.reset();
+    }
+    parity = -parity;
+  }
+  return finish(StopReason::kIterationBudget,
+                "no convergence within " + std::to_string(options_.max_iterations) + " iterations");
+}
+
+}  // namespace semvs

@@ -1,0 +1,278 @@
+#include "semvs/features/defocus.hpp"
+
+#include "semvs/core/status.hpp"
+
+#include <cmath>
+#include <limits>
+#include <string>
+
+namespace semvs {
+
+BeamModel BeamModel::fromSettings(const SemSettings& sem) {
+  BeamModel b;
+  b.alpha = sem.aperture / (2 * sem.working_distance);
+  b.pixel_size = 1.0 / sem.pxPerMetre();
+  b.probe_size = sem.probe_size > 0 ? sem.probe_size : 0.5 * b.pixel_size;
+  b.validate();
+  return b;
+}
+
+void BeamModel::validate() const {
+  if (!(alpha > 0)) throw Error("BeamModel.alpha: must be positive");
+  if (!(probe_size >= 0)) throw Error("BeamModel.probe_size: must be >= 0");
+  if (!(pixel_size > 0)) throw Error("BeamModel.pixel_size: must be positive");
+}
+
+double BeamModel::diameter(double f) const {
+  const double c = 2 * alpha * f;
+  return std::sqrt(probe_size * probe_size + c * c);
+}
+
+double BeamModel::sigmaPixels(double f) const {
+  return diameter(f) / (kFwhmToSigma * pixel_size);
+}
+
+double BeamModel::dSigmaDf(double f) const {
+  const double d = diameter(f);
+  if (d <= 0) return 0;
+  return 4 * alpha * alpha * f / d / (kFwhmToSigma * pixel_size);
+}
+
+double BeamModel::wobbleVarianceSlope(double delta) const {
+  const double s = kFwhmToSigma * pixel_size;
+  return 16 * alpha * alpha * delta / (s * s);
+}
+
+namespace {
+
+template <class T>
+DefocusMeasures gradientEnergyImpl(const cv::Mat& image, const cv::Rect& r) {
+  const auto s = static_cast<std::ptrdiff_t>(image.step1());
+  double g = 0;
+  for (int i = r.y; i < r.y + r.height; ++i) {
+    const T* p = image.ptr<T>(i) + r.x;
+    float acc = 0;  // per row in single precision (at most a few thousand terms), summed in double
+#pragma omp simd reduction(+ : acc)
+    for (int j = 0; j < r.width; ++j) {
+      const float ax = 0.5f * (static_cast<float>(p[j + 1]) - static_cast<float>(p[j - 1]));
+      const float ay = 0.5f * (static_cast<float>(p[j + s]) - static_cast<float>(p[j - s]));
+      acc += ax * ax + ay * ay;
+    }
+    g += acc;
+  }
+  DefocusMeasures m;
+  m.count = static_cast<long>(r.area());
+  m.gradient_energy = g / static_cast<double>(m.count);
+  return m;
+}
+
+template <class T>
+DefocusMeasures measureImpl(const cv::Mat& image, const cv::Rect& r) {
+  // f = central-difference gradient (as G uses); dG/dvar = mean(fx L4 fx + fy L4 fy) with L4 the
+  // fourth-order 5-point-per-axis Laplacian, which follows the continuous Gaussian's |k|^2 to about 1 %
+  // where blurred images have their energy (the second-order 3-point Laplacian is 8 % low at k = 1).
+  // Per-pixel arithmetic in single precision (as sharpness.hpp's G), row sums in double.
+  const auto s = static_cast<std::ptrdiff_t>(image.step1());
+  double g = 0, h = 0;
+  for (int i = r.y; i < r.y + r.height; ++i) {
+    const T* p = image.ptr<T>(i) + r.x;
+    double gr = 0;
+    float hr = 0;
+#pragma omp simd reduction(+ : gr, hr)
+    for (int j = 0; j < r.width; ++j) {
+      auto v = [&](std::ptrdiff_t o) { return static_cast<float>(p[j + o]); };
+      auto fx = [&](std::ptrdiff_t o) { return 0.5f * (v(o + 1) - v(o - 1)); };
+      auto fy = [&](std::ptrdiff_t o) { return 0.5f * (v(o + s) - v(o - s)); };
+      const float ax = fx(0), ay = fy(0);
+      gr += static_cast<double>(ax * ax + ay * ay);
+      const float lx = (-fx(-2) + 16 * fx(-1) - 60 * ax + 16 * fx(1) - fx(2) - fx(-2 * s) + 16 * fx(-s) +
+                        16 * fx(s) - fx(2 * s)) *
+                       (1.0f / 12);
+      const float ly = (-fy(-2) + 16 * fy(-1) - 60 * ay + 16 * fy(1) - fy(2) - fy(-2 * s) + 16 * fy(-s) +
+                        16 * fy(s) - fy(2 * s)) *
+                       (1.0f / 12);
+      hr += ax * lx + ay * ly;
+    }
+    g += gr, h += hr;
+  }
+  DefocusMeasures m;
+  m.count = static_cast<long>(r.area());
+  m.gradient_energy = g / static_cast<double>(m.count);
+  m.dG_dvariance = h / static_cast<double>(m.count);
+  return m;
+}
+
+}  // namespace
+
+DefocusMeasures measureDefocus(const cv::Mat& image, const cv::Rect& roi, int border, bool with_slope) {
+  if (image.empty() || image.channels() != 1 || (image.depth() != CV_8U && image.depth() != CV_32F))
+    throw Error("measureDefocus: expected a CV_8U or CV_32F single-channel image");
+  if (border < 3) throw Error("measureDefocus: border must be >= 3");
+  const cv::Rect inner(border, border, image.cols - 2 * border, image.rows - 2 * border);
+  const cv::Rect r = roi.area() > 0 ? (roi & inner) : inner;
+  if (r.area() <= 0) throw Error("measureDefocus: the region is empty");
+  if (!with_slope)
+    return image.depth() == CV_8U ? gradientEnergyImpl<unsigned char>(image, r)
+                                  : gradientEnergyImpl<float>(image, r);
+  return image.depth() == CV_8U ? measureImpl<unsigned char>(image, r) : measureImpl<float>(image, r);
+}
+
+namespace {
+
+template <class T>
+void binImpl(const cv::Mat& image, int k, cv::Mat* out) {
+  const int W = image.cols / k, H = image.rows / k;
+  out->create(H, W, CV_32F);  // no allocation when *out already has this size and type
+  const float scale = 1.0f / static_cast<float>(k * k);
+  if (k == 2) {  // the servo's case, kept simple enough to vectorize
+    for (int i = 0; i < H; ++i) {
+      const T* p0 = image.ptr<T>(2 * i);
+      const T* p1 = image.ptr<T>(2 * i + 1);
+      float* o = out->ptr<float>(i);
+      for (int j = 0; j < W; ++j)
+        o[j] = 0.25f * (static_cast<float>(p0[2 * j]) + static_cast<float>(p0[2 * j + 1]) +
+                        static_cast<float>(p1[2 * j]) + static_cast<float>(p1[2 * j + 1]));
+    }
+    return;
+  }
+  for (int i = 0; i < H; ++i) {
+    float* o = out->ptr<float>(i);
+    for (int j = 0; j < W; ++j) o[j] = 0;
+    for (int a = 0; a < k; ++a) {
+      const T* p = image.ptr<T>(i * k + a);
+      for (int j = 0; j < W; ++j) {
+        float acc = 0;
+        for (int b = 0; b < k; ++b) acc += static_cast<float>(p[j * k + b]);
+        o[j] += acc;
+      }
+    }
+    for (int j = 0; j < W; ++j) o[j] *= scale;
+  }
+}
+
+}  // namespace
+
+void binImage(const cv::Mat& image, int levels, cv::Mat* out) {
+  if (!out) throw Error("binImage: no output");
+  if (image.empty() || image.channels() != 1 || (image.depth() != CV_8U && image.depth() != CV_32F))
+    throw Error("binImage: expected a CV_8U or CV_32F single-channel image");
+  if (levels < 0 || levels > 6) throw Error("binImage: levels must be in [0, 6]");
+  const int k = 1 << levels;
+  if (image.cols < k || image.rows < k) throw Error("binImage: the image is smaller than one block");
+  if (out->data == image.data) throw Error("binImage: in-place binning is not supported");
+  if (image.depth() == CV_8U)
+    binImpl<unsigned char>(image, k, out);
+  else
+    binImpl<float>(image, k, out);
+}
+
+double focusErrorFromWobble(const DefocusMeasures& plus, const DefocusMeasures& minus, const BeamModel& beam,
+                            double delta) {
+  if (!(delta > 0)) throw Error("focusErrorFromWobble: delta must be positive");
+  return focusErrorFromWobble(plus.gradient_energy, minus.gradient_energy,
+                              0.5 * (plus.dG_dvariance + minus.dG_dvariance), beam, delta);
+}
+
+double focusErrorFromWobble(double G_plus, double G_minus, double dG_dvariance, const BeamModel& beam,
+                            double delta) {
+  if (!(delta > 0)) throw Error("focusErrorFromWobble: delta must be positive");
+  if (!(dG_dvariance < 0)) return std::numeric_limits<double>::quiet_NaN();
+  // G+ - G- = dG/dvar (var+ - var-) = dG/dvar slope f to first order in the variance step.
+  return (G_plus - G_minus) / dG_dvariance / beam.wobbleVarianceSlope(delta);
+}
+
+}  // namespace semvs
+
+namespace semvs {
+
+namespace {
+
+#if defined(__GNUC__) && defined(__x86_64__) && !defined(__clang__)
+#define SEMVS_CLONES __attribute__((target_clones("avx2", "default")))
+#else
+#define SEMVS_CLONES
+#endif
+
+int reflectIndex(int i, int n) {
+  while (i < 0 || i >= n) i = i < 0 ? -i - 1 : 2 * n - i - 1;
+  return i;
+}
+
+// Horizontal pass: taps outside, pixels inside, so the inner loop runs along contiguous memory.
+SEMVS_CLONES void smoothRows(const cv::Mat& in, const float* k, int r, cv::Mat* out) {
+  const int W = in.cols, H = in.rows;
+  for (int y = 0; y < H; ++y) {
+    const float* p = in.ptr<float>(y);
+    float* o = out->ptr<float>(y);
+    for (int x = 0; x < W; ++x) o[x] = 0;
+    for (int i = -r; i <= r; ++i) {
+      const float w = k[i + r];
+      for (int x = r; x < W - r; ++x) o[x] += w * p[x + i];
+    }
+    for (int x = 0; x < std::min(r, W); ++x) {
+      float a = 0, b = 0;
+      for (int i = -r; i <= r; ++i) {
+        a += k[i + r] * p[reflectIndex(x + i, W)];
+        b += k[i + r] * p[reflectIndex(W - 1 - x + i, W)];
+      }
+      o[x] = a;
+      if (W - 1 - x >= r) o[W - 1 - x] = b;
+    }
+  }
+}
+
+SEMVS_CLONES void smoothColumns(const cv::Mat& in, const float* k, int r, cv::Mat* out) {
+  const int W = in.cols, H = in.rows;
+  for (int y = 0; y < H; ++y) {
+    float* o = out->ptr<float>(y);
+    for (int x = 0; x < W; ++x) o[x] = 0;
+    for (int i = -r; i <= r; ++i) {
+      const float* p = in.ptr<float>(reflectIndex(y + i, H));
+      const float w = k[i + r];
+      for (int x = 0; x < W; ++x) o[x] += w * p[x];
+    }
+  }
+}
+
+}  // namespace
+
+void gaussianSmooth(const cv::Mat& image, double sigma, cv::Mat* tmp, cv::Mat* out) {
+  if (!tmp || !out || image.empty() || image.type() != CV_32FC1)
+    throw Error("gaussianSmooth: expected a CV_32FC1 image and two buffers");
+  if (!(sigma > 0)) throw Error("gaussianSmooth: sigma must be positive");
+  if (out->data == image.data || tmp->data == image.data) throw Error("gaussianSmooth: not in place");
+  const int r = static_cast<int>(std::ceil(3 * sigma));
+  float k[64];
+  if (2 * r + 1 > 64) throw Error("gaussianSmooth: sigma too large");
+  double sum = 0;
+  for (int i = -r; i <= r; ++i)
+    sum += k[i + r] = static_cast<float>(std::exp(-0.5 * i * i / (sigma * sigma)));
+  for (int i = 0; i <= 2 * r; ++i) k[i] = static_cast<float>(k[i] / sum);
+  const int W = image.cols, H = image.rows;
+  tmp->create(H, W, CV_32F);
+  out->create(H, W, CV_32F);
+  smoothRows(image, k, r, tmp);
+  smoothColumns(*tmp, k, r, out);
+}
+
+WobbleMeter::WobbleMeter(int level, int far_level, double far_smoothing)
+    : level_(level), far_level_(far_level), far_smoothing_(far_smoothing) {
+  if (level < 0 || far_level < level || far_level > 6)
+    throw Error("WobbleMeter: need 0 <= level <= far_level <= 6");
+  if (!(far_smoothing > 0)) throw Error("WobbleMeter: far_smoothing must be positive");
+}
+
+WobbleSample WobbleMeter::measure(const cv::Mat& frame) {
+  WobbleSample s;
+  binImage(frame, level_, &fine_);
+  s.G = measureDefocus(fine_, cv::Rect(), 3, false).gradient_energy;
+  binImage(fine_, far_level_ - level_, &far_);
+  gaussianSmooth(far_, far_smoothing_, &tmp_, &far_smooth_);
+  const int border = 3 + static_cast<int>(std::ceil(3 * far_smoothing_));
+  const DefocusMeasures m = measureDefocus(far_smooth_, cv::Rect(), border, true);
+  s.G_far = m.gradient_energy;
+  s.dG_dvariance_far = m.dG_dvariance;
+  return s;
+}
+
+}  // namespace semvs

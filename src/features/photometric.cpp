@@ -1,0 +1,465 @@
+#include "semvs/features/photometric.hpp"
+
+#include "semvs/core/status.hpp"
+
+#include <opencv2/imgproc.hpp>
+
+#include <cmath>
+#include <string>
+
+namespace semvs {
+namespace {
+
+// ViSP's derivative filter taps (vpImageFilter::derivativeFilterX), applied as ViSP does.
+template <class T>
+inline double derivativeAlongRow(const T* p) {
+  return (2047.0 * (static_cast<double>(p[1]) - static_cast<double>(p[-1])) +
+          913.0 * (static_cast<double>(p[2]) - static_cast<double>(p[-2])) +
+          112.0 * (static_cast<double>(p[3]) - static_cast<double>(p[-3]))) /
+         8418.0;
+}
+
+template <class T>
+inline double derivativeAlongColumn(const T* p, std::ptrdiff_t stride) {
+  return (2047.0 * (static_cast<double>(p[stride]) - static_cast<double>(p[-stride])) +
+          913.0 * (static_cast<double>(p[2 * stride]) - static_cast<double>(p[-2 * stride])) +
+          112.0 * (static_cast<double>(p[3 * stride]) - static_cast<double>(p[-3 * stride]))) /
+         8418.0;
+}
+
+// Single-precision version for the hot loops (same taps).
+inline float derivativeF(const float* p, std::ptrdiff_t stride) {
+  return (2047.0f * (p[stride] - p[-stride]) + 913.0f * (p[2 * stride] - p[-2 * stride]) +
+          112.0f * (p[3 * stride] - p[-3 * stride])) *
+         (1.0f / 8418.0f);
+}
+
+void checkImage(const cv::Mat& image, const char* what) {
+  if (image.empty()) throw Error(std::string("photometric feature: empty ") + what + " image");
+  if (image.channels() != 1 || (image.depth() != CV_8U && image.depth() != CV_32F))
+    throw Error(std::string("photometric feature: ") + what + " image must be CV_8U or CV_32F, one channel");
+}
+
+// The basis phi = [Ix, Ix x, Ix y, Iy, Iy x, Iy y] spans every parallel row: L = C phi with C from the
+// plane Z = A + B x + C y. J^T J = C (sum phi phi^T) C^T and J^T e = C sum(phi e), so the pass only
+// accumulates moments; (y is constant along a row, so per pixel only the powers of x are needed).
+Eigen::Matrix<double, 6, 6> parallelBasisToRows(const DepthPlane& p) {
+  Eigen::Matrix<double, 6, 6> C = Eigen::Matrix<double, 6, 6>::Zero();
+  C(0, 0) = 1;                                     // vx: Ix
+  C(1, 3) = 1;                                     // vy: Iy
+  C(3, 3) = -p.a, C(3, 4) = -p.b, C(3, 5) = -p.c;  // wx: -Iy Z
+  C(4, 0) = p.a, C(4, 1) = p.b, C(4, 2) = p.c;     // wy: Ix Z
+  C(5, 4) = 1, C(5, 2) = -1;                       // wz: Iy x - Ix y
+  return C;
+}
+
+// Moments of the gradient products over one row, to be weighted by 1, y, y^2 at the end of the row.
+struct RowMoments {
+  double xx0 = 0, xx1 = 0, xx2 = 0;  // sum Ix^2 {1, x, x^2}
+  double xy0 = 0, xy1 = 0, xy2 = 0;  // sum Ix Iy {...}
+  double yy0 = 0, yy1 = 0, yy2 = 0;  // sum Iy^2 {...}
+  double ex0 = 0, ex1 = 0;           // sum Ix e {1, x}
+  double ey0 = 0, ey1 = 0;           // sum Iy e {1, x}
+  double ee = 0;
+  long n = 0;
+};
+
+struct ImageMoments {
+  Eigen::Matrix<double, 6, 6> Phi = Eigen::Matrix<double, 6, 6>::Zero();   // sum phi phi^T
+  Eigen::Matrix<double, 6, 1> phie = Eigen::Matrix<double, 6, 1>::Zero();  // sum phi e
+  double ee = 0;
+  long n = 0;
+
+  void addRow(const RowMoments& r, double y, bool with_jtj) {
+    const double y2 = y * y;
+    if (with_jtj) {
+      // phi = [Ix, Ix x, Ix y, Iy, Iy x, Iy y]: entry (i, j) = sum g_i g_j m_i m_j.
+      auto fill = [&](int gi, int gj, double s0, double s1, double s2) {
+        // monomials m = {1, x, y}: products 1, x, y, x^2, xy, y^2 from the row sums.
+        const double m[3][3] = {{s0, s1, y * s0}, {s1, s2, y * s1}, {y * s0, y * s1, y2 * s0}};
+        for (int a = 0; a < 3; ++a)
+          for (int b = 0; b < 3; ++b) Phi(3 * gi + a, 3 * gj + b) += m[a][b];
+      };
+      fill(0, 0, r.xx0, r.xx1, r.xx2);
+      fill(0, 1, r.xy0, r.xy1, r.xy2);
+      fill(1, 1, r.yy0, r.yy1, r.yy2);
+    }
+    phie(0) += r.ex0, phie(1) += r.ex1, phie(2) += y * r.ex0;
+    phie(3) += r.ey0, phie(4) += r.ey1, phie(5) += y * r.ey0;
+    ee += r.ee;
+    n += r.n;
+  }
+
+  void finish(const DepthPlane& plane, bool with_jtj, PhotometricNormalEquations* out) const {
+    const Eigen::Matrix<double, 6, 6> C = parallelBasisToRows(plane);
+    if (with_jtj) {
+      Eigen::Matrix<double, 6, 6> P = Phi;
+      P.block<3, 3>(3, 0) = P.block<3, 3>(0, 3).transpose();
+      out->JtJ = C * P * C.transpose();
+    }
+    out->Jte = C * phie;
+    out->squared_error = ee;
+    out->count = n;
+  }
+};
+
+// The hot row of the fused pass: sums of gx e, gx x e, gy e, gy x e, e^2 for e = c - ref. Built for AVX2
+// as well as the baseline; the loader picks the clone the CPU runs (GCC function multi-versioning).
+#if defined(__GNUC__) && defined(__x86_64__) && !defined(__clang__)
+__attribute__((target_clones("avx2", "default")))
+#endif
+void rowMoments(const unsigned char* c, const float* ref, const float* gx, const float* gy, const float* xf, int w,
+                float* out) {
+  float fx0 = 0, fx1 = 0, fy0 = 0, fy1 = 0, fee = 0;
+#pragma omp simd reduction(+ : fx0, fx1, fy0, fy1, fee)
+  for (int j = 0; j < w; ++j) {
+    const float e = static_cast<float>(c[j]) - ref[j];
+    const float a = gx[j] * e, b = gy[j] * e;
+    fx0 += a, fx1 += a * xf[j], fy0 += b, fy1 += b * xf[j], fee += e * e;
+  }
+  out[0] = fx0, out[1] = fx1, out[2] = fy0, out[3] = fy1, out[4] = fee;
+}
+
+}  // namespace
+
+double derivativeX(const cv::Mat& image, int row, int col) {
+  if (image.depth() == CV_8U) return derivativeAlongRow(image.ptr<unsigned char>(row) + col);
+  return derivativeAlongRow(image.ptr<float>(row) + col);
+}
+
+double derivativeY(const cv::Mat& image, int row, int col) {
+  if (image.depth() == CV_8U)
+    return derivativeAlongColumn(image.ptr<unsigned char>(row) + col,
+                                 static_cast<std::ptrdiff_t>(image.step1()));
+  return derivativeAlongColumn(image.ptr<float>(row) + col, static_cast<std::ptrdiff_t>(image.step1()));
+}
+
+PhotometricCamera PhotometricCamera::atLevel(int level) const {
+  const double s = std::ldexp(1.0, -level);
+  return {px * s, py * s, (u0 + 0.5) * s - 0.5, (v0 + 0.5) * s - 0.5};
+}
+
+DepthPlane DepthPlane::constant(double Z, PhotometricModel model) {
+  if (!(Z > 0)) throw Error("DepthPlane::constant: Z must be positive");
+  return model == PhotometricModel::kParallel ? DepthPlane{Z, 0, 0} : DepthPlane{1.0 / Z, 0, 0};
+}
+
+DepthPlane DepthPlane::fromPose(const vpHomogeneousMatrix& cMs, PhotometricModel model) {
+  // Plane n . X = d with n the sample's z axis in c and d = n . t.
+  const double nx = cMs[0][2], ny = cMs[1][2], nz = cMs[2][2];
+  const double d = nx * cMs[0][3] + ny * cMs[1][3] + nz * cMs[2][3];
+  if (std::abs(nz) < 1e-6) throw Error("DepthPlane::fromPose: the sample plane is seen edge-on");
+  if (model == PhotometricModel::kParallel) return {d / nz, -nx / nz, -ny / nz};
+  if (!(std::abs(d) > 0)) throw Error("DepthPlane::fromPose: the plane passes through the projection centre");
+  return {nz / d, nx / d, ny / d};
+}
+
+double DepthPlane::depth(double x, double y, PhotometricModel model) const {
+  const double v = a + b * x + c * y;
+  return model == PhotometricModel::kParallel ? v : 1.0 / v;
+}
+
+void PhotometricOptions::validate() const {
+  if (border < 3) throw Error("PhotometricOptions.border: must be >= 3 (the derivative filter has 7 taps)");
+  if (!(smoothing_sigma >= 0)) throw Error("PhotometricOptions.smoothing_sigma: must be >= 0");
+  if (!mask.empty() && mask.type() != CV_8UC1) throw Error("PhotometricOptions.mask: must be CV_8UC1");
+  if (roi.width < 0 || roi.height < 0) throw Error("PhotometricOptions.roi: negative size");
+}
+
+double PhotometricNormalEquations::rmsError() const {
+  return count > 0 ? std::sqrt(squared_error / static_cast<double>(count)) : 0.0;
+}
+
+PhotometricReference::PhotometricReference(const cv::Mat& desired, const PhotometricCamera& camera,
+                                           const DepthPlane& plane, const PhotometricOptions& options)
+    : options_(options), camera_(camera), plane_(plane) {
+  options_.validate();
+  checkImage(desired, "desired");
+  if (!(camera.px > 0 && camera.py > 0)) throw Error("PhotometricReference: px and py must be positive");
+  const int b = options_.border;
+  const cv::Rect inner(b, b, desired.cols - 2 * b, desired.rows - 2 * b);
+  if (inner.width <= 0 || inner.height <= 0)
+    throw Error("PhotometricReference: the image is smaller than twice the border");
+  region_ = options_.roi.area() > 0 ? (options_.roi & inner) : inner;
+  if (region_.area() <= 0) throw Error("PhotometricReference: the region of interest is outside the image");
+  if (!options_.mask.empty()) {
+    if (options_.mask.size() != desired.size())
+      throw Error("PhotometricReference: the mask must have the image's size");
+    mask_ = options_.mask(region_).clone();
+  }
+
+  desired.convertTo(desired_, CV_32F);
+  if (options_.smoothing_sigma > 0)
+    cv::GaussianBlur(desired_, desired_, cv::Size(0, 0), options_.smoothing_sigma, options_.smoothing_sigma,
+                     cv::BORDER_REFLECT);
+
+  xs_.resize(region_.width);
+  ys_.resize(region_.height);
+  for (int j = 0; j < region_.width; ++j) xs_[j] = (region_.x + j - camera_.u0) / camera_.px;
+  // x in units of the region's half width for the single-precision loop (well scaled), back in finish.
+  xs_scale_ = std::max(1e-300, std::abs(xs_.front()) + std::abs(xs_.back()));
+  xs_f_.resize(region_.width);
+  for (int j = 0; j < region_.width; ++j) xs_f_[j] = static_cast<float>(xs_[j] / xs_scale_);
+  for (int i = 0; i < region_.height; ++i) ys_[i] = (region_.y + i - camera_.v0) / camera_.py;
+
+  gx_.create(region_.size(), CV_32F);
+  gy_.create(region_.size(), CV_32F);
+  for (int i = 0; i < region_.height; ++i) {
+    float* gx = gx_.ptr<float>(i);
+    float* gy = gy_.ptr<float>(i);
+    for (int j = 0; j < region_.width; ++j) {
+      gx[j] = static_cast<float>(camera_.px * derivativeX(desired_, region_.y + i, region_.x + j));
+      gy[j] = static_cast<float>(camera_.py * derivativeY(desired_, region_.y + i, region_.x + j));
+    }
+  }
+
+  // J^T J of the desired gradient, once (the current image does not enter it).
+  PhotometricNormalEquations eq;
+  if (options_.model == PhotometricModel::kParallel) {
+    GradientSource saved = options_.gradient;
+    options_.gradient = GradientSource::kDesired;
+    accumulateParallelGeneric(desired_, &eq);
+    options_.gradient = saved;
+  } else {
+    GradientSource saved = options_.gradient;
+    options_.gradient = GradientSource::kDesired;
+    accumulatePerspective(desired_, &eq);
+    options_.gradient = saved;
+  }
+  desired_JtJ_ = eq.JtJ;
+}
+
+const cv::Mat& PhotometricReference::prepare(const cv::Mat& current) const {
+  checkImage(current, "current");
+  if (current.size() != desired_.size())
+    throw Error("photometric feature: the current image's size differs from the desired image's");
+  if (options_.smoothing_sigma > 0) {
+    // GaussianBlur into a buffer that keeps its allocation between calls.
+    if (current.depth() == CV_32F) {
+      cv::GaussianBlur(current, smoothed_, cv::Size(0, 0), options_.smoothing_sigma, options_.smoothing_sigma,
+                       cv::BORDER_REFLECT);
+    } else {
+      current.convertTo(as_float_, CV_32F);
+      cv::GaussianBlur(as_float_, smoothed_, cv::Size(0, 0), options_.smoothing_sigma,
+                       options_.smoothing_sigma, cv::BORDER_REFLECT);
+    }
+    return smoothed_;
+  }
+  if (options_.gradient != GradientSource::kDesired && current.depth() != CV_32F) {
+    current.convertTo(as_float_, CV_32F);
+    return as_float_;
+  }
+  return current;
+}
+
+void PhotometricReference::accumulate(const cv::Mat& current, PhotometricNormalEquations* out) const {
+  if (empty()) throw Error("PhotometricReference::accumulate: no desired image");
+  const cv::Mat& cur = prepare(current);
+  if (options_.model == PhotometricModel::kPerspective) {
+    accumulatePerspective(cur, out);
+  } else if (options_.gradient == GradientSource::kDesired) {
+    accumulateDesiredGradient(cur, out);
+  } else {
+    accumulateParallelGeneric(cur, out);
+  }
+}
+
+// The hot path: J^T J is the desired one; only e = I - I* and its moments with the desired gradient.
+void PhotometricReference::accumulateDesiredGradient(const cv::Mat& cur,
+                                                     PhotometricNormalEquations* out) const {
+  ImageMoments m;
+  const bool u8 = cur.depth() == CV_8U;
+  const int w = region_.width;
+  const double* xs = xs_.data();
+  for (int i = 0; i < region_.height; ++i) {
+    const float* ref = desired_.ptr<float>(region_.y + i) + region_.x;
+    const float* gx = gx_.ptr<float>(i);
+    const float* gy = gy_.ptr<float>(i);
+    const unsigned char* mk = mask_.empty() ? nullptr : mask_.ptr<unsigned char>(i);
+    RowMoments r;
+    double ex0 = 0, ex1 = 0, ey0 = 0, ey1 = 0, ee = 0;
+    long n = 0;
+    if (u8) {
+      const unsigned char* c = cur.ptr<unsigned char>(region_.y + i) + region_.x;
+      if (!mk) {
+        // The hot loop: single precision per row (four SSE lanes of ~250 terms each; 1e-6 relative), the
+        // rows summed in double. omp simd lets the compiler reassociate the sums.
+        float sums[5];
+        rowMoments(c, ref, gx, gy, xs_f_.data(), w, sums);
+        ex0 = sums[0], ex1 = sums[1] * xs_scale_, ey0 = sums[2], ey1 = sums[3] * xs_scale_, ee = sums[4];
+        n = w;
+      } else {
+        for (int j = 0; j < w; ++j) {
+          if (!mk[j]) continue;
+          const double e = static_cast<double>(c[j]) - ref[j];
+          const double a = gx[j] * e, b = gy[j] * e;
+          ex0 += a, ex1 += a * xs[j], ey0 += b, ey1 += b * xs[j], ee += e * e;
+          ++n;
+        }
+      }
+    } else {
+      const float* c = cur.ptr<float>(region_.y + i) + region_.x;
+      for (int j = 0; j < w; ++j) {
+        if (mk && !mk[j]) continue;
+        const double e = static_cast<double>(c[j]) - ref[j];
+        const double a = gx[j] * e, b = gy[j] * e;
+        ex0 += a, ex1 += a * xs[j], ey0 += b, ey1 += b * xs[j], ee += e * e;
+        ++n;
+      }
+    }
+    r.ex0 = ex0, r.ex1 = ex1, r.ey0 = ey0, r.ey1 = ey1, r.ee = ee, r.n = n;
+    m.addRow(r, ys_[i], false);
+  }
+  out->JtJ = desired_JtJ_;
+  m.finish(plane_, false, out);
+}
+
+// Parallel rows with the current or mean gradient (or the desired one, to build desired_JtJ_).
+void PhotometricReference::accumulateParallelGeneric(const cv::Mat& cur,
+                                                     PhotometricNormalEquations* out) const {
+  ImageMoments m;
+  const int w = region_.width;
+  const auto stride = static_cast<std::ptrdiff_t>(cur.step1());
+  const GradientSource src = options_.gradient;
+  for (int i = 0; i < region_.height; ++i) {
+    const float* ref = desired_.ptr<float>(region_.y + i) + region_.x;
+    const float* c = cur.ptr<float>(region_.y + i) + region_.x;
+    const float* dgx = gx_.ptr<float>(i);
+    const float* dgy = gy_.ptr<float>(i);
+    const unsigned char* mk = mask_.empty() ? nullptr : mask_.ptr<unsigned char>(i);
+    RowMoments r;
+    const float px = static_cast<float>(camera_.px), py = static_cast<float>(camera_.py);
+    for (int j = 0; j < w; ++j) {
+      if (mk && !mk[j]) continue;
+      double gxv, gyv;
+      if (src == GradientSource::kDesired) {
+        gxv = dgx[j], gyv = dgy[j];
+      } else {
+        const float cgx = px * derivativeF(c + j, 1), cgy = py * derivativeF(c + j, stride);
+        if (src == GradientSource::kCurrent) {
+          gxv = cgx, gyv = cgy;
+        } else {
+          gxv = 0.5 * (cgx + dgx[j]), gyv = 0.5 * (cgy + dgy[j]);
+        }
+      }
+      const double x = xs_[j], x2 = x * x;
+      const double e = static_cast<double>(c[j]) - ref[j];
+      const double xx = gxv * gxv, xy = gxv * gyv, yy = gyv * gyv;
+      r.xx0 += xx, r.xx1 += xx * x, r.xx2 += xx * x2;
+      r.xy0 += xy, r.xy1 += xy * x, r.xy2 += xy * x2;
+      r.yy0 += yy, r.yy1 += yy * x, r.yy2 += yy * x2;
+      const double a = gxv * e, b = gyv * e;
+      r.ex0 += a, r.ex1 += a * x, r.ey0 += b, r.ey1 += b * x, r.ee += e * e;
+      ++r.n;
+    }
+    m.addRow(r, ys_[i], true);
+  }
+  m.finish(plane_, true, out);
+}
+
+void PhotometricReference::accumulatePerspective(const cv::Mat& cur, PhotometricNormalEquations* out) const {
+  // No moment trick here (the rows are not affine in a small basis): per-pixel rank-one updates of the
+  // upper triangle. Used at low magnification only.
+  Eigen::Matrix<double, 6, 6> H = Eigen::Matrix<double, 6, 6>::Zero();
+  Eigen::Matrix<double, 6, 1> g = Eigen::Matrix<double, 6, 1>::Zero();
+  double ee = 0;
+  long n = 0;
+  const auto stride = static_cast<std::ptrdiff_t>(cur.step1());
+  const bool u8 = cur.depth() == CV_8U;
+  for (int i = 0; i < region_.height; ++i) {
+    const float* ref = desired_.ptr<float>(region_.y + i) + region_.x;
+    const unsigned char* mk = mask_.empty() ? nullptr : mask_.ptr<unsigned char>(i);
+    const double y = ys_[i];
+    for (int j = 0; j < region_.width; ++j) {
+      if (mk && !mk[j]) continue;
+      const int col = region_.x + j, row = region_.y + i;
+      double Ix, Iy;
+      const double cI = u8 ? cur.ptr<unsigned char>(row)[col] : cur.ptr<float>(row)[col];
+      if (options_.gradient == GradientSource::kDesired) {
+        Ix = gx_.ptr<float>(i)[j], Iy = gy_.ptr<float>(i)[j];
+      } else {
+        double cx, cy;
+        if (u8) {
+          cx = derivativeAlongRow(cur.ptr<unsigned char>(row) + col);
+          cy = derivativeAlongColumn(cur.ptr<unsigned char>(row) + col, stride);
+        } else {
+          cx = derivativeAlongRow(cur.ptr<float>(row) + col);
+          cy = derivativeAlongColumn(cur.ptr<float>(row) + col, stride);
+        }
+        cx *= camera_.px, cy *= camera_.py;
+        if (options_.gradient == GradientSource::kCurrent) {
+          Ix = cx, Iy = cy;
+        } else {
+          Ix = 0.5 * (cx + gx_.ptr<float>(i)[j]), Iy = 0.5 * (cy + gy_.ptr<float>(i)[j]);
+        }
+      }
+      const double x = xs_[j];
+      const double Zinv = plane_.a + plane_.b * x + plane_.c * y;
+      Eigen::Matrix<double, 6, 1> L;
+      L << Ix * Zinv, Iy * Zinv, -(x * Ix + y * Iy) * Zinv, -Ix * x * y - (1 + y * y) * Iy,
+          (1 + x * x) * Ix + Iy * x * y, Iy * x - Ix * y;
+      const double e = cI - ref[j];
+      H.selfadjointView<Eigen::Upper>().rankUpdate(L);
+      g += L * e;
+      ee += e * e;
+      ++n;
+    }
+  }
+  out->JtJ = H.selfadjointView<Eigen::Upper>();
+  out->Jte = g;
+  out->squared_error = ee;
+  out->count = n;
+}
+
+void PhotometricReference::interaction(const cv::Mat& current, vpMatrix* L, vpColVector* e) const {
+  if (empty()) throw Error("PhotometricReference::interaction: no desired image");
+  checkImage(current, "current");
+  if (current.size() != desired_.size())
+    throw Error("photometric feature: the current image's size differs from the desired image's");
+  cv::Mat cur;
+  current.convertTo(cur, CV_32F);
+  if (options_.smoothing_sigma > 0)
+    cv::GaussianBlur(cur, cur, cv::Size(0, 0), options_.smoothing_sigma, options_.smoothing_sigma,
+                     cv::BORDER_REFLECT);
+  long n = 0;
+  for (int i = 0; i < region_.height; ++i)
+    for (int j = 0; j < region_.width; ++j)
+      if (mask_.empty() || mask_.at<unsigned char>(i, j)) ++n;
+  L->resize(static_cast<unsigned>(n), 6, false);
+  e->resize(static_cast<unsigned>(n), false);
+  unsigned k = 0;
+  for (int i = 0; i < region_.height; ++i) {
+    const int row = region_.y + i;
+    const double y = ys_[i];
+    for (int j = 0; j < region_.width; ++j) {
+      if (!mask_.empty() && !mask_.at<unsigned char>(i, j)) continue;
+      const int col = region_.x + j;
+      // Gradients in double from the images themselves, exactly as ViSP computes them.
+      const double dx = camera_.px * derivativeX(desired_, row, col);
+      const double dy = camera_.py * derivativeY(desired_, row, col);
+      const double cx = camera_.px * derivativeX(cur, row, col);
+      const double cy = camera_.py * derivativeY(cur, row, col);
+      double Ix = dx, Iy = dy;
+      if (options_.gradient == GradientSource::kCurrent) Ix = cx, Iy = cy;
+      if (options_.gradient == GradientSource::kMean) Ix = 0.5 * (cx + dx), Iy = 0.5 * (cy + dy);
+      const double x = xs_[j];
+      double* r = (*L)[k];
+      if (options_.model == PhotometricModel::kParallel) {
+        const double Z = plane_.a + plane_.b * x + plane_.c * y;
+        r[0] = Ix, r[1] = Iy, r[2] = 0, r[3] = -Iy * Z, r[4] = Ix * Z, r[5] = Iy * x - Ix * y;
+      } else {
+        const double Zinv = plane_.a + plane_.b * x + plane_.c * y;
+        r[0] = Ix * Zinv;
+        r[1] = Iy * Zinv;
+        r[2] = -(x * Ix + y * Iy) * Zinv;
+        r[3] = -Ix * x * y - (1 + y * y) * Iy;
+        r[4] = (1 + x * x) * Ix + Iy * x * y;
+        r[5] = Iy * x - Ix * y;
+      }
+      (*e)[k] = static_cast<double>(cur.at<float>(row, col)) - desired_.at<float>(row, col);
+      ++k;
+    }
+  }
+}
+
+}  // namespace semvs

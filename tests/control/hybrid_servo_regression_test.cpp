@@ -1,0 +1,175 @@
+// The hybrid 6-DoF law on the simulated SEM (issue 4): 1000x, 1024x768, scan speed 2 noise, desired pose
+// tilted 5 deg. The 50 seeded starts of the issue, the photometric-only law against depth, desired poses out
+// of focus on either side (including a start at the mirror depth), and faults that must stop the stage.
+#include "servo_scenario.hpp"
+#include "test_support.hpp"
+
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+
+namespace semvs {
+namespace {
+
+Scene defaultScene() {
+  return loadScene(test::dataPath("scenes/default.yaml"));
+}
+
+void printRun(int k, const test::ScenarioResult& r) {
+  const StagePose& e = r.error;
+  std::printf(
+      "start %2d %s %3d it  x %5.1f nm  y %5.1f nm  z %5.2f um  rx %7.4f  ry %7.4f  rz %7.4f deg  %s\n", k,
+      test::withinIssueTolerances(e) ? "ok " : "BAD", r.summary.iterations, e.x * 1e9, e.y * 1e9, e.z * 1e6,
+      e.rx_deg, e.ry_deg, e.rz_deg, r.summary.toString().c_str());
+  std::fflush(stdout);
+}
+
+TEST(HybridServoRegression, FiftySeededStartsConverge) {
+  Scene scene = defaultScene();
+  ASSERT_EQ(scene.sem.magnification, 1000);
+  ASSERT_EQ(scene.sem.scan_speed, 2);
+  ASSERT_EQ(scene.stage.desired_pose.rx_deg, 5.0);
+  std::mt19937 gen(2024);
+  int good = 0, violations = 0;
+  StagePose worst;
+  std::vector<double> sv_min;
+  for (int k = 0; k < 50; ++k) {
+    scene.stage.initial_pose = test::randomStart(scene.stage.desired_pose, gen);
+    scene.sem.seed = 100 + k;
+    const test::ScenarioResult r = test::runScenario(scene, HybridServoOptions());
+    printRun(k, r);
+    const bool ok =
+        r.summary.converged && r.summary.iterations <= 300 && test::withinIssueTolerances(r.error);
+    good += ok;
+    violations += r.summary.stage_limit_violations + r.stage_interventions;
+    const StagePose& e = r.error;
+    worst = {std::max(worst.x, std::abs(e.x)),           std::max(worst.y, std::abs(e.y)),
+             std::max(worst.z, std::abs(e.z)),           std::max(worst.rx_deg, std::abs(e.rx_deg)),
+             std::max(worst.ry_deg, std::abs(e.ry_deg)), std::max(worst.rz_deg, std::abs(e.rz_deg))};
+    ASSERT_EQ(r.summary.jacobian_singular_values.size(), 6u);
+    sv_min.push_back(r.summary.jacobian_singular_values.back());
+  }
+  std::printf(
+      "%d / 50 converged within the tolerances; worst |error| %s; smallest singular value %.3g .. %.3g\n",
+      good, worst.toString().c_str(), *std::min_element(sv_min.begin(), sv_min.end()),
+      *std::max_element(sv_min.begin(), sv_min.end()));
+  EXPECT_GE(good, 48);
+  EXPECT_EQ(violations, 0);
+}
+
+TEST(HybridServoRegression, PhotometricOnlyLawDoesNotCorrectDepth) {
+  Scene scene = defaultScene();
+  std::mt19937 gen(77);
+  for (int k = 0; k < 4; ++k) {
+    scene.stage.initial_pose = test::randomStart(scene.stage.desired_pose, gen);
+    // A clear depth offset, either sign.
+    scene.stage.initial_pose.z = (k % 2 ? -1 : 1) * (25e-6 + 8e-6 * k);
+    scene.sem.seed = 300 + k;
+    HybridServoOptions o;
+    o.law = ServoLaw::kPhotometricOnly;
+    const test::ScenarioResult r = test::runScenario(scene, o);
+    printRun(k, r);
+    // Depth stays where the start put it: no vz is ever commanded. (Whether the in-plane DoFs converge
+    // with the blur mismatch is not asked; the runs print it.)
+    // (The pivot may move by a fraction of a micrometre in z as the rotations about the point on the axis
+    // are corrected; the depth error itself stays.)
+    EXPECT_NEAR(r.error.z, scene.stage.initial_pose.z, 1e-6);
+    EXPECT_GT(std::abs(r.error.z), 20e-6);
+    EXPECT_GT(r.summary.iterations, 4);
+    // The same start with the hybrid law corrects it.
+    const test::ScenarioResult h = test::runScenario(scene, HybridServoOptions());
+    printRun(k, h);
+    EXPECT_LT(std::abs(h.error.z), 1e-6);
+  }
+}
+
+TEST(HybridServoRegression, DesiredPoseInFocusAndOutOfFocusOnEitherSide) {
+  // Desired focus errors 0, +20 um (sample nearer than the focus plane) and -20 um; starts include the
+  // mirror depth (same sharpness, other side of focus), where a law on G alone would stop.
+  for (double dz : {0.0, 20e-6, -20e-6}) {
+    Scene scene = defaultScene();
+    scene.stage.desired_pose.z = dz;
+    std::mt19937 gen(dz > 0 ? 11 : dz < 0 ? 12 : 13);
+    for (int k = 0; k < 3; ++k) {
+      scene.stage.initial_pose = test::randomStart(scene.stage.desired_pose, gen);
+      if (k == 0) scene.stage.initial_pose.z = -dz;  // the mirror depth (for dz = 0: focus itself)
+      scene.sem.seed = 400 + k;
+      const test::ScenarioResult r = test::runScenario(scene, HybridServoOptions());
+      std::printf("desired z %+.0f um, start z %+.1f um: ", dz * 1e6, scene.stage.initial_pose.z * 1e6);
+      printRun(k, r);
+      SCOPED_TRACE(testing::Message() << "desired z " << dz << " start " << k);
+      EXPECT_TRUE(r.summary.converged) << r.summary.toString();
+      EXPECT_TRUE(test::withinIssueTolerances(r.error)) << r.error.toString();
+    }
+  }
+}
+
+// Runs the default scene and injects a fault after `at` closed-loop iterations; checks the stop.
+struct FaultRun {
+  test::ScenarioResult result;
+  int fault_iteration = -1;
+  double fault_time = 0;
+  StagePose pose_at_fault;
+  MoveStatus status_after = MoveStatus::kMoving;
+};
+
+FaultRun runWithFault(const std::function<void(Simulation&)>& inject, int at = 12) {
+  Scene scene = defaultScene();
+  FaultRun f;
+  Simulation* sim_seen = nullptr;
+  f.result = test::runScenario(scene, HybridServoOptions(), [&](Simulation& sim, const ServoIteration& it) {
+    sim_seen = &sim;
+    if (it.iteration == at) {
+      inject(sim);
+      f.fault_iteration = it.iteration;
+      f.fault_time = sim.clock->now();
+      f.pose_at_fault = sim.stage->currentPose();
+    }
+    f.status_after = sim.stage->moveStatus();
+  });
+  return f;
+}
+
+void expectStoppedWithinOneCycle(const FaultRun& f, StopReason reason, const std::string& words) {
+  EXPECT_FALSE(f.result.summary.converged);
+  EXPECT_EQ(f.result.summary.stop_reason, reason) << f.result.summary.toString();
+  EXPECT_NE(f.result.summary.message.find(words), std::string::npos) << f.result.summary.message;
+  // The loop stops on the iteration that sees the fault: no further command.
+  EXPECT_EQ(f.result.summary.iterations, f.fault_iteration) << f.result.summary.toString();
+  std::printf("%s -> %s\n", words.c_str(), f.result.summary.toString().c_str());
+}
+
+TEST(HybridServoRegression, BlankFrameStopsTheStage) {
+  const FaultRun f = runWithFault([](Simulation& sim) { sim.sem->injectFault(SemFault::kBlankFrame); });
+  expectStoppedWithinOneCycle(f, StopReason::kLostTexture, "blank frame");
+}
+
+TEST(HybridServoRegression, SaturatedFrameStopsTheStage) {
+  const FaultRun f = runWithFault([](Simulation& sim) { sim.sem->injectFault(SemFault::kSaturatedFrame); });
+  expectStoppedWithinOneCycle(f, StopReason::kLostTexture, "saturated frame");
+}
+
+TEST(HybridServoRegression, FrameTimeoutStopsTheStage) {
+  const FaultRun f = runWithFault([](Simulation& sim) { sim.sem->injectFault(SemFault::kFrameTimeout); });
+  expectStoppedWithinOneCycle(f, StopReason::kFrameFailure, "timeout");
+}
+
+TEST(HybridServoRegression, StageFaultStopsTheStage) {
+  const FaultRun f =
+      runWithFault([](Simulation& sim) { sim.stage->injectFault(StageFault::kCommunicationFailed); });
+  expectStoppedWithinOneCycle(f, StopReason::kStageFault, "communication");
+}
+
+TEST(HybridServoRegression, EndstopStopsTheLoop) {
+  const FaultRun f =
+      runWithFault([](Simulation& sim) { sim.stage->injectFault(StageFault::kEndstop, 1, 0.05); });
+  EXPECT_FALSE(f.result.summary.converged);
+  EXPECT_EQ(f.result.summary.stop_reason, StopReason::kStageFault) << f.result.summary.toString();
+  EXPECT_LE(f.result.summary.iterations, f.fault_iteration + 1) << f.result.summary.toString();
+  std::printf("endstop -> %s\n", f.result.summary.toString().c_str());
+}
+
+}  // namespace
+}  // namespace semvs

@@ -1,0 +1,67 @@
+#pragma once
+// A positioning run on the simulated SEM as the tests use it: desired frames acquired at the desired pose
+// (slow scan, as a lab would), the stage moved to the start, the hybrid servo run, the true error read from
+// the simulator.
+
+#include "semvs/control/hybrid_servo.hpp"
+#include "semvs/devices/sim/simulation.hpp"
+#include "semvs/io/scene.hpp"
+
+#include <functional>
+#include <random>
+
+namespace semvs::test {
+
+struct ScenarioResult {
+  ServoSummary summary;
+  StagePose error;  // true final stage pose minus desired (metres, degrees)
+  double initial_focus_error = 0, final_focus_error = 0;  // true, from the simulator (metres)
+  int stage_interventions = 0;                            // SimulatedStage::limitInterventions()
+};
+
+// Desired frames: 8 per side at the scene's scan speed, averaged (noise / sqrt(8)).
+inline ScenarioResult runScenario(const Scene& scene, const HybridServoOptions& options,
+                                  const std::function<void(Simulation&, const ServoIteration&)>& hook = {},
+                                  std::shared_ptr<const SampleTexture> texture = nullptr) {
+  Scene s = scene;
+  const StagePose start = s.stage.initial_pose;
+  s.stage.initial_pose = s.stage.desired_pose;  // acquire the desired images first
+  Simulation sim = makeSimulation(s, texture);
+  DesiredView desired;
+  const vpHomogeneousMatrix cMs = sim.sampleInSem(sim.clock->now());
+  Status st = acquireDesired(*sim.sem, options, 8, cMs, &desired);
+  if (!st) throw Error("acquireDesired: " + st.toString());
+  MoveOptions mo;
+  st = sim.stage->move(start, mo);
+  if (!st) throw Error("move to the start: " + st.toString());
+  ScenarioResult r;
+  r.initial_focus_error = sim.sem->focusError(sim.clock->now());
+  const PhotometricCamera cam{s.sem.pxPerMetre(), s.sem.pyPerMetre(), sim.sem->u0(), sim.sem->v0()};
+  HybridServo servo(*sim.sem, *sim.stage, sim.cMf, cam, BeamModel::fromSettings(s.sem), options);
+  servo.setDesired(desired);
+  r.summary = servo.run([&](const ServoIteration& it) {
+    if (hook) hook(sim, it);
+  });
+  const StagePose p = sim.stage->currentPose(), d = s.stage.desired_pose;
+  r.error = {p.x - d.x, p.y - d.y, p.z - d.z, p.rx_deg - d.rx_deg, p.ry_deg - d.ry_deg, p.rz_deg - d.rz_deg};
+  r.final_focus_error = sim.sem->focusError(sim.clock->now());
+  r.stage_interventions = sim.stage->limitInterventions();
+  return r;
+}
+
+// The issue's start distribution around the desired pose: +-30 um (x, y), +-60 um (z), +-10 deg (rz),
+// +-3 deg (rx, ry).
+inline StagePose randomStart(const StagePose& desired, std::mt19937& gen) {
+  std::uniform_real_distribution<double> u(-1, 1);
+  StagePose p = desired;
+  p.x += 30e-6 * u(gen), p.y += 30e-6 * u(gen), p.z += 60e-6 * u(gen);
+  p.rx_deg += 3 * u(gen), p.ry_deg += 3 * u(gen), p.rz_deg += 10 * u(gen);
+  return p;
+}
+
+inline bool withinIssueTolerances(const StagePose& e) {
+  return std::abs(e.x) <= 20e-9 && std::abs(e.y) <= 20e-9 && std::abs(e.z) <= 1e-6 &&
+         std::abs(e.rz_deg) <= 0.005 && std::abs(e.rx_deg) <= 0.1 && std::abs(e.ry_deg) <= 0.1;
+}
+
+}  // namespace semvs::test

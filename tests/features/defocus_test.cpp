@@ -1,0 +1,163 @@
+// The defocus model: dG/dsigma from the heat equation against central differences of G on Gaussian-blurred
+// images, G against sharpness.hpp's gradientEnergy, the beam model, and the wobble focus estimate's sign and
+// scale.
+#include "semvs/features/defocus.hpp"
+#include "semvs/core/status.hpp"
+#include "semvs/features/sharpness.hpp"
+
+#include <opencv2/imgproc.hpp>
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+namespace semvs {
+namespace {
+
+cv::Mat sharpTexture(int w, int h, unsigned seed) {
+  // White noise, lightly blurred (sigma 0.6 px), with a low-frequency component: energy up to Nyquist.
+  cv::RNG rng(seed);
+  cv::Mat n(h, w, CV_32F), lo(h, w, CV_32F);
+  rng.fill(n, cv::RNG::NORMAL, 0, 40);
+  rng.fill(lo, cv::RNG::NORMAL, 0, 400);
+  cv::GaussianBlur(n, n, cv::Size(0, 0), 0.6);
+  cv::GaussianBlur(lo, lo, cv::Size(0, 0), 8);
+  return n + lo + 128;
+}
+
+cv::Mat blur(const cv::Mat& img, double sigma) {
+  cv::Mat out;
+  const int k = 2 * static_cast<int>(std::ceil(5 * sigma)) + 1;
+  cv::GaussianBlur(img, out, cv::Size(k, k), sigma, sigma, cv::BORDER_REFLECT);
+  return out;
+}
+
+TEST(Defocus, GradientEnergyMatchesSharpnessModule) {
+  const cv::Mat img = blur(sharpTexture(300, 200, 1), 1.0);
+  const DefocusMeasures m = measureDefocus(img, cv::Rect(), 3);
+  EXPECT_NEAR(m.gradient_energy, gradientEnergy(img(cv::Rect(2, 2, 296, 196))), 1e-9 * m.gradient_energy);
+}
+
+TEST(Defocus, SigmaDerivativeMatchesNumericDerivativeOnBlurredImages) {
+  // I(sigma) = I0 (*) g(sigma): dG/dsigma from the image at sigma alone vs (G(sigma+h) - G(sigma-h)) / 2h.
+  const cv::Mat sharp = sharpTexture(400, 300, 2);
+  for (double sigma : {1.0, 1.5, 2.5, 4.0}) {
+    const double h = 0.02;
+    const cv::Mat I = blur(sharp, sigma);
+    const DefocusMeasures m = measureDefocus(I, cv::Rect(), 20);
+    const double Gp = measureDefocus(blur(sharp, sigma + h), cv::Rect(), 20).gradient_energy;
+    const double Gm = measureDefocus(blur(sharp, sigma - h), cv::Rect(), 20).gradient_energy;
+    const double numeric = (Gp - Gm) / (2 * h);
+    SCOPED_TRACE(sigma);
+    EXPECT_LT(numeric, 0);
+    // Discretization (the sampled kernel, the finite-difference Laplacian) costs 2.5 % at sigma 1 (total
+    // blur 1.17 px with the texture's own), under 1 % from 1.5 px.
+    EXPECT_NEAR(m.dG_dsigma(sigma), numeric, (sigma < 1.2 ? 0.03 : 0.01) * std::abs(numeric));
+  }
+}
+
+TEST(Defocus, BeamModel) {
+  SemSettings sem;  // 1000x, WD 5 mm, A 30 um
+  const BeamModel b = BeamModel::fromSettings(sem);
+  EXPECT_NEAR(b.alpha, 3e-3, 1e-12);
+  EXPECT_NEAR(b.probe_size, 0.5 / sem.pxPerMetre(), 1e-15);
+  // DOF = (delta / M) / alpha: at f = +-DOF/2 the cone's diameter 2 alpha |f| is one screen pixel.
+  const double dof = sem.depthOfField();
+  EXPECT_NEAR(2 * b.alpha * dof / 2, sem.screen_pixel / sem.magnification, 1e-12);
+  EXPECT_NEAR(b.sigmaPixels(0), 0.5 / kFwhmToSigma, 1e-12);
+  EXPECT_EQ(b.sigmaPixels(20e-6), b.sigmaPixels(-20e-6));
+  const double f = 15e-6, h = 1e-9;
+  EXPECT_NEAR(b.dSigmaDf(f), (b.sigmaPixels(f + h) - b.sigmaPixels(f - h)) / (2 * h), 1e-6 * b.dSigmaDf(f));
+  EXPECT_LT(b.dSigmaDf(-f), 0);
+  const double d = 8e-6;
+  const auto s2 = [&](double x) { return b.sigmaPixels(x) * b.sigmaPixels(x); };
+  EXPECT_NEAR(s2(f + d) - s2(f - d), b.wobbleVarianceSlope(d) * f, 1e-9 * s2(f + d));
+  BeamModel bad = b;
+  bad.alpha = 0;
+  EXPECT_THROW(bad.validate(), Error);
+}
+
+TEST(Defocus, WobbleGivesTheSignedFocusError) {
+  // Frames at W + d and W - d of a scene at focus error f, blurred by the beam model, plus a common
+  // smoothing: the estimate has f's sign and about its size on both sides of focus, and 0 at focus.
+  SemSettings sem;
+  const BeamModel b = BeamModel::fromSettings(sem);
+  const cv::Mat sharp = sharpTexture(400, 300, 3);
+  const double d = 8e-6, smooth = 1.0;
+  for (double f : {-40e-6, -12e-6, -3e-6, 0.0, 3e-6, 12e-6, 40e-6}) {
+    auto frame = [&](double ff) {
+      const double s = std::sqrt(b.sigmaPixels(ff) * b.sigmaPixels(ff) + smooth * smooth);
+      return blur(sharp, s);
+    };
+    const DefocusMeasures p = measureDefocus(frame(f + d), cv::Rect(), 20);
+    const DefocusMeasures m = measureDefocus(frame(f - d), cv::Rect(), 20);
+    const double est = focusErrorFromWobble(p, m, b, d);
+    SCOPED_TRACE(f);
+    ASSERT_TRUE(std::isfinite(est));
+    if (f == 0) {
+      EXPECT_NEAR(est, 0, 0.05e-6);
+    } else {
+      EXPECT_GT(est * f, 0);                             // the side of focus
+      EXPECT_NEAR(est, f, 0.15 * std::abs(f) + 0.2e-6);  // and the distance (first order in the variance)
+    }
+  }
+  const cv::Mat blank(100, 100, CV_32F, cv::Scalar(10));
+  EXPECT_TRUE(std::isnan(focusErrorFromWobble(measureDefocus(blank), measureDefocus(blank), b, d)));
+}
+
+TEST(Defocus, SmoothingAndBinningHelpers) {
+  const cv::Mat img = blur(sharpTexture(203, 150, 4), 0.8);
+  cv::Mat tmp, out, ref;
+  for (double sigma : {1.0, 1.7}) {
+    gaussianSmooth(img, sigma, &tmp, &out);
+    const int r = static_cast<int>(std::ceil(3 * sigma));
+    cv::GaussianBlur(img, ref, cv::Size(2 * r + 1, 2 * r + 1), sigma, sigma, cv::BORDER_REFLECT);
+    EXPECT_LT(cv::norm(out, ref, cv::NORM_INF), 1e-3) << sigma;  // grey levels ~128: 1e-5 relative
+  }
+  cv::Mat b;
+  binImage(img, 1, &b);
+  ASSERT_EQ(b.cols, 101);
+  ASSERT_EQ(b.rows, 75);
+  EXPECT_NEAR(
+      b.at<float>(10, 20),
+      0.25 * (img.at<float>(20, 40) + img.at<float>(20, 41) + img.at<float>(21, 40) + img.at<float>(21, 41)),
+      1e-4);
+  binImage(img, 2, &b);
+  double m = 0;
+  for (int i = 0; i < 4; ++i)
+    for (int j = 0; j < 4; ++j) m += img.at<float>(8 + i, 12 + j) / 16;
+  EXPECT_NEAR(b.at<float>(2, 3), m, 1e-4);
+  EXPECT_THROW(binImage(img, 1, nullptr), Error);
+  // The fast G-only path agrees with the full one.
+  EXPECT_NEAR(measureDefocus(img, cv::Rect(), 3, false).gradient_energy, measureDefocus(img).gradient_energy,
+              1e-6 * measureDefocus(img).gradient_energy);
+}
+
+TEST(Defocus, WobbleMeterFarEstimateIsMonotonic) {
+  // The far estimate (binned, smoothed, each pair's own slope) keeps f's sign and grows with |f| out to
+  // the 100 um a start can reach, where the fine estimate with a fixed slope would saturate.
+  SemSettings sem;
+  const BeamModel b = BeamModel::fromSettings(sem);
+  const cv::Mat sharp = sharpTexture(512, 384, 5);
+  WobbleMeter meter(1, 2, 1.0);
+  BeamModel far = b;
+  far.pixel_size = 4 * b.pixel_size;
+  const double d = 8e-6;
+  double previous = -1e9;
+  for (double f : {-100e-6, -60e-6, -30e-6, -10e-6, 0.0, 10e-6, 30e-6, 60e-6, 100e-6}) {
+    auto frame = [&](double ff) { return blur(sharp, std::max(0.3, b.sigmaPixels(ff))); };
+    const WobbleSample p = meter.measure(frame(f + d)), m = meter.measure(frame(f - d));
+    const double est =
+        focusErrorFromWobble(p.G_far, m.G_far, 0.5 * (p.dG_dvariance_far + m.dG_dvariance_far), far, d);
+    SCOPED_TRACE(f);
+    EXPECT_GT(est, previous);
+    if (f != 0) {
+      EXPECT_GT(est * f, 0);
+    }
+    EXPECT_NEAR(est, f, 0.25 * std::abs(f) + 1.5e-6);
+    previous = est;
+  }
+}
+
+}  // namespace
+}  // namespace semvs

@@ -1,0 +1,222 @@
+// The photometric feature: perspective rows against ViSP 3.5's vpFeatureLuminance on the same image, the
+// fused normal equations against the explicit N x 6 matrix, the parallel rows against a finite-difference
+// image motion, and the options' checks.
+#include "semvs/features/photometric.hpp"
+#include "semvs/core/pose.hpp"
+#include "semvs/core/status.hpp"
+#include "test_support.hpp"
+
+#include <visp3/core/vpExponentialMap.h>
+#include <visp3/visual_features/vpFeatureLuminance.h>
+
+#include <opencv2/imgproc.hpp>
+
+#include <gtest/gtest.h>
+
+#include <random>
+
+namespace semvs {
+namespace {
+
+// A band-limited random texture with structure at several scales, 0..255.
+cv::Mat texture(int w, int h, unsigned seed, double finest_sigma = 1.2) {
+  cv::RNG rng(seed);
+  cv::Mat acc = cv::Mat::zeros(h, w, CV_32F);
+  for (double s = finest_sigma; s < 20; s *= 2) {
+    cv::Mat n(h, w, CV_32F);
+    rng.fill(n, cv::RNG::NORMAL, 0, 1);
+    cv::GaussianBlur(n, n, cv::Size(0, 0), s);
+    acc += n * (s / finest_sigma);
+  }
+  cv::normalize(acc, acc, 20, 235, cv::NORM_MINMAX);
+  return acc;
+}
+
+cv::Mat toU8(const cv::Mat& f) {
+  cv::Mat u;
+  f.convertTo(u, CV_8U);
+  return u;
+}
+
+TEST(PhotometricFeature, PerspectiveRowsEqualViSPLuminance) {
+  const cv::Mat img = toU8(texture(160, 120, 3));
+  vpImage<unsigned char> I(img.rows, img.cols);
+  for (int i = 0; i < img.rows; ++i)
+    for (int j = 0; j < img.cols; ++j) I[i][j] = img.at<unsigned char>(i, j);
+  vpCameraParameters cam(870, 860, 81.5, 58.25);
+  const double Z = 0.6;
+
+  vpFeatureLuminance s;
+  s.init(I.getHeight(), I.getWidth(), Z);
+  s.setCameraParameters(cam);
+  s.buildFrom(I);
+  vpMatrix Lv;
+  s.interaction(Lv);
+
+  PhotometricOptions o;
+  o.model = PhotometricModel::kPerspective;
+  o.border = 10;
+  PhotometricReference ref(img, {870, 860, 81.5, 58.25}, DepthPlane::constant(Z, o.model), o);
+  vpMatrix L;
+  vpColVector e;
+  ref.interaction(img, &L, &e);
+  ASSERT_EQ(L.getRows(), Lv.getRows());
+  ASSERT_EQ(L.getCols(), 6u);
+  double max_diff = 0, max_abs = 0;
+  for (unsigned r = 0; r < L.getRows(); ++r)
+    for (unsigned c = 0; c < 6; ++c) {
+      max_diff = std::max(max_diff, std::abs(L[r][c] - Lv[r][c]));
+      max_abs = std::max(max_abs, std::abs(Lv[r][c]));
+    }
+  EXPECT_GT(max_abs, 0);
+  EXPECT_LE(max_diff / max_abs, 1e-9);
+  // The feature values are the same pixels in the same order: e = I - I = 0 and ViSP's s is I.
+  EXPECT_EQ(e.frobeniusNorm(), 0.0);
+}
+
+TEST(PhotometricFeature, FusedNormalEquationsMatchExplicitMatrix) {
+  const cv::Mat des = texture(200, 150, 5);
+  cv::Mat cur;
+  const cv::Mat shift = (cv::Mat_<double>(2, 3) << 1, 0.01, 1.3, -0.01, 1, -0.7);
+  cv::warpAffine(des, cur, shift, des.size(), cv::INTER_LINEAR, cv::BORDER_REFLECT);
+  const cv::Mat cur8 = toU8(cur);
+  // A tilted plane (parallel model): Z affine in x, y.
+  vpHomogeneousMatrix cMs(2e-6, -1e-6, 5e-3, vpMath::rad(4), vpMath::rad(-3), vpMath::rad(10));
+  for (auto model : {PhotometricModel::kParallel, PhotometricModel::kPerspective}) {
+    for (auto src : {GradientSource::kDesired, GradientSource::kCurrent, GradientSource::kMean}) {
+      for (int masked = 0; masked < 4; ++masked) {
+        const double smooth = masked & 1 ? 1.5 : 0.0;
+        PhotometricOptions o;
+        o.model = model;
+        o.gradient = src;
+        o.smoothing_sigma = smooth;
+        o.roi = cv::Rect(5, 8, 170, 120);
+        if (masked & 2) {
+          o.mask = cv::Mat(des.size(), CV_8U, cv::Scalar(1));
+          o.mask(cv::Rect(40, 40, 30, 20)).setTo(0);
+        }
+        const PhotometricCamera cam = model == PhotometricModel::kParallel
+                                          ? PhotometricCamera{8.97e6, 8.95e6, 99.5, 74.5}
+                                          : PhotometricCamera{900, 905, 99.5, 74.5};
+        cv::Mat d8 = toU8(des);
+        PhotometricReference ref(d8, cam, DepthPlane::fromPose(cMs, model), o);
+        PhotometricNormalEquations eq;
+        ref.accumulate(cur8, &eq);
+        vpMatrix L;
+        vpColVector e;
+        ref.interaction(cur8, &L, &e);
+        Eigen::MatrixXd Le(L.getRows(), 6);
+        Eigen::VectorXd ee(e.getRows());
+        for (unsigned r = 0; r < L.getRows(); ++r) {
+          for (unsigned c = 0; c < 6; ++c) Le(r, c) = L[r][c];
+          ee(r) = e[r];
+        }
+        ASSERT_EQ(eq.count, static_cast<long>(L.getRows()));
+        // The fused path stores gradients in single precision and sums rows in single precision on the
+        // unmasked fast path: about 1e-6 relative.
+        const Eigen::MatrixXd H = Le.transpose() * Le, g = Le.transpose() * ee;
+        SCOPED_TRACE(testing::Message() << "model " << int(model) << " source " << int(src) << " smooth "
+                                        << smooth << " mask " << (masked & 2));
+        EXPECT_LT(test::relativeError(eq.JtJ, H), 2e-6);
+        EXPECT_LT(test::relativeError(eq.Jte, g), 2e-6);
+        EXPECT_NEAR(eq.squared_error, ee.squaredNorm(), 1e-6 * ee.squaredNorm());
+      }
+    }
+  }
+}
+
+TEST(PhotometricFeature, ParallelRowsPredictTheImageChangeOfASampleMotion) {
+  // Render a texture on a tilted plane under parallel projection, move the sample by a small twist u (at c's
+  // origin, in c), and compare I(t) - I(0) with -L u dt: the rows' convention and the depth plane together.
+  const int W = 240, H = 180;
+  const double px = 8.97e6, u0 = (W - 1) / 2.0, v0 = (H - 1) / 2.0;
+  // An analytic texture (a sum of plane waves of 0.1 .. 0.3 rad per image pixel), evaluated exactly: no
+  // interpolation error competes with the 0.1 px motions.
+  struct Wave {
+    double kx, ky, phase, amp;
+  };
+  std::vector<Wave> waves;
+  std::mt19937 gen(4);
+  std::uniform_real_distribution<double> uk(0.1 * px, 0.3 * px), ua(0, 2 * kPi);
+  for (int k = 0; k < 12; ++k) {
+    const double kk = uk(gen), dir = ua(gen);
+    waves.push_back({kk * std::cos(dir), kk * std::sin(dir), ua(gen), 8.0});
+  }
+  auto render = [&](const vpHomogeneousMatrix& cMs) {
+    // For each pixel, intersect the viewing line (x, y, Z) with the plane and evaluate the texture there.
+    const vpHomogeneousMatrix sMc = cMs.inverse();
+    const DepthPlane p = DepthPlane::fromPose(cMs, PhotometricModel::kParallel);
+    cv::Mat out(H, W, CV_32F);
+    for (int i = 0; i < H; ++i)
+      for (int j = 0; j < W; ++j) {
+        const double x = (j - u0) / px, y = (i - v0) / px, Z = p.depth(x, y, PhotometricModel::kParallel);
+        const vpColVector sX = sMc * vpColVector({x, y, Z, 1});
+        double v = 128;
+        for (const Wave& w : waves) v += w.amp * std::cos(w.kx * sX[0] + w.ky * sX[1] + w.phase);
+        out.at<float>(i, j) = static_cast<float>(v);
+      }
+    return out;
+  };
+  const vpHomogeneousMatrix cMs(0, 0, 5e-3, vpMath::rad(5), 0, 0);
+  const cv::Mat I0 = render(cMs);
+  PhotometricOptions o;
+  o.gradient = GradientSource::kDesired;
+  PhotometricReference ref(I0, {px, px, u0, v0}, DepthPlane::fromPose(cMs, o.model), o);
+  const double dt = 1;
+  // Small motions: 0.1 px translations, 0.05 px rotations at the field's edge (about c's origin).
+  const double lin = 0.1 / px, ang_z = 0.05 / (W / 2.0), ang_xy = lin / 5e-3;
+  for (int k = 0; k < 6; ++k) {
+    vpColVector u(6, 0.0);
+    u[k] = k < 3 ? lin : (k == 5 ? ang_z : ang_xy);
+    if (k == 2) continue;  // vz: no image change under parallel projection (beyond defocus, not rendered)
+    // The sample moves by u for dt: cMs(dt) = exp(u dt) cMs.
+    vpColVector v6(6);
+    for (int i = 0; i < 6; ++i) v6[i] = u[i] * dt;
+    const vpHomogeneousMatrix D = vpExponentialMap::direct(v6, 1.0);
+    const cv::Mat I1 = render(D * cMs);
+    vpMatrix L;
+    vpColVector e;
+    ref.interaction(I1, &L, &e);
+    const vpColVector predicted = -(L * u) * dt;
+    double num = 0, den = 0;
+    for (unsigned r = 0; r < e.getRows(); ++r) {
+      num += (e[r] - predicted[r]) * (e[r] - predicted[r]);
+      den += e[r] * e[r];
+    }
+    SCOPED_TRACE(k);
+    EXPECT_GT(den, 0);
+    EXPECT_LT(std::sqrt(num / den), 0.1);  // first order: the rest is the second-order term and the filter
+  }
+}
+
+TEST(PhotometricFeature, DepthPlaneOfAPose) {
+  const vpHomogeneousMatrix cMs(1e-6, 2e-6, 5e-3, vpMath::rad(5), vpMath::rad(-2), vpMath::rad(30));
+  const DepthPlane p = DepthPlane::fromPose(cMs, PhotometricModel::kParallel);
+  // A point of the plane: sX = (a, b, 0) -> cX; its (x, y) must give its Z.
+  const vpColVector sX({20e-6, -13e-6, 0, 1});
+  const vpColVector cX = cMs * sX;
+  EXPECT_NEAR(p.depth(cX[0], cX[1], PhotometricModel::kParallel), cX[2], 1e-15);
+  const DepthPlane q = DepthPlane::fromPose(cMs, PhotometricModel::kPerspective);
+  EXPECT_NEAR(q.depth(cX[0] / cX[2], cX[1] / cX[2], PhotometricModel::kPerspective), cX[2], 1e-15);
+}
+
+TEST(PhotometricFeature, OptionsAreChecked) {
+  PhotometricOptions o;
+  o.border = 2;
+  EXPECT_THROW(o.validate(), Error);
+  o.border = 10;
+  o.smoothing_sigma = -1;
+  EXPECT_THROW(o.validate(), Error);
+  o.smoothing_sigma = 0;
+  const cv::Mat small = toU8(texture(18, 18, 1));
+  EXPECT_THROW(PhotometricReference(small, {1, 1, 0, 0}, DepthPlane{}, o), Error);  // smaller than 2 borders
+  const cv::Mat img = toU8(texture(40, 30, 1));
+  PhotometricReference ref(img, {1, 1, 0, 0}, DepthPlane{}, o);
+  PhotometricNormalEquations eq;
+  EXPECT_THROW(ref.accumulate(small, &eq), Error);  // size differs from the desired image's
+  o.mask = cv::Mat(10, 10, CV_8U, cv::Scalar(1));
+  EXPECT_THROW(PhotometricReference(img, {1, 1, 0, 0}, DepthPlane{}, o), Error);  // mask of another size
+}
+
+}  // namespace
+}  // namespace semvs
