@@ -22,43 +22,14 @@ Matrix6d twistTransform(const vpHomogeneousMatrix& aMb) {
   return V;
 }
 
-vpHomogeneousMatrix platformPose(const StagePose& pose, const Eigen::Vector3d& c) {
-  const Eigen::Matrix3d R =
-      rotationFromXyzFixed(deg2rad(pose.rx_deg), deg2rad(pose.ry_deg), deg2rad(pose.rz_deg));
-  Eigen::Matrix4d M = Eigen::Matrix4d::Identity();
-  M.topLeftCorner<3, 3>() = R;
-  M.topRightCorner<3, 1>() = c + Eigen::Vector3d(pose.x, pose.y, pose.z) - R * c;
-  return toVisp(M);
-}
-
-StagePose stagePoseFromPlatform(const vpHomogeneousMatrix& FMp, const Eigen::Vector3d& c) {
-  const Eigen::Matrix4d M = toEigen(FMp);
-  const Eigen::Matrix3d R = M.topLeftCorner<3, 3>();
-  const Eigen::Vector3d t = M.topRightCorner<3, 1>() - c + R * c;
-  const Eigen::Vector3d r = xyzFixedFromRotation(R);
-  return {t.x(), t.y(), t.z(), rad2deg(r.x()), rad2deg(r.y()), rad2deg(r.z())};
-}
-
-Eigen::Vector3d pivotInBase(const StagePose& pose, const Eigen::Vector3d& pivot, PivotMode mode) {
-  if (mode == PivotMode::kFixed) return pivot;
-  return pivot + Eigen::Vector3d(pose.x, pose.y, pose.z);
-}
-
-Matrix6d stageJacobianBase(const Eigen::Vector3d& q) {
-  // Velocity of the platform point at F's origin: v0 = v - w x q = v + [q]x w.
-  Matrix6d J = Matrix6d::Identity();
-  J.topRightCorner<3, 3>() = skew(q);
-  return J;
-}
-
 Matrix6d semTwistFromStageCommand(const vpHomogeneousMatrix& cMf, const Eigen::Vector3d& q) {
-  return twistTransform(cMf) * stageJacobianBase(q);
+  return twistTransform(cMf) * stageJacobian(q, Eigen::Matrix3d::Identity(), TwistFrame::kBase);
 }
 
 StagePose displacePlatformInSem(const StagePose& pose, const Eigen::Vector3d& pivot,
                                 const vpHomogeneousMatrix& cMf, const vpHomogeneousMatrix& D) {
-  const vpHomogeneousMatrix FMp = platformPose(pose, pivot);
-  return stagePoseFromPlatform(cMf.inverse() * D * cMf * FMp, pivot);
+  const vpHomogeneousMatrix FMp = platformFromPose(pose, pivot);
+  return poseFromPlatform(cMf.inverse() * D * cMf * FMp, pivot);
 }
 
 }  // namespace semvs

@@ -34,7 +34,7 @@ TEST(EyeToHand, StageCommandToSemTwistMatchesThePlatformMotion) {
   xi << 2e-6, -1e-6, 3e-6, 0.01, -0.02, 0.03;
   const double h = 1e-4;
   // The relative pivot (platform point c) moves with v; the platform turns with w about it (in F).
-  const vpHomogeneousMatrix FMp = platformPose(pose, c);
+  const vpHomogeneousMatrix FMp = platformFromPose(pose, c);
   const Eigen::Vector3d q = pivotInBase(pose, c, PivotMode::kRelative);
   const Eigen::Vector4d qh = toEigen(FMp) * Eigen::Vector4d(c.x(), c.y(), c.z(), 1);
   EXPECT_LT((qh.head<3>() - q).norm(), 1e-15);
@@ -52,7 +52,7 @@ TEST(EyeToHand, StageCommandToSemTwistMatchesThePlatformMotion) {
 TEST(EyeToHand, PoseChartRoundTripAndDisplacement) {
   const StagePose pose{12e-6, -7e-6, 20e-6, 4, -2, 9};
   const Eigen::Vector3d c(3e-6, -2e-6, 1e-6);
-  const StagePose back = stagePoseFromPlatform(platformPose(pose, c), c);
+  const StagePose back = poseFromPlatform(platformFromPose(pose, c), c);
   EXPECT_NEAR(back.x, pose.x, 1e-15);
   EXPECT_NEAR(back.z, pose.z, 1e-15);
   EXPECT_NEAR(back.rz_deg, pose.rz_deg, 1e-12);
@@ -63,8 +63,8 @@ TEST(EyeToHand, PoseChartRoundTripAndDisplacement) {
   vpHomogeneousMatrix D;
   D.buildFrom(1e-6, -2e-6, 3e-6, 0, 0, vpMath::rad(5));
   const StagePose moved = displacePlatformInSem(pose, c, cMf, D);
-  const Eigen::Matrix4d lhs = toEigen(cMf * platformPose(moved, c));
-  const Eigen::Matrix4d rhs = toEigen(D * cMf * platformPose(pose, c));
+  const Eigen::Matrix4d lhs = toEigen(cMf * platformFromPose(moved, c));
+  const Eigen::Matrix4d rhs = toEigen(D * cMf * platformFromPose(pose, c));
   EXPECT_LT((lhs - rhs).norm(), 1e-12);
 }
 

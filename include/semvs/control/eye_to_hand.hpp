@@ -21,15 +21,9 @@ using Vector6d = Eigen::Matrix<double, 6, 1>;
 // aVb: maps a twist expressed in b (at b's origin) to the same motion expressed in a (at a's origin).
 Matrix6d twistTransform(const vpHomogeneousMatrix& aMb);
 
-// FMp of a SmarPod pose with rotations about the pivot c: FMp = T(c + t) R T(-c).
-vpHomogeneousMatrix platformPose(const StagePose& pose, const Eigen::Vector3d& pivot);
-// The inverse: the pose (in the pivot chart) of a platform transform.
-StagePose stagePoseFromPlatform(const vpHomogeneousMatrix& FMp, const Eigen::Vector3d& pivot);
-// Where the pivot point is in F: c + t for a relative pivot (it rides with the platform), c for a fixed one.
-Eigen::Vector3d pivotInBase(const StagePose& pose, const Eigen::Vector3d& pivot, PivotMode mode);
+// Pose conversions and the stage Jacobian FJ are in devices/stage.hpp (platformFromPose, pivotInBase,
+// stageJacobian).
 
-// FJ(q): pivot twist in F -> platform twist at F's origin in F.
-Matrix6d stageJacobianBase(const Eigen::Vector3d& pivot_in_base);
 // M = cV_F FJ(q): stage command -> sample twist at c's origin in c (so J = -L M).
 Matrix6d semTwistFromStageCommand(const vpHomogeneousMatrix& cMf, const Eigen::Vector3d& pivot_in_base);
 

@@ -4,7 +4,8 @@
 //
 // Frames: F is the stage's fixed base frame, P its moving platform (the sample holder). A pose is FMp in
 // the SmarPod convention (StagePose: metres, degrees, R = Rz Ry Rx), with rotations about the pivot point:
-//   FMp = T(c + t) R T(-c),  t = (x, y, z),  c the pivot point in F.
+//   FMp = T(c + t) R T(-c),  t = (x, y, z),  c the pivot point (in P for a relative pivot, in F for a
+// fixed one; the two agree at pose zero).
 // Every command passes the reachability check before anything is sent; no command may take the stage out
 // of its limits. Methods return a Status (never throw) so that a real-time loop can react.
 
@@ -40,6 +41,20 @@ struct MoveOptions {
   bool wait = true;      // block until the target is reached (on the stage's Clock)
   double hold_time = 0;  // seconds to actively hold the target afterwards (0: none, infinite: < 0)
 };
+
+// FMp of a pose in the chart of pivot c: T(c + t) R T(-c) (docs/frames.md), and its inverse.
+vpHomogeneousMatrix platformFromPose(const StagePose& pose, const Eigen::Vector3d& pivot);
+StagePose poseFromPlatform(const vpHomogeneousMatrix& FMp, const Eigen::Vector3d& pivot);
+// Where the pivot point is in F: c + t for a relative pivot (it rides with the platform), c for a fixed one.
+Eigen::Vector3d pivotInBase(const StagePose& pose, const Eigen::Vector3d& pivot, PivotMode mode);
+
+// Stage Jacobian FJ: maps a velocity command (v, w) about the pivot, expressed in `frame`, to the twist of
+// the platform at F's origin expressed in F (the twist that cV_F carries to the SEM frame, so the
+// eye-to-hand Jacobian is J = -L cV_F FJ, PHYSICS.md). With q the pivot point in F and R = FRp:
+//   FJ = [I [q]x; 0 I] * (kBase ? I : diag(R, R)).
+// FJ is always invertible: command = FJ^-1 * desired twist.
+Eigen::Matrix<double, 6, 6> stageJacobian(const Eigen::Vector3d& pivot_in_base, const Eigen::Matrix3d& FRp,
+                                          TwistFrame frame);
 
 class Stage {
  public:

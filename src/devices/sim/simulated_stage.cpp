@@ -75,10 +75,6 @@ Coords coordsFromRigid(const Rigid& M, const Vec3& c) {
   return {t.x(), t.y(), t.z(), r.x(), r.y(), r.z()};
 }
 
-Rigid rigidFromVisp(const vpHomogeneousMatrix& M) {
-  const Eigen::Matrix4d E = toEigen(M);
-  return {E.topLeftCorner<3, 3>(), E.topRightCorner<3, 1>()};
-}
 vpHomogeneousMatrix vispFromRigid(const Rigid& M) {
   Eigen::Matrix4d E = Eigen::Matrix4d::Identity();
   E.topLeftCorner<3, 3>() = M.R;
@@ -181,33 +177,6 @@ void SimulatedStageOptions::validate() const {
   if (!pivot.allFinite()) throw Error("SimulatedStageOptions.pivot must be finite");
   for (double a : initial_pose.toArray())
     if (!std::isfinite(a)) throw Error("SimulatedStageOptions.initial_pose must be finite");
-}
-
-vpHomogeneousMatrix platformFromPose(const StagePose& pose, const Eigen::Vector3d& pivot) {
-  return vispFromRigid(rigidFromCoords(coordsFromPose(pose), pivot));
-}
-
-StagePose poseFromPlatform(const vpHomogeneousMatrix& FMp, const Eigen::Vector3d& pivot) {
-  return poseFromCoords(coordsFromRigid(rigidFromVisp(FMp), pivot));
-}
-
-vpMatrix stageJacobian(const vpHomogeneousMatrix& FMp, const Eigen::Vector3d& pivot, PivotMode mode,
-                       TwistFrame frame) {
-  const Rigid M = rigidFromVisp(FMp);
-  const Vec3 q = mode == PivotMode::kRelative ? Vec3(M.R * pivot + M.p) : pivot;
-  Eigen::Matrix<double, 6, 6> J = Eigen::Matrix<double, 6, 6>::Identity();
-  // Velocity of the platform point at F's origin: v0 = v - w x q = v + [q]x w.
-  J.topRightCorner<3, 3>() = skew(q);
-  if (frame == TwistFrame::kPlatform) {
-    Eigen::Matrix<double, 6, 6> RR = Eigen::Matrix<double, 6, 6>::Zero();
-    RR.topLeftCorner<3, 3>() = M.R;
-    RR.bottomRightCorner<3, 3>() = M.R;
-    J = J * RR;
-  }
-  vpMatrix out(6, 6);
-  for (int i = 0; i < 6; ++i)
-    for (int j = 0; j < 6; ++j) out[i][j] = J(i, j);
-  return out;
 }
 
 struct SimulatedStage::State {
@@ -736,7 +705,12 @@ StagePose SimulatedStage::currentPose() const {
 
 vpMatrix SimulatedStage::jacobian(TwistFrame frame) {
   const State::Dynamics& v = state_->observe(clock_->now());
-  return stageJacobian(vispFromRigid(v.M), v.pivot, v.pivot_mode, frame);
+  const Vec3 q = v.pivot_mode == PivotMode::kRelative ? Vec3(v.M.R * v.pivot + v.M.p) : v.pivot;
+  const Eigen::Matrix<double, 6, 6> J = stageJacobian(q, v.M.R, frame);
+  vpMatrix out(6, 6);
+  for (int i = 0; i < 6; ++i)
+    for (int j = 0; j < 6; ++j) out[i][j] = J(i, j);
+  return out;
 }
 
 void SimulatedStage::injectFault(StageFault fault, int count, double after_s) {

@@ -50,18 +50,6 @@ struct SimulatedStageOptions {
   void validate() const;            // throws semvs::Error naming the bad field
 };
 
-// Stage Jacobian FJ: maps a velocity command (v, w) about the pivot, expressed in `frame`, to the twist of
-// the platform at F's origin expressed in F (the twist that cV_F carries to the SEM frame, so the
-// eye-to-hand Jacobian is J = -L cV_F FJ, PHYSICS.md). With q the pivot point in F (FMp c for a relative
-// pivot, c for a fixed one) and R = FRp:
-//   FJ = [I [q]x; 0 I] * (kBase ? I : diag(R, R)).
-// FJ is always invertible: command = FJ^-1 * desired twist.
-vpMatrix stageJacobian(const vpHomogeneousMatrix& FMp, const Eigen::Vector3d& pivot, PivotMode mode,
-                       TwistFrame frame);
-
-// FMp for a pose in the chart of pivot c: T(c + t) R T(-c) (docs/frames.md), and its inverse.
-vpHomogeneousMatrix platformFromPose(const StagePose& pose, const Eigen::Vector3d& pivot);
-StagePose poseFromPlatform(const vpHomogeneousMatrix& FMp, const Eigen::Vector3d& pivot);
 
 class SimulatedStage : public Stage {
  public:
