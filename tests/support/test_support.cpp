@@ -1,5 +1,7 @@
 #include "test_support.hpp"
 
+#include <gtest/gtest.h>
+
 #include <sys/wait.h>
 #include <unistd.h>
 #include <cstdlib>
@@ -29,7 +31,11 @@ double relativeError(const Eigen::MatrixXd& A, const Eigen::MatrixXd& B, double 
 
 std::string scratchDirectory(const std::string& name) {
   namespace fs = std::filesystem;
-  const fs::path dir = fs::path(SEMVS_BINARY_DIR) / "test_scratch" / name;
+  // ctest runs each test in its own process, several at once: a directory per test keeps two tests of one
+  // fixture from removing each other's files.
+  fs::path dir = fs::path(SEMVS_BINARY_DIR) / "test_scratch" / name;
+  if (const auto* info = ::testing::UnitTest::GetInstance()->current_test_info())
+    dir /= std::string(info->test_suite_name()) + "." + info->name();
   fs::remove_all(dir);
   fs::create_directories(dir);
   return dir.string();

@@ -15,7 +15,7 @@ Eigen::MatrixXd numericJacobian(const std::function<Eigen::VectorXd(const Eigen:
 // max |A - B| / max(max |B|, floor): a relative error that is not fooled by near-zero entries.
 double relativeError(const Eigen::MatrixXd& A, const Eigen::MatrixXd& B, double floor = 1e-300);
 
-// A fresh, empty directory under the build tree, named after the running test.
+// A fresh, empty directory under the build tree: test_scratch/NAME/SUITE.TEST for the running test.
 std::string scratchDirectory(const std::string& name);
 
 // Path of a file in the repository's data/ directory.
