@@ -17,9 +17,7 @@ void CoarseRegistrationOptions::validate() const {
   if (!(angle_step_deg > 0)) throw Error("CoarseRegistrationOptions.angle_step_deg: must be positive");
 }
 
-namespace {
-
-cv::Mat reduce(const cv::Mat& image, int level) {
+cv::Mat pyramidLevel(const cv::Mat& image, int level) {
   cv::Mat f;
   image.convertTo(f, CV_32F);
   for (int l = 0; l < level; ++l) {
@@ -29,6 +27,8 @@ cv::Mat reduce(const cv::Mat& image, int level) {
   }
   return f;
 }
+
+namespace {
 
 struct Trial {
   double angle_deg = 0;
@@ -95,8 +95,8 @@ CoarseRegistration registerCoarse(const cv::Mat& current, const cv::Mat& desired
   if (current.empty() || desired.empty() || current.size() != desired.size() || current.channels() != 1 ||
       desired.channels() != 1)
     throw Error("registerCoarse: the images must be non-empty, single-channel and of the same size");
-  const cv::Mat cur = reduce(current, options.level);
-  const cv::Mat des = reduce(desired, options.level);
+  const cv::Mat cur = pyramidLevel(current, options.level);
+  const cv::Mat des = pyramidLevel(desired, options.level);
   const double s = std::ldexp(1.0, -options.level);
   const cv::Point2f centre(static_cast<float>((u0 + 0.5) * s - 0.5),
                            static_cast<float>((v0 + 0.5) * s - 0.5));

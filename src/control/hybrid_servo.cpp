@@ -90,17 +90,6 @@ void HybridServoOptions::validate() const {
 
 namespace {
 
-cv::Mat pyramidLevel(const cv::Mat& image, int level) {
-  cv::Mat f;
-  image.convertTo(f, CV_32F);
-  for (int l = 0; l < level; ++l) {
-    cv::Mat d;
-    cv::pyrDown(f, d);
-    f = d;
-  }
-  return f;
-}
-
 // Twist at the sample point p (on the axis) <-> twist at c's origin: u0 = T u_p, T = [I, [p]x; 0, I].
 // The LM law works at p: a rotation about the sample does not move its centre, which keeps the rotation and
 // translation columns apart (about c's origin they differ only by the 5 mm lever arm).

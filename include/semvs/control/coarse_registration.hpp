@@ -29,4 +29,8 @@ struct CoarseRegistration {
 CoarseRegistration registerCoarse(const cv::Mat& current, const cv::Mat& desired, double u0, double v0,
                                   const CoarseRegistrationOptions& options = {});
 
+// Level `level` of a Gaussian pyramid (cv::pyrDown `level` times) as 32-bit float: the coarse rungs of the
+// registration and of the servo's coarse-to-fine schedule.
+cv::Mat pyramidLevel(const cv::Mat& image, int level);
+
 }  // namespace semvs
