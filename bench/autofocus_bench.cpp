@@ -2,7 +2,7 @@
 // normalized variance of the frame plus the algorithm's update, paper and improved variants. The frame is
 // built once; the loop allocates nothing.
 #include "semvs/autofocus/dynamic_autofocus.hpp"
-#include "semvs/autofocus/normalized_variance.hpp"
+#include "semvs/features/sharpness.hpp"
 
 #include <benchmark/benchmark.h>
 
@@ -23,7 +23,7 @@ void perFrame(benchmark::State& state, const semvs::DynamicAutofocusOptions& opt
   af.start(5e-3, 33.3e-6, 1e-3, 50e-3, 0.0);
   double t = 0;
   for (auto _ : state) {
-    const double s = semvs::normalizedVarianceU8(img);
+    const double s = semvs::normalizedVariance(img);
     t += 0.22;
     benchmark::DoNotOptimize(af.update(s, t, t + 0.11));
   }
@@ -38,7 +38,7 @@ void BM_DynamicPerFrameImproved(benchmark::State& state) {
 }
 void BM_NormalizedVariance1024x768(benchmark::State& state) {
   const vpImage<unsigned char> img = frame1024x768();
-  for (auto _ : state) benchmark::DoNotOptimize(semvs::normalizedVarianceU8(img));
+  for (auto _ : state) benchmark::DoNotOptimize(semvs::normalizedVariance(img));
 }
 
 BENCHMARK(BM_DynamicPerFramePaper)->Unit(benchmark::kMicrosecond);
