@@ -166,7 +166,9 @@ int main(int argc, char** argv) {
       out["estimate_error_mean_m"] = est_stats.mean();
       out["estimate_error_std_m"] = est_stats.stddev();
       out["estimate_error_max_abs_m"] = est_stats.maxAbs();
+      // The dither adapts to the filter's uncertainty between these two bounds.
       out["dtheta_m"] = options.dtheta > 0 ? options.dtheta : options.dtheta_dof * dof;
+      out["dtheta_min_m"] = options.dtheta_min_dof * dof;
     } else {
       semvs::FocusProbeOptions probe;
       if (frames > 0) probe.max_frames = frames;

@@ -28,6 +28,25 @@ void DynamicAutofocusOptions::validate() const {
     throw Error("DynamicAutofocusOptions.calibration_step_dof must be in (0, 2]");
   if (!(max_offset_dof > 0)) throw Error("DynamicAutofocusOptions.max_offset_dof must be > 0");
   if (!(max_speed > 0)) throw Error("DynamicAutofocusOptions.max_speed must be > 0 (m/s)");
+  if (!(dither_gain >= 0) || !std::isfinite(dither_gain))
+    throw Error("DynamicAutofocusOptions.dither_gain must be >= 0 (0: fixed dither)");
+  if (dither_gain > 0 && filter != Filter::kKalman)
+    throw Error("DynamicAutofocusOptions.dither_gain needs filter = kKalman (it follows the filter's std)");
+  if (!(dtheta_min_dof > 0 && dtheta_min_dof <= 0.25))
+    throw Error("DynamicAutofocusOptions.dtheta_min_dof must be in (0, 0.25]");
+  if (dtheta == 0 && dither_gain > 0 && !(dtheta_min_dof <= dtheta_dof))
+    throw Error("DynamicAutofocusOptions.dtheta_min_dof must be <= dtheta_dof");
+  if (!(process_noise_min > 0 && process_noise_min <= process_noise && process_noise <= process_noise_max) ||
+      !std::isfinite(process_noise_max))
+    throw Error(
+        "DynamicAutofocusOptions.process_noise must be within 0 < process_noise_min <= process_noise <= "
+        "process_noise_max (m^2/s^3)");
+  if (!(process_noise_rate >= 0 && process_noise_rate <= 1))
+    throw Error("DynamicAutofocusOptions.process_noise_rate must be in [0, 1]");
+  if (!(log_sharpness_noise > 0) || !std::isfinite(log_sharpness_noise))
+    throw Error("DynamicAutofocusOptions.log_sharpness_noise must be > 0");
+  if (!(noise_rate >= 0 && noise_rate <= 1))
+    throw Error("DynamicAutofocusOptions.noise_rate must be in [0, 1]");
 }
 
 DynamicAutofocusOptions paperOptions() {
@@ -35,6 +54,25 @@ DynamicAutofocusOptions paperOptions() {
 }
 
 DynamicAutofocusOptions improvedOptions() {
+  DynamicAutofocusOptions o;
+  o.update = DynamicAutofocusOptions::Update::kModel;
+  o.predict_velocity = true;
+  o.dtheta = 0;
+  o.dtheta_dof = 1.0 / 8;
+  o.filter = DynamicAutofocusOptions::Filter::kKalman;
+  // 0.87 minimises the scanned error for a filter whose std is right; 1.0 keeps the probing up when the
+  // filter is over-confident (noisier images than the noise estimate has seen, a width off by the start's
+  // noise): on a 512x384 fake SEM, 0.87 leaves a static sample 5 um off on average, 1.0 within 4 um.
+  o.dither_gain = 1.0;
+  o.dtheta_min_dof = 1.0 / 32;
+  o.process_noise_rate = 0.03;
+  // Every frame counts: the start's outer frames at 8 um instead of 13 um (a noisier width, which the
+  // Kalman gain tolerates, for 1 um^2 less on the scanned error's mean square over 200 frames).
+  o.calibration_step_dof = 0.25;
+  return o;
+}
+
+DynamicAutofocusOptions alphaBetaOptions() {
   DynamicAutofocusOptions o;
   o.update = DynamicAutofocusOptions::Update::kModel;
   o.predict_velocity = true;
@@ -63,6 +101,11 @@ double DynamicAutofocus::start(double theta0, double dof, double wd_min, double 
   theta_ = clampWd(theta0);
   theta_time_ = t0;
   velocity_ = 0, m_ = 0, v_ = 0, updates_ = 0, width_ = 0;
+  // The start's three frames place the focus within a fraction of the DOF; the velocity is unknown
+  // (a quarter of a DOF per second a priori), so the first pairs dither wider and learn it.
+  p_zz_ = std::pow(dof / 8, 2), p_zv_ = 0, p_vv_ = std::pow(dof / 4, 2);
+  q_ = o_.process_noise, noise_var_ = o_.log_sharpness_noise * o_.log_sharpness_noise;
+  sums_ = 0, last_sum_[0] = last_sum_[1] = 0, last_pair_time_ = 0, noise_samples_ = 0;
   d_ = 1, phase_ = 1;
   if (o_.update == DynamicAutofocusOptions::Update::kModel) {
     // Three frames at theta0, theta0 - h, theta0 + h measure the curvature of log-sharpness.
@@ -82,6 +125,15 @@ double DynamicAutofocus::startPair(double next_scan_mid) {
   // Lines 25-27: a new random evaluation direction, then scan at theta + d dtheta.
   d_ = (rng_() & 1u) ? 1 : -1;
   phase_ = 1;
+  if (o_.dither_gain > 0) {
+    // The focus std predicted for the middle of the coming pair, propagated with the filter's model.
+    const double dt = std::max(0.0, next_scan_mid - theta_time_ + 0.5 * last_pair_time_);
+    double pzz, pzv, pvv;
+    predictCovariance(dt, &pzz, &pzv, &pvv);
+    const double p = pzz;
+    const double lo = o_.dtheta_min_dof * dof_, hi = o_.dtheta > 0 ? o_.dtheta : o_.dtheta_dof * dof_;
+    dtheta_ = std::min(std::max(o_.dither_gain * std::sqrt(std::max(p, 0.0)), lo), hi);
+  }
   wd_set_ = clampWd(predictedTheta(next_scan_mid) + d_ * dtheta_);
   return wd_set_;
 }
@@ -144,16 +196,72 @@ double DynamicAutofocus::update(double sharpness, double timestamp, double next_
         f_first_ > 0 && sharpness > 0 ? (std::log(f_first_) - std::log(sharpness)) / (2 * d_ * dtheta_) : 0.0;
     const double limit = o_.max_offset_dof * dof_;
     const double offset = std::min(std::max(-width_ * width_ * slope, -limit), limit);  // theta - focus
-    // Alpha-beta filter on (focus, velocity), innovation -offset relative to the prediction.
-    theta_ = predictedTheta(timestamp) - o_.position_gain * offset;
-    if (o_.predict_velocity && pair_time > 0)
-      velocity_ =
-          std::min(std::max(velocity_ - o_.velocity_gain * offset / pair_time, -o_.max_speed), o_.max_speed);
+    if (o_.filter == DynamicAutofocusOptions::Filter::kKalman && pair_time > 0 && f_first_ > 0 &&
+        sharpness > 0) {
+      theta_ = predictedTheta(timestamp);
+      kalmanUpdate(offset, std::log(f_first_) + std::log(sharpness), pair_time);
+    } else {
+      // Alpha-beta filter on (focus, velocity), innovation -offset relative to the prediction.
+      theta_ = predictedTheta(timestamp) - o_.position_gain * offset;
+      if (o_.predict_velocity && pair_time > 0)
+        velocity_ = std::min(std::max(velocity_ - o_.velocity_gain * offset / pair_time, -o_.max_speed),
+                             o_.max_speed);
+    }
+    last_pair_time_ = pair_time;
   }
   theta_ = clampWd(theta_);
   theta_time_ = timestamp;
   ++updates_;
   return startPair(next_scan_mid);
+}
+
+void DynamicAutofocus::predictCovariance(double dt, double* pzz, double* pzv, double* pvv) const {
+  // P' = F P F^T + Q: constant velocity driven by white acceleration of density q (without velocity
+  // prediction, a random walk of the focus).
+  const double vel = o_.predict_velocity ? 1.0 : 0.0, q = q_;
+  *pzz = p_zz_ + vel * (2 * dt * p_zv_ + dt * dt * p_vv_) + q * dt * dt * dt / 3;
+  *pzv = p_zv_ + vel * dt * p_vv_ + q * dt * dt / 2;
+  *pvv = p_vv_ + q * dt;
+}
+
+void DynamicAutofocus::kalmanUpdate(double offset, double log_sum, double pair_time) {
+  // Prediction over the pair (theta_ already holds the predicted focus).
+  double pzz, pzv, pvv;
+  predictCovariance(pair_time, &pzz, &pzv, &pvv);
+  // The pair's slope is (l1 - l2) / (2 d dtheta), each l with noise variance sigma^2, and the offset is
+  // -w^2 slope: R = w^4 sigma^2 / (2 dtheta^2). The smaller the dither, the noisier the offset.
+  const double w2 = width_ * width_;
+  const double r = w2 * w2 * noise_var_ / (2 * dtheta_ * dtheta_);
+  const double innovation = -offset;  // the measured focus minus the predicted one
+  const double s = pzz + r;
+  const double kz = pzz / s, kv = (o_.predict_velocity ? 1.0 : 0.0) * pzv / s;
+  theta_ += kz * innovation;
+  velocity_ = std::min(std::max(velocity_ + kv * innovation, -o_.max_speed), o_.max_speed);
+  p_zz_ = (1 - kz) * pzz;
+  p_zv_ = (1 - kz) * pzv;
+  p_vv_ = std::max(pvv - kv * pzv, 0.0);
+  // Covariance matching: a normalised innovation above 1 on average means the sample moves more than the
+  // model allows (or it starts to), so q grows; below 1, q shrinks and the filter narrows. Capped at 9 so
+  // that one outlier does not blow it up.
+  const double nis = std::min(innovation * innovation / s, 9.0);
+  q_ = std::min(std::max(q_ * std::exp(o_.process_noise_rate * (nis - 1)), o_.process_noise_min),
+                o_.process_noise_max);
+  // The pair's log-sharpness sum is 2 c - (e^2 + dtheta^2) / w^2 (c the peak's log, e the defocus of the
+  // pair's centre), each with noise variance 2 sigma^2. Corrected for the dither, its second difference over
+  // three pairs has variance 12 sigma^2 and is blind to a steady drift of the peak (the brightness changes
+  // with the working distance, so c drifts while the sample moves). Capped so that a jump of the peak (a new
+  // region, a brightness step) does not count fully.
+  const double sum = log_sum + dtheta_ * dtheta_ / w2;
+  if (sums_ >= 2) {
+    // A running mean over the first samples (so the prior is forgotten at once), then exponential.
+    ++noise_samples_;
+    const double d = sum - 2 * last_sum_[1] + last_sum_[0];
+    const double d2 = d * d / 12;
+    const double k = std::max(1.0 / noise_samples_, o_.noise_rate);
+    noise_var_ = (1 - k) * noise_var_ + k * (noise_samples_ > 3 ? std::min(d2, 9 * noise_var_) : d2);
+  }
+  last_sum_[0] = last_sum_[1], last_sum_[1] = sum;
+  ++sums_;
 }
 
 DynamicResult runDynamicAutofocus(Microscope& microscope, const DynamicAutofocusOptions& options,

@@ -2,7 +2,6 @@
 // faults, the normalized variance, the motion profiles and the error statistics.
 #include "semvs/autofocus/dynamic_autofocus.hpp"
 #include "semvs/autofocus/focus_error_stats.hpp"
-#include "semvs/features/sharpness.hpp"
 #include "semvs/autofocus/sample_motion.hpp"
 #include "semvs/core/pose.hpp"
 #include "semvs/features/sharpness.hpp"
@@ -10,6 +9,8 @@
 #include "fake_sem.hpp"
 
 #include <gtest/gtest.h>
+
+#include <cstdio>
 
 #include <cmath>
 #include <random>
@@ -98,6 +99,39 @@ TEST(DynamicAutofocus, ImprovedConvergesOnAStaticSampleAndCalibratesItsWidth) {
   EXPECT_NEAR(r.summary.working_distance, r.theta.back(), 1e-15);
 }
 
+// The adaptive dither: on a still sample the filter's std falls and the dither with it, below the fixed
+// DOF/8 of the alpha-beta variant but not below DOF/32; when the sample starts to move the innovations
+// widen the filter and the dither grows again.
+TEST(DynamicAutofocus, ImprovedDitherShrinksOnAStillSampleAndGrowsWhenItMoves) {
+  test::FakeSem::Options o;
+  const double w0 = o.working_distance, dof = o.dof(), t_move = 30, speed = 30e-6;
+  test::FakeSem sem(o, [=](double t) { return t < t_move ? w0 : w0 - speed * (t - t_move); });
+  DynamicAutofocusOptions options = improvedOptions();
+  options.scale.depth_of_field = dof;
+  DynamicAutofocus af(options);
+  const MicroscopeLimits& lim = sem.limits();
+  double wd = af.start(w0, dof, lim.working_distance_min, lim.working_distance_max, 0.0);
+  double still = 0, moving = 0, lo = 1, hi = 0;
+  int n_still = 0, n_moving = 0;
+  Frame frame;
+  for (int i = 0; i < 170; ++i) {  // 37 s: 30 s still, then 7 s at 30 um/s
+    ASSERT_TRUE(sem.setWorkingDistance(wd).isOk());
+    ASSERT_TRUE(sem.acquire(&frame).isOk());
+    wd = af.update(normalizedVariance(frame.image), frame.timestamp, frame.timestamp + 0.5 * sem.frameTime());
+    if (i >= 60 && frame.timestamp < t_move) still += af.dtheta(), ++n_still;
+    if (frame.timestamp > t_move + 1.5) moving += af.dtheta(), ++n_moving;
+    lo = std::min(lo, af.dtheta()), hi = std::max(hi, af.dtheta());
+  }
+  ASSERT_GT(n_still, 0);
+  ASSERT_GT(n_moving, 0);
+  EXPECT_LT(still / n_still, 0.75 * dof / 8);
+  EXPECT_GT(moving / n_moving, 1.3 * still / n_still);
+  EXPECT_GE(lo, dof / 32 - 1e-12);
+  EXPECT_LE(hi, dof / 8 + 1e-12);
+  std::printf("  dither: still %.2f um, moving %.2f um, range %.2f..%.2f um\n", 1e6 * still / n_still,
+              1e6 * moving / n_moving, 1e6 * lo, 1e6 * hi);
+}
+
 TEST(DynamicAutofocus, ImprovedFollowsAConstantSpeedWithoutLag) {
   test::FakeSem::Options o;
   const double w0 = o.working_distance, dof = o.dof(), speed = 15e-6;
@@ -157,6 +191,17 @@ TEST(DynamicAutofocus, OptionsValidateNamesTheField) {
   } catch (const Error& e) {
     EXPECT_NE(std::string(e.what()).find("dtheta_dof"), std::string::npos);
   }
+  o = improvedOptions();
+  o.filter = DynamicAutofocusOptions::Filter::kAlphaBeta;  // the adaptive dither needs the Kalman's std
+  try {
+    o.validate();
+    FAIL() << "accepted dither_gain > 0 with the alpha-beta filter";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("dither_gain"), std::string::npos);
+  }
+  o = improvedOptions();
+  o.process_noise = 2 * o.process_noise_max;
+  EXPECT_THROW(o.validate(), Error);
   test::FakeSem sem(test::FakeSem::Options{});
   DynamicRunOptions run;
   run.frames = 1;

@@ -21,7 +21,12 @@
 //    log-quadratic fit at start (Rudnaya's model, fit_autofocus.hpp). The step is then proportional to the
 //    offset (Newton's step), and an alpha-beta filter on (focus, velocity) takes it with gains
 //    position_gain, velocity_gain. The curvature is in log-sharpness, so a change of the maximum sharpness
-//    (a rotating sample) does not change the gain.
+//    (a rotating sample) does not change the gain;
+//  - Kalman filter and adaptive dither (filter = kKalman, dither_gain > 0; improvedOptions()): the offset
+//    goes into a (focus, velocity) Kalman filter whose measurement noise follows the dither and whose
+//    process noise adapts to the innovations, and the dither follows the filter's predicted std: every
+//    scanned frame is off focus by the dither plus the estimate's error, so the dither is kept as small as
+//    the measurement the filter needs allows (docs/autofocus.md).
 // The per-frame work (one pass of integer sums over the frame and a few scalars) allocates nothing.
 
 #include "semvs/autofocus/autofocus_result.hpp"
@@ -31,6 +36,7 @@
 
 #include <opencv2/core/types.hpp>
 
+#include <cmath>
 #include <cstdint>
 #include <functional>
 #include <random>
@@ -61,10 +67,32 @@ struct DynamicAutofocusOptions {
   double max_offset_dof = 0.5;  // kModel: largest offset one pair may report (the model holds near the peak)
   double max_speed = 200e-6;    // m/s, bound on the predicted focus velocity
 
+  // kModel: the filter that takes the pairs' offsets. kAlphaBeta: fixed gains position_gain,
+  // velocity_gain. kKalman: a (focus, velocity) Kalman filter whose measurement noise follows the dither
+  // (R = w^4 sigma^2 / (2 dtheta^2), sigma the per-frame noise of ln S, estimated online from the pairs'
+  // sums) and whose process noise adapts to the innovations, so that it is narrow on a slow sample and wide
+  // on a fast one; with dither_gain > 0 the dither follows the filter's uncertainty.
+  enum class Filter { kAlphaBeta, kKalman } filter = Filter::kAlphaBeta;
+  // kKalman: the dither is dither_gain * the predicted focus std, within [dtheta_min_dof, dtheta_dof] * DOF
+  // (dtheta = 0) or [dtheta_min_dof * DOF, dtheta]. 0: a fixed dither. The scanned error's mean square is
+  // dither^2 + P; with P ~ R^(3/4) ~ dither^(-3/2) (a second-order filter) its minimum is at dither =
+  // sqrt(3/4 P), about 0.87 (improved: 1.0, see improvedOptions()).
+  double dither_gain = 0;
+  double dtheta_min_dof = 1.0 / 32;
+  double process_noise = 1e-10;      // kKalman: initial white-acceleration density, m^2/s^3
+  double process_noise_min = 1e-13;  // its adaptation's bounds, m^2/s^3
+  double process_noise_max = 1e-7;
+  double process_noise_rate = 0.15;  // per pair (improved: 0.03): q *= exp(rate * (NIS - 1)), NIS capped at 9
+  double log_sharpness_noise = 0.003;  // kKalman: per-frame std of ln S for the first pair (then estimated)
+  double noise_rate = 0.1;             // per pair, its exponential averaging weight
+
   void validate() const;  // throws semvs::Error naming the bad field
 };
-DynamicAutofocusOptions paperOptions();     // Algorithm 1 exactly
-DynamicAutofocusOptions improvedOptions();  // kModel, velocity prediction, dtheta = DOF / 8
+DynamicAutofocusOptions paperOptions();  // Algorithm 1 exactly
+// kModel, velocity prediction, Kalman filter, dither 1.0 x the focus std within [DOF / 32, DOF / 8].
+DynamicAutofocusOptions improvedOptions();
+// The previous improved variant, for comparison: alpha-beta filter, fixed dither DOF / 8.
+DynamicAutofocusOptions alphaBetaOptions();
 
 // The algorithm as a state machine, for loops that own the microscope: start() gives the first working
 // distance to set, then each update() takes the frame scanned at the last setting and returns the next.
@@ -81,7 +109,11 @@ class DynamicAutofocus {
 
   double theta() const { return theta_; }        // metres, the focus estimate
   double velocity() const { return velocity_; }  // m/s, the predicted focus velocity (0 if not predicting)
-  double dtheta() const { return dtheta_; }      // metres, the dither in use
+  double dtheta() const { return dtheta_; }      // metres, the dither of the pair being scanned
+  // kKalman: the focus estimate's std (metres), the process noise (m^2/s^3), the ln S noise std.
+  double focusStd() const { return std::sqrt(p_zz_); }
+  double processNoise() const { return q_; }
+  double logSharpnessNoise() const { return std::sqrt(noise_var_); }
   // kModel: the log-sharpness curve's width w (ln S = c - (W - W*)^2 / (2 w^2)), metres; 0 before
   // calibration.
   double curveWidth() const { return width_; }
@@ -92,6 +124,8 @@ class DynamicAutofocus {
   double predictedTheta(double t) const;
   double calibrate(double sharpness, double timestamp, double next_scan_mid);
   double startPair(double next_scan_mid);
+  void kalmanUpdate(double offset, double log_sum, double pair_time);
+  void predictCovariance(double dt, double* pzz, double* pzv, double* pvv) const;
 
   DynamicAutofocusOptions o_;
   std::mt19937_64 rng_;
@@ -100,6 +134,11 @@ class DynamicAutofocus {
   double dtheta_ = 0, dof_ = 0, wd_min_ = 0, wd_max_ = 0, width_ = 0;
   double f_first_ = 0, wd_set_ = 0;
   double calib_wd_[3] = {0, 0, 0}, calib_s_[3] = {0, 0, 0};
+  // kKalman: covariance of (focus, velocity), process noise, ln S noise variance, the last two pairs'
+  // dither-corrected log-sharpness sums (their changes measure the noise) and how many pairs were summed.
+  double p_zz_ = 0, p_zv_ = 0, p_vv_ = 0, q_ = 0, noise_var_ = 0, last_sum_[2] = {0, 0};
+  double last_pair_time_ = 0;
+  int noise_samples_ = 0, sums_ = 0;
   int calib_ = 0;  // kModel: calibration frames still to scan
   int d_ = 1, phase_ = 1, updates_ = 0;
 };
