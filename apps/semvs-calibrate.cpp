@@ -209,7 +209,12 @@ int main(int argc, char** argv) {
     // ---- outputs: everything is formatted first, then each file is published atomically ----
     const bool perspective = result.model == semvs::CameraModelKind::kPerspective;
     semvs::CalibrationFile file = semvs::CalibrationFile::from(result, magnification);
-    const std::string xml = perspective ? (fs::path(output).replace_extension(".xml")).string() : "";
+    // The ViSP file sits beside calib.yaml; it must never be the output file itself.
+    std::string xml;
+    if (perspective) {
+      xml = fs::path(output).replace_extension(".xml").string();
+      if (xml == output) xml = fs::path(output).replace_extension(".visp.xml").string();
+    }
     if (perspective) file.visp_xml = fs::path(xml).filename().string();
     const std::string report_text =
         report.empty()

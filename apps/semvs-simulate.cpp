@@ -75,8 +75,11 @@ int focusSweep(semvs::Simulation& sim, const std::vector<double>& range, const s
   if (!(step > 0))
     throw CLI::ValidationError("--focus-sweep", "STEP must be positive, got " + std::to_string(step));
   const double dir_sign = to >= from ? 1.0 : -1.0;
-  const int n = static_cast<int>(std::floor(std::abs(to - from) / step + 1e-9)) + 1;
-  if (n > 100000) throw CLI::ValidationError("--focus-sweep", "more than 100000 frames; use a larger STEP");
+  // Counted in double first: a tiny STEP must not overflow the int.
+  const double frames = std::floor(std::abs(to - from) / step + 1e-9) + 1;
+  if (!(frames <= 100000))
+    throw CLI::ValidationError("--focus-sweep", "more than 100000 frames; use a larger STEP");
+  const int n = static_cast<int>(frames);
   semvs::ensureDirectory(dir);
   std::ostringstream csv;
   csv << "working_distance_m,focus_error_m,normalized_variance,gradient_energy\n";

@@ -38,9 +38,17 @@ Status FocusProbe::measureAt(double wd, double* sharpness_out) {
     return s;
   }
   ++frames_;
-  const double g = options_.measure == SharpnessMeasure::kNormalizedVariance
-                       ? normalizedVariance(frame_.image, options_.roi)
-                       : sharpness(options_.measure, asMat(frame_.image), options_.roi);
+  double g;
+  try {
+    g = options_.measure == SharpnessMeasure::kNormalizedVariance
+            ? normalizedVariance(frame_.image, options_.roi)
+            : sharpness(options_.measure, asMat(frame_.image), options_.roi);
+  } catch (const Error& e) {
+    // An empty frame or a region outside it: a fault like any other, so the caller restores the last good
+    // working distance instead of unwinding past it.
+    fault_ = AutofocusStop::kNumericalFailure;
+    return Status(StatusCode::kNumericalFailure, e.what());
+  }
   if (!std::isfinite(g)) {
     fault_ = AutofocusStop::kNumericalFailure;
     return Status(StatusCode::kNumericalFailure, "sharpness is not finite");

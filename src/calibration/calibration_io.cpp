@@ -106,8 +106,14 @@ CalibrationFile loadCalibrationYaml(const std::string& path) {
   const YAML::Node size = root["image_size"];
   if (!size || !size.IsSequence() || size.size() != 2)
     throw Error(path + ": key image_size must be [width, height]");
-  f.width = size[0].as<unsigned>();
-  f.height = size[1].as<unsigned>();
+  try {
+    f.width = size[0].as<unsigned>();
+    f.height = size[1].as<unsigned>();
+  } catch (const YAML::Exception&) {
+    throw Error(path + ": key image_size must be [width, height] in pixels");
+  }
+  if (f.width == 0 || f.height == 0)
+    throw Error(path + ": key image_size must be [width, height] in pixels, both > 0");
   f.px = num(root, "px", "");
   f.py = num(root, "py", "");
   f.u0 = num(root, "u0", "");

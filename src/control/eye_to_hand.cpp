@@ -1,24 +1,15 @@
 #include "semvs/control/eye_to_hand.hpp"
 
+#include <visp3/core/vpVelocityTwistMatrix.h>
+
 namespace semvs {
-namespace {
-
-Eigen::Matrix3d skew(const Eigen::Vector3d& v) {
-  Eigen::Matrix3d S;
-  S << 0, -v.z(), v.y(), v.z(), 0, -v.x(), -v.y(), v.x(), 0;
-  return S;
-}
-
-}  // namespace
 
 Matrix6d twistTransform(const vpHomogeneousMatrix& aMb) {
-  const Eigen::Matrix4d M = toEigen(aMb);
-  const Eigen::Matrix3d R = M.topLeftCorner<3, 3>();
-  const Eigen::Vector3d t = M.topRightCorner<3, 1>();
-  Matrix6d V = Matrix6d::Zero();
-  V.topLeftCorner<3, 3>() = R;
-  V.topRightCorner<3, 3>() = skew(t) * R;
-  V.bottomRightCorner<3, 3>() = R;
+  // ViSP's [R, [t]x R; 0, R], copied into Eigen for the laws' fixed-size algebra.
+  const vpVelocityTwistMatrix aVb(aMb);
+  Matrix6d V;
+  for (int i = 0; i < 6; ++i)
+    for (int j = 0; j < 6; ++j) V(i, j) = aVb[i][j];
   return V;
 }
 

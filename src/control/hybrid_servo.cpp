@@ -8,6 +8,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <exception>
 #include <limits>
 #include <sstream>
 
@@ -77,7 +78,9 @@ void HybridServoOptions::validate() const {
   if (!(depth_filter > 0 && depth_filter <= 1)) bad("depth_filter: must be in (0, 1]");
   if (depth_far_level < depth_level || depth_far_level > 5)
     bad("depth_far_level: must be in [depth_level, 5]");
-  if (!(depth_far_smoothing > 0)) bad("depth_far_smoothing: must be positive");
+  // gaussianSmooth's kernel holds at most 63 taps: sigma <= 10 px.
+  if (!(depth_far_smoothing > 0 && depth_far_smoothing <= 10))
+    bad("depth_far_smoothing: must be in (0, 10] pixels");
   if (!(far_switch > 0)) bad("far_switch: must be positive");
   if (!(wobble > 0)) bad("wobble: must be positive");
   if (depth_level < 0 || depth_level > 4) bad("depth_level: must be in [0, 4]");
@@ -219,6 +222,10 @@ void HybridServo::buildPyramid(const cv::Mat& frame, int levels) {
 }
 
 bool HybridServo::frameLost(const cv::Mat& image, std::string* why) const {
+  if (image.empty() || image.type() != CV_8UC1) {
+    *why = "empty or not an 8-bit frame";
+    return true;
+  }
   // A sparse look (every 4th pixel of every 4th row) is enough to tell a blank or saturated frame.
   double sum = 0, sum2 = 0;
   long n = 0, extreme_hi = 0, extreme_lo = 0;
@@ -406,6 +413,20 @@ ServoSummary HybridServo::run(const std::function<void(const ServoIteration&)>& 
   last_parity_ = 0;
   const double W = desired_.working_distance;
   const double delta = desired_.wobble;
+  // A velocity command lasts until the next one: whatever throws below (a frame of another size, the caller's
+  // callback, bad_alloc) must not leave the stage moving or the SEM at W +- delta.
+  struct StopWhileUnwinding {
+    Stage& stage;
+    Microscope& sem;
+    double W;
+    int exceptions = std::uncaught_exceptions();
+    ~StopWhileUnwinding() {
+      if (std::uncaught_exceptions() > exceptions) {
+        stage.stop();
+        sem.setWorkingDistance(W);
+      }
+    }
+  } stop_while_unwinding{stage_, sem_, W};
   Frame frame;
   int iteration = 0;
   bool first_frame = true;

@@ -6,6 +6,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 
 namespace semvs {
 
@@ -36,6 +37,9 @@ Vector6d LevenbergMarquardtLaw::dampedStep(const Matrix6d& H, const Vector6d& g,
     if (mask[i]) idx[n++] = i;
   Vector6d delta = Vector6d::Zero();
   if (n == 0) return delta;
+  // A step that cannot be solved for is NaN, not zero: a zero step would read as convergence, while NaN
+  // makes the loop stop with a numerical failure.
+  const Vector6d failed = Vector6d::Constant(std::numeric_limits<double>::quiet_NaN());
   // Fixed-size 6x6 storage with the masked block in its top-left corner: no allocation.
   Matrix6d A = Matrix6d::Identity();
   Vector6d b = Vector6d::Zero();
@@ -47,14 +51,14 @@ Vector6d LevenbergMarquardtLaw::dampedStep(const Matrix6d& H, const Vector6d& g,
   // Jacobi scaling: translations (m) and rotations (rad) differ by the lever arm, orders of magnitude.
   Vector6d s = Vector6d::Ones();
   for (int r = 0; r < n; ++r) {
-    if (!(A(r, r) > 0)) return delta;
+    if (!(A(r, r) > 0)) return failed;
     s(r) = 1.0 / std::sqrt(A(r, r));
   }
   const Matrix6d As = s.asDiagonal() * A * s.asDiagonal();
   Eigen::LDLT<Matrix6d> ldlt(As);
-  if (ldlt.info() != Eigen::Success || !(ldlt.rcond() > 1e-12)) return delta;
+  if (ldlt.info() != Eigen::Success || !(ldlt.rcond() > 1e-12)) return failed;
   const Vector6d x = s.asDiagonal() * ldlt.solve(s.asDiagonal() * b);
-  if (!x.allFinite()) return delta;
+  if (!x.allFinite()) return failed;
   for (int r = 0; r < n; ++r) delta(idx[r]) = x(r);
   return delta;
 }

@@ -105,7 +105,9 @@ TEST(LevenbergMarquardt, StepSolvesTheMaskedNormalEquations) {
   // Damping shortens the step.
   EXPECT_LT(law.dampedStep(H, g, 1.0, all).norm(), d.norm());
   // A singular system gives no step rather than garbage.
-  EXPECT_EQ(law.dampedStep(Matrix6d::Zero(), g, 0, all).norm(), 0);
+  // No information at all: the step cannot be solved for, and says so (NaN) instead of a zero step that
+  // would read as convergence.
+  EXPECT_FALSE(law.dampedStep(Matrix6d::Zero(), g, 0, all).allFinite());
 }
 
 TEST(LevenbergMarquardt, MuSchedule) {
