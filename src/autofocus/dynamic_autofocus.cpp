@@ -47,6 +47,8 @@ void DynamicAutofocusOptions::validate() const {
     throw Error("DynamicAutofocusOptions.log_sharpness_noise must be > 0");
   if (!(noise_rate >= 0 && noise_rate <= 1))
     throw Error("DynamicAutofocusOptions.noise_rate must be in [0, 1]");
+  if (measure != SharpnessMeasure::kNormalizedVariance && measure != SharpnessMeasure::kNormalizedTenengrad)
+    throw Error("DynamicAutofocusOptions.measure must be kNormalizedVariance or kNormalizedTenengrad");
 }
 
 DynamicAutofocusOptions paperOptions() {
@@ -69,7 +71,12 @@ DynamicAutofocusOptions improvedOptions() {
   // Every frame counts: the start's outer frames at 8 um instead of 13 um (a noisier width, which the
   // Kalman gain tolerates, for 1 um^2 less on the scanned error's mean square over 200 frames).
   o.calibration_step_dof = 0.25;
+  o.measure = SharpnessMeasure::kNormalizedTenengrad;
   return o;
+}
+
+double dynamicSharpness(const DynamicAutofocusOptions& options, const cv::Mat& image) {
+  return sharpness(options.measure, image, options.roi);
 }
 
 DynamicAutofocusOptions alphaBetaOptions() {
@@ -306,7 +313,7 @@ DynamicResult runDynamicAutofocus(Microscope& microscope, const DynamicAutofocus
           st);
     last_good = microscope.workingDistance();
     ++r.frames_used;
-    const double s = normalizedVariance(frame.image, options.roi);
+    const double s = dynamicSharpness(options, asMat(frame.image));
     if (!std::isfinite(s))
       return stop(AutofocusStop::kNumericalFailure,
                   Status(StatusCode::kNumericalFailure, "sharpness is not finite"));

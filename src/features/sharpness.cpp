@@ -65,6 +65,46 @@ double normalizedVarianceU8(const cv::Mat& image, const cv::Rect& roi) {
   return static_cast<double>(num) / (n * n) / mu;
 }
 
+double normalizedTenengradU8(const cv::Mat& image, const cv::Rect& roi) {
+  if (image.empty() || image.type() != CV_8UC1)
+    throw Error("normalizedTenengrad: expected a non-empty 8-bit single-channel image");
+  const cv::Rect full(0, 0, image.cols, image.rows);
+  const cv::Rect r = roi.area() > 0 ? (roi & full) : full;
+  if (r.width < 3 || r.height < 3) throw Error("normalizedTenengrad: region outside the image or below 3x3");
+  const int w = r.width;
+  uint64_t energy = 0, sum = 0;
+  // Every pixel of the region for the mean, the interior for the gradient (no invented border).
+  for (int y = r.y; y < r.y + r.height; ++y) {
+    const unsigned char* b = image.ptr<unsigned char>(y) + r.x;
+    uint32_t s = 0;  // width * 255 < 2^32 for any width below 16 million pixels
+    for (int x = 0; x < w; ++x) s += b[x];
+    sum += s;
+  }
+  for (int y = r.y + 1; y + 1 < r.y + r.height; ++y) {
+    const unsigned char* __restrict a = image.ptr<unsigned char>(y - 1) + r.x;
+    const unsigned char* __restrict b = image.ptr<unsigned char>(y) + r.x;
+    const unsigned char* __restrict c = image.ptr<unsigned char>(y + 1) + r.x;
+    // |gx|, |gy| <= 1020, so gx^2 + gy^2 <= 2080800: chunks of 1024 pixels keep the int32 sum exact
+    // (< 2^31) and the inner loop vectorises (16-bit lanes for the differences, 32-bit for the squares).
+    for (int x0 = 1; x0 + 1 < w; x0 += 1024) {
+      const int x1 = std::min(w - 1, x0 + 1024);
+      int32_t e = 0;
+      for (int x = x0; x < x1; ++x) {
+        const int16_t gx =
+            static_cast<int16_t>((a[x + 1] - a[x - 1]) + 2 * (b[x + 1] - b[x - 1]) + (c[x + 1] - c[x - 1]));
+        const int16_t gy =
+            static_cast<int16_t>((c[x - 1] + 2 * c[x] + c[x + 1]) - (a[x - 1] + 2 * a[x] + a[x + 1]));
+        e += static_cast<int32_t>(gx) * gx + static_cast<int32_t>(gy) * gy;
+      }
+      energy += static_cast<uint64_t>(e);
+    }
+  }
+  const double mu = static_cast<double>(sum) / r.area();
+  if (mu <= 0) return 0.0;
+  const double interior = static_cast<double>(w - 2) * (r.height - 2);
+  return static_cast<double>(energy) / interior / mu;
+}
+
 }  // namespace
 
 const char* toString(SharpnessMeasure m) {
@@ -79,17 +119,20 @@ const char* toString(SharpnessMeasure m) {
       return "laplacian";
     case SharpnessMeasure::kBrenner:
       return "brenner";
+    case SharpnessMeasure::kNormalizedTenengrad:
+      return "normalized_tenengrad";
   }
   return "?";
 }
 
 SharpnessMeasure sharpnessMeasureFromString(const std::string& name) {
-  for (SharpnessMeasure m :
-       {SharpnessMeasure::kGradientEnergy, SharpnessMeasure::kNormalizedVariance,
-        SharpnessMeasure::kTenengrad, SharpnessMeasure::kLaplacianEnergy, SharpnessMeasure::kBrenner})
+  for (SharpnessMeasure m : {SharpnessMeasure::kGradientEnergy, SharpnessMeasure::kNormalizedVariance,
+                             SharpnessMeasure::kTenengrad, SharpnessMeasure::kLaplacianEnergy,
+                             SharpnessMeasure::kBrenner, SharpnessMeasure::kNormalizedTenengrad})
     if (name == toString(m)) return m;
   throw Error("sharpness measure '" + name +
-              "': expected gradient_energy, normalized_variance, tenengrad, laplacian or brenner");
+              "': expected gradient_energy, normalized_variance, tenengrad, laplacian, brenner or "
+              "normalized_tenengrad");
 }
 
 double gradientEnergy(const cv::Mat& image, const cv::Rect& roi) {
@@ -124,6 +167,12 @@ double tenengrad(const cv::Mat& image, const cv::Rect& roi) {
   return meanOfSquares(interior(gx, 1)) + meanOfSquares(interior(gy, 1));
 }
 
+double normalizedTenengrad(const cv::Mat& image, const cv::Rect& roi) {
+  if (image.type() == CV_8UC1) return normalizedTenengradU8(image, roi);
+  const double mu = cv::mean(regionAsFloat(image, roi))[0];
+  return mu > 0 ? tenengrad(image, roi) / mu : 0.0;
+}
+
 double laplacianEnergy(const cv::Mat& image, const cv::Rect& roi) {
   const cv::Mat f = regionAsFloat(image, roi);
   cv::Mat lap;
@@ -150,6 +199,8 @@ double sharpness(SharpnessMeasure m, const cv::Mat& image, const cv::Rect& roi) 
       return laplacianEnergy(image, roi);
     case SharpnessMeasure::kBrenner:
       return brenner(image, roi);
+    case SharpnessMeasure::kNormalizedTenengrad:
+      return normalizedTenengrad(image, roi);
   }
   return 0.0;
 }

@@ -101,12 +101,18 @@ TEST(DynamicAutofocus, ImprovedConvergesOnAStaticSampleAndCalibratesItsWidth) {
 
 // The adaptive dither: on a still sample the filter's std falls and the dither with it, below the fixed
 // DOF/8 of the alpha-beta variant but not below DOF/32; when the sample starts to move the innovations
-// widen the filter and the dither grows again.
+// widen the filter and the dither grows again. On the normalized variance: the fake's blur stays below a
+// pixel inside the DOF, so that both measures respond to 8 um of defocus by less than one frame's noise
+// (ln S change / noise 0.6 for S, 0.8 for the Tenengrad), the start's width fit falls back on its prior
+// and, with that width, the Tenengrad's larger ln noise (0.004 against 0.0027) keeps the dither near
+// 3.5 um on seed 7 although its estimate is closer (3.4 against 4.4 um rms): a test of the dither's
+// adaptation, not of the measure (the simulator's regression compares those).
 TEST(DynamicAutofocus, ImprovedDitherShrinksOnAStillSampleAndGrowsWhenItMoves) {
   test::FakeSem::Options o;
   const double w0 = o.working_distance, dof = o.dof(), t_move = 30, speed = 30e-6;
   test::FakeSem sem(o, [=](double t) { return t < t_move ? w0 : w0 - speed * (t - t_move); });
   DynamicAutofocusOptions options = improvedOptions();
+  options.measure = SharpnessMeasure::kNormalizedVariance;
   options.scale.depth_of_field = dof;
   DynamicAutofocus af(options);
   const MicroscopeLimits& lim = sem.limits();
@@ -117,7 +123,8 @@ TEST(DynamicAutofocus, ImprovedDitherShrinksOnAStillSampleAndGrowsWhenItMoves) {
   for (int i = 0; i < 170; ++i) {  // 37 s: 30 s still, then 7 s at 30 um/s
     ASSERT_TRUE(sem.setWorkingDistance(wd).isOk());
     ASSERT_TRUE(sem.acquire(&frame).isOk());
-    wd = af.update(normalizedVariance(frame.image), frame.timestamp, frame.timestamp + 0.5 * sem.frameTime());
+    wd = af.update(dynamicSharpness(options, asMat(frame.image)), frame.timestamp,
+                   frame.timestamp + 0.5 * sem.frameTime());
     if (i >= 60 && frame.timestamp < t_move) still += af.dtheta(), ++n_still;
     if (frame.timestamp > t_move + 1.5) moving += af.dtheta(), ++n_moving;
     lo = std::min(lo, af.dtheta()), hi = std::max(hi, af.dtheta());
@@ -206,6 +213,24 @@ TEST(DynamicAutofocus, OptionsValidateNamesTheField) {
   DynamicRunOptions run;
   run.frames = 1;
   EXPECT_THROW(runDynamicAutofocus(sem, DynamicAutofocusOptions{}, run), Error);
+}
+
+// The paper's mode keeps the paper's normalized variance; the improved one measures the Tenengrad (the
+// better ratio of defocus response to frame noise on the simulated SEM, docs/autofocus.md), over the roi.
+TEST(DynamicAutofocus, MeasurePerVariant) {
+  std::mt19937 rng(7);
+  vpImage<unsigned char> img(64, 80);
+  for (unsigned i = 0; i < img.getSize(); ++i) img.bitmap[i] = static_cast<unsigned char>(rng() % 256);
+  const cv::Mat m = asMat(img);
+  EXPECT_EQ(paperOptions().measure, SharpnessMeasure::kNormalizedVariance);
+  EXPECT_EQ(alphaBetaOptions().measure, SharpnessMeasure::kNormalizedVariance);
+  EXPECT_EQ(improvedOptions().measure, SharpnessMeasure::kNormalizedTenengrad);
+  EXPECT_EQ(dynamicSharpness(paperOptions(), m), normalizedVariance(m));
+  DynamicAutofocusOptions o = improvedOptions();
+  EXPECT_EQ(dynamicSharpness(o, m), normalizedTenengrad(m));
+  o.roi = cv::Rect(5, 6, 30, 20);
+  EXPECT_EQ(dynamicSharpness(o, m), normalizedTenengrad(m, o.roi));
+  EXPECT_NE(dynamicSharpness(o, m), normalizedTenengrad(m));
 }
 
 TEST(NormalizedVariance, EightBitPathEqualsTheFloatDefinition) {

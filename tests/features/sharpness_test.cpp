@@ -8,14 +8,16 @@
 
 #include <gtest/gtest.h>
 
+#include <random>
+
 #include <cmath>
 
 namespace semvs {
 namespace {
 
 const SharpnessMeasure kAll[] = {SharpnessMeasure::kGradientEnergy, SharpnessMeasure::kNormalizedVariance,
-                                 SharpnessMeasure::kTenengrad, SharpnessMeasure::kLaplacianEnergy,
-                                 SharpnessMeasure::kBrenner};
+                                 SharpnessMeasure::kTenengrad,      SharpnessMeasure::kLaplacianEnergy,
+                                 SharpnessMeasure::kBrenner,        SharpnessMeasure::kNormalizedTenengrad};
 
 // A random texture with detail from one pixel to tens of pixels, mean about 128, 8-bit.
 cv::Mat texture(int w = 320, int h = 240, uint64_t seed = 5) {
@@ -108,6 +110,48 @@ TEST(Sharpness, MisuseIsRefused) {
   EXPECT_THROW(brenner(t, cv::Rect(0, 0, 2, 10)), Error);
   EXPECT_THROW(sharpnessMeasureFromString("sharpest"), Error);
   for (SharpnessMeasure m : kAll) EXPECT_EQ(sharpnessMeasureFromString(toString(m)), m);
+}
+
+cv::Mat randomImage(int rows, int cols, uint32_t seed) {
+  std::mt19937 rng(seed);
+  cv::Mat img(rows, cols, CV_8UC1);
+  for (int y = 0; y < rows; ++y)
+    for (int x = 0; x < cols; ++x) img.at<unsigned char>(y, x) = static_cast<unsigned char>(rng() % 256);
+  return img;
+}
+
+double meanOf(const cv::Mat& img, const cv::Rect& r) {
+  return cv::mean(img(r))[0];
+}
+
+TEST(NormalizedTenengrad, EqualsTenengradOverTheMean) {
+  const cv::Mat img = randomImage(97, 131, 3);
+  const cv::Rect full(0, 0, img.cols, img.rows), roi(10, 5, 40, 30);
+  // tenengrad(): cv::Sobel 3x3 in float over the region's interior.
+  const double want = tenengrad(img, full) / meanOf(img, full);
+  EXPECT_NEAR(normalizedTenengrad(img), want, 1e-5 * want);
+  const double want_roi = tenengrad(img, roi) / meanOf(img, roi);
+  EXPECT_NEAR(normalizedTenengrad(img, roi), want_roi, 1e-5 * want_roi);
+  // Wider than the 2048-pixel chunk of the integer sums.
+  const cv::Mat wide = randomImage(5, 4500, 4);
+  const double want_wide = tenengrad(wide) / meanOf(wide, cv::Rect(0, 0, wide.cols, wide.rows));
+  EXPECT_NEAR(normalizedTenengrad(wide), want_wide, 1e-5 * want_wide);
+}
+
+TEST(NormalizedTenengrad, ByHandAndErrors) {
+  // A vertical step 0 | 4 in a 3x3 image: at the centre Sx = 4 + 2 * 4 + 4 = 16, Sy = 0; mean 4 * 3 / 9.
+  cv::Mat img = (cv::Mat_<unsigned char>(3, 3) << 0, 0, 4, 0, 0, 4, 0, 0, 4);
+  EXPECT_DOUBLE_EQ(normalizedTenengrad(img), 256.0 / (4.0 / 3));
+  EXPECT_EQ(normalizedTenengrad(cv::Mat(8, 8, CV_8UC1, cv::Scalar(77))), 0.0);
+  EXPECT_EQ(normalizedTenengrad(cv::Mat(8, 8, CV_8UC1, cv::Scalar(0))), 0.0);
+  EXPECT_THROW(normalizedTenengrad(cv::Mat(2, 8, CV_8UC1, cv::Scalar(1))), Error);
+  EXPECT_THROW(normalizedTenengrad(img, cv::Rect(50, 50, 4, 4)), Error);
+  // A float image takes the float path: the same definition, and a flat image has none.
+  EXPECT_EQ(normalizedTenengrad(cv::Mat(8, 8, CV_32F, cv::Scalar(1))), 0.0);
+  cv::Mat img_f;
+  img.convertTo(img_f, CV_32F);
+  EXPECT_NEAR(normalizedTenengrad(img_f), normalizedTenengrad(img), 1e-9);
+  EXPECT_THROW(normalizedTenengrad(cv::Mat(8, 8, CV_8UC3, cv::Scalar(1, 1, 1))), Error);
 }
 
 }  // namespace

@@ -26,13 +26,17 @@
 //    goes into a (focus, velocity) Kalman filter whose measurement noise follows the dither and whose
 //    process noise adapts to the innovations, and the dither follows the filter's predicted std: every
 //    scanned frame is off focus by the dither plus the estimate's error, so the dither is kept as small as
-//    the measurement the filter needs allows (docs/autofocus.md).
+//    the measurement the filter needs allows (docs/autofocus.md);
+//  - Tenengrad (measure = kTenengrad): ln of the mean-normalised Tenengrad responds to defocus 1.6x as much
+//    per unit of its frame-to-frame noise as ln of the normalized variance on the simulated SEM, so that each
+//    pair measures the offset more precisely at the same dither.
 // The per-frame work (one pass of integer sums over the frame and a few scalars) allocates nothing.
 
 #include "semvs/autofocus/autofocus_result.hpp"
 #include "semvs/autofocus/focus_scale.hpp"
 #include "semvs/devices/frame.hpp"
 #include "semvs/devices/microscope.hpp"
+#include "semvs/features/sharpness.hpp"
 
 #include <opencv2/core/types.hpp>
 
@@ -85,14 +89,24 @@ struct DynamicAutofocusOptions {
   double process_noise_rate = 0.15;  // per pair (improved: 0.03): q *= exp(rate * (NIS - 1)), NIS capped at 9
   double log_sharpness_noise = 0.003;  // kKalman: per-frame std of ln S for the first pair (then estimated)
   double noise_rate = 0.1;             // per pair, its exponential averaging weight
+  // The per-frame sharpness runDynamicAutofocus measures (update() takes it from the caller). The paper's
+  // normalized variance, or the mean-normalised Tenengrad (features/sharpness.hpp): on the simulated
+  // SEM (1000x, scan speed 2) the noise of ln S is dominated by the signal x noise cross term, which no
+  // low-pass (binning) reduces, and a gradient measure has 1.5x the defocus response per unit of that noise
+  // (docs/autofocus.md; improved: kNormalizedTenengrad).
+  SharpnessMeasure measure = SharpnessMeasure::kNormalizedVariance;
 
   void validate() const;  // throws semvs::Error naming the bad field
 };
 DynamicAutofocusOptions paperOptions();  // Algorithm 1 exactly
-// kModel, velocity prediction, Kalman filter, dither 1.0 x the focus std within [DOF / 32, DOF / 8].
+// kModel, velocity prediction, Kalman filter, dither 1.0 x the focus std within [DOF / 32, DOF / 8],
+// Tenengrad.
 DynamicAutofocusOptions improvedOptions();
 // The previous improved variant, for comparison: alpha-beta filter, fixed dither DOF / 8.
 DynamicAutofocusOptions alphaBetaOptions();
+
+// The sharpness options.measure asks for, on an 8-bit frame (over options.roi): no allocation.
+double dynamicSharpness(const DynamicAutofocusOptions& options, const cv::Mat& image);
 
 // The algorithm as a state machine, for loops that own the microscope: start() gives the first working
 // distance to set, then each update() takes the frame scanned at the last setting and returns the next.

@@ -18,9 +18,17 @@
 
 namespace semvs {
 
-enum class SharpnessMeasure { kGradientEnergy, kNormalizedVariance, kTenengrad, kLaplacianEnergy, kBrenner };
+enum class SharpnessMeasure {
+  kGradientEnergy,
+  kNormalizedVariance,
+  kTenengrad,
+  kLaplacianEnergy,
+  kBrenner,
+  kNormalizedTenengrad,
+};
 const char* toString(SharpnessMeasure m);
-// Parses "gradient_energy", "normalized_variance", "tenengrad", "laplacian", "brenner"; throws semvs::Error.
+// Parses "gradient_energy", "normalized_variance", "tenengrad", "laplacian", "brenner",
+// "normalized_tenengrad"; throws semvs::Error.
 SharpnessMeasure sharpnessMeasureFromString(const std::string& name);
 
 // An empty roi means the whole image.
@@ -29,6 +37,11 @@ double gradientEnergy(const cv::Mat& image, const cv::Rect& roi = cv::Rect());
 double normalizedVariance(const cv::Mat& image, const cv::Rect& roi = cv::Rect());
 double normalizedVariance(const vpImage<unsigned char>& image, const cv::Rect& roi = cv::Rect());
 double tenengrad(const cv::Mat& image, const cv::Rect& roi = cv::Rect());
+// Tenengrad over the region's mean grey level, T = mean over the interior of (Sx^2 + Sy^2) / mu (3x3 Sobel,
+// unscaled): insensitive to brightness. On an 8-bit image in exact integer sums without allocating (0.4 ms on
+// 1024x768): the improved dynamic autofocus' per-frame measure, whose ln has 1.6x the defocus response per
+// unit of frame noise of the normalized variance's on the simulated SEM (docs/autofocus.md).
+double normalizedTenengrad(const cv::Mat& image, const cv::Rect& roi = cv::Rect());
 double laplacianEnergy(const cv::Mat& image, const cv::Rect& roi = cv::Rect());
 double brenner(const cv::Mat& image, const cv::Rect& roi = cv::Rect());
 double sharpness(SharpnessMeasure m, const cv::Mat& image, const cv::Rect& roi = cv::Rect());
