@@ -368,12 +368,17 @@ Status HybridServo::applyCommand(const Vector6d& xi_in, const StagePose& pose, S
   xi *= k;
   // Limits: the pose one cycle and a half ahead must stay inside, else halve the command.
   const double horizon = 1.5 * frame_time_;
+  // The chart's t is the displacement of the platform point at the pivot: with a fixed pivot c the command's
+  // v is the velocity of the platform point passing through c, and the point at c + t moves with v + w x t.
+  const bool fixed_pivot = stage_.pivotMode() == PivotMode::kFixed;
+  const Eigen::Matrix3d R0 =
+      rotationFromXyzFixed(deg2rad(pose.rx_deg), deg2rad(pose.ry_deg), deg2rad(pose.rz_deg));
   auto predicted = [&](const Vector6d& c) {
     StagePose p = pose;
-    p.x += c(0) * horizon, p.y += c(1) * horizon, p.z += c(2) * horizon;
+    Eigen::Vector3d v = c.head<3>();
+    if (fixed_pivot) v += c.tail<3>().cross(Eigen::Vector3d(pose.x, pose.y, pose.z));
+    p.x += v(0) * horizon, p.y += v(1) * horizon, p.z += v(2) * horizon;
     const Eigen::Vector3d w = c.tail<3>() * horizon;
-    const Eigen::Matrix3d R0 =
-        rotationFromXyzFixed(deg2rad(pose.rx_deg), deg2rad(pose.ry_deg), deg2rad(pose.rz_deg));
     const Eigen::Matrix3d R = (w.norm() > 0 ? Eigen::AngleAxisd(w.norm(), w.normalized()).toRotationMatrix()
                                             : Eigen::Matrix3d::Identity()) *
                               R0;
@@ -382,11 +387,15 @@ Status HybridServo::applyCommand(const Vector6d& xi_in, const StagePose& pose, S
     return p;
   };
   int halvings = 0;
-  while (!(lim.contains(predicted(xi)) && stage_.isPoseReachable(predicted(xi)))) {
+  for (StagePose next = predicted(xi); !(lim.contains(next) && stage_.isPoseReachable(next));
+       next = predicted(xi)) {
     if (++halvings > 12) {
       stage_.stop();
-      return Status(StatusCode::kPoseUnreachable, "the next command would leave the stage's workspace: " +
-                                                      lim.check(predicted(xi)).message());
+      const Status why = lim.check(next);
+      return Status(
+          StatusCode::kPoseUnreachable,
+          "the next command would leave the stage's workspace: " +
+              (why ? std::string("outside the travel about the origin with this pivot") : why.message()));
     }
     xi *= 0.5;
   }
