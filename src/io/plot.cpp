@@ -101,6 +101,13 @@ cv::Mat renderPlot(const std::vector<PlotSeries>& series, const PlotOptions& o) 
   }
   cv::rectangle(img, area, ink, 1);
 
+  // The legend sits inside the top right corner, as wide as its longest label.
+  int legend_w = 0;
+  for (const auto& s : series) {
+    int base = 0;
+    legend_w = std::max(legend_w, cv::getTextSize(s.label, font, 0.45, 1, &base).width);
+  }
+  const int legend_x = area.x + area.width - legend_w - 48;
   int colour = 0, legend_y = area.y + 18;
   for (const auto& s : series) {
     const cv::Scalar c = s.color[0] >= 0 ? s.color : kPalette[colour++ % 8];
@@ -121,9 +128,8 @@ cv::Mat renderPlot(const std::vector<PlotSeries>& series, const PlotOptions& o) 
     }
     flush();
     if (!s.label.empty()) {
-      cv::line(img, {area.x + area.width - 190, legend_y - 5}, {area.x + area.width - 160, legend_y - 5}, c,
-               2);
-      cv::putText(img, s.label, {area.x + area.width - 152, legend_y}, font, 0.45, ink, 1, cv::LINE_AA);
+      cv::line(img, {legend_x, legend_y - 5}, {legend_x + 30, legend_y - 5}, c, 2);
+      cv::putText(img, s.label, {legend_x + 38, legend_y}, font, 0.45, ink, 1, cv::LINE_AA);
       legend_y += 20;
     }
   }
