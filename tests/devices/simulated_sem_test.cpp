@@ -558,7 +558,7 @@ TEST(SimulatedSem, InjectedFaultsGiveTheirDocumentedErrors) {
   double t = clock->now();
   Status st = sem.acquire(&f);
   EXPECT_EQ(st.code(), StatusCode::kTimeout);
-  EXPECT_NEAR(clock->now() - t, sem.limits().frame_timeout, 1e-9);
+  EXPECT_NEAR(clock->now() - t, sem.frameTime() + sem.limits().frame_timeout, 1e-9);
   EXPECT_TRUE(sem.acquire(&f));  // the fault has been used up
   EXPECT_EQ(f.index, 0u);
 

@@ -15,7 +15,9 @@ struct MicroscopeLimits {
   double magnification_max = 500000;
   int scan_speed_min = 1;
   int scan_speed_max = 8;
-  double frame_timeout = 30.0;  // seconds after which acquire() reports kTimeout
+  // Seconds past the frame's own scan time after which acquire() gives up with kTimeout. Short, because a
+  // loop cannot stop its stage while acquire() blocks: the stage keeps its last velocity until then.
+  double frame_timeout = 2.0;
 };
 
 class Microscope {

@@ -232,9 +232,11 @@ Status SimulatedSem::acquire(Frame* frame) {
   Impl& m = *impl_;
   if (!frame) return Status(StatusCode::kInvalidArgument, "SEM: acquire() needs a frame to fill");
   if (m.takeFault(SemFault::kFrameTimeout)) {
-    m.clock->sleepFor(m.limits.frame_timeout);
+    const double waited = frameTime() + m.limits.frame_timeout;
+    m.clock->sleepFor(waited);
     std::ostringstream os;
-    os << "SEM: no frame within the frame timeout of " << m.limits.frame_timeout << " s (injected fault)";
+    os << "SEM: no frame within " << waited << " s (frame time + the frame timeout of "
+       << m.limits.frame_timeout << " s; injected fault)";
     return Status(StatusCode::kTimeout, os.str());
   }
   const double T = frameTime();
