@@ -1,12 +1,8 @@
 // The static methods on the simulated SEM (Table 1, scan speed 2) at 1000x, 5000x and 10000x: from initial
 // defocus anywhere within +-10 DOF the fit and the servo law reach |error| <= DOF/4 in at most 12 frames; the
 // sweep baseline's frame count and error are printed beside them (the README's table).
-#include "semvs/autofocus/fit_autofocus.hpp"
-#include "semvs/autofocus/golden_autofocus.hpp"
-#include "semvs/autofocus/servo_autofocus.hpp"
-#include "semvs/autofocus/sweep_autofocus.hpp"
-
 #include "sim_fixture.hpp"
+#include "static_methods.hpp"
 
 #include <gtest/gtest.h>
 
@@ -18,26 +14,11 @@
 namespace semvs {
 namespace {
 
-using Method = std::function<AutofocusResult(Microscope&, double dof)>;
-
-AutofocusResult fit(Microscope& m, double dof) {
-  FitOptions o;
-  o.scale.depth_of_field = dof;
-  return fitAutofocus(m, o);
-}
-AutofocusResult servo(Microscope& m, double dof) {
-  ServoOptions o;
-  o.scale.depth_of_field = dof;
-  return servoAutofocus(m, o);
-}
-AutofocusResult golden(Microscope& m, double dof) {
-  GoldenOptions o;
-  o.scale.depth_of_field = dof;
-  return goldenAutofocus(m, o);
-}
-AutofocusResult sweep(Microscope& m, double) {
-  return sweepAutofocus(m);
-}
+using test::fit;
+using test::golden;
+using test::Method;
+using test::servo;
+using test::sweep;
 
 struct Summary {
   int max_frames = 0;

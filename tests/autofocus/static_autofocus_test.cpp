@@ -1,11 +1,7 @@
 // The static methods on a small fake SEM (fake_sem.hpp, independent of the project's simulator): the model
 // vertex, the sweep's frames, golden/fit/servo from defocus within +-10 DOF, the limits, faults, options.
-#include "semvs/autofocus/fit_autofocus.hpp"
-#include "semvs/autofocus/golden_autofocus.hpp"
-#include "semvs/autofocus/servo_autofocus.hpp"
-#include "semvs/autofocus/sweep_autofocus.hpp"
-
 #include "fake_sem.hpp"
+#include "static_methods.hpp"
 
 #include <gtest/gtest.h>
 
@@ -16,23 +12,10 @@
 namespace semvs {
 namespace {
 
-using Method = std::function<AutofocusResult(Microscope&, double dof)>;
-
-AutofocusResult fit(Microscope& m, double dof) {
-  FitOptions o;
-  o.scale.depth_of_field = dof;
-  return fitAutofocus(m, o);
-}
-AutofocusResult servo(Microscope& m, double dof) {
-  ServoOptions o;
-  o.scale.depth_of_field = dof;
-  return servoAutofocus(m, o);
-}
-AutofocusResult golden(Microscope& m, double dof) {
-  GoldenOptions o;
-  o.scale.depth_of_field = dof;
-  return goldenAutofocus(m, o);
-}
+using test::fit;
+using test::golden;
+using test::Method;
+using test::servo;
 
 // Runs `method` from `defocus_dof` DOF off focus; returns the final error in DOF.
 double errorAfter(const Method& method, double defocus_dof, AutofocusResult* result, uint64_t seed = 7) {
