@@ -208,9 +208,11 @@ int main(int argc, char** argv) {
       j["limit_interventions"] = summary.limit_interventions;
       j["stop_reason"] = semvs::toString(summary.stop_reason);
       j["stop_message"] = summary.message;
+      j["working_distance_restored"] = summary.working_distance_restored;
       j["final_true_focus_error_m"] = sim.sem->focusError(sim.clock->now());
       semvs::writeFileAtomically(json_out, j.dump(2) + "\n");
     }
-    return summary.converged ? semvs::cli::kExitOk : semvs::cli::kExitFailure;
+    // A converged run that left the SEM at W +- wobble failed too (the message says so).
+    return summary.ok() ? semvs::cli::kExitOk : semvs::cli::kExitFailure;
   });
 }

@@ -1,5 +1,6 @@
 #include "semvs/control/hybrid_servo.hpp"
 
+#include "semvs/features/frame_check.hpp"
 #include "semvs/features/sharpness.hpp"
 
 #include <Eigen/Eigenvalues>
@@ -104,6 +105,13 @@ Matrix6d pointToOrigin(double Zp) {
   return T;
 }
 
+// Sets W back after the wobble, a second time if the first attempt fails (one lost command on the link):
+// a run must not end with the SEM defocused by the wobble. The status of the last attempt.
+Status restoreWorkingDistance(Microscope& sem, double W) {
+  const Status first = sem.setWorkingDistance(W);
+  return first ? first : sem.setWorkingDistance(W);
+}
+
 }  // namespace
 
 Status acquireDesired(Microscope& sem, const HybridServoOptions& options, int frames,
@@ -144,7 +152,7 @@ Status acquireDesired(Microscope& sem, const HybridServoOptions& options, int fr
     (side > 0 ? out->image_plus : out->image_minus) = acc;
     (side > 0 ? out->plus : out->minus) = mean;
   }
-  const Status restore_wd = sem.setWorkingDistance(W);
+  const Status restore_wd = restoreWorkingDistance(sem, W);
   if (!result) return result;
   if (!restore_wd) return restore_wd;
   out->working_distance = W;
@@ -222,42 +230,10 @@ void HybridServo::buildPyramid(const cv::Mat& frame, int levels) {
 }
 
 bool HybridServo::frameLost(const cv::Mat& image, std::string* why) const {
-  if (image.empty() || image.type() != CV_8UC1) {
-    *why = "empty or not an 8-bit frame";
-    return true;
-  }
-  // A sparse look (every 4th pixel of every 4th row) is enough to tell a blank or saturated frame.
-  double sum = 0, sum2 = 0;
-  long n = 0, extreme_hi = 0, extreme_lo = 0;
-  for (int i = 0; i < image.rows; i += 4) {
-    const unsigned char* p = image.ptr<unsigned char>(i);
-    for (int j = 0; j < image.cols; j += 4) {
-      const double v = p[j];
-      sum += v, sum2 += v * v, ++n;
-      extreme_hi += p[j] == 255;
-      extreme_lo += p[j] == 0;
-    }
-  }
-  const double mean = sum / n, sd = std::sqrt(std::max(0.0, sum2 / n - mean * mean));
-  char buf[200];
-  // Saturation first: a saturated frame is also flat.
-  if (extreme_hi > options_.saturated_fraction * n) {
-    std::snprintf(buf, sizeof buf, "saturated frame (%.0f %% of pixels at 255)", 100.0 * extreme_hi / n);
-    *why = buf;
-    return true;
-  }
-  if (sd < options_.lost_texture_min_std) {
-    std::snprintf(buf, sizeof buf, "blank frame (grey-level std %.2f < %.2f, mean %.1f)", sd,
-                  options_.lost_texture_min_std, mean);
-    *why = buf;
-    return true;
-  }
-  if (extreme_lo > options_.saturated_fraction * n) {
-    std::snprintf(buf, sizeof buf, "blank frame (%.0f %% of pixels at 0)", 100.0 * extreme_lo / n);
-    *why = buf;
-    return true;
-  }
-  return false;
+  FrameCheckOptions check;
+  check.min_std = options_.lost_texture_min_std;
+  check.saturated_fraction = options_.saturated_fraction;
+  return semvs::frameLost(image, check, why);
 }
 
 double HybridServo::depthError(const WobbleSample& p, const WobbleSample& m, double* focus_error) const {
@@ -432,7 +408,7 @@ ServoSummary HybridServo::run(const std::function<void(const ServoIteration&)>& 
     ~StopWhileUnwinding() {
       if (std::uncaught_exceptions() > exceptions) {
         stage.stop();
-        sem.setWorkingDistance(W);
+        restoreWorkingDistance(sem, W);
       }
     }
   } stop_while_unwinding{stage_, sem_, W};
@@ -442,11 +418,17 @@ ServoSummary HybridServo::run(const std::function<void(const ServoIteration&)>& 
 
   auto finish = [&](StopReason reason, const std::string& message) {
     const Status st = stage_.stop();
-    sem_.setWorkingDistance(W);
+    const Status wd = restoreWorkingDistance(sem_, W);
     summary.stop_reason = reason;
     summary.converged = reason == StopReason::kConverged;
     summary.message = message;
     if (!st && reason != StopReason::kStageFault) summary.message += "; stop() answered: " + st.toString();
+    summary.working_distance_restored = wd.isOk();
+    if (!wd) {
+      char buf[96];
+      std::snprintf(buf, sizeof buf, "; working distance not restored to W = %.6e m (tried twice): ", W);
+      summary.message += buf + wd.toString();
+    }
     summary.iterations = iteration;
     summary.end_time = frame.timestamp;
     return summary;

@@ -1,6 +1,7 @@
 // The hybrid 6-DoF law on the simulated SEM (issue 4): 1000x, 1024x768, scan speed 2 noise, desired pose
 // tilted 5 deg. The 50 seeded starts of the issue, the photometric-only law against depth, desired poses out
 // of focus on either side (including a start at the mirror depth), and faults that must stop the stage.
+#include "forwarding_microscope.hpp"
 #include "servo_scenario.hpp"
 #include "test_support.hpp"
 
@@ -9,6 +10,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <memory>
 
 namespace semvs {
 namespace {
@@ -112,24 +114,32 @@ struct FaultRun {
   int fault_iteration = -1;
   double fault_time = 0;
   StagePose pose_at_fault;
-  MoveStatus status_after = MoveStatus::kMoving;
 };
 
-FaultRun runWithFault(const std::function<void(Simulation&)>& inject, int at = 12) {
+FaultRun runWithFault(const std::function<void(Simulation&)>& inject, int at = 12,
+                      const test::MicroscopeWrapper& wrap = {}) {
   Scene scene = defaultScene();
   FaultRun f;
-  Simulation* sim_seen = nullptr;
-  f.result = test::runScenario(scene, HybridServoOptions(), [&](Simulation& sim, const ServoIteration& it) {
-    sim_seen = &sim;
-    if (it.iteration == at) {
-      inject(sim);
-      f.fault_iteration = it.iteration;
-      f.fault_time = sim.clock->now();
-      f.pose_at_fault = sim.stage->currentPose();
-    }
-    f.status_after = sim.stage->moveStatus();
-  });
+  f.result = test::runScenario(
+      scene, HybridServoOptions(),
+      [&](Simulation& sim, const ServoIteration& it) {
+        if (it.iteration == at) {
+          inject(sim);
+          f.fault_iteration = it.iteration;
+          f.fault_time = sim.clock->now();
+          f.pose_at_fault = sim.stage->currentPose();
+        }
+      },
+      nullptr, wrap);
   return f;
+}
+
+// Stopped means stopped: after run() the stage says kStopped and its true pose stays put while the clock
+// runs on for a second (zero velocity, not a slow creep).
+void expectStageStopped(const test::ScenarioResult& r) {
+  EXPECT_EQ(r.status_after_run, MoveStatus::kStopped);
+  EXPECT_EQ(r.drift_after_run, 0.0) << "metres moved in the second after the stop";
+  EXPECT_EQ(r.drift_after_run_rad, 0.0) << "rotation entries changed in the second after the stop";
 }
 
 void expectStoppedWithinOneCycle(const FaultRun& f, StopReason reason, const std::string& words) {
@@ -138,6 +148,9 @@ void expectStoppedWithinOneCycle(const FaultRun& f, StopReason reason, const std
   EXPECT_NE(f.result.summary.message.find(words), std::string::npos) << f.result.summary.message;
   // The loop stops on the iteration that sees the fault: no further command.
   EXPECT_EQ(f.result.summary.iterations, f.fault_iteration) << f.result.summary.toString();
+  expectStageStopped(f.result);
+  EXPECT_TRUE(f.result.summary.working_distance_restored) << f.result.summary.message;
+  EXPECT_EQ(f.result.working_distance_after_run, f.result.desired_working_distance);
   std::printf("%s -> %s\n", words.c_str(), f.result.summary.toString().c_str());
 }
 
@@ -168,7 +181,72 @@ TEST(HybridServoRegression, EndstopStopsTheLoop) {
   EXPECT_FALSE(f.result.summary.converged);
   EXPECT_EQ(f.result.summary.stop_reason, StopReason::kStageFault) << f.result.summary.toString();
   EXPECT_LE(f.result.summary.iterations, f.fault_iteration + 1) << f.result.summary.toString();
+  expectStageStopped(f.result);
   std::printf("endstop -> %s\n", f.result.summary.toString().c_str());
+}
+
+TEST(HybridServoRegression, RefusedSettingMidRunIsRestoredOnTheRetry) {
+  // The loop's own setting is refused (frame failure), then the first restore of W too: the retry restores.
+  const FaultRun f = runWithFault([](Simulation& sim) { sim.sem->injectFault(SemFault::kSetRefused, 2); });
+  EXPECT_EQ(f.result.summary.stop_reason, StopReason::kFrameFailure) << f.result.summary.toString();
+  EXPECT_EQ(f.result.summary.iterations, f.fault_iteration);
+  EXPECT_EQ(f.result.working_distance_after_run, f.result.desired_working_distance);
+  EXPECT_TRUE(f.result.summary.working_distance_restored) << f.result.summary.message;
+  expectStageStopped(f.result);
+  std::printf("refused twice -> %s\n", f.result.summary.toString().c_str());
+}
+
+TEST(HybridServoRegression, FailedRestoreAfterAFaultIsReported) {
+  // Refused three times: the loop's setting, the restore and its retry. The SEM is left off W: say so.
+  const FaultRun f = runWithFault([](Simulation& sim) { sim.sem->injectFault(SemFault::kSetRefused, 3); });
+  EXPECT_EQ(f.result.summary.stop_reason, StopReason::kFrameFailure) << f.result.summary.toString();
+  EXPECT_NE(f.result.working_distance_after_run, f.result.desired_working_distance);
+  EXPECT_FALSE(f.result.summary.working_distance_restored);
+  EXPECT_FALSE(f.result.summary.ok());
+  EXPECT_NE(f.result.summary.message.find("working distance not restored"), std::string::npos)
+      << f.result.summary.message;
+  EXPECT_NE(f.result.summary.toString().find("communication failed"), std::string::npos)
+      << f.result.summary.toString();
+  expectStageStopped(f.result);
+  std::printf("refused three times -> %s\n", f.result.summary.toString().c_str());
+}
+
+// Refuses every setting of exactly `refused` metres (the desired working distance: only the restore asks for
+// it).
+class RefusesOneSetting : public test::ForwardingMicroscope {
+ public:
+  RefusesOneSetting(Microscope& inner, double refused) : ForwardingMicroscope(inner), refused_(refused) {}
+  Status setWorkingDistance(double m) override {
+    if (m == refused_) {
+      ++refusals;
+      return Status(StatusCode::kCommunicationFailed, "SEM: setting the working distance failed (test)");
+    }
+    return inner_.setWorkingDistance(m);
+  }
+  int refusals = 0;
+
+ private:
+  double refused_;
+};
+
+TEST(HybridServoRegression, ConvergedRunWithFailedRestoreIsNotOk) {
+  RefusesOneSetting* seen = nullptr;
+  const FaultRun f = runWithFault([](Simulation&) {}, -1,
+                                  [&](SimulatedSem& sem) {
+                                    auto m = std::make_unique<RefusesOneSetting>(sem, sem.workingDistance());
+                                    seen = m.get();
+                                    return std::unique_ptr<Microscope>(std::move(m));
+                                  });
+  const ServoSummary& s = f.result.summary;
+  EXPECT_TRUE(s.converged) << s.toString();  // the stage did reach the goal
+  ASSERT_NE(seen, nullptr);
+  EXPECT_EQ(seen->refusals, 2) << "one restore and one retry";
+  EXPECT_FALSE(s.working_distance_restored);
+  EXPECT_FALSE(s.ok()) << "semvs-servo exits 1 on !ok()";
+  EXPECT_NE(s.message.find("working distance not restored"), std::string::npos) << s.message;
+  EXPECT_NE(f.result.working_distance_after_run, f.result.desired_working_distance);
+  expectStageStopped(f.result);
+  std::printf("restore refused -> %s\n", s.toString().c_str());
 }
 
 }  // namespace

@@ -7,7 +7,10 @@
 #include "semvs/devices/sim/simulation.hpp"
 #include "semvs/io/scene.hpp"
 
+#include <algorithm>
+#include <cmath>
 #include <functional>
+#include <memory>
 #include <random>
 
 namespace semvs::test {
@@ -17,12 +20,23 @@ struct ScenarioResult {
   StagePose error;  // true final stage pose minus desired (metres, degrees)
   double initial_focus_error = 0, final_focus_error = 0;  // true, from the simulator (metres)
   int stage_interventions = 0;                            // SimulatedStage::limitInterventions()
+  // After run() returned: the stage's own status, and how far the true platform pose moved while the clock
+  // ran on for a second (a stopped stage: kStopped and zero).
+  MoveStatus status_after_run = MoveStatus::kMoving;
+  double drift_after_run = -1;      // metres, translation of FMp
+  double drift_after_run_rad = -1;  // largest change of an entry of FMp's rotation
+  double working_distance_after_run = 0;
+  double desired_working_distance = 0;
 };
+
+// Wraps the simulated SEM for the servo (fault injection); empty: the servo talks to the SEM directly.
+using MicroscopeWrapper = std::function<std::unique_ptr<Microscope>(SimulatedSem&)>;
 
 // Desired frames: 8 per side at the scene's scan speed, averaged (noise / sqrt(8)).
 inline ScenarioResult runScenario(const Scene& scene, const HybridServoOptions& options,
                                   const std::function<void(Simulation&, const ServoIteration&)>& hook = {},
-                                  std::shared_ptr<const SampleTexture> texture = nullptr) {
+                                  std::shared_ptr<const SampleTexture> texture = nullptr,
+                                  const MicroscopeWrapper& wrap = {}) {
   Scene s = scene;
   const StagePose start = s.stage.initial_pose;
   s.stage.initial_pose = s.stage.desired_pose;  // acquire the desired images first
@@ -37,7 +51,9 @@ inline ScenarioResult runScenario(const Scene& scene, const HybridServoOptions& 
   ScenarioResult r;
   r.initial_focus_error = sim.sem->focusError(sim.clock->now());
   const PhotometricCamera cam{s.sem.pxPerMetre(), s.sem.pyPerMetre(), sim.sem->u0(), sim.sem->v0()};
-  HybridServo servo(*sim.sem, *sim.stage, sim.cMf, cam, BeamModel::fromSettings(s.sem), options);
+  std::unique_ptr<Microscope> wrapped = wrap ? wrap(*sim.sem) : nullptr;
+  Microscope& sem = wrapped ? *wrapped : *sim.sem;
+  HybridServo servo(sem, *sim.stage, sim.cMf, cam, BeamModel::fromSettings(s.sem), options);
   servo.setDesired(desired);
   r.summary = servo.run([&](const ServoIteration& it) {
     if (hook) hook(sim, it);
@@ -46,6 +62,18 @@ inline ScenarioResult runScenario(const Scene& scene, const HybridServoOptions& 
   r.error = {p.x - d.x, p.y - d.y, p.z - d.z, p.rx_deg - d.rx_deg, p.ry_deg - d.ry_deg, p.rz_deg - d.rz_deg};
   r.final_focus_error = sim.sem->focusError(sim.clock->now());
   r.stage_interventions = sim.stage->limitInterventions();
+  r.working_distance_after_run = sim.sem->workingDistance();
+  r.desired_working_distance = desired.working_distance;
+  r.status_after_run = sim.stage->moveStatus();
+  const vpHomogeneousMatrix before = sim.stage->platformPoseAt(sim.clock->now());
+  sim.clock->advance(1.0);
+  const vpHomogeneousMatrix later = sim.stage->platformPoseAt(sim.clock->now());
+  r.drift_after_run = (later.getTranslationVector() - before.getTranslationVector()).frobeniusNorm();
+  // The largest change of a rotation-matrix entry: about the angle turned, for small angles.
+  r.drift_after_run_rad = 0;
+  for (unsigned i = 0; i < 3; ++i)
+    for (unsigned j = 0; j < 3; ++j)
+      r.drift_after_run_rad = std::max(r.drift_after_run_rad, std::abs(later[i][j] - before[i][j]));
   return r;
 }
 

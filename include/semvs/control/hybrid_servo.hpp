@@ -163,7 +163,12 @@ struct ServoSummary {
   std::vector<double> photometric_singular_values;  // the photometric block alone (one ~0: vz unseen)
   int stage_limit_violations = 0;  // commands the stage had to saturate or refused for its limits
   int limit_interventions = 0;     // commands this loop scaled down to stay inside the limits
+  // The SEM was set back to the desired working distance W at the end (retried once). false: it may be left
+  // at W +- wobble; the message gives the microscope's answer.
+  bool working_distance_restored = true;
   std::vector<ServoIteration> history;
+  // Converged, and the SEM left at W: what a caller that needs the goal reached tests.
+  bool ok() const { return converged && working_distance_restored; }
   std::string toString() const;  // "converged in 57 iterations (converged: ...)"
 };
 
