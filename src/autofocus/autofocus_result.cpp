@@ -1,6 +1,7 @@
 #include "semvs/autofocus/autofocus_result.hpp"
 
 #include <cstdio>
+#include <string>
 
 namespace semvs {
 
@@ -20,6 +21,10 @@ const char* toString(AutofocusStop stop) {
       return "working distance refused";
     case AutofocusStop::kNumericalFailure:
       return "numerical failure";
+    case AutofocusStop::kLostTexture:
+      return "lost texture";
+    case AutofocusStop::kStageFault:
+      return "stage fault";
   }
   return "?";
 }
@@ -30,6 +35,7 @@ std::string AutofocusResult::summary() const {
                 working_distance);
   std::string s = buf;
   if (!status.isOk()) s += ": " + status.toString();
+  if (lost_frames > 0) s += " (" + std::to_string(lost_frames) + " blank or saturated frames discarded)";
   if (restored) s += " (last good working distance restored)";
   return s;
 }

@@ -1,5 +1,6 @@
 #include "semvs/autofocus/dynamic_autofocus.hpp"
 
+#include "semvs/autofocus/focus_probe.hpp"
 #include "semvs/features/sharpness.hpp"
 
 #include <algorithm>
@@ -49,6 +50,8 @@ void DynamicAutofocusOptions::validate() const {
     throw Error("DynamicAutofocusOptions.noise_rate must be in [0, 1]");
   if (measure != SharpnessMeasure::kNormalizedVariance && measure != SharpnessMeasure::kNormalizedTenengrad)
     throw Error("DynamicAutofocusOptions.measure must be kNormalizedVariance or kNormalizedTenengrad");
+  frame_check.validate();
+  if (max_reacquisitions < 0) throw Error("DynamicAutofocusOptions.max_reacquisitions must be >= 0");
 }
 
 DynamicAutofocusOptions paperOptions() {
@@ -306,11 +309,10 @@ DynamicResult runDynamicAutofocus(Microscope& microscope, const DynamicAutofocus
   if (!st) return stop(AutofocusStop::kSetFailed, st);
   Frame frame;
   for (int i = 0; i < run.frames; ++i) {
-    st = microscope.acquire(&frame);
-    if (!st)
-      return stop(
-          st.code() == StatusCode::kTimeout ? AutofocusStop::kFrameTimeout : AutofocusStop::kAcquireFailed,
-          st);
+    bool lost_texture = false;
+    st = acquireTextured(microscope, options.frame_check, options.max_reacquisitions, &frame, &r.lost_frames,
+                         &lost_texture);
+    if (!st) return stop(lost_texture ? AutofocusStop::kLostTexture : acquireFailureStop(microscope, st), st);
     last_good = microscope.workingDistance();
     ++r.frames_used;
     const double s = dynamicSharpness(options, asMat(frame.image));

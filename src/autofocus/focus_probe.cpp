@@ -1,15 +1,41 @@
 #include "semvs/autofocus/focus_probe.hpp"
 
+#include "semvs/autofocus/sample_motion.hpp"
 #include "semvs/features/sharpness.hpp"
 
 #include <algorithm>
 #include <cmath>
+#include <string>
 
 namespace semvs {
 
 void FocusProbeOptions::validate() const {
   if (max_frames < 1) throw Error("FocusProbeOptions.max_frames must be >= 1");
   if (roi.width < 0 || roi.height < 0) throw Error("FocusProbeOptions.roi must have a non-negative size");
+  frame_check.validate();
+  if (max_reacquisitions < 0) throw Error("FocusProbeOptions.max_reacquisitions must be >= 0");
+}
+
+Status acquireTextured(Microscope& microscope, const FrameCheckOptions& check, int max_reacquisitions,
+                       Frame* frame, int* lost_frames, bool* lost_texture) {
+  *lost_texture = false;
+  std::string why;
+  for (int attempt = 0; attempt <= max_reacquisitions; ++attempt) {
+    const Status s = microscope.acquire(frame);
+    if (!s) return s;
+    if (!frameLost(asMat(frame->image), check, &why)) return Status::ok();
+    ++*lost_frames;
+  }
+  *lost_texture = true;
+  return Status(StatusCode::kNumericalFailure, why + " at frame " + std::to_string(frame->index) + ", " +
+                                                   std::to_string(max_reacquisitions + 1) +
+                                                   " frames in a row");
+}
+
+AutofocusStop acquireFailureStop(const Microscope& microscope, const Status& status) {
+  const auto* moving = dynamic_cast<const MovingSampleMicroscope*>(&microscope);
+  if (moving && !moving->stageStatus().isOk()) return AutofocusStop::kStageFault;
+  return status.code() == StatusCode::kTimeout ? AutofocusStop::kFrameTimeout : AutofocusStop::kAcquireFailed;
 }
 
 FocusProbe::FocusProbe(Microscope& microscope, const FocusProbeOptions& options)
@@ -32,9 +58,11 @@ Status FocusProbe::measureAt(double wd, double* sharpness_out) {
       return s;
     }
   }
-  const Status s = microscope_.acquire(&frame_);
+  bool lost_texture = false;
+  const Status s = acquireTextured(microscope_, options_.frame_check, options_.max_reacquisitions, &frame_,
+                                   &lost_frames_, &lost_texture);
   if (!s) {
-    fault_ = s.code() == StatusCode::kTimeout ? AutofocusStop::kFrameTimeout : AutofocusStop::kAcquireFailed;
+    fault_ = lost_texture ? AutofocusStop::kLostTexture : acquireFailureStop(microscope_, s);
     return s;
   }
   ++frames_;
@@ -75,6 +103,7 @@ void FocusProbe::setEstimate(double estimate) {
 AutofocusResult FocusProbe::baseResult() const {
   AutofocusResult r;
   r.frames_used = frames_;
+  r.lost_frames = lost_frames_;
   r.trace = trace_;
   r.sharpness = trace_.empty() ? 0.0 : trace_[best_].sharpness;
   return r;

@@ -124,9 +124,13 @@ Status MovingSampleMicroscope::acquire(Frame* frame) {
   if (motion_.kind != SampleMotion::Kind::kNone) {
     if (t0_ < 0) t0_ = clock_->now();
     // One command per frame, for the middle of the scan: a piecewise-constant approximation of the profile.
-    const Status s =
+    stage_status_ =
         stage_.setVelocity(motion_.twistAt(motionTime() + 0.5 * inner_.frameTime()), TwistFrame::kBase);
-    if (!s) return s;
+    if (!stage_status_) {
+      // The last command's fate is unknown to the caller: the stage must not carry on with it.
+      stage_.stop();
+      return stage_status_;
+    }
   }
   return inner_.acquire(frame);
 }

@@ -9,13 +9,15 @@
 namespace semvs {
 
 enum class AutofocusStop {
-  kConverged,        // the method's own convergence test passed
-  kFinished,         // a fixed-length method (the sweep) or a dynamic run went through all its frames
-  kFrameBudget,      // the frame budget ran out before convergence
-  kFrameTimeout,     // acquire() answered kTimeout
-  kAcquireFailed,    // acquire() failed otherwise
-  kSetFailed,        // setWorkingDistance() was refused or failed
-  kNumericalFailure  // the sharpness was not finite or the model fit was degenerate
+  kConverged,         // the method's own convergence test passed
+  kFinished,          // a fixed-length method (the sweep) or a dynamic run went through all its frames
+  kFrameBudget,       // the frame budget ran out before convergence
+  kFrameTimeout,      // acquire() answered kTimeout
+  kAcquireFailed,     // acquire() failed otherwise
+  kSetFailed,         // setWorkingDistance() was refused or failed
+  kNumericalFailure,  // the sharpness was not finite or the model fit was degenerate
+  kLostTexture,       // frame after frame blank or saturated (beyond the re-acquisitions allowed)
+  kStageFault,        // a stage command of the run failed (a moving sample: sample_motion.hpp)
 };
 const char* toString(AutofocusStop stop);
 
@@ -36,6 +38,7 @@ struct AutofocusResult {
   AutofocusStop stop = AutofocusStop::kFrameBudget;
   Status status;          // the device status that ended the run (ok unless it was a fault)
   bool restored = false;  // on a fault: the last good working distance was set back
+  int lost_frames = 0;    // blank or saturated frames scanned and discarded (not in frames_used)
   std::vector<FocusSample> trace;
 
   // "converged after 11 frames at WD = 5.00123e-03 m" or "frame timeout after 4 frames: ...".

@@ -36,6 +36,7 @@
 #include "semvs/autofocus/focus_scale.hpp"
 #include "semvs/devices/frame.hpp"
 #include "semvs/devices/microscope.hpp"
+#include "semvs/features/frame_check.hpp"
 #include "semvs/features/sharpness.hpp"
 
 #include <opencv2/core/types.hpp>
@@ -95,6 +96,10 @@ struct DynamicAutofocusOptions {
   // low-pass (binning) reduces, and a gradient measure has 1.5x the defocus response per unit of that noise
   // (docs/autofocus.md; improved: kNormalizedTenengrad).
   SharpnessMeasure measure = SharpnessMeasure::kNormalizedVariance;
+  // runDynamicAutofocus: a blank or saturated frame is no measurement; it is scanned again at the same
+  // setting, at most this many times in a row, then the run stops with kLostTexture (focus_probe.hpp).
+  FrameCheckOptions frame_check;
+  int max_reacquisitions = 2;
 
   void validate() const;  // throws semvs::Error naming the bad field
 };
@@ -171,8 +176,8 @@ struct DynamicResult {
   std::vector<double> velocity;  // per frame: the predicted focus velocity (m/s)
 };
 
-// Runs the loop on the microscope for options.frames frames (or until a fault: on a frame timeout or a
-// refused setting it stops, sets the last good working distance back and says why).
+// Runs the loop on the microscope for options.frames frames (or until a fault: on a frame timeout, a refused
+// setting, a stage fault or lost texture it stops, sets the last good working distance back and says why).
 DynamicResult runDynamicAutofocus(Microscope& microscope, const DynamicAutofocusOptions& options,
                                   const DynamicRunOptions& run, const DynamicFrameHook& hook = nullptr);
 

@@ -7,6 +7,7 @@
 #include "semvs/autofocus/autofocus_result.hpp"
 #include "semvs/devices/frame.hpp"
 #include "semvs/devices/microscope.hpp"
+#include "semvs/features/frame_check.hpp"
 #include "semvs/features/sharpness.hpp"
 
 #include <opencv2/core/types.hpp>
@@ -17,8 +18,21 @@ struct FocusProbeOptions {
   SharpnessMeasure measure = SharpnessMeasure::kNormalizedVariance;  // seed 002's choice for SEM noise
   cv::Rect roi;         // region measured; empty: the whole frame
   int max_frames = 40;  // frame budget of one run (a run that needs more stops with kFrameBudget)
+  // A blank or saturated frame is no measurement: it is scanned again, at most this many times in a row,
+  // then the run stops with kLostTexture. Discarded frames do not count against max_frames.
+  FrameCheckOptions frame_check;
+  int max_reacquisitions = 2;
   void validate() const;
 };
+
+// Scans one frame that holds texture: a blank or saturated frame (frameLost) is scanned again, at most
+// `max_reacquisitions` times, each counted in *lost_frames. Returns the acquire() failure; or
+// kNumericalFailure naming the last lost frame, with *lost_texture set; or kOk with a textured frame.
+Status acquireTextured(Microscope& microscope, const FrameCheckOptions& check, int max_reacquisitions,
+                       Frame* frame, int* lost_frames, bool* lost_texture);
+// The stop reason for a failed acquire(): kStageFault when the microscope moves the sample and its stage
+// command failed (MovingSampleMicroscope), kFrameTimeout on kTimeout, else kAcquireFailed.
+AutofocusStop acquireFailureStop(const Microscope& microscope, const Status& status);
 
 class FocusProbe {
  public:
@@ -56,6 +70,7 @@ class FocusProbe {
   std::vector<FocusSample> trace_;
   size_t best_ = 0;
   int frames_ = 0;
+  int lost_frames_ = 0;
   double last_good_wd_;
   AutofocusStop fault_ = AutofocusStop::kAcquireFailed;
 };

@@ -45,9 +45,11 @@ class MovingSampleMicroscope : public Microscope {
                          std::shared_ptr<Clock> clock);
   ~MovingSampleMicroscope() override;  // stops the stage
 
-  // Commands the stage velocity for mid-scan, then scans. A refused stage command ends the scan with that
-  // status (the autofocus sees a failed acquisition).
+  // Commands the stage velocity for mid-scan, then scans. A refused stage command stops the stage and ends
+  // the scan with the stage's status, kept in stageStatus() so that the autofocus reports a stage fault.
   Status acquire(Frame* frame) override;
+  // The failed stage command's status from the last acquire(); ok if its stage command succeeded.
+  const Status& stageStatus() const { return stage_status_; }
   double workingDistance() const override { return inner_.workingDistance(); }
   Status setWorkingDistance(double metres) override { return inner_.setWorkingDistance(metres); }
   double magnification() const override { return inner_.magnification(); }
@@ -70,6 +72,7 @@ class MovingSampleMicroscope : public Microscope {
   SampleMotion motion_;
   std::shared_ptr<Clock> clock_;
   double t0_ = -1;
+  Status stage_status_;
 };
 
 }  // namespace semvs
