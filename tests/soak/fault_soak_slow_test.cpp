@@ -1,0 +1,339 @@
+// Fault soak: randomized episodes of the hybrid servo and of the five autofocus methods on the simulator
+// (256x192 frames so that an episode is cheap), with SEM and stage faults injected at random frames, starts
+// within micrometres of the stage limits, and random seeds. Counts what must never happen: stage-limit
+// violations (every command and every reached pose, CheckingStage), untyped stops (a reason outside the
+// typed ones, an empty message, a fault without a status), escaped exceptions, NaN commands, hangs (an
+// episode beyond a wall-clock or a simulated-time bound), a stage left moving after the run, and a working
+// distance left elsewhere than the result says without a word. Each count must be zero.
+//   SEMVS_SOAK_EPISODES=N (default below: about 3 min on one core), SEMVS_SOAK_SEED=S (default 1).
+#include "semvs/autofocus/dynamic_autofocus.hpp"
+#include "semvs/autofocus/fit_autofocus.hpp"
+#include "semvs/autofocus/golden_autofocus.hpp"
+#include "semvs/autofocus/sample_motion.hpp"
+#include "semvs/autofocus/servo_autofocus.hpp"
+#include "semvs/autofocus/sweep_autofocus.hpp"
+#include "semvs/control/hybrid_servo.hpp"
+#include "semvs/devices/sim/simulation.hpp"
+#include "semvs/io/scene.hpp"
+
+#include "checking_stage.hpp"
+#include "forwarding_microscope.hpp"
+#include "test_support.hpp"
+
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <map>
+#include <memory>
+#include <random>
+#include <string>
+#include <vector>
+
+namespace semvs {
+namespace {
+
+constexpr int kDefaultEpisodes = 600;  // ~3 min on one core (measured: see the README)
+constexpr double kWallBound = 30.0;    // seconds of wall clock per episode
+constexpr double kSimBound = 1500.0;   // seconds of simulated time per episode
+
+int envInt(const char* name, int fallback) {
+  const char* v = std::getenv(name);
+  return v && *v ? std::atoi(v) : fallback;
+}
+
+// One fault, armed before the `at_frame`-th acquire() of the episode.
+struct Fault {
+  int at_frame = 0;
+  bool on_stage = false;
+  SemFault sem = SemFault::kNone;
+  StageFault stage = StageFault::kNone;
+  int count = 1;
+  double after_s = 0;
+  std::string toString() const {
+    static const char* sem_names[] = {"none", "frame timeout", "set refused", "blank frame",
+                                      "saturated frame"};
+    static const char* stage_names[] = {"none",    "timeout",        "communication",
+                                        "endstop", "not referenced", "busy"};
+    return std::string(on_stage ? "stage " : "SEM ") +
+           (on_stage ? stage_names[static_cast<int>(stage)] : sem_names[static_cast<int>(sem)]) + " x" +
+           std::to_string(count) + " at frame " + std::to_string(at_frame);
+  }
+};
+
+std::vector<Fault> randomFaults(std::mt19937_64& rng, int horizon) {
+  std::vector<Fault> faults;
+  const int n = std::uniform_int_distribution<int>(0, 2)(rng);  // 0, 1 or 2 faults per episode
+  for (int i = 0; i < n; ++i) {
+    Fault f;
+    f.at_frame = std::uniform_int_distribution<int>(0, horizon - 1)(rng);
+    f.on_stage = rng() & 1u;
+    f.count = std::uniform_int_distribution<int>(1, 4)(rng);
+    if (f.on_stage) {
+      f.stage = static_cast<StageFault>(std::uniform_int_distribution<int>(1, 5)(rng));
+      f.after_s = std::uniform_real_distribution<double>(0, 0.2)(rng);
+    } else {
+      f.sem = static_cast<SemFault>(std::uniform_int_distribution<int>(1, 4)(rng));
+    }
+    faults.push_back(f);
+  }
+  return faults;
+}
+
+// The SEM as the algorithms see it: arms the scheduled faults, checks every setting for NaN, and has the
+// stage's pose checked after every frame.
+class FaultyMicroscope : public test::ForwardingMicroscope {
+ public:
+  FaultyMicroscope(Simulation& sim, test::CheckingStage& checked, std::vector<Fault> faults)
+      : ForwardingMicroscope(*sim.sem), sim_(sim), checked_(checked), faults_(std::move(faults)) {}
+  Status acquire(Frame* frame) override {
+    for (const Fault& f : faults_) {
+      if (f.at_frame != acquires) continue;
+      if (f.on_stage)
+        sim_.stage->injectFault(f.stage, f.count, f.after_s);
+      else
+        sim_.sem->injectFault(f.sem, f.count);
+    }
+    ++acquires;
+    const Status s = inner_.acquire(frame);
+    checked_.checkPose();
+    return s;
+  }
+  Status setWorkingDistance(double m) override {
+    if (!std::isfinite(m)) ++nan_settings;
+    return inner_.setWorkingDistance(m);
+  }
+  int acquires = 0, nan_settings = 0;
+
+ private:
+  Simulation& sim_;
+  test::CheckingStage& checked_;
+  std::vector<Fault> faults_;
+};
+
+struct Counts {
+  std::map<std::string, int> runs;   // per episode kind
+  std::map<std::string, int> stops;  // per kind and reason
+  int limit_violations = 0, untyped_stops = 0, exceptions = 0, nan_commands = 0, hangs = 0;
+  int left_moving = 0, silent_working_distance = 0;
+  std::vector<std::string> notes;
+  void note(int* counter, const std::string& what) {
+    ++*counter;
+    addNote(what);
+  }
+  void addNote(const std::string& what) {
+    if (notes.size() < 20) notes.push_back(what);
+  }
+};
+
+// Limits a few micrometres (or tenths of a degree) beyond the start and goal on some axes, on either side.
+StageLimits limitsNear(const StagePose& a, const StagePose& b, std::mt19937_64& rng) {
+  StageLimits l;
+  std::uniform_real_distribution<double> u(0, 1);
+  double* lo[6] = {&l.min.x, &l.min.y, &l.min.z, &l.min.rx_deg, &l.min.ry_deg, &l.min.rz_deg};
+  double* hi[6] = {&l.max.x, &l.max.y, &l.max.z, &l.max.rx_deg, &l.max.ry_deg, &l.max.rz_deg};
+  const double pa[6] = {a.x, a.y, a.z, a.rx_deg, a.ry_deg, a.rz_deg};
+  const double pb[6] = {b.x, b.y, b.z, b.rx_deg, b.ry_deg, b.rz_deg};
+  for (int i = 0; i < 6; ++i) {
+    const double scale = i < 3 ? 1e-6 : 0.1;  // a micrometre, a tenth of a degree
+    // The range must hold the home pose (zero) too.
+    if (u(rng) < 0.5) *lo[i] = std::min({pa[i], pb[i], 0.0}) - scale * (0.2 + 5 * u(rng));
+    if (u(rng) < 0.5) *hi[i] = std::max({pa[i], pb[i], 0.0}) + scale * (0.2 + 5 * u(rng));
+  }
+  return l;
+}
+
+Scene baseScene() {
+  Scene s = loadScene(test::dataPath("scenes/default.yaml"));
+  s.sem.width = 256, s.sem.height = 192;
+  return s;
+}
+
+const char* kKinds[] = {"servo", "sweep", "golden", "fit", "focus-servo", "dynamic"};
+
+void checkStageStopped(Simulation& sim, Counts* c, const std::string& tag) {
+  const vpHomogeneousMatrix before = sim.stage->platformPoseAt(sim.clock->now());
+  sim.clock->advance(0.5);
+  const vpHomogeneousMatrix later = sim.stage->platformPoseAt(sim.clock->now());
+  double d = 0;
+  for (unsigned i = 0; i < 3; ++i)
+    for (unsigned j = 0; j < 4; ++j) d = std::max(d, std::abs(later[i][j] - before[i][j]));
+  if (sim.stage->moveStatus() != MoveStatus::kStopped || d > 0)
+    c->note(&c->left_moving, tag + ": stage moving");
+}
+
+void servoEpisode(const Scene& base, const std::shared_ptr<const SampleTexture>& texture,
+                  std::mt19937_64& rng, Counts* c, const std::string& tag, double* sim_time) {
+  Scene scene = base;
+  scene.sem.seed = rng();
+  std::uniform_real_distribution<double> u(-1, 1);
+  const StagePose desired = scene.stage.desired_pose;
+  StagePose start = desired;
+  start.x += 10e-6 * u(rng), start.y += 10e-6 * u(rng), start.z += 30e-6 * u(rng);
+  start.rx_deg += 1.5 * u(rng), start.ry_deg += 1.5 * u(rng), start.rz_deg += 5 * u(rng);
+  SimulatedStageOptions so;
+  so.limits = limitsNear(desired, start, rng);
+  scene.stage.initial_pose = desired;
+  Simulation sim = makeSimulation(scene, texture, so);
+  HybridServoOptions options;
+  options.max_iterations = 150;
+  DesiredView view;
+  Status st = acquireDesired(*sim.sem, options, 4, sim.sampleInSem(sim.clock->now()), &view);
+  if (!st) throw Error("acquireDesired: " + st.toString());
+  st = sim.stage->move(start);
+  if (!st) throw Error("move to the start: " + st.toString());
+  test::CheckingStage stage(*sim.stage, [&sim] {
+    sim.stage->platformPoseAt(sim.clock->now());
+    return sim.stage->currentPose();
+  });
+  FaultyMicroscope sem(sim, stage, randomFaults(rng, 60));
+  const PhotometricCamera cam{scene.sem.pxPerMetre(), scene.sem.pyPerMetre(), sim.sem->u0(), sim.sem->v0()};
+  HybridServo servo(sem, stage, sim.cMf, cam, BeamModel::fromSettings(scene.sem), options);
+  servo.setDesired(view);
+  const ServoSummary s = servo.run();
+  ++c->stops["servo: " + std::string(toString(s.stop_reason))];
+  if (std::string(toString(s.stop_reason)) == "?" || s.message.empty())
+    c->note(&c->untyped_stops, tag + ": " + s.toString());
+  c->limit_violations += stage.counts.command_violations + stage.counts.pose_violations;
+  for (const std::string& n : stage.counts.notes) c->addNote(tag + ": " + n);
+  c->nan_commands += stage.counts.nan_commands + sem.nan_settings;
+  const bool at_w = sim.sem->workingDistance() == view.working_distance;
+  if (at_w != s.working_distance_restored || (!at_w && s.message.find("not restored") == std::string::npos))
+    c->note(&c->silent_working_distance, tag + ": " + s.toString());
+  checkStageStopped(sim, c, tag);
+  *sim_time = sim.clock->now();
+}
+
+AutofocusResult runMethod(int kind, Microscope& m, double dof, std::mt19937_64& rng) {
+  switch (kind) {
+    case 1:
+      return sweepAutofocus(m);
+    case 2: {
+      GoldenOptions o;
+      o.scale.depth_of_field = dof;
+      return goldenAutofocus(m, o);
+    }
+    case 3: {
+      FitOptions o;
+      o.scale.depth_of_field = dof;
+      return fitAutofocus(m, o);
+    }
+    case 4: {
+      ServoOptions o;
+      o.scale.depth_of_field = dof;
+      return servoAutofocus(m, o);
+    }
+    default: {
+      DynamicAutofocusOptions o = rng() & 1u ? improvedOptions() : paperOptions();
+      o.scale.depth_of_field = dof;
+      o.seed = rng();
+      DynamicRunOptions r;
+      r.frames = 60;
+      return runDynamicAutofocus(m, o, r).summary;
+    }
+  }
+}
+
+bool isFaultStop(AutofocusStop s) {
+  return s != AutofocusStop::kConverged && s != AutofocusStop::kFinished && s != AutofocusStop::kFrameBudget;
+}
+
+void autofocusEpisode(int kind, const Scene& base, const std::shared_ptr<const SampleTexture>& texture,
+                      std::mt19937_64& rng, Counts* c, const std::string& tag, double* sim_time) {
+  Scene scene = base;
+  scene.sem.seed = rng();
+  std::uniform_real_distribution<double> u(-1, 1);
+  StagePose start;
+  start.x = 2e-6 * u(rng), start.y = 2e-6 * u(rng), start.z = 5e-6 * u(rng);
+  SimulatedStageOptions so;
+  so.limits = limitsNear(start, start, rng);
+  scene.stage.initial_pose = start;
+  Simulation sim = makeSimulation(scene, texture, so);
+  const double dof = scene.sem.depthOfField();
+  Status st = sim.sem->setWorkingDistance(sim.sem->workingDistance() + 4 * dof * u(rng));
+  if (!st) throw Error("initial defocus: " + st.toString());
+  test::CheckingStage stage(*sim.stage, [&sim] {
+    sim.stage->platformPoseAt(sim.clock->now());
+    return sim.stage->currentPose();
+  });
+  FaultyMicroscope sem(sim, stage, randomFaults(rng, 25));
+  SampleMotion motion;
+  if (kind == 5 || (rng() & 1u)) {
+    motion.kind = SampleMotion::Kind::kSine;
+    motion.axis = static_cast<int>(rng() % 3);
+    motion.max_speed = (kind == 5 ? 20e-6 : 5e-6) * (0.2 + std::abs(u(rng)));
+    motion.period = 5 + 15 * std::abs(u(rng));
+  }
+  AutofocusResult r;
+  {
+    MovingSampleMicroscope moving(sem, stage, motion, sim.clock);
+    r = runMethod(kind, moving, dof, rng);
+  }
+  ++c->stops[std::string(kKinds[kind]) + ": " + toString(r.stop)];
+  const bool fault = isFaultStop(r.stop);
+  if (std::string(toString(r.stop)) == "?" || fault == r.status.isOk() ||
+      (fault && r.status.message().empty()))
+    c->note(&c->untyped_stops, tag + ": " + r.summary());
+  c->limit_violations += stage.counts.command_violations + stage.counts.pose_violations;
+  for (const std::string& n : stage.counts.notes) c->addNote(tag + ": " + n);
+  c->nan_commands += stage.counts.nan_commands + sem.nan_settings;
+  // Where the result says focus was left is where it is (a fault path that could not restore says so).
+  if (sim.sem->workingDistance() != r.working_distance && !(fault && !r.restored))
+    c->note(&c->silent_working_distance, tag + ": " + r.summary());
+  checkStageStopped(sim, c, tag);
+  *sim_time = sim.clock->now();
+}
+
+TEST(FaultSoak, RandomEpisodesBreakNoRule) {
+  const int episodes = envInt("SEMVS_SOAK_EPISODES", kDefaultEpisodes);
+  const int seed = envInt("SEMVS_SOAK_SEED", 1);
+  const Scene base = baseScene();
+  const std::shared_ptr<const SampleTexture> texture =
+      loadRasterTexture(base.sample.texture, base.sample.texture_pixel_size);
+  std::mt19937_64 rng(static_cast<uint64_t>(seed));
+  Counts c;
+  const auto wall0 = std::chrono::steady_clock::now();
+  for (int e = 0; e < episodes; ++e) {
+    const int kind = e % 6;
+    const std::string tag = "episode " + std::to_string(e) + " (" + kKinds[kind] + ")";
+    ++c.runs[kKinds[kind]];
+    std::mt19937_64 episode_rng(rng());
+    const auto t0 = std::chrono::steady_clock::now();
+    double sim_time = 0;
+    try {
+      if (kind == 0)
+        servoEpisode(base, texture, episode_rng, &c, tag, &sim_time);
+      else
+        autofocusEpisode(kind, base, texture, episode_rng, &c, tag, &sim_time);
+    } catch (const std::exception& ex) {
+      c.note(&c.exceptions, tag + ": " + ex.what());
+    }
+    const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    if (wall > kWallBound || sim_time > kSimBound) c.note(&c.hangs, tag + ": " + std::to_string(wall) + " s");
+  }
+  const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0).count();
+  for (const auto& [k, n] : c.runs) std::printf("runs %-12s %d\n", k.c_str(), n);
+  for (const auto& [k, n] : c.stops) std::printf("stop %-40s %d\n", k.c_str(), n);
+  for (const std::string& n : c.notes) std::printf("note: %s\n", n.c_str());
+  std::printf("stage-limit violations: %d\n", c.limit_violations);
+  std::printf("untyped stops: %d\n", c.untyped_stops);
+  std::printf("escaped exceptions: %d\n", c.exceptions);
+  std::printf("NaN commands: %d\n", c.nan_commands);
+  std::printf("hangs: %d\n", c.hangs);
+  std::printf("stage left moving: %d\n", c.left_moving);
+  std::printf("working distance left silently: %d\n", c.silent_working_distance);
+  std::printf("%d episodes (seed %d) in %.1f s: %.2f episodes/s\n", episodes, seed, wall, episodes / wall);
+  EXPECT_EQ(c.limit_violations, 0);
+  EXPECT_EQ(c.untyped_stops, 0);
+  EXPECT_EQ(c.exceptions, 0);
+  EXPECT_EQ(c.nan_commands, 0);
+  EXPECT_EQ(c.hangs, 0);
+  EXPECT_EQ(c.left_moving, 0);
+  EXPECT_EQ(c.silent_working_distance, 0);
+}
+
+}  // namespace
+}  // namespace semvs
