@@ -23,6 +23,7 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -31,14 +32,15 @@
 #include <memory>
 #include <random>
 #include <string>
+#include <thread>
 #include <vector>
 
 namespace semvs {
 namespace {
 
-constexpr int kDefaultEpisodes = 600;  // ~3 min on one core (measured: see the README)
-constexpr double kWallBound = 30.0;    // seconds of wall clock per episode
-constexpr double kSimBound = 1500.0;   // seconds of simulated time per episode
+constexpr int kDefaultEpisodes = 1800;  // ~0.05 s of CPU each: about 90 s on one idle core
+constexpr double kWallBound = 30.0;     // seconds of wall clock per episode
+constexpr double kSimBound = 1500.0;    // seconds of simulated time per episode
 
 int envInt(const char* name, int fallback) {
   const char* v = std::getenv(name);
@@ -175,11 +177,12 @@ void servoEpisode(const Scene& base, const std::shared_ptr<const SampleTexture>&
   start.x += 10e-6 * u(rng), start.y += 10e-6 * u(rng), start.z += 30e-6 * u(rng);
   start.rx_deg += 1.5 * u(rng), start.ry_deg += 1.5 * u(rng), start.rz_deg += 5 * u(rng);
   SimulatedStageOptions so;
-  so.limits = limitsNear(desired, start, rng);
+  // Half the episodes near the limits; the others have the whole travel, so that runs converge too.
+  if (rng() & 1u) so.limits = limitsNear(desired, start, rng);
   scene.stage.initial_pose = desired;
   Simulation sim = makeSimulation(scene, texture, so);
   HybridServoOptions options;
-  options.max_iterations = 150;
+  options.max_iterations = 200;
   DesiredView view;
   Status st = acquireDesired(*sim.sem, options, 4, sim.sampleInSem(sim.clock->now()), &view);
   if (!st) throw Error("acquireDesired: " + st.toString());
@@ -296,12 +299,29 @@ TEST(FaultSoak, RandomEpisodesBreakNoRule) {
   std::mt19937_64 rng(static_cast<uint64_t>(seed));
   Counts c;
   const auto wall0 = std::chrono::steady_clock::now();
+  // An episode that never returns would block the run: a watchdog names it and aborts (a hang) after
+  // four times the wall-clock bound; slower episodes that do return are counted below.
+  std::atomic<int> current{-1};
+  std::atomic<double> started{0};
+  std::atomic<bool> done{false};
+  std::thread watchdog([&] {
+    while (!done) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(200));
+      const double now = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0).count();
+      if (current >= 0 && now - started > 4 * kWallBound) {
+        std::fprintf(stderr, "hang: episode %d has run for %.0f s\n", current.load(), now - started);
+        std::abort();
+      }
+    }
+  });
   for (int e = 0; e < episodes; ++e) {
     const int kind = e % 6;
     const std::string tag = "episode " + std::to_string(e) + " (" + kKinds[kind] + ")";
     ++c.runs[kKinds[kind]];
     std::mt19937_64 episode_rng(rng());
     const auto t0 = std::chrono::steady_clock::now();
+    started = std::chrono::duration<double>(t0 - wall0).count();
+    current = e;
     double sim_time = 0;
     try {
       if (kind == 0)
@@ -314,6 +334,8 @@ TEST(FaultSoak, RandomEpisodesBreakNoRule) {
     const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     if (wall > kWallBound || sim_time > kSimBound) c.note(&c.hangs, tag + ": " + std::to_string(wall) + " s");
   }
+  done = true;
+  watchdog.join();
   const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0).count();
   for (const auto& [k, n] : c.runs) std::printf("runs %-12s %d\n", k.c_str(), n);
   for (const auto& [k, n] : c.stops) std::printf("stop %-40s %d\n", k.c_str(), n);
