@@ -114,6 +114,7 @@ MovingSampleMicroscope::MovingSampleMicroscope(Microscope& inner, Stage& stage, 
 
 MovingSampleMicroscope::~MovingSampleMicroscope() {
   if (motion_.kind != SampleMotion::Kind::kNone) stage_.stop();
+  if (!std::isnan(previous_timeout_)) stage_.setCommandTimeout(previous_timeout_);
 }
 
 double MovingSampleMicroscope::motionTime() const {
@@ -123,6 +124,11 @@ double MovingSampleMicroscope::motionTime() const {
 Status MovingSampleMicroscope::acquire(Frame* frame) {
   if (motion_.kind != SampleMotion::Kind::kNone) {
     if (t0_ < 0) t0_ = clock_->now();
+    // The command is renewed once a frame: a frame that does not come stops the stage (the watchdog).
+    if (std::isnan(previous_timeout_)) previous_timeout_ = stage_.commandTimeout();
+    if (const Status st = stage_.setCommandTimeout(commandTimeoutForPeriod(inner_.frameTime()));
+        !st && st.code() != StatusCode::kNotSupported)
+      return st;
     // One command per frame, for the middle of the scan: a piecewise-constant approximation of the profile.
     const Status s =
         stage_.setVelocity(motion_.twistAt(motionTime() + 0.5 * inner_.frameTime()), TwistFrame::kBase);

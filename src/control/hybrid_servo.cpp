@@ -483,6 +483,18 @@ ServoSummary HybridServo::run(const std::function<void(const ServoIteration&)>& 
     return true;
   };
 
+  // The velocity watchdog: a command the loop does not renew within a frame and a half (a frame that does
+  // not come, a working-distance change that waits) stops the stage. The registration's blocking moves
+  // come before any velocity command. A stage without a watchdog (kNotSupported) runs as before.
+  struct RestoreCommandTimeout {
+    Stage& stage;
+    double previous;
+    ~RestoreCommandTimeout() { stage.setCommandTimeout(previous); }
+  } restore_command_timeout{stage_, stage_.commandTimeout()};
+  if (const Status st = stage_.setCommandTimeout(commandTimeoutForPeriod(frame_time_));
+      !st && st.code() != StatusCode::kNotSupported)
+    return finish(StopReason::kStageFault, "setCommandTimeout: " + st.toString());
+
   // --- Look-and-move coarse registration ----------------------------------------------------------------
   if (options_.coarse_registration) {
     for (int move = 0; move <= options_.max_registration_moves; ++move) {

@@ -15,7 +15,10 @@ void SteadyClock::sleepFor(double dt) {
 }
 
 void SimulatedClock::sleepFor(double dt) {
-  if (dt > 0) t_ += dt;
+  if (!(dt > 0)) return;
+  double t = t_.load();
+  while (!t_.compare_exchange_weak(t, t + dt)) {
+  }
 }
 
 }  // namespace semvs

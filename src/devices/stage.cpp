@@ -1,7 +1,9 @@
 #include "semvs/devices/stage.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <limits>
 
 namespace semvs {
 
@@ -58,6 +60,18 @@ Eigen::Matrix<double, 6, 6> stageJacobian(const Eigen::Vector3d& q, const Eigen:
     J = J * RR;
   }
   return J;
+}
+
+Status Stage::setCommandTimeout(double) {
+  return Status(StatusCode::kNotSupported, "this stage has no velocity watchdog (command timeout)");
+}
+
+double Stage::commandTimeout() const {
+  return std::numeric_limits<double>::infinity();
+}
+
+double commandTimeoutForPeriod(double period) {
+  return std::max(1.5 * period, period + 0.1);
 }
 
 }  // namespace semvs

@@ -156,6 +156,59 @@ TEST(HybridServoRegression, FrameTimeoutStopsTheStage) {
   expectStoppedWithinOneCycle(f, StopReason::kFrameFailure, "timeout");
 }
 
+// A frame that does not come blocks acquire() for the frame time and the frame timeout (2.2 s): the stage's
+// watchdog, armed by the servo at a frame and a half, must stop it long before, so that it moves by at most
+// the command timeout times the servo's speed (plus the ramp down), not for the whole wait. A start 40 um
+// out of focus without registration: the depth law's first command is 73 um/s, and the next frame times out.
+TEST(HybridServoRegression, FrameTimeoutMovesTheStageByAtMostTheCommandTimeoutTimesTheSpeed) {
+  Scene scene = defaultScene();
+  scene.stage.initial_pose = scene.stage.desired_pose;
+  scene.stage.initial_pose.z += 40e-6;
+  HybridServoOptions o;
+  o.coarse_registration = false;
+  o.max_iterations = 15;
+  double frame_time = 0, frame_timeout = 0, fault_time = 0, speed = 0;
+  StagePose pose_at_fault;
+  StageLimits limits;
+  std::shared_ptr<SimulatedStage> stage;
+  const test::ScenarioResult r = test::runScenario(scene, o, [&](Simulation& sim, const ServoIteration& it) {
+    if (stage || it.command.head<3>().norm() < 0.4 * o.max_linear_speed) return;
+    sim.sem->injectFault(SemFault::kFrameTimeout);
+    speed = it.command.head<3>().norm();
+    frame_time = sim.sem->frameTime();
+    frame_timeout = sim.sem->limits().frame_timeout;
+    fault_time = sim.clock->now();
+    pose_at_fault = sim.stage->currentPose();
+    limits = sim.stage->limits();
+    stage = sim.stage;
+  });
+  ASSERT_TRUE(stage) << "no command reached 90 % of the speed limit: " << r.summary.toString();
+  EXPECT_EQ(r.summary.stop_reason, StopReason::kFrameFailure) << r.summary.toString();
+  const double timeout = std::max(1.5 * frame_time, frame_time + 0.1);  // 0.33 s
+  const double vmax = o.max_linear_speed;
+  const double bound = timeout * vmax + 0.5 * vmax * vmax / limits.max_linear_acceleration;
+  const StagePose& d = scene.stage.desired_pose;  // the end pose is desired + error
+  const StagePose& e = r.error;
+  const double travel =
+      std::sqrt(std::pow(d.x + e.x - pose_at_fault.x, 2) + std::pow(d.y + e.y - pose_at_fault.y, 2) +
+                std::pow(d.z + e.z - pose_at_fault.z, 2));
+  std::printf("frame timeout after a %.1f um/s command: the platform travelled %.2f um (bound %.2f um)\n",
+              speed * 1e6, travel * 1e6, bound * 1e6);
+  EXPECT_LE(travel, bound + 2e-9);
+  // Without the watchdog the command would have run for the whole wait: the bound is what tells them apart.
+  EXPECT_GT(speed * (frame_time + frame_timeout), 3 * bound);
+  // And it was at rest long before acquire() gave up: from the timeout and the ramp down on, nothing moves.
+  const double ramp_down =
+      std::max(vmax / limits.max_linear_acceleration, o.max_angular_speed / limits.max_angular_acceleration);
+  const double t_rest = fault_time + timeout + ramp_down + 1e-3;
+  const double t_gave_up = fault_time + frame_time + frame_timeout;
+  ASSERT_LT(t_rest, t_gave_up);
+  EXPECT_LE((toEigen(stage->platformPoseAt(t_rest)) - toEigen(stage->platformPoseAt(t_gave_up)))
+                .cwiseAbs()
+                .maxCoeff(),
+            1e-12);
+}
+
 TEST(HybridServoRegression, StageFaultStopsTheStage) {
   const FaultRun f =
       runWithFault([](Simulation& sim) { sim.stage->injectFault(StageFault::kCommunicationFailed); });

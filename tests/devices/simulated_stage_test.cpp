@@ -10,6 +10,7 @@
 #include <opencv2/core.hpp>
 
 #include <cmath>
+#include <limits>
 #include <memory>
 
 namespace semvs {
@@ -18,10 +19,17 @@ namespace {
 using Vec3 = Eigen::Vector3d;
 using Mat3 = Eigen::Matrix3d;
 
+// The kinematics tests hold one velocity command for seconds: the watchdog is off unless a test asks for it.
+SimulatedStageOptions withWatchdog(SimulatedStageOptions o, bool watchdog) {
+  if (!watchdog) o.command_timeout = std::numeric_limits<double>::infinity();
+  return o;
+}
+
 struct Fixture {
   std::shared_ptr<SimulatedClock> clock = std::make_shared<SimulatedClock>(0.0);
   std::unique_ptr<SimulatedStage> stage;
-  explicit Fixture(SimulatedStageOptions o = {}) : stage(std::make_unique<SimulatedStage>(clock, o)) {}
+  explicit Fixture(SimulatedStageOptions o = {}, bool watchdog = false)
+      : stage(std::make_unique<SimulatedStage>(clock, withWatchdog(o, watchdog))) {}
 };
 
 vpColVector twist(double vx, double vy, double vz, double wx, double wy, double wz) {
@@ -220,6 +228,108 @@ TEST(SimulatedStage, VelocityTowardsABoundaryStopsAtTheBoundary) {
 }
 
 // ---------------------------------------------------------------------------------------------------
+// Velocity watchdog
+
+// Stage defaults (no Fixture: the watchdog is on as the SimulatedStage ships).
+TEST(SimulatedStage, VelocityCommandNotRenewedStopsAfterTheCommandTimeoutAndTheRamp) {
+  auto clock = std::make_shared<SimulatedClock>(0.0);
+  SimulatedStage stage(clock);
+  const double T = SimulatedStageOptions{}.command_timeout;
+  const double v = 100e-6, ramp = v / stage.limits().max_linear_acceleration;  // 10 ms
+  ASSERT_TRUE(stage.setVelocity(twist(v, 0, 0, 0, 0, 0), TwistFrame::kBase));
+  clock->advance(T - 1e-3);
+  EXPECT_EQ(stage.moveStatus(), MoveStatus::kVelocityControl);
+  clock->advance(1e-3 + ramp + 1e-3);
+  EXPECT_EQ(stage.moveStatus(), MoveStatus::kStopped);
+  StagePose p;
+  ASSERT_TRUE(stage.getPose(&p));
+  // The lag of the ramp up is made up by the ramp down: v T exactly, to the resolution.
+  EXPECT_NEAR(p.x, v * T, 1e-9);
+  clock->advance(60);
+  StagePose later;
+  ASSERT_TRUE(stage.getPose(&later));
+  EXPECT_EQ(later.x, p.x);
+  EXPECT_EQ(stage.moveStatus(), MoveStatus::kStopped);
+}
+
+TEST(SimulatedStage, RenewedVelocityCommandKeepsMoving) {
+  auto clock = std::make_shared<SimulatedClock>(0.0);
+  SimulatedStage stage(clock);
+  const double v = 100e-6, ramp = v / stage.limits().max_linear_acceleration;
+  const double period = 0.9 * SimulatedStageOptions{}.command_timeout;
+  for (int k = 0; k < 20; ++k) {
+    ASSERT_TRUE(stage.setVelocity(twist(v, 0, 0, 0, 0, 0), TwistFrame::kBase));
+    clock->advance(period);
+    ASSERT_EQ(stage.moveStatus(), MoveStatus::kVelocityControl) << "after renewal " << k;
+  }
+  StagePose p;
+  ASSERT_TRUE(stage.getPose(&p));
+  EXPECT_NEAR(p.x, v * (20 * period - ramp / 2), 1e-9);  // one ramp up, never slowed down
+}
+
+TEST(SimulatedStage, TravelWithoutRenewalIsBoundedByTheCommandTimeoutTimesTheSpeed) {
+  auto clock = std::make_shared<SimulatedClock>(0.0);
+  SimulatedStage stage(clock);
+  const StageLimits& l = stage.limits();
+  ASSERT_TRUE(stage.setCommandTimeout(0.2));
+  EXPECT_EQ(stage.commandTimeout(), 0.2);
+  // Full speed in x and about z: the worst case.
+  ASSERT_TRUE(stage.setVelocity(twist(1, 0, 0, 0, 0, 1), TwistFrame::kBase));
+  clock->advance(10);
+  EXPECT_EQ(stage.moveStatus(), MoveStatus::kStopped);
+  EXPECT_EQ(stage.watchdogStops(), 1);
+  StagePose p;
+  ASSERT_TRUE(stage.getPose(&p));
+  const double vmax = l.max_linear_speed, wmax = l.max_angular_speed;
+  const double travel = 0.2 * vmax + vmax * vmax / (2 * l.max_linear_acceleration);
+  EXPECT_LE(std::abs(p.x), travel + 1e-9);
+  EXPECT_GE(std::abs(p.x), 0.2 * vmax - 1e-9);  // it did run until the timeout
+  EXPECT_LE(std::abs(deg2rad(p.rz_deg)), 0.2 * wmax + wmax * wmax / (2 * l.max_angular_acceleration) + 1e-6);
+}
+
+TEST(SimulatedStage, CommandTimeoutIsValidatedAndInfinityDisablesTheWatchdog) {
+  Fixture f({}, true);
+  for (double bad : {0.0, -1.0, std::numeric_limits<double>::quiet_NaN()})
+    EXPECT_EQ(f.stage->setCommandTimeout(bad).code(), StatusCode::kInvalidArgument) << bad;
+  EXPECT_EQ(f.stage->commandTimeout(), SimulatedStageOptions{}.command_timeout);  // unchanged
+  ASSERT_TRUE(f.stage->setCommandTimeout(std::numeric_limits<double>::infinity()));
+  ASSERT_TRUE(f.stage->setVelocity(twist(1e-4, 0, 0, 0, 0, 0), TwistFrame::kBase));
+  f.clock->advance(30);
+  EXPECT_EQ(f.stage->moveStatus(), MoveStatus::kVelocityControl);
+  EXPECT_EQ(f.stage->watchdogStops(), 0);
+  SimulatedStageOptions o;
+  o.command_timeout = 0;
+  EXPECT_THROW(SimulatedStage(f.clock, o), Error);
+}
+
+TEST(SimulatedStage, ShorterCommandTimeoutAppliesToTheCommandInProgress) {
+  Fixture f({}, true);
+  ASSERT_TRUE(f.stage->setVelocity(twist(1e-4, 0, 0, 0, 0, 0), TwistFrame::kBase));
+  f.clock->advance(0.1);
+  ASSERT_TRUE(f.stage->setCommandTimeout(0.15));  // counted from the command, 0.05 s from now
+  f.clock->advance(0.05 + 0.01 + 1e-3);           // + the 10 ms ramp down
+  EXPECT_EQ(f.stage->moveStatus(), MoveStatus::kStopped);
+  EXPECT_NEAR(f.stage->currentPose().x, 1e-4 * 0.15, 1e-9);
+}
+
+TEST(SimulatedStage, WatchdogStopDoesNotDependOnTheQueries) {
+  auto run = [](bool observe) {
+    Fixture f({}, true);
+    EXPECT_TRUE(f.stage->setVelocity(twist(3e-4, -1e-4, 2e-4, 0.01, 0.02, -0.01), TwistFrame::kPlatform));
+    if (observe)
+      for (double t = 0; t < 1.0; t += 0.0137) {
+        f.clock->advance(0.0137);
+        f.stage->platformPoseAt(f.clock->now() - 0.005);
+        f.stage->moveStatus();
+      }
+    f.clock->advance(2.0 - f.clock->now());
+    EXPECT_EQ(f.stage->watchdogStops(), 1);
+    return f.stage->platformPoseAt(f.clock->now());
+  };
+  expectSameMatrix(run(true), run(false), 0.0);
+}
+
+// ---------------------------------------------------------------------------------------------------
 // Faults
 
 struct MovingFixture : Fixture {
@@ -242,7 +352,7 @@ TEST(SimulatedStage, TimeoutFaultAnswersTimeoutAfterTheTimeoutAndStops) {
   const double t0 = f.clock->now();
   StagePose p;
   EXPECT_EQ(f.stage->getPose(&p).code(), StatusCode::kTimeout);
-  EXPECT_DOUBLE_EQ(f.clock->now() - t0, SimulatedStageOptions{}.command_timeout);
+  EXPECT_DOUBLE_EQ(f.clock->now() - t0, SimulatedStageOptions{}.fault_timeout_delay);
   f.expectStopped();
   const vpHomogeneousMatrix M = f.stage->platformPoseAt(f.clock->now());
   EXPECT_EQ(f.stage->move({1e-3, 0, 0, 0, 0, 0}).code(), StatusCode::kTimeout);  // the second: does nothing

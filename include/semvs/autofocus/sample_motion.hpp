@@ -5,7 +5,8 @@
 //
 // MovingSampleMicroscope wraps a Microscope and a Stage: before each scan it commands the stage velocity for
 // the middle of the coming frame, so that any autofocus method runs unchanged on a moving sample. It talks
-// only to the Stage interface (a simulator or a real SmarPod).
+// only to the Stage interface (a simulator or a real SmarPod). The stage's command timeout is set to a
+// frame and a half, so a frame that does not come (a frame timeout) stops the stage.
 
 #include "semvs/core/clock.hpp"
 #include "semvs/devices/microscope.hpp"
@@ -15,6 +16,7 @@
 
 #include <Eigen/Core>
 
+#include <limits>
 #include <memory>
 #include <string>
 
@@ -43,7 +45,7 @@ class MovingSampleMicroscope : public Microscope {
   // Sets the pivot (if the motion has one) now; the motion's time starts at the first acquire().
   MovingSampleMicroscope(Microscope& inner, Stage& stage, const SampleMotion& motion,
                          std::shared_ptr<Clock> clock);
-  ~MovingSampleMicroscope() override;  // stops the stage
+  ~MovingSampleMicroscope() override;  // stops the stage and restores its command timeout
 
   // Commands the stage velocity for mid-scan, then scans. A refused stage command ends the scan with that
   // status (the autofocus sees a failed acquisition).
@@ -70,6 +72,7 @@ class MovingSampleMicroscope : public Microscope {
   SampleMotion motion_;
   std::shared_ptr<Clock> clock_;
   double t0_ = -1;
+  double previous_timeout_ = std::numeric_limits<double>::quiet_NaN();  // the stage's, restored at the end
 };
 
 }  // namespace semvs

@@ -8,6 +8,12 @@
 // fixed one; the two agree at pose zero).
 // Every command passes the reachability check before anything is sent; no command may take the stage out
 // of its limits. Methods return a Status (never throw) so that a real-time loop can react.
+//
+// Threads: one thread (the loop) commands the stage. The queries getPose(), moveStatus(), isReferenced(),
+// pivot(), pivotMode(), isPoseReachable(), limits() and commandTimeout(), and the command stop(), may come
+// from other threads at any time (a GUI polling the pose, an emergency stop), also while a command blocks.
+// Velocity watchdog: a velocity command that is not renewed within commandTimeout() stops the stage, so a
+// loop that blocks (a frame that does not come) cannot leave it moving. docs/stage.md has the contract.
 
 #include "semvs/core/pose.hpp"
 #include "semvs/core/status.hpp"
@@ -56,6 +62,10 @@ Eigen::Vector3d pivotInBase(const StagePose& pose, const Eigen::Vector3d& pivot,
 Eigen::Matrix<double, 6, 6> stageJacobian(const Eigen::Vector3d& pivot_in_base, const Eigen::Matrix3d& FRp,
                                           TwistFrame frame);
 
+// The command timeout for a loop that renews its velocity command every `period` seconds (a frame time):
+// max(1.5 period, period + 0.1 s), so that the loop's own jitter never trips the watchdog.
+double commandTimeoutForPeriod(double period);
+
 class Stage {
  public:
   virtual ~Stage() = default;
@@ -69,9 +79,18 @@ class Stage {
   virtual Status move(const StagePose& target, const MoveOptions& options = {}) = 0;
   // Twist (v, w) in m/s and rad/s of the pivot point and the platform, expressed in `frame`. Saturated to
   // the speed limits (the applied twist is written to `applied` if not null); the motion stops at the
-  // workspace boundary instead of crossing it. A velocity command lasts until the next command or stop().
+  // workspace boundary instead of crossing it. A velocity command lasts until the next command, stop(), or
+  // until it expires: commandTimeout() seconds after it was given unless another setVelocity() renews it.
   virtual Status setVelocity(const vpColVector& twist, TwistFrame frame, vpColVector* applied = nullptr) = 0;
   virtual Status stop() = 0;
+
+  // Velocity watchdog. A velocity command not renewed within `seconds` stops the stage, decelerating at its
+  // maximum accelerations; moveStatus() then reports kStopped. Moves and referencing are not affected.
+  // seconds > 0 (infinity: no watchdog), else kInvalidArgument; it applies to the command in progress too
+  // (counted from when that was given). The base class has no watchdog: it answers kNotSupported and
+  // commandTimeout() is infinite; a stage that has one overrides both (decorators forward them).
+  virtual Status setCommandTimeout(double seconds);
+  virtual double commandTimeout() const;
 
   virtual Eigen::Vector3d pivot() const = 0;  // metres, in F (fixed) or P (relative)
   virtual PivotMode pivotMode() const = 0;

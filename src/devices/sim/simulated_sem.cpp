@@ -9,6 +9,7 @@
 #include <array>
 #include <cmath>
 #include <limits>
+#include <mutex>
 #include <sstream>
 #include <vector>
 
@@ -80,6 +81,9 @@ double scanSignalNoiseFraction(int s) {
 }
 
 struct SimulatedSem::Impl {
+  // Every public method holds it; acquire() for the whole frame. Lock order: the SEM, then (through the pose
+  // provider) the stage, never the other way round.
+  mutable std::mutex mutex;
   SemSettings s;
   double W0 = 0;  // working distance at construction: where stage pose zero and the perspective scale refer
   MicroscopeLimits limits;
@@ -100,6 +104,19 @@ struct SimulatedSem::Impl {
   std::vector<vpHomogeneousMatrix> band_poses;
 
   explicit Impl(uint64_t seed) : noise(mix(seed ^ 0x5e11)) {}
+
+  double frameTime() const {
+    // Table 1 is for 1024 x 768; at the same dwell time a frame takes time in proportion to its pixels.
+    const double pixels = static_cast<double>(s.width) * s.height;
+    return scanCycleTime(s.scan_speed) * pixels / (1024.0 * 768.0);
+  }
+  double sampleFocusDistance(double t) const {
+    const RenderGeometry g = geometry();
+    double z;
+    // The optical axis is the line x = y = 0 under both projections: the pixel (u0, v0).
+    const vpHomogeneousMatrix M = drifted(cMs(t), t);
+    return PlaneRenderer::depthAt(g, M, g.u0, g.v0, &z) ? z : std::numeric_limits<double>::quiet_NaN();
+  }
 
   RenderGeometry geometry() const {
     RenderGeometry g;
@@ -231,15 +248,16 @@ SimulatedSem::SimulatedSem(const SemSettings& settings, std::shared_ptr<const Sa
 Status SimulatedSem::acquire(Frame* frame) {
   Impl& m = *impl_;
   if (!frame) return Status(StatusCode::kInvalidArgument, "SEM: acquire() needs a frame to fill");
+  std::lock_guard<std::mutex> lock(m.mutex);
   if (m.takeFault(SemFault::kFrameTimeout)) {
-    const double waited = frameTime() + m.limits.frame_timeout;
+    const double waited = m.frameTime() + m.limits.frame_timeout;
     m.clock->sleepFor(waited);
     std::ostringstream os;
     os << "SEM: no frame within " << waited << " s (frame time + the frame timeout of "
        << m.limits.frame_timeout << " s; injected fault)";
     return Status(StatusCode::kTimeout, os.str());
   }
-  const double T = frameTime();
+  const double T = m.frameTime();
   const int B = std::clamp(m.s.scan_bands, 1, static_cast<int>(m.s.height));
   const double t_start = m.clock->now();
   // The stage keeps moving during the scan: its pose is taken at the middle of each band of lines.
@@ -273,28 +291,28 @@ Status SimulatedSem::acquire(Frame* frame) {
 
 void SimulatedSem::renderNoiseFree(const vpHomogeneousMatrix& cMs, cv::Mat* image_f32) const {
   Impl& m = *impl_;
+  std::lock_guard<std::mutex> lock(m.mutex);
   const std::vector<vpHomogeneousMatrix> one{cMs};
   m.renderBands(one, image_f32);
 }
 
 double SimulatedSem::sampleFocusDistance(double t) const {
-  const Impl& m = *impl_;
-  const RenderGeometry g = m.geometry();
-  double z;
-  // The optical axis is the line x = y = 0 under both projections: the pixel (u0, v0).
-  const vpHomogeneousMatrix M = m.drifted(m.cMs(t), t);
-  return PlaneRenderer::depthAt(g, M, g.u0, g.v0, &z) ? z : std::numeric_limits<double>::quiet_NaN();
+  std::lock_guard<std::mutex> lock(impl_->mutex);
+  return impl_->sampleFocusDistance(t);
 }
 
 vpHomogeneousMatrix SimulatedSem::imagedSamplePose(double t) const {
+  std::lock_guard<std::mutex> lock(impl_->mutex);
   return impl_->drifted(impl_->cMs(t), t);
 }
 
 double SimulatedSem::focusError(double t) const {
-  return impl_->s.working_distance - sampleFocusDistance(t);
+  std::lock_guard<std::mutex> lock(impl_->mutex);
+  return impl_->s.working_distance - impl_->sampleFocusDistance(t);
 }
 
 double SimulatedSem::depthOfField() const {
+  std::lock_guard<std::mutex> lock(impl_->mutex);
   return impl_->s.depthOfField();
 }
 const SemSettings& SimulatedSem::settings() const {
@@ -302,16 +320,19 @@ const SemSettings& SimulatedSem::settings() const {
 }
 
 void SimulatedSem::injectFault(SemFault fault, int count) {
+  std::lock_guard<std::mutex> lock(impl_->mutex);
   impl_->fault = count > 0 ? fault : SemFault::kNone;
   impl_->fault_count = fault == SemFault::kNone ? 0 : count;
 }
 
 double SimulatedSem::workingDistance() const {
+  std::lock_guard<std::mutex> lock(impl_->mutex);
   return impl_->s.working_distance;
 }
 
 Status SimulatedSem::setWorkingDistance(double metres) {
   Impl& m = *impl_;
+  std::lock_guard<std::mutex> lock(m.mutex);
   if (m.takeFault(SemFault::kSetRefused)) return m.refused("working distance");
   Status st = checkWorkingDistance(m.limits, metres);
   if (!st) return st;
@@ -320,11 +341,13 @@ Status SimulatedSem::setWorkingDistance(double metres) {
 }
 
 double SimulatedSem::magnification() const {
+  std::lock_guard<std::mutex> lock(impl_->mutex);
   return impl_->s.magnification;
 }
 
 Status SimulatedSem::setMagnification(double magnification) {
   Impl& m = *impl_;
+  std::lock_guard<std::mutex> lock(m.mutex);
   if (m.takeFault(SemFault::kSetRefused)) return m.refused("magnification");
   Status st = checkMagnification(m.limits, magnification);
   if (!st) return st;
@@ -337,11 +360,13 @@ Status SimulatedSem::setMagnification(double magnification) {
 }
 
 int SimulatedSem::scanSpeed() const {
+  std::lock_guard<std::mutex> lock(impl_->mutex);
   return impl_->s.scan_speed;
 }
 
 Status SimulatedSem::setScanSpeed(int speed) {
   Impl& m = *impl_;
+  std::lock_guard<std::mutex> lock(m.mutex);
   if (m.takeFault(SemFault::kSetRefused)) return m.refused("scan speed");
   Status st = checkScanSpeed(m.limits, speed);
   if (!st) return st;
@@ -350,15 +375,16 @@ Status SimulatedSem::setScanSpeed(int speed) {
 }
 
 double SimulatedSem::frameTime() const {
-  // Table 1 is for 1024 x 768; at the same dwell time a frame takes time in proportion to its pixels.
-  const double pixels = static_cast<double>(impl_->s.width) * impl_->s.height;
-  return scanCycleTime(impl_->s.scan_speed) * pixels / (1024.0 * 768.0);
+  std::lock_guard<std::mutex> lock(impl_->mutex);
+  return impl_->frameTime();
 }
 
 double SimulatedSem::pixelSizeX() const {
+  std::lock_guard<std::mutex> lock(impl_->mutex);
   return 1.0 / impl_->s.pxPerMetre();
 }
 double SimulatedSem::pixelSizeY() const {
+  std::lock_guard<std::mutex> lock(impl_->mutex);
   return 1.0 / impl_->s.pyPerMetre();
 }
 unsigned SimulatedSem::width() const {

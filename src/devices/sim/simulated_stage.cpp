@@ -6,6 +6,7 @@
 #include <cstdio>
 #include <deque>
 #include <limits>
+#include <mutex>
 #include <string>
 
 namespace semvs {
@@ -140,6 +141,15 @@ bool allFinite(const vpColVector& v) {
 
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 
+using Lock = std::unique_lock<std::mutex>;
+
+// A blocking call sleeps on the Clock without the stage's mutex, so that other threads can poll meanwhile.
+void sleepUnlocked(Lock& lock, Clock& clock, double dt) {
+  lock.unlock();
+  clock.sleepFor(dt);
+  lock.lock();
+}
+
 }  // namespace
 
 void SimulatedStageOptions::validate() const {
@@ -169,18 +179,22 @@ void SimulatedStageOptions::validate() const {
       throw Error(std::string("SimulatedStageOptions.") + name + " must be positive and finite");
   if (velocity_substep > 0.1) throw Error("SimulatedStageOptions.velocity_substep must be at most 0.1 s");
   const std::pair<const char*, double> non_negative[] = {{"reference_duration", reference_duration},
-                                                         {"command_timeout", command_timeout},
+                                                         {"fault_timeout_delay", fault_timeout_delay},
                                                          {"history_duration", history_duration}};
   for (const auto& [name, value] : non_negative)
     if (!(std::isfinite(value) && value >= 0))
       throw Error(std::string("SimulatedStageOptions.") + name + " must be non-negative and finite");
+  if (!(command_timeout > 0))
+    throw Error("SimulatedStageOptions.command_timeout must be positive (infinity: no watchdog)");
   if (!pivot.allFinite()) throw Error("SimulatedStageOptions.pivot must be finite");
   for (double a : initial_pose.toArray())
     if (!std::isfinite(a)) throw Error("SimulatedStageOptions.initial_pose must be finite");
 }
 
 struct SimulatedStage::State {
-  SimulatedStageOptions opt;
+  std::mutex mutex;           // every public method holds it (blocking ones release it while they sleep)
+  SimulatedStageOptions opt;  // constant after construction
+  double command_timeout = 0.5;
   bool referenced = true;
   int interventions = 0;
 
@@ -204,6 +218,8 @@ struct SimulatedStage::State {
     // setVelocity(): current and commanded twist (v, w) of the pivot point, in `frame`.
     TwistFrame frame = TwistFrame::kBase;
     Vec3 v = Vec3::Zero(), w = Vec3::Zero(), v_cmd = Vec3::Zero(), w_cmd = Vec3::Zero();
+    double cmd_time = 0;  // when the velocity command was given (the watchdog counts from there)
+    int watchdog_stops = 0;
     // Endstop fault: motions still to stop, delay, deadline of the motion in progress (NaN: not armed).
     int endstop_pending = 0;
     double endstop_after = 0;
@@ -344,6 +360,12 @@ struct SimulatedStage::State {
           break;
         }
         case MoveStatus::kVelocityControl: {
+          const double expiry = d.cmd_time + command_timeout;
+          if (d.time >= expiry && !(d.v_cmd.isZero(0) && d.w_cmd.isZero(0))) {
+            // The watchdog: the command was not renewed in time, ramp down to rest.
+            d.v_cmd = d.w_cmd = Vec3::Zero();
+            ++d.watchdog_stops;
+          }
           // A ramp that is done but for rounding is done: no substeps of 1e-20 s.
           if ((d.v_cmd - d.v).norm() <= l.max_linear_acceleration * 1e-12) d.v = d.v_cmd;
           if ((d.w_cmd - d.w).norm() <= l.max_angular_acceleration * 1e-12) d.w = d.w_cmd;
@@ -356,10 +378,18 @@ struct SimulatedStage::State {
             h = std::max(0.0, d.endstop_deadline - d.time);
             endstop = true;
           }
-          if (d.time + h > t) {  // then the deadline, if any, is after t too
+          // The expiry is a substep boundary, so that it does not depend on when the stage is observed.
+          bool expires = false;
+          if (expiry > d.time && d.time + h >= expiry && (!endstop || expiry < d.endstop_deadline)) {
+            h = expiry - d.time;
+            expires = true;
+            endstop = false;
+          }
+          if (d.time + h > t) {  // then the deadlines, if any, are after t too
             if (!split) return;
             h = t - d.time;
             endstop = false;
+            expires = false;
           }
           auto piece = [&](double hh, Vec3* v1, Vec3* w1) {
             *v1 = ramp(d.v, d.v_cmd, l.max_linear_acceleration, hh);
@@ -385,7 +415,10 @@ struct SimulatedStage::State {
           d.M = M1;
           d.v = v1;
           d.w = w1;
-          d.time = (h >= t - d.time) ? t : d.time + h;
+          if (expires)
+            d.time = std::min(expiry, t);  // exactly: the next pass must see the command expired
+          else
+            d.time = (h >= t - d.time) ? t : d.time + h;
           if (endstop) {
             hitEndstop(d);
           } else if (d.v.isZero(0) && d.w.isZero(0) && d.v_cmd.isZero(0) && d.w_cmd.isZero(0)) {
@@ -422,7 +455,7 @@ struct SimulatedStage::State {
   // A command goes through the link first (injected timeout, communication failure, busy), then the
   // latched endstop error is reported, then the reference is checked (for motions).
   // A query (getPose) only observes; other commands commit the state to the clock's time.
-  Status preamble(Clock& clock, bool motion, bool query = false) {
+  Status preamble(Lock& lock, Clock& clock, bool motion, bool query = false) {
     if (query)
       observe(clock.now());
     else
@@ -434,10 +467,11 @@ struct SimulatedStage::State {
       stopMotion(dyn);
       view = dyn;
       if (f == CommandFault::kTimeout) {
-        clock.sleepFor(opt.command_timeout);
+        sleepUnlocked(lock, clock, opt.fault_timeout_delay);
         commitTo(clock.now());
         char buf[120];
-        std::snprintf(buf, sizeof buf, "stage did not answer within %.3g s (injected)", opt.command_timeout);
+        std::snprintf(buf, sizeof buf, "stage did not answer within %.3g s (injected)",
+                      opt.fault_timeout_delay);
         return Status(StatusCode::kTimeout, buf);
       }
       if (f == CommandFault::kCommunicationFailed)
@@ -479,10 +513,10 @@ struct SimulatedStage::State {
     beginMotion(d);
   }
   // Blocks on the clock until the line ends, or until an armed endstop stops it earlier.
-  void waitForMotion(Clock& clock) {
+  void waitForMotion(Lock& lock, Clock& clock) {
     double until = dyn.t0 + dyn.profile.T;
     if (!std::isnan(dyn.endstop_deadline)) until = std::min(until, dyn.endstop_deadline);
-    clock.sleepFor(until - clock.now());
+    sleepUnlocked(lock, clock, until - clock.now());
     // The clock may land an ulp short of the end: finish the line rather than leave it "moving".
     commitTo(std::max(clock.now(), until));
   }
@@ -500,6 +534,11 @@ struct SimulatedStage::State {
       record(dyn);
     }
   }
+  // The reported pose (quantized) at the last update.
+  StagePose reportedPose() const {
+    const Rigid& M = view.time >= dyn.time ? view.M : dyn.M;
+    return quantize(poseFromCoords(coordsFromRigid(M, dyn.pivot)), opt.limits);
+  }
 };
 
 SimulatedStage::SimulatedStage(std::shared_ptr<Clock> clock, SimulatedStageOptions options)
@@ -508,6 +547,7 @@ SimulatedStage::SimulatedStage(std::shared_ptr<Clock> clock, SimulatedStageOptio
   options.validate();
   State& s = *state_;
   s.opt = options;
+  s.command_timeout = options.command_timeout;
   s.referenced = options.referenced;
   s.dyn.pivot = options.pivot;
   s.dyn.pivot_mode = options.pivot_mode;
@@ -520,11 +560,13 @@ SimulatedStage::SimulatedStage(std::shared_ptr<Clock> clock, SimulatedStageOptio
 }
 
 bool SimulatedStage::isReferenced() const {
+  Lock lock(state_->mutex);
   return state_->referenced;
 }
 
 Status SimulatedStage::reference() {
-  if (Status pre = state_->preamble(*clock_, false); !pre) return pre;
+  Lock lock(state_->mutex);
+  if (Status pre = state_->preamble(lock, *clock_, false); !pre) return pre;
   State& s = *state_;
   State::Dynamics& d = s.dyn;
   // Finding the marks takes reference_duration with the platform still, then it goes to pose zero, which
@@ -534,7 +576,7 @@ Status SimulatedStage::reference() {
   d.hold_time = 0;
   s.referenced = false;
   s.settleIfDone();
-  s.waitForMotion(*clock_);
+  s.waitForMotion(lock, *clock_);
   if (d.endstop_latched) {
     d.endstop_latched = false;
     return Status(StatusCode::kEndstopReached, "a positioner reached an end stop while referencing");
@@ -545,12 +587,13 @@ Status SimulatedStage::reference() {
 
 Status SimulatedStage::getPose(StagePose* pose) {
   if (!pose) return Status(StatusCode::kInvalidArgument, "getPose: pose must not be null");
-  const Status pre = state_->preamble(*clock_, false, true);
+  Lock lock(state_->mutex);
+  const Status pre = state_->preamble(lock, *clock_, false, true);
   // The pose is filled even when an error is reported (except for a lost link), as the best knowledge.
   if (pre.code() == StatusCode::kTimeout || pre.code() == StatusCode::kCommunicationFailed ||
       pre.code() == StatusCode::kBusy)
     return pre;
-  *pose = currentPose();
+  *pose = state_->reportedPose();
   if (!pre) return pre;
   if (!state_->referenced)
     return Status(StatusCode::kNotReferenced, "stage is not referenced: the pose is not trustworthy");
@@ -558,7 +601,8 @@ Status SimulatedStage::getPose(StagePose* pose) {
 }
 
 Status SimulatedStage::move(const StagePose& target, const MoveOptions& options) {
-  if (Status pre = state_->preamble(*clock_, true); !pre) return pre;
+  Lock lock(state_->mutex);
+  if (Status pre = state_->preamble(lock, *clock_, true); !pre) return pre;
   State& s = *state_;
   State::Dynamics& d = s.dyn;
   if (std::isnan(options.hold_time) || options.hold_time == std::numeric_limits<double>::infinity())
@@ -573,13 +617,13 @@ Status SimulatedStage::move(const StagePose& target, const MoveOptions& options)
   d.hold_time = options.hold_time;
   s.settleIfDone();
   if (!options.wait) return Status::ok();
-  s.waitForMotion(*clock_);
+  s.waitForMotion(lock, *clock_);
   if (d.endstop_latched) {
     d.endstop_latched = false;
     return Status(StatusCode::kEndstopReached, "a positioner reached an end stop during the move");
   }
   if (options.hold_time > 0) {
-    clock_->sleepFor(options.hold_time);
+    sleepUnlocked(lock, *clock_, options.hold_time);
     s.commitTo(clock_->now());
   }
   return Status::ok();
@@ -588,7 +632,8 @@ Status SimulatedStage::move(const StagePose& target, const MoveOptions& options)
 Status SimulatedStage::setVelocity(const vpColVector& twist, TwistFrame frame, vpColVector* applied) {
   if (twist.size() != 6 || !allFinite(twist))
     return Status(StatusCode::kInvalidArgument, "setVelocity: twist must have 6 finite entries (v, w)");
-  if (Status pre = state_->preamble(*clock_, true); !pre) return pre;
+  Lock lock(state_->mutex);
+  if (Status pre = state_->preamble(lock, *clock_, true); !pre) return pre;
   State& s = *state_;
   State::Dynamics& d = s.dyn;
   const StageLimits& l = s.opt.limits;
@@ -617,6 +662,7 @@ Status SimulatedStage::setVelocity(const vpColVector& twist, TwistFrame frame, v
   d.frame = frame;
   d.v_cmd = v;
   d.w_cmd = w;
+  d.cmd_time = d.time;  // renews the watchdog
   if (d.v.isZero(0) && d.w.isZero(0) && v.isZero(0) && w.isZero(0)) State::stopMotion(d);
   if (applied) {
     applied->resize(6);
@@ -629,21 +675,41 @@ Status SimulatedStage::setVelocity(const vpColVector& twist, TwistFrame frame, v
 }
 
 Status SimulatedStage::stop() {
-  const Status pre = state_->preamble(*clock_, false);
+  Lock lock(state_->mutex);
+  const Status pre = state_->preamble(lock, *clock_, false);
   State::stopMotion(state_->dyn);  // a stop stops, whatever the link says
   return pre;
 }
 
+Status SimulatedStage::setCommandTimeout(double seconds) {
+  if (!(seconds > 0))
+    return Status(StatusCode::kInvalidArgument,
+                  "setCommandTimeout: seconds must be positive (infinity: no watchdog)");
+  Lock lock(state_->mutex);
+  // From now on: the motion up to now ran with the old timeout.
+  state_->commitTo(clock_->now());
+  state_->command_timeout = seconds;
+  return Status::ok();
+}
+
+double SimulatedStage::commandTimeout() const {
+  Lock lock(state_->mutex);
+  return state_->command_timeout;
+}
+
 Eigen::Vector3d SimulatedStage::pivot() const {
+  Lock lock(state_->mutex);
   return state_->dyn.pivot;
 }
 PivotMode SimulatedStage::pivotMode() const {
+  Lock lock(state_->mutex);
   return state_->dyn.pivot_mode;
 }
 
 Status SimulatedStage::setPivot(const Eigen::Vector3d& pivot, PivotMode mode) {
   if (!pivot.allFinite()) return Status(StatusCode::kInvalidArgument, "setPivot: pivot must be finite");
-  if (Status pre = state_->preamble(*clock_, false); !pre) return pre;
+  Lock lock(state_->mutex);
+  if (Status pre = state_->preamble(lock, *clock_, false); !pre) return pre;
   State& s = *state_;
   State::Dynamics& d = s.dyn;
   if (isMotion(d.mode)) return Status(StatusCode::kBusy, "setPivot: the stage is moving; stop it first");
@@ -660,10 +726,12 @@ Status SimulatedStage::setPivot(const Eigen::Vector3d& pivot, PivotMode mode) {
 }
 
 bool SimulatedStage::isPoseReachable(const StagePose& pose) const {
+  Lock lock(state_->mutex);
   return state_->workspaceCheck(pose, state_->dyn.pivot).isOk();
 }
 
 MoveStatus SimulatedStage::moveStatus() {
+  Lock lock(state_->mutex);
   return state_->observe(clock_->now()).mode;
 }
 
@@ -672,6 +740,7 @@ const StageLimits& SimulatedStage::limits() const {
 }
 
 vpHomogeneousMatrix SimulatedStage::platformPoseAt(double t) {
+  Lock lock(state_->mutex);
   State& s = *state_;
   const double now = clock_->now();
   if (!std::isfinite(t)) t = now;  // a simulator's bug must not poison the state: read it at the clock
@@ -698,12 +767,12 @@ vpHomogeneousMatrix SimulatedStage::platformPoseAt(double t) {
 }
 
 StagePose SimulatedStage::currentPose() const {
-  const State& s = *state_;
-  const Rigid& M = s.view.time >= s.dyn.time ? s.view.M : s.dyn.M;
-  return quantize(poseFromCoords(coordsFromRigid(M, s.dyn.pivot)), s.opt.limits);
+  Lock lock(state_->mutex);
+  return state_->reportedPose();
 }
 
 vpMatrix SimulatedStage::jacobian(TwistFrame frame) {
+  Lock lock(state_->mutex);
   const State::Dynamics& v = state_->observe(clock_->now());
   const Vec3 q = v.pivot_mode == PivotMode::kRelative ? Vec3(v.M.R * v.pivot + v.M.p) : v.pivot;
   const Eigen::Matrix<double, 6, 6> J = stageJacobian(q, v.M.R, frame);
@@ -714,6 +783,7 @@ vpMatrix SimulatedStage::jacobian(TwistFrame frame) {
 }
 
 void SimulatedStage::injectFault(StageFault fault, int count, double after_s) {
+  Lock lock(state_->mutex);
   State& s = *state_;
   State::Dynamics& d = s.dyn;
   s.commitTo(clock_->now());
@@ -749,7 +819,13 @@ void SimulatedStage::injectFault(StageFault fault, int count, double after_s) {
 }
 
 int SimulatedStage::limitInterventions() const {
+  Lock lock(state_->mutex);
   return state_->interventions + state_->dyn.boundary_stops;
+}
+
+int SimulatedStage::watchdogStops() {
+  Lock lock(state_->mutex);
+  return state_->observe(clock_->now()).watchdog_stops;
 }
 
 }  // namespace semvs

@@ -5,6 +5,8 @@
 // and frame time from Table 1 of seed 002, brightness/contrast that vary with working distance, slow drift,
 // and a sample that keeps moving during the scan (its pose is sampled per band of scan lines).
 // Deterministic for a given seed. No algorithm depends on this class: it is just another Microscope.
+// Threads: every method may be called from any thread (one mutex; a query waits while acquire() renders),
+// except settings(), whose reference only the thread that changes the settings may read.
 
 #include "semvs/core/clock.hpp"
 #include "semvs/devices/microscope.hpp"
@@ -62,7 +64,7 @@ class SimulatedSem : public Microscope {
 
   // Renders what the SEM would show for a fixed sample pose cMs at the current settings (defocus,
   // brightness and contrast included), without noise, drift or clock time: desired images and tests.
-  // Grey levels 0..255 as float (CV_32F). Uses scratch buffers: not safe to call from two threads at once.
+  // Grey levels 0..255 as float (CV_32F).
   void renderNoiseFree(const vpHomogeneousMatrix& cMs, cv::Mat* image_f32) const;
 
   // Ground truth: cZ of the sample point on the optical axis at time t (the distance the SEM must focus at),

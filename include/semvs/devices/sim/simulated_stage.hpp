@@ -12,6 +12,9 @@
 //     the origin (the physical travel) must both be inside StageLimits, so a far pivot cannot carry the
 //     platform beyond its travel.
 //   - commanded targets and reported poses are quantized to the resolution; platformPoseAt() is not.
+//   - velocity watchdog: a velocity command not renewed within commandTimeout() ramps down to rest.
+//   - every method may be called from any thread (one mutex per stage; blocking calls release it while
+//     they sleep on the Clock).
 
 #include "semvs/core/clock.hpp"
 #include "semvs/devices/stage.hpp"
@@ -25,7 +28,7 @@ namespace semvs {
 
 enum class StageFault {
   kNone,
-  kTimeout,              // the next `count` commands wait command_timeout, answer kTimeout and do nothing
+  kTimeout,              // the next `count` commands wait fault_timeout_delay, answer kTimeout, do nothing
   kCommunicationFailed,  // the next `count` commands answer kCommunicationFailed and do nothing
   kEndstop,              // the next `count` motions stop where they are `after_s` seconds into the motion
                          // (or after injection if one is in progress); kEndstopReached is then answered
@@ -43,13 +46,15 @@ struct SimulatedStageOptions {
   bool referenced = true;  // start referenced (tests of the unreferenced path set false)
   Eigen::Vector3d pivot = Eigen::Vector3d::Zero();  // metres, in P (relative) or F (fixed)
   PivotMode pivot_mode = PivotMode::kRelative;
-  double reference_duration = 2.0;  // seconds spent finding the reference marks before moving to zero
-  double command_timeout = 0.5;     // seconds a command waits before answering kTimeout (fault injection)
-  double velocity_substep = 1e-3;   // seconds: integration step of velocity control
-  double history_duration = 20.0;   // seconds of past motion kept for platformPoseAt(t < last update)
-  void validate() const;            // throws semvs::Error naming the bad field
+  double reference_duration = 2.0;   // seconds spent finding the reference marks before moving to zero
+  double fault_timeout_delay = 0.5;  // seconds an injected kTimeout waits before it is answered
+  // Velocity watchdog at start (Stage::setCommandTimeout): a little over a 1024 x 768 frame at scan speed
+  // 3 (0.38 s). Positive; infinity disables it.
+  double command_timeout = 0.5;
+  double velocity_substep = 1e-3;  // seconds: integration step of velocity control
+  double history_duration = 20.0;  // seconds of past motion kept for platformPoseAt(t < last update)
+  void validate() const;           // throws semvs::Error naming the bad field
 };
-
 
 class SimulatedStage : public Stage {
  public:
@@ -62,6 +67,8 @@ class SimulatedStage : public Stage {
   Status move(const StagePose& target, const MoveOptions& options = {}) override;
   Status setVelocity(const vpColVector& twist, TwistFrame frame, vpColVector* applied = nullptr) override;
   Status stop() override;
+  Status setCommandTimeout(double seconds) override;
+  double commandTimeout() const override;
   Eigen::Vector3d pivot() const override;
   PivotMode pivotMode() const override;
   // The platform does not move; the reported pose changes to the new chart. Refused with kBusy while the
@@ -86,6 +93,8 @@ class SimulatedStage : public Stage {
   // changes refused as unreachable, velocity commands saturated to the speed limits, and velocity motions
   // stopped at the workspace boundary (a safety counter for tests and reports).
   int limitInterventions() const;
+  // Number of velocity commands that expired up to now (the watchdog stopped the stage).
+  int watchdogStops();
 
  private:
   struct State;
