@@ -13,7 +13,7 @@
 #include "semvs/autofocus/sweep_autofocus.hpp"
 #include "semvs/core/status.hpp"
 #include "semvs/devices/sim/simulation.hpp"
-#include "semvs/io/atomic_file.hpp"
+#include "semvs/io/output_set.hpp"
 #include "semvs/io/plot.hpp"
 #include "semvs/io/scene.hpp"
 
@@ -36,7 +36,7 @@ struct Row {
   double t, wd, sharpness, estimate, truth;
 };
 
-void writeLog(const std::string& path, const std::vector<Row>& rows) {
+void writeLog(semvs::OutputSet& outputs, const std::string& path, const std::vector<Row>& rows) {
   std::ostringstream out;
   out << "frame,time_s,working_distance_m,sharpness,estimate_m,true_focus_m,error_m,estimate_error_m\n";
   char buf[256];
@@ -45,12 +45,15 @@ void writeLog(const std::string& path, const std::vector<Row>& rows) {
                   r.estimate, r.truth, r.wd - r.truth, r.estimate - r.truth);
     out << buf;
   }
-  semvs::writeFileAtomically(path, out.str());
+  outputs.stage(path, out.str());
 }
 
-void writePlots(const std::string& dir, const std::vector<Row>& rows, bool dynamic, double dof,
-                const std::string& method) {
-  semvs::ensureDirectory(dir);
+// What --plots DIR may hold (focus_tracking.png for the dynamic method only).
+const char* const kPlotFiles[] = {"sharpness.png", "working_distance.png", "focus_tracking.png",
+                                  "focus_error.png"};
+
+void writePlots(semvs::OutputSet& outputs, const std::string& dir, const std::vector<Row>& rows, bool dynamic,
+                double dof, const std::string& method) {
   semvs::PlotSeries sharp{"sharpness", {}, {}}, wd{"working distance (um)", {}, {}},
       est{"focus estimate (um)", {}, {}}, truth{"true focus distance (um)", {}, {}},
       err{"working distance - true focus (um)", {}, {}};
@@ -67,17 +70,17 @@ void writePlots(const std::string& dir, const std::vector<Row>& rows, bool dynam
   o.x_label = "frame";
   o.title = method + ": sharpness (normalized variance) per frame";
   o.y_label = "sharpness";
-  semvs::savePlot(dir + "/sharpness.png", {sharp}, o);
+  semvs::savePlot(outputs, dir + "/sharpness.png", {sharp}, o);
   o.title = method + ": working distance per frame (relative to the first true focus)";
   o.y_label = "um";
-  semvs::savePlot(dir + "/working_distance.png", {wd, truth}, o);
+  semvs::savePlot(outputs, dir + "/working_distance.png", {wd, truth}, o);
   if (dynamic) {
     o.title = method + ": true focus distance and tracked working distance";
-    semvs::savePlot(dir + "/focus_tracking.png", {truth, est, wd}, o);
+    semvs::savePlot(outputs, dir + "/focus_tracking.png", {truth, est, wd}, o);
   }
   o.title = method + ": focus error per frame (lines: +-DOF/2)";
   o.h_lines = {-0.5 * dof * 1e6, 0.5 * dof * 1e6};
-  semvs::savePlot(dir + "/focus_error.png", {err}, o);
+  semvs::savePlot(outputs, dir + "/focus_error.png", {err}, o);
 }
 
 }  // namespace
@@ -104,6 +107,9 @@ int main(int argc, char** argv) {
   app.add_option("--json", json_out, "write the summary as JSON");
   app.add_option("--log", log_out, "write the per-frame log as CSV");
   app.add_option("--plots", plots_dir, "write PNG plots into this directory");
+  app.footer(
+      "Outputs (docs/outputs.md): checked before the run (each a regular file or new, none an input, exit 2 "
+      "otherwise) and written together at its end, all or none.");
   const int parsed = semvs::cli::parse(app, argc, argv);
   if (parsed >= 0) return parsed;
 
@@ -127,6 +133,17 @@ int main(int argc, char** argv) {
 
   return semvs::cli::run(kProgram, [&]() -> int {
     const semvs::Scene scene = semvs::loadScene(scene_file);
+    // Checked before the run, written together after it (docs/outputs.md).
+    semvs::OutputSet outputs;
+    outputs.addInput(scene_file, "--scene");
+    outputs.addInput(scene.sample.texture, "the scene's sample.texture");
+    if (app.count("--json")) outputs.addOutput(json_out, "--json");
+    if (app.count("--log")) outputs.addOutput(log_out, "--log");
+    if (app.count("--plots")) {
+      outputs.addOutputDirectory(plots_dir, "--plots");
+      for (const char* name : kPlotFiles) outputs.addOutput(plots_dir + "/" + name, "--plots");
+    }
+    outputs.check();
     semvs::Simulation sim = semvs::makeSimulation(scene);
     const double dof = scene.sem.depthOfField();
     semvs::SimulatedSem& sem = *sim.sem;
@@ -207,9 +224,10 @@ int main(int argc, char** argv) {
     out["restored_last_good_wd"] = summary.restored;
     if (!summary.status.isOk()) out["status"] = summary.status.toString();
 
-    if (!json_out.empty()) semvs::writeFileAtomically(json_out, out.dump(2) + "\n");
-    if (!log_out.empty()) writeLog(log_out, rows);
-    if (!plots_dir.empty()) writePlots(plots_dir, rows, dynamic, dof, method);
+    if (!json_out.empty()) outputs.stage(json_out, out.dump(2) + "\n");
+    if (!log_out.empty()) writeLog(outputs, log_out, rows);
+    if (!plots_dir.empty()) writePlots(outputs, plots_dir, rows, dynamic, dof, method);
+    outputs.commit();
 
     std::cout << method << ": " << summary.summary() << "\n";
     if (dynamic) {

@@ -3,8 +3,10 @@
 //   semvs-calibrate --pattern P.yaml --model parallel|perspective|auto [--distortion none|radial|full]
 //                   [--magnification M] --output calib.yaml [--report report.json] [--plots DIR]
 //                   [--approximate-poses poses.json] [--robust-loss none|huber|cauchy] IMAGES...
-// Progress goes to stderr, a short summary to stdout. Every output file is written atomically; on a failure
-// nothing is written, the previous outputs stay as they were, and the exit code is 1 with a one-line reason.
+// Progress goes to stderr, a short summary to stdout. The outputs are checked before the run (none may be an
+// input or an existing non-regular file: exit 2) and written together at its end (docs/outputs.md); on a
+// failure nothing is written, the previous outputs stay as they were, and the exit code is 1 with a one-line
+// reason.
 #include "cli.hpp"
 
 #include "semvs/calibration/calibration_io.hpp"
@@ -15,7 +17,7 @@
 #include "semvs/core/pose.hpp"
 #include "semvs/core/status.hpp"
 #include "semvs/devices/sim/sample_texture.hpp"
-#include "semvs/io/atomic_file.hpp"
+#include "semvs/io/output_set.hpp"
 
 #include <glog/logging.h>
 #include <nlohmann/json.hpp>
@@ -40,12 +42,10 @@ namespace {
 
 const char* kProgram = "semvs-calibrate";
 
-// Fails before any work if an output could not be written, so that a long run does not end in a write error.
-void checkWritableParent(const std::string& path, const std::string& what) {
-  const fs::path parent = fs::path(path).parent_path();
-  if (!parent.empty() && !fs::is_directory(parent))
-    throw Error(what + " '" + path + "': directory '" + parent.string() + "' does not exist");
-  if (fs::is_directory(path)) throw Error(what + " '" + path + "' is a directory");
+// The ViSP file of the perspective model sits beside calib.yaml; it must never be the output file itself.
+std::string vispXmlPath(const std::string& output) {
+  const std::string xml = fs::path(output).replace_extension(".xml").string();
+  return xml == output ? fs::path(output).replace_extension(".visp.xml").string() : xml;
 }
 
 std::string withStd(const semvs::ParameterEstimate& p) {
@@ -92,14 +92,27 @@ int main(int argc, char** argv) {
       "to pick each view's tilt sign (parallel model)");
   app.add_option("--plots", plots, "directory for residual images and the summary plot");
   app.add_option("images", images, "pattern images")->required();
+  app.footer(
+      "Outputs (docs/outputs.md): checked before the run (each a regular file or new, none an input, exit 2 "
+      "otherwise) and written together at its end, all or none.");
   const int parsed = semvs::cli::parse(app, argc, argv);
   if (parsed >= 0) return parsed;
 
   return semvs::cli::run(kProgram, [&]() -> int {
-    checkWritableParent(output, "--output");
-    if (!report.empty()) checkWritableParent(report, "--report");
-    if (!plots.empty() && fs::exists(plots) && !fs::is_directory(plots))
-      throw Error("--plots '" + plots + "' exists and is not a directory");
+    // Checked before any work, written together at the end (docs/outputs.md).
+    semvs::OutputSet outputs;
+    outputs.addInput(pattern_file, "--pattern");
+    if (app.count("--approximate-poses")) outputs.addInput(approx_file, "--approximate-poses");
+    for (const std::string& image : images) outputs.addInput(image, "image");
+    outputs.addOutput(output, "--output");
+    if (model_text != "parallel") outputs.addOutput(vispXmlPath(output), "--output's ViSP XML");
+    if (app.count("--report")) outputs.addOutput(report, "--report");
+    if (app.count("--plots")) {
+      outputs.addOutputDirectory(plots, "--plots");
+      for (const std::string& f : semvs::calibrationPlotFiles(plots, images.size()))
+        outputs.addOutput(f, "--plots");
+    }
+    outputs.check();
     const semvs::PatternSpec spec = semvs::loadPatternSpec(pattern_file);
     const bool auto_model = model_text == "auto";
     semvs::CalibrationOptions options;
@@ -206,25 +219,20 @@ int main(int argc, char** argv) {
       result = semvs::calibrate(problem, options);
     }
 
-    // ---- outputs: everything is formatted first, then each file is published atomically ----
+    // ---- outputs: every file is staged first, then all are published together ----
     const bool perspective = result.model == semvs::CameraModelKind::kPerspective;
     semvs::CalibrationFile file = semvs::CalibrationFile::from(result, magnification);
-    // The ViSP file sits beside calib.yaml; it must never be the output file itself.
-    std::string xml;
-    if (perspective) {
-      xml = fs::path(output).replace_extension(".xml").string();
-      if (xml == output) xml = fs::path(output).replace_extension(".visp.xml").string();
-    }
+    const std::string xml = perspective ? vispXmlPath(output) : "";
     if (perspective) file.visp_xml = fs::path(xml).filename().string();
-    const std::string report_text =
-        report.empty()
-            ? ""
-            : semvs::calibrationReportJson(result, comparison ? &*comparison : nullptr, magnification);
     std::vector<std::string> plot_files;
-    if (!plots.empty()) plot_files = semvs::saveCalibrationPlots(result, plots);
-    if (!report.empty()) semvs::writeFileAtomically(report, report_text);
-    if (perspective) semvs::saveVispCameraXml(result, xml);
-    semvs::saveCalibrationYaml(file, output);
+    if (!plots.empty()) plot_files = semvs::saveCalibrationPlots(result, plots, outputs);
+    if (!report.empty())
+      outputs.stage(report,
+                    semvs::calibrationReportJson(result, comparison ? &*comparison : nullptr, magnification));
+    if (perspective)
+      outputs.stageWith(xml, [&](const std::string& tmp) { semvs::saveVispCameraXml(result, tmp); });
+    outputs.stageWith(output, [&](const std::string& tmp) { semvs::saveCalibrationYaml(file, tmp); });
+    outputs.commit();
 
     // ---- summary ----
     std::cout << "model: " << semvs::toString(result.model)

@@ -7,7 +7,7 @@
 #include "semvs/core/pose.hpp"
 #include "semvs/core/status.hpp"
 #include "semvs/devices/sim/simulation.hpp"
-#include "semvs/io/atomic_file.hpp"
+#include "semvs/io/output_set.hpp"
 #include "semvs/io/plot.hpp"
 #include "semvs/io/scene.hpp"
 
@@ -44,8 +44,12 @@ cv::Mat differenceImage(const cv::Mat& a, const cv::Mat& b) {
   return out;
 }
 
-void writePlots(const std::string& dir, const std::vector<Row>& rows) {
-  semvs::ensureDirectory(dir);
+// What --plots DIR holds: writePlots' five plots and the two I - I* images.
+const char* const kPlotFiles[] = {"error_translation.png", "error_rotation.png",   "error_log.png",
+                                  "velocity_linear.png",   "velocity_angular.png", "diff_start.png",
+                                  "diff_end.png"};
+
+void writePlots(semvs::OutputSet& outputs, const std::string& dir, const std::vector<Row>& rows) {
   std::vector<double> it;
   for (const Row& r : rows) it.push_back(r.it.iteration);
   auto series = [&](const std::string& label, const std::function<double(const Row&)>& f) {
@@ -59,14 +63,14 @@ void writePlots(const std::string& dir, const std::vector<Row>& rows) {
   o.x_label = "iteration";
   o.title = "translation error (true stage pose - desired)";
   o.y_label = "um";
-  semvs::savePlot(dir + "/error_translation.png",
+  semvs::savePlot(outputs, dir + "/error_translation.png",
                   {series("x", [](const Row& r) { return r.error.x * 1e6; }),
                    series("y", [](const Row& r) { return r.error.y * 1e6; }),
                    series("z", [](const Row& r) { return r.error.z * 1e6; })},
                   o);
   o.title = "rotation error (true stage pose - desired)";
   o.y_label = "deg";
-  semvs::savePlot(dir + "/error_rotation.png",
+  semvs::savePlot(outputs, dir + "/error_rotation.png",
                   {series("rx", [](const Row& r) { return r.error.rx_deg; }),
                    series("ry", [](const Row& r) { return r.error.ry_deg; }),
                    series("rz", [](const Row& r) { return r.error.rz_deg; })},
@@ -74,7 +78,7 @@ void writePlots(const std::string& dir, const std::vector<Row>& rows) {
   o.title = "|error| per DoF (log)";
   o.y_label = "um, deg";
   o.log_y = true;
-  semvs::savePlot(dir + "/error_log.png",
+  semvs::savePlot(outputs, dir + "/error_log.png",
                   {series("|x| um", [](const Row& r) { return std::abs(r.error.x) * 1e6; }),
                    series("|y| um", [](const Row& r) { return std::abs(r.error.y) * 1e6; }),
                    series("|z| um", [](const Row& r) { return std::abs(r.error.z) * 1e6; }),
@@ -85,14 +89,14 @@ void writePlots(const std::string& dir, const std::vector<Row>& rows) {
   o.log_y = false;
   o.title = "stage command: linear velocity of the pivot (F)";
   o.y_label = "um/s";
-  semvs::savePlot(dir + "/velocity_linear.png",
+  semvs::savePlot(outputs, dir + "/velocity_linear.png",
                   {series("vx", [](const Row& r) { return r.it.command(0) * 1e6; }),
                    series("vy", [](const Row& r) { return r.it.command(1) * 1e6; }),
                    series("vz", [](const Row& r) { return r.it.command(2) * 1e6; })},
                   o);
   o.title = "stage command: angular velocity (F)";
   o.y_label = "deg/s";
-  semvs::savePlot(dir + "/velocity_angular.png",
+  semvs::savePlot(outputs, dir + "/velocity_angular.png",
                   {series("wx", [](const Row& r) { return semvs::rad2deg(r.it.command(3)); }),
                    series("wy", [](const Row& r) { return semvs::rad2deg(r.it.command(4)); }),
                    series("wz", [](const Row& r) { return semvs::rad2deg(r.it.command(5)); })},
@@ -111,12 +115,26 @@ int main(int argc, char** argv) {
   app.add_option("--plots", plots_dir, "write error and velocity plots and I - I* images to this directory");
   app.add_option("--max-iterations", max_iterations, "iteration budget (frames)")
       ->check(CLI::Range(1, 100000));
+  app.footer(
+      "Outputs (docs/outputs.md): checked before the run (each a regular file or new, none an input, exit 2 "
+      "otherwise) and written together at its end, all or none.");
   const int parsed = semvs::cli::parse(app, argc, argv);
   if (parsed >= 0) return parsed;
 
   return semvs::cli::run(kProgram, [&]() -> int {
     const auto wall0 = std::chrono::steady_clock::now();
     semvs::Scene scene = semvs::loadScene(scene_file);
+    // Checked before the run, written together after it (docs/outputs.md).
+    semvs::OutputSet outputs;
+    outputs.addInput(scene_file, "--scene");
+    outputs.addInput(scene.sample.texture, "the scene's sample.texture");
+    if (app.count("--json")) outputs.addOutput(json_out, "--json");
+    if (app.count("--log")) outputs.addOutput(log_out, "--log");
+    if (app.count("--plots")) {
+      outputs.addOutputDirectory(plots_dir, "--plots");
+      for (const char* name : kPlotFiles) outputs.addOutput(plots_dir + "/" + name, "--plots");
+    }
+    outputs.check();
     semvs::HybridServoOptions options;
     options.max_iterations = max_iterations;
     options.validate();
@@ -181,13 +199,13 @@ int main(int argc, char** argv) {
             i.command(5), i.step(0), i.step(1), i.step(2), i.step(3), i.step(4), i.step(5), i.mu);
         csv << buf;
       }
-      semvs::writeFileAtomically(log_out, csv.str());
+      outputs.stage(log_out, csv.str());
     }
     if (!plots_dir.empty()) {
-      writePlots(plots_dir, rows);
+      writePlots(outputs, plots_dir, rows);
       sim.sem->renderNoiseFree(sim.sampleInSem(sim.clock->now()), &end_clean);
-      semvs::writeImageAtomically(plots_dir + "/diff_start.png", differenceImage(start_clean, desired_clean));
-      semvs::writeImageAtomically(plots_dir + "/diff_end.png", differenceImage(end_clean, desired_clean));
+      outputs.stageImage(plots_dir + "/diff_start.png", differenceImage(start_clean, desired_clean));
+      outputs.stageImage(plots_dir + "/diff_end.png", differenceImage(end_clean, desired_clean));
     }
     if (!json_out.empty()) {
       nlohmann::json j;
@@ -209,8 +227,9 @@ int main(int argc, char** argv) {
       j["stop_reason"] = semvs::toString(summary.stop_reason);
       j["stop_message"] = summary.message;
       j["final_true_focus_error_m"] = sim.sem->focusError(sim.clock->now());
-      semvs::writeFileAtomically(json_out, j.dump(2) + "\n");
+      outputs.stage(json_out, j.dump(2) + "\n");
     }
+    outputs.commit();
     return summary.converged ? semvs::cli::kExitOk : semvs::cli::kExitFailure;
   });
 }

@@ -8,7 +8,7 @@
 #include "semvs/core/status.hpp"
 #include "semvs/devices/sim/simulation.hpp"
 #include "semvs/features/sharpness.hpp"
-#include "semvs/io/atomic_file.hpp"
+#include "semvs/io/output_set.hpp"
 #include "semvs/io/plot.hpp"
 #include "semvs/io/scene.hpp"
 
@@ -58,19 +58,24 @@ cv::Mat acquire(semvs::Simulation& sim, semvs::Frame* frame) {
   return semvs::asMat(frame->image).clone();
 }
 
-int renderOneFrame(semvs::Simulation& sim, const std::string& out, const std::vector<double>& pose) {
+int renderOneFrame(semvs::Simulation& sim, const std::string& out, const std::vector<double>& pose,
+                   semvs::OutputSet& outputs) {
+  outputs.addOutput(out, "--frame");
+  outputs.check();
   if (!pose.empty())
     moveStage(sim, semvs::StagePose::fromArray({pose[0], pose[1], pose[2], pose[3], pose[4], pose[5]}));
   semvs::Frame frame;
   const cv::Mat img = acquire(sim, &frame);
-  semvs::writeImageAtomically(out, img);
+  outputs.stageImage(out, img);
+  outputs.commit();
   std::cout << "wrote " << out << " (" << img.cols << "x" << img.rows << ", focus error "
             << (sim.sem->workingDistance() - sim.sem->sampleFocusDistance(frame.timestamp)) << " m, DOF "
             << sim.sem->depthOfField() << " m)\n";
   return semvs::cli::kExitOk;
 }
 
-int focusSweep(semvs::Simulation& sim, const std::vector<double>& range, const std::string& dir) {
+int focusSweep(semvs::Simulation& sim, const std::vector<double>& range, const std::string& dir,
+               semvs::OutputSet& outputs) {
   const double from = range[0], to = range[1], step = range[2];
   if (!(step > 0))
     throw CLI::ValidationError("--focus-sweep", "STEP must be positive, got " + std::to_string(step));
@@ -80,7 +85,29 @@ int focusSweep(semvs::Simulation& sim, const std::vector<double>& range, const s
   if (!(frames <= 100000))
     throw CLI::ValidationError("--focus-sweep", "more than 100000 frames; use a larger STEP");
   const int n = static_cast<int>(frames);
-  semvs::ensureDirectory(dir);
+  // The whole range, before the first frame is rendered or anything written.
+  const semvs::MicroscopeLimits& limits = sim.sem->limits();
+  for (int i = 0; i < n; ++i) {
+    const double wd = from + dir_sign * step * i;
+    if (wd >= limits.working_distance_min && wd <= limits.working_distance_max) continue;
+    char text[200];
+    std::snprintf(text, sizeof text,
+                  "working distance %.6g m (frame %d of %d) is outside the microscope's range [%.6g, %.6g] m",
+                  wd, i + 1, n, limits.working_distance_min, limits.working_distance_max);
+    throw CLI::ValidationError("--focus-sweep", text);
+  }
+  auto frameFile = [&](int i) {
+    char name[64];
+    std::snprintf(name, sizeof name, "frame_%04d.png", i);
+    return (fs::path(dir) / name).string();
+  };
+  const std::string csv_file = (fs::path(dir) / "sweep.csv").string(),
+                    plot_file = (fs::path(dir) / "sweep.png").string();
+  outputs.addOutputDirectory(dir, "--out");
+  for (int i = 0; i < n; ++i) outputs.addOutput(frameFile(i), "--out");
+  outputs.addOutput(csv_file, "--out");
+  outputs.addOutput(plot_file, "--out");
+  outputs.check();
   std::ostringstream csv;
   csv << "working_distance_m,focus_error_m,normalized_variance,gradient_energy\n";
   std::vector<double> err_um, nv, ge;
@@ -93,16 +120,14 @@ int focusSweep(semvs::Simulation& sim, const std::vector<double>& range, const s
     const cv::Mat img = acquire(sim, &frame);
     const double err = wd - sim.sem->sampleFocusDistance(frame.timestamp);
     const double s = semvs::normalizedVariance(img), g = semvs::gradientEnergy(img);
-    char name[64];
-    std::snprintf(name, sizeof name, "frame_%04d.png", i);
-    semvs::writeImageAtomically((fs::path(dir) / name).string(), img);
+    outputs.stageImage(frameFile(i), img);
     char line[256];
     std::snprintf(line, sizeof line, "%.9e,%.9e,%.9g,%.9g\n", wd, err, s, g);
     csv << line;
     err_um.push_back(err * 1e6), nv.push_back(s), ge.push_back(g);
     semvs::cli::progress(kProgram, i + 1, n, "focus error " + std::to_string(err * 1e6) + " um");
   }
-  semvs::writeFileAtomically((fs::path(dir) / "sweep.csv").string(), csv.str());
+  outputs.stage(csv_file, csv.str());
 
   // One plot, each measure normalised to its maximum so both fit on one axis.
   auto normalised = [](std::vector<double> v) {
@@ -118,10 +143,10 @@ int focusSweep(semvs::Simulation& sim, const std::vector<double>& range, const s
   po.y_label = "sharpness / max";
   po.v_lines = {-dof * 0.5e6, dof * 0.5e6};
   semvs::savePlot(
-      (fs::path(dir) / "sweep.png").string(),
+      outputs, plot_file,
       {{"normalized variance", err_um, normalised(nv)}, {"gradient energy", err_um, normalised(ge)}}, po);
-  std::cout << "wrote " << n << " frames, " << (fs::path(dir) / "sweep.csv").string() << " and "
-            << (fs::path(dir) / "sweep.png").string() << "\n";
+  outputs.commit();
+  std::cout << "wrote " << n << " frames, " << csv_file << " and " << plot_file << "\n";
   return semvs::cli::kExitOk;
 }
 
@@ -132,17 +157,27 @@ nlohmann::json poseJson(const vpHomogeneousMatrix& M) {
   return {{"xyz_rxyz_deg", {p.x, p.y, p.z, p.rx_deg, p.ry_deg, p.rz_deg}}, {"matrix", m}};
 }
 
-int calibrationSet(const semvs::Scene& scene, int n, const std::string& pattern_file,
-                   const std::string& dir) {
+int calibrationSet(const semvs::Scene& scene, int n, const std::string& pattern_file, const std::string& dir,
+                   semvs::OutputSet& outputs) {
   if (n < 1 || n > 1000) throw CLI::ValidationError("--calibration-set", "expected N in [1, 1000]");
   const semvs::PatternSpec spec = semvs::loadPatternSpec(pattern_file);
+  auto viewFile = [&](int i) {
+    char name[64];
+    std::snprintf(name, sizeof name, "view_%02d.png", i);
+    return std::string(name);
+  };
+  const std::string truth_file = (fs::path(dir) / "ground_truth.json").string();
+  outputs.addInput(pattern_file, "--pattern");
+  outputs.addOutputDirectory(dir, "--out");
+  for (int i = 0; i < n; ++i) outputs.addOutput((fs::path(dir) / viewFile(i)).string(), "--out");
+  outputs.addOutput(truth_file, "--out");
+  outputs.check();
   // Seed 000 turns the rig 0..40 deg about z, past the SmarPod's +-15 deg: as on a rotation stage under the
   // sample, widen the simulated stage's rz travel for these views.
   semvs::SimulatedStageOptions stage_options;
   stage_options.limits.min.rz_deg = -45;
   stage_options.limits.max.rz_deg = 45;
   semvs::Simulation sim = semvs::makeSimulation(scene, semvs::makePatternTexture(spec), stage_options);
-  semvs::ensureDirectory(dir);
   const semvs::SemSettings& s = scene.sem;
   const double u0 = sim.sem->u0(), v0 = sim.sem->v0();
   const auto points = semvs::patternPoints(spec);
@@ -161,9 +196,8 @@ int calibrationSet(const semvs::Scene& scene, int n, const std::string& pattern_
     moveStage(sim, pose);
     semvs::Frame frame;
     const cv::Mat img = acquire(sim, &frame);
-    char name[64];
-    std::snprintf(name, sizeof name, "view_%02d.png", i);
-    semvs::writeImageAtomically((fs::path(dir) / name).string(), img);
+    const std::string name = viewFile(i);
+    outputs.stageImage((fs::path(dir) / name).string(), img);
 
     // Ground truth is the pose the renderer imaged (slow drift included) at mid-scan; for the perspective
     // model, in the frame of its centre of projection (on the axis, projectionCentreZ() from the SEM frame).
@@ -203,8 +237,9 @@ int calibrationSet(const semvs::Scene& scene, int n, const std::string& pattern_
         {"spacing", spec.spacing}}},
       {"object_points", pts},
       {"views", views}};
-  semvs::writeFileAtomically((fs::path(dir) / "ground_truth.json").string(), gt.dump(2) + "\n");
-  std::cout << "wrote " << n << " views and " << (fs::path(dir) / "ground_truth.json").string() << "\n";
+  outputs.stage(truth_file, gt.dump(2) + "\n");
+  outputs.commit();
+  std::cout << "wrote " << n << " views and " << truth_file << "\n";
   return semvs::cli::kExitOk;
 }
 
@@ -228,6 +263,10 @@ int main(int argc, char** argv) {
   sweep_opt->needs(out_opt);
   frame_opt->excludes(sweep_opt)->excludes(calib_opt);
   sweep_opt->excludes(calib_opt);
+  app.footer(
+      "Outputs (docs/outputs.md): checked before rendering (each a regular file or new, none an input, exit "
+      "2 "
+      "otherwise) and written together at the end, all or none.");
   const int parsed = semvs::cli::parse(app, argc, argv);
   if (parsed >= 0) return parsed;
   if (!*frame_opt && !*sweep_opt && !*calib_opt) {
@@ -246,11 +285,15 @@ int main(int argc, char** argv) {
 
   return semvs::cli::run(kProgram, [&]() -> int {
     const semvs::Scene scene = semvs::loadScene(scene_file);
+    // Each mode declares its outputs and checks them before it renders (docs/outputs.md).
+    semvs::OutputSet outputs;
+    outputs.addInput(scene_file, "--scene");
+    outputs.addInput(scene.sample.texture, "the scene's sample.texture");
     try {
-      if (*calib_opt) return calibrationSet(scene, calibration_n, pattern_file, out_dir);
+      if (*calib_opt) return calibrationSet(scene, calibration_n, pattern_file, out_dir, outputs);
       semvs::Simulation sim = semvs::makeSimulation(scene);
-      if (*sweep_opt) return focusSweep(sim, sweep, out_dir);
-      return renderOneFrame(sim, frame_out, pose);
+      if (*sweep_opt) return focusSweep(sim, sweep, out_dir, outputs);
+      return renderOneFrame(sim, frame_out, pose, outputs);
     } catch (const CLI::ValidationError& e) {
       semvs::cli::printError(kProgram, e.what());
       return semvs::cli::kExitUsage;

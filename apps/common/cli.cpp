@@ -1,6 +1,7 @@
 #include "cli.hpp"
 
 #include "semvs/core/status.hpp"
+#include "semvs/io/usage_error.hpp"
 
 #include <cstdio>
 #include <iostream>
@@ -41,6 +42,9 @@ int parse(CLI::App& app, int argc, char** argv) {
 int run(const std::string& program, const std::function<int()>& body) {
   try {
     return body();
+  } catch (const semvs::UsageError& e) {
+    printError(program, e.what());
+    return kExitUsage;
   } catch (const semvs::Error& e) {
     printError(program, e.what());
   } catch (const std::exception& e) {

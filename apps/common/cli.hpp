@@ -19,7 +19,7 @@ constexpr int kExitUsage = 2;
 int parse(CLI::App& app, int argc, char** argv);
 
 // Runs body(), turning semvs::Error and std::exception into "PROGRAM: error: MESSAGE" (one line) and
-// exit code 1.
+// exit code 1; semvs::UsageError (io/usage_error.hpp) into the same line and exit code 2.
 int run(const std::string& program, const std::function<int()>& body);
 
 // Progress of long work on stderr: "PROGRAM: i of n (what)". On a terminal one line is rewritten in place;

@@ -1,6 +1,6 @@
 #include "semvs/calibration/calibration_plots.hpp"
 
-#include "semvs/io/atomic_file.hpp"
+#include "semvs/io/output_set.hpp"
 #include "semvs/io/plot.hpp"
 
 #include <opencv2/imgcodecs.hpp>
@@ -54,8 +54,37 @@ cv::Mat renderResidualImage(const cv::Mat& image, const ViewResult& view, double
   return out;
 }
 
+namespace {
+
+std::string viewPlotFile(const std::string& dir, size_t view) {
+  char name[64];
+  std::snprintf(name, sizeof name, "view_%02zu_residuals.png", view);
+  return (std::filesystem::path(dir) / name).string();
+}
+
+std::string summaryPlotFile(const std::string& dir) {
+  return (std::filesystem::path(dir) / "residuals_per_view.png").string();
+}
+
+}  // namespace
+
+std::vector<std::string> calibrationPlotFiles(const std::string& dir, size_t views) {
+  std::vector<std::string> files;
+  for (size_t i = 0; i < views; ++i) files.push_back(viewPlotFile(dir, i));
+  files.push_back(summaryPlotFile(dir));
+  return files;
+}
+
 std::vector<std::string> saveCalibrationPlots(const CalibrationResult& r, const std::string& dir) {
-  ensureDirectory(dir);
+  OutputSet outputs;
+  outputs.addOutputDirectory(dir, "");
+  for (const std::string& f : calibrationPlotFiles(dir, r.views.size())) outputs.addOutput(f, "");
+  saveCalibrationPlots(r, dir, outputs);
+  return outputs.commit();
+}
+
+std::vector<std::string> saveCalibrationPlots(const CalibrationResult& r, const std::string& dir,
+                                              OutputSet& outputs) {
   std::vector<std::string> written;
   const double magnify = residualMagnification(r);
   PlotSeries rms;
@@ -68,10 +97,8 @@ std::vector<std::string> saveCalibrationPlots(const CalibrationResult& r, const 
     rms.y.push_back(v.rms_px);
     const cv::Mat image = cv::imread(v.name, cv::IMREAD_UNCHANGED);
     if (image.empty()) continue;  // views given as point sets have no image
-    char name[64];
-    std::snprintf(name, sizeof name, "view_%02zu_residuals.png", i);
-    const std::string path = (std::filesystem::path(dir) / name).string();
-    writeImageAtomically(path, renderResidualImage(image, v, magnify));
+    const std::string path = viewPlotFile(dir, i);
+    outputs.stageImage(path, renderResidualImage(image, v, magnify));
     written.push_back(path);
   }
   PlotOptions po;
@@ -80,8 +107,8 @@ std::vector<std::string> saveCalibrationPlots(const CalibrationResult& r, const 
   po.x_label = "view";
   po.y_label = "rms residual (px)";
   po.h_lines = {r.rms_px};
-  const std::string path = (std::filesystem::path(dir) / "residuals_per_view.png").string();
-  savePlot(path, {rms}, po);
+  const std::string path = summaryPlotFile(dir);
+  savePlot(outputs, path, {rms}, po);
   written.push_back(path);
   return written;
 }

@@ -2,6 +2,7 @@
 
 #include "semvs/core/status.hpp"
 #include "semvs/io/atomic_file.hpp"
+#include "semvs/io/output_set.hpp"
 
 #include <opencv2/imgproc.hpp>
 
@@ -162,6 +163,11 @@ cv::Mat renderPlot(const std::vector<PlotSeries>& series, const PlotOptions& o) 
 
 void savePlot(const std::string& path, const std::vector<PlotSeries>& series, const PlotOptions& options) {
   writeImageAtomically(path, renderPlot(series, options));
+}
+
+void savePlot(OutputSet& outputs, const std::string& path, const std::vector<PlotSeries>& series,
+              const PlotOptions& options) {
+  outputs.stageImage(path, renderPlot(series, options));
 }
 
 }  // namespace semvs

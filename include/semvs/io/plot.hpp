@@ -9,6 +9,8 @@
 
 namespace semvs {
 
+class OutputSet;
+
 struct PlotSeries {
   std::string label;
   std::vector<double> x, y;
@@ -33,5 +35,8 @@ struct PlotOptions {
 cv::Mat renderPlot(const std::vector<PlotSeries>& series, const PlotOptions& options);
 // Renders and writes the PNG atomically.
 void savePlot(const std::string& path, const std::vector<PlotSeries>& series, const PlotOptions& options);
+// Renders and stages the PNG in `outputs` (io/output_set.hpp), written when the set is committed.
+void savePlot(OutputSet& outputs, const std::string& path, const std::vector<PlotSeries>& series,
+              const PlotOptions& options);
 
 }  // namespace semvs

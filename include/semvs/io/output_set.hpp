@@ -1,0 +1,75 @@
+#pragma once
+// The outputs of one run, written all or nothing (docs/outputs.md). A tool declares up front the files it
+// reads and the files and directories it writes; check() refuses, with a semvs::UsageError naming the
+// argument, an empty path, an existing target that is not a regular file (a device, a FIFO, a directory),
+// an output that is one of the inputs (through symlinks, "..", or a hard link) and two outputs that are one
+// file. Staged files are written to temporaries beside their targets (on disk: a focus sweep may have
+// hundreds of frames); commit() renames them all at the end. An OutputSet destroyed before commit() removes
+// its temporaries and the directories it created, so a failed run leaves nothing new and nothing replaced.
+//
+// A target that is a symlink is written through: the file it points to is replaced, the link stays.
+
+#include <opencv2/core/mat.hpp>
+
+#include <functional>
+#include <string>
+#include <unordered_map>
+#include <vector>
+
+namespace semvs {
+
+class OutputSet {
+ public:
+  OutputSet() = default;
+  ~OutputSet();
+  OutputSet(const OutputSet&) = delete;
+  OutputSet& operator=(const OutputSet&) = delete;
+
+  // A file the run reads; `what` names it in messages ("--scene"). A path that does not exist is ignored
+  // (reading it will fail on its own).
+  void addInput(const std::string& path, const std::string& what);
+  // A file the run may write. Its directory must exist, unless it is a declared output directory.
+  void addOutput(const std::string& path, const std::string& what);
+  // A directory the run writes files into, created (with its parents) when its first file is staged; its
+  // files are declared with addOutput(dir + "/name", what).
+  void addOutputDirectory(const std::string& path, const std::string& what);
+
+  // Throws semvs::UsageError (one line naming the argument and the path) for the cases above.
+  void check();
+
+  // Write `path`'s content to a temporary beside it; `path` must have been declared. Checks first if
+  // check() has not run. Throws semvs::Error if the temporary cannot be written.
+  void stage(const std::string& path, const std::string& bytes);
+  // The image in the format of path's extension (.png, .pgm, .tif), through OpenCV.
+  void stageImage(const std::string& path, const cv::Mat& image);
+  // For writers that take a file name: `write` is called with the temporary's path (an empty regular file)
+  // and must leave the content there.
+  void stageWith(const std::string& path, const std::function<void(const std::string& temporary)>& write);
+
+  // Renames every staged temporary onto its target, after checking again that no target became a
+  // non-regular file meanwhile. Returns the targets written, in the order they were declared.
+  std::vector<std::string> commit();
+
+ private:
+  struct Input {
+    std::string path, what;
+  };
+  struct Output {
+    std::string path, what;
+    bool directory = false;
+    std::string resolved;   // absolute, symlinks and ".." resolved: where the file is really written
+    std::string temporary;  // staged content, "" until staged
+  };
+
+  Output& declared(const std::string& path);
+  int reserveTemporary(Output& out);  // an open descriptor of the new temporary
+
+  std::vector<Input> inputs_;
+  std::vector<Output> outputs_;
+  std::unordered_map<std::string, size_t> by_path_, by_resolved_;  // file outputs, filled by check()
+  std::vector<std::string> created_directories_;
+  bool checked_ = false;
+  bool committed_ = false;
+};
+
+}  // namespace semvs

@@ -1,0 +1,231 @@
+#include "semvs/io/output_set.hpp"
+
+#include "semvs/io/atomic_file.hpp"
+#include "semvs/io/usage_error.hpp"
+
+#include <fcntl.h>
+#include <sys/stat.h>
+#include <unistd.h>
+#include <cerrno>
+#include <cstdio>
+#include <cstring>
+#include <filesystem>
+#include <random>
+#include <stdexcept>
+#include <unordered_map>
+
+namespace semvs {
+namespace fs = std::filesystem;
+namespace {
+
+// Absolute, with symlinks and ".." resolved as far as the path exists; no trailing separator.
+std::string resolve(const std::string& path) {
+  std::error_code ec;
+  fs::path r = fs::weakly_canonical(fs::absolute(path), ec);
+  if (ec) r = fs::absolute(path).lexically_normal();
+  if (r.filename().empty() && r.has_parent_path()) r = r.parent_path();
+  return r.string();
+}
+
+bool statPath(const std::string& path, struct stat* st) {
+  return ::stat(path.c_str(), st) == 0;  // follows symlinks: the file that would be replaced
+}
+
+const char* kindOf(mode_t mode) {
+  if (S_ISREG(mode)) return "a regular file";
+  if (S_ISDIR(mode)) return "a directory";
+  if (S_ISCHR(mode)) return "a character device";
+  if (S_ISBLK(mode)) return "a block device";
+  if (S_ISFIFO(mode)) return "a FIFO";
+  if (S_ISSOCK(mode)) return "a socket";
+  return "a special file";
+}
+
+std::string named(const std::string& what, const std::string& path) {
+  return what.empty() ? "'" + path + "'" : what + " '" + path + "'";
+}
+
+bool isWithin(const std::string& path, const std::string& dir) {
+  const fs::path rel = fs::path(path).lexically_relative(dir);
+  return !rel.empty() && *rel.begin() != "..";
+}
+
+void writeAll(int fd, const std::string& bytes, const std::string& what) {
+  size_t done = 0;
+  while (done < bytes.size()) {
+    const ssize_t n = ::write(fd, bytes.data() + done, bytes.size() - done);
+    if (n < 0 && errno == EINTR) continue;
+    if (n <= 0) {
+      const int e = errno;
+      ::close(fd);
+      throw Error(what + ": write failed (" + std::strerror(e) + ")");
+    }
+    done += static_cast<size_t>(n);
+  }
+  if (::close(fd) != 0) throw Error(what + ": write failed (" + std::strerror(errno) + ")");
+}
+
+}  // namespace
+
+OutputSet::~OutputSet() {
+  std::error_code ec;
+  for (const Output& o : outputs_)
+    if (!o.temporary.empty()) fs::remove(o.temporary, ec);
+  if (committed_) return;
+  // Innermost first; fs::remove leaves a directory that is not empty.
+  for (auto it = created_directories_.rbegin(); it != created_directories_.rend(); ++it) fs::remove(*it, ec);
+}
+
+void OutputSet::addInput(const std::string& path, const std::string& what) {
+  inputs_.push_back({path, what});
+  checked_ = false;
+}
+
+void OutputSet::addOutput(const std::string& path, const std::string& what) {
+  Output o;
+  o.path = path, o.what = what;
+  outputs_.push_back(o);
+  checked_ = false;
+}
+
+void OutputSet::addOutputDirectory(const std::string& path, const std::string& what) {
+  Output o;
+  o.path = path, o.what = what, o.directory = true;
+  outputs_.push_back(o);
+  checked_ = false;
+}
+
+void OutputSet::check() {
+  std::vector<std::string> directories;
+  for (Output& o : outputs_) {
+    if (o.path.empty()) throw UsageError((o.what.empty() ? "output" : o.what) + ": expected a path, got ''");
+    o.resolved = resolve(o.path);
+    if (o.directory) directories.push_back(o.resolved);
+  }
+  // Indexed, not searched: a focus sweep declares one output per frame.
+  by_path_.clear(), by_resolved_.clear();
+  for (size_t k = 0; k < outputs_.size(); ++k) {
+    const Output& o = outputs_[k];
+    const std::string name = named(o.what, o.path);
+    struct stat st;
+    const bool exists = statPath(o.resolved, &st);
+    if (o.directory) {
+      if (exists && !S_ISDIR(st.st_mode))
+        throw UsageError(name + " exists and is " + kindOf(st.st_mode) + ", not a directory");
+      continue;
+    }
+    if (exists && S_ISDIR(st.st_mode)) throw UsageError(name + " is a directory, expected a file");
+    if (exists && !S_ISREG(st.st_mode))
+      throw UsageError(name + " exists and is " + kindOf(st.st_mode) +
+                       ", not a regular file; refusing to replace it");
+    if (exists) {
+      for (const Input& in : inputs_) {
+        struct stat si;
+        // Device and inode: the same file through a symlink, "..", or a hard link.
+        if (statPath(in.path, &si) && si.st_dev == st.st_dev && si.st_ino == st.st_ino)
+          throw UsageError(name + " is the input " + named(in.what, in.path) +
+                           "; refusing to overwrite an input");
+      }
+    } else {
+      const std::string parent = fs::path(o.resolved).parent_path().string();
+      bool in_declared_directory = false;
+      for (const std::string& d : directories) in_declared_directory |= parent == d || isWithin(parent, d);
+      if (!in_declared_directory && !fs::is_directory(parent))
+        throw UsageError(name + ": directory '" + parent + "' does not exist");
+    }
+    const auto same = by_resolved_.find(o.resolved);
+    if (same != by_resolved_.end()) {
+      const Output& p = outputs_[same->second];
+      throw UsageError(name + " and " + named(p.what, p.path) + " are the same file");
+    }
+    by_resolved_.emplace(o.resolved, k);
+    by_path_.emplace(o.path, k);
+  }
+  checked_ = true;
+}
+
+OutputSet::Output& OutputSet::declared(const std::string& path) {
+  if (!checked_) check();
+  auto it = by_path_.find(path);
+  if (it != by_path_.end()) return outputs_[it->second];
+  it = by_resolved_.find(resolve(path));
+  if (it != by_resolved_.end()) return outputs_[it->second];
+  // A programming error of the tool, not of its user: every output is declared before the run.
+  throw std::logic_error("output '" + path + "' was not declared before it was staged");
+}
+
+int OutputSet::reserveTemporary(Output& o) {
+  if (!o.temporary.empty()) throw std::logic_error("output '" + o.path + "' staged twice");
+  const fs::path target(o.resolved);
+  // Create the missing directories (inside a declared output directory, as check() made sure), recording
+  // them so that a run that fails removes them again.
+  std::vector<fs::path> missing;
+  for (fs::path d = target.parent_path(); !d.empty() && !fs::exists(d); d = d.parent_path()) {
+    missing.push_back(d);
+    if (d == d.parent_path()) break;
+  }
+  for (auto it = missing.rbegin(); it != missing.rend(); ++it) {
+    std::error_code ec;
+    if (!fs::create_directory(*it, ec) && !fs::is_directory(*it))
+      throw Error(named(o.what, o.path) + ": cannot create directory '" + it->string() + "' (" +
+                  ec.message() + ")");
+    created_directories_.push_back(it->string());
+  }
+  // Beside the target, so that the rename stays on one file system (and is atomic there). O_EXCL: never
+  // reuse a file someone else made.
+  static thread_local std::mt19937_64 rng(std::random_device{}() ^ static_cast<uint64_t>(::getpid()));
+  for (int attempt = 0; attempt < 100; ++attempt) {
+    char suffix[32];
+    std::snprintf(suffix, sizeof suffix, ".tmp%016llx", static_cast<unsigned long long>(rng()));
+    const std::string tmp = (target.parent_path() / ("." + target.filename().string() + suffix)).string();
+    const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0666);
+    if (fd >= 0) {
+      o.temporary = tmp;
+      return fd;
+    }
+    if (errno != EEXIST) throw Error(named(o.what, o.path) + ": cannot write (" + std::strerror(errno) + ")");
+  }
+  throw Error(named(o.what, o.path) + ": cannot create a temporary file beside it");
+}
+
+void OutputSet::stage(const std::string& path, const std::string& bytes) {
+  Output& o = declared(path);
+  const int fd = reserveTemporary(o);
+  writeAll(fd, bytes, named(o.what, o.path));
+}
+
+void OutputSet::stageImage(const std::string& path, const cv::Mat& image) {
+  stage(path, encodeImage(path, image));
+}
+
+void OutputSet::stageWith(const std::string& path, const std::function<void(const std::string&)>& write) {
+  Output& o = declared(path);
+  ::close(reserveTemporary(o));
+  write(o.temporary);
+  struct stat st;
+  if (!statPath(o.temporary, &st) || !S_ISREG(st.st_mode))
+    throw Error(named(o.what, o.path) + ": the writer left no file");
+}
+
+std::vector<std::string> OutputSet::commit() {
+  if (!checked_) check();
+  // Again, just before the renames: a target may have become a device or a FIFO since check().
+  for (const Output& o : outputs_) {
+    struct stat st;
+    if (!o.temporary.empty() && statPath(o.resolved, &st) && !S_ISREG(st.st_mode))
+      throw UsageError(named(o.what, o.path) + " exists and is " + kindOf(st.st_mode) +
+                       ", not a regular file; refusing to replace it");
+  }
+  std::vector<std::string> written;
+  for (Output& o : outputs_) {
+    if (o.temporary.empty()) continue;
+    if (::rename(o.temporary.c_str(), o.resolved.c_str()) != 0)
+      throw Error(named(o.what, o.path) + ": cannot write (rename failed: " + std::strerror(errno) + ")");
+    o.temporary.clear();
+    written.push_back(o.path);
+  }
+  committed_ = true;
+  return written;
+}
+
+}  // namespace semvs

@@ -1,0 +1,226 @@
+// OutputSet: outputs that never destroy anything. A target that is not a regular file is refused and left as
+// it was; an output that is an input (through a symlink, "..", a hard link) is refused; the outputs of a set
+// are written all or none.
+#include "semvs/io/output_set.hpp"
+
+#include "semvs/io/atomic_file.hpp"
+#include "semvs/io/usage_error.hpp"
+#include "test_support.hpp"
+
+#include <gtest/gtest.h>
+
+#include <sys/stat.h>
+#include <sys/sysmacros.h>
+#include <unistd.h>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <stdexcept>
+
+namespace semvs {
+namespace {
+
+namespace fs = std::filesystem;
+
+std::string slurp(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  std::stringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+void writeText(const std::string& path, const std::string& text) {
+  std::ofstream(path, std::ios::binary) << text;
+}
+
+// Every entry of dir, so that a test sees a temporary left behind.
+std::vector<std::string> entries(const std::string& dir) {
+  std::vector<std::string> names;
+  for (const auto& e : fs::directory_iterator(dir)) names.push_back(e.path().filename().string());
+  std::sort(names.begin(), names.end());
+  return names;
+}
+
+std::string usageErrorOf(OutputSet& outputs) {
+  try {
+    outputs.check();
+  } catch (const UsageError& e) {
+    return e.what();
+  }
+  return "";
+}
+
+TEST(OutputSet, FifoTargetIsRefusedAndStaysAFifo) {
+  const std::string dir = test::scratchDirectory("OutputSetFifo");
+  const std::string fifo = dir + "/pipe";
+  ASSERT_EQ(::mkfifo(fifo.c_str(), 0666), 0);
+  OutputSet outputs;
+  outputs.addOutput(fifo, "--json");
+  const std::string message = usageErrorOf(outputs);
+  EXPECT_NE(message.find("--json '" + fifo + "' exists and is a FIFO"), std::string::npos) << message;
+  EXPECT_TRUE(fs::is_fifo(fifo));
+}
+
+TEST(OutputSet, WriteFileAtomicallyRefusesAFifoAndACharacterDevice) {
+  const std::string dir = test::scratchDirectory("OutputSetDevice");
+  const std::string fifo = dir + "/pipe";
+  ASSERT_EQ(::mkfifo(fifo.c_str(), 0666), 0);
+  EXPECT_THROW(writeFileAtomically(fifo, "x"), UsageError);
+  EXPECT_TRUE(fs::is_fifo(fifo));
+  if (::geteuid() != 0) GTEST_SKIP() << "creating a character device needs root";
+  const std::string null = dir + "/null";
+  ASSERT_EQ(::mknod(null.c_str(), S_IFCHR | 0666, makedev(1, 3)), 0);
+  EXPECT_THROW(writeFileAtomically(null, "x"), UsageError);
+  EXPECT_TRUE(fs::is_character_file(null));
+  EXPECT_EQ(entries(dir), (std::vector<std::string>{"null", "pipe"}));
+}
+
+TEST(OutputSet, DirectoryTargetIsRefusedAndAFileWhereADirectoryGoesToo) {
+  const std::string dir = test::scratchDirectory("OutputSetDirectory");
+  fs::create_directories(dir + "/d");
+  writeText(dir + "/f", "file");
+  OutputSet a;
+  a.addOutput(dir + "/d", "--log");
+  EXPECT_NE(usageErrorOf(a).find("is a directory"), std::string::npos);
+  OutputSet b;
+  b.addOutputDirectory(dir + "/f", "--plots");
+  EXPECT_NE(usageErrorOf(b).find("--plots '" + dir + "/f' exists and is a regular file, not a directory"),
+            std::string::npos)
+      << usageErrorOf(b);
+  EXPECT_EQ(slurp(dir + "/f"), "file");
+}
+
+TEST(OutputSet, OutputThatIsAnInputIsRefusedThroughSymlinkDotDotAndHardLink) {
+  const std::string dir = test::scratchDirectory("OutputSetInput");
+  fs::create_directories(dir + "/sub");
+  writeText(dir + "/scene.yaml", "scene");
+  fs::create_symlink(dir + "/scene.yaml", dir + "/link.yaml");
+  fs::create_hard_link(dir + "/scene.yaml", dir + "/hard.yaml");
+  for (const std::string& out :
+       {dir + "/scene.yaml", dir + "/link.yaml", dir + "/sub/../scene.yaml", dir + "/hard.yaml"}) {
+    OutputSet outputs;
+    outputs.addInput(dir + "/scene.yaml", "--scene");
+    outputs.addOutput(out, "--log");
+    const std::string message = usageErrorOf(outputs);
+    EXPECT_NE(message.find("--log '" + out + "' is the input --scene"), std::string::npos)
+        << out << ": " << message;
+  }
+  // The input named through a symlink, the output directly.
+  OutputSet outputs;
+  outputs.addInput(dir + "/link.yaml", "--scene");
+  outputs.addOutput(dir + "/scene.yaml", "--log");
+  EXPECT_NE(usageErrorOf(outputs).find("is the input"), std::string::npos);
+  EXPECT_EQ(slurp(dir + "/scene.yaml"), "scene");
+}
+
+TEST(OutputSet, TwoOutputsNamingOneFileAreRefused) {
+  const std::string dir = test::scratchDirectory("OutputSetTwice");
+  fs::create_directories(dir + "/sub");
+  OutputSet outputs;
+  outputs.addOutput(dir + "/a.json", "--json");
+  outputs.addOutput(dir + "/sub/../a.json", "--log");
+  EXPECT_NE(usageErrorOf(outputs).find("--log '" + dir + "/sub/../a.json' and --json '" + dir +
+                                       "/a.json' are the same file"),
+            std::string::npos)
+      << usageErrorOf(outputs);
+}
+
+TEST(OutputSet, EmptyPathAndMissingDirectoryAreRefused) {
+  const std::string dir = test::scratchDirectory("OutputSetPaths");
+  OutputSet empty;
+  empty.addOutput("", "--json");
+  EXPECT_NE(usageErrorOf(empty).find("--json: expected a path"), std::string::npos) << usageErrorOf(empty);
+  OutputSet missing;
+  missing.addOutput(dir + "/no_such_dir/a.json", "--json");
+  EXPECT_NE(usageErrorOf(missing).find("directory '" + dir + "/no_such_dir' does not exist"),
+            std::string::npos)
+      << usageErrorOf(missing);
+  // Inside a declared output directory the directory is made when the first file is staged.
+  OutputSet inside;
+  inside.addOutputDirectory(dir + "/plots/run", "--plots");
+  inside.addOutput(dir + "/plots/run/a.png", "--plots");
+  EXPECT_NO_THROW(inside.check());
+  EXPECT_FALSE(fs::exists(dir + "/plots"));
+}
+
+TEST(OutputSet, FailingLaterOutputLeavesEarlierTargetsUnchangedAndNoTemporaries) {
+  const std::string dir = test::scratchDirectory("OutputSetAllOrNothing");
+  writeText(dir + "/a.json", "old json");
+  writeText(dir + "/b.csv", "old csv");
+  {
+    OutputSet outputs;
+    outputs.addOutput(dir + "/a.json", "--json");
+    outputs.addOutput(dir + "/b.csv", "--log");
+    outputs.addOutputDirectory(dir + "/plots", "--plots");
+    outputs.addOutput(dir + "/plots/p.png", "--plots");
+    outputs.check();
+    outputs.stage(dir + "/a.json", "new json");
+    outputs.stageImage(dir + "/plots/p.png", cv::Mat(4, 4, CV_8U, cv::Scalar(1)));
+    EXPECT_TRUE(fs::is_directory(dir + "/plots"));
+    EXPECT_THROW(outputs.stageWith(dir + "/b.csv",
+                                   [](const std::string&) { throw std::runtime_error("the log failed"); }),
+                 std::runtime_error);
+  }  // not committed: the set cleans up
+  EXPECT_EQ(slurp(dir + "/a.json"), "old json");
+  EXPECT_EQ(slurp(dir + "/b.csv"), "old csv");
+  EXPECT_EQ(entries(dir), (std::vector<std::string>{"a.json", "b.csv"}));
+}
+
+TEST(OutputSet, NothingIsReplacedBeforeCommitAndCommitRenamesAll) {
+  const std::string dir = test::scratchDirectory("OutputSetCommit");
+  writeText(dir + "/a.json", "old json");
+  OutputSet outputs;
+  outputs.addOutput(dir + "/a.json", "--json");
+  outputs.addOutput(dir + "/b.csv", "--log");
+  outputs.addOutputDirectory(dir + "/plots", "--plots");
+  outputs.addOutput(dir + "/plots/p.png", "--plots");
+  outputs.check();
+  outputs.stage(dir + "/a.json", "new json");
+  outputs.stage(dir + "/b.csv", "csv");
+  const cv::Mat image(4, 6, CV_8U, cv::Scalar(9));
+  outputs.stageImage(dir + "/plots/p.png", image);
+  EXPECT_EQ(slurp(dir + "/a.json"), "old json");
+  EXPECT_FALSE(fs::exists(dir + "/b.csv"));
+  EXPECT_EQ(outputs.commit(),
+            (std::vector<std::string>{dir + "/a.json", dir + "/b.csv", dir + "/plots/p.png"}));
+  EXPECT_EQ(slurp(dir + "/a.json"), "new json");
+  EXPECT_EQ(slurp(dir + "/b.csv"), "csv");
+  EXPECT_EQ(slurp(dir + "/plots/p.png"), encodeImage("p.png", image));
+  EXPECT_EQ(entries(dir), (std::vector<std::string>{"a.json", "b.csv", "plots"}));
+  EXPECT_EQ(entries(dir + "/plots"), (std::vector<std::string>{"p.png"}));
+}
+
+TEST(OutputSet, TargetThatBecameAFifoBeforeCommitIsRefusedAndNothingIsRenamed) {
+  const std::string dir = test::scratchDirectory("OutputSetLateFifo");
+  writeText(dir + "/a.json", "old json");
+  OutputSet outputs;
+  outputs.addOutput(dir + "/a.json", "--json");
+  outputs.addOutput(dir + "/b.csv", "--log");
+  outputs.check();
+  outputs.stage(dir + "/a.json", "new json");
+  outputs.stage(dir + "/b.csv", "csv");
+  ASSERT_EQ(::mkfifo((dir + "/b.csv").c_str(), 0666), 0);
+  EXPECT_THROW(outputs.commit(), UsageError);
+  EXPECT_EQ(slurp(dir + "/a.json"), "old json");
+  EXPECT_TRUE(fs::is_fifo(dir + "/b.csv"));
+}
+
+TEST(OutputSet, SymlinkTargetIsWrittenThroughAndStaysALink) {
+  const std::string dir = test::scratchDirectory("OutputSetSymlink");
+  writeText(dir + "/real.json", "old");
+  fs::create_symlink("real.json", dir + "/link.json");
+  writeFileAtomically(dir + "/link.json", "new");
+  EXPECT_TRUE(fs::is_symlink(dir + "/link.json"));
+  EXPECT_EQ(slurp(dir + "/real.json"), "new");
+}
+
+TEST(OutputSet, StagingAnUndeclaredOutputIsAProgrammingError) {
+  const std::string dir = test::scratchDirectory("OutputSetUndeclared");
+  OutputSet outputs;
+  outputs.addOutput(dir + "/a.json", "--json");
+  EXPECT_THROW(outputs.stage(dir + "/b.json", "x"), std::logic_error);
+  EXPECT_FALSE(fs::exists(dir + "/b.json"));
+}
+
+}  // namespace
+}  // namespace semvs
