@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Installs, from Debian 12 packages only, everything semvs needs to build, test and benchmark.
+# Installs, from Debian 12 packages only, everything semvs needs to build, test (sanitizers and fuzzing too)
+# and benchmark.
 # Idempotent: packages already present are left alone; safe to run as often as you like (as root).
 set -euo pipefail
 
@@ -9,6 +10,9 @@ packages=(
   libeigen3-dev libopencv-dev libceres-dev
   libgtest-dev libgmock-dev libbenchmark-dev
   libyaml-cpp-dev libcli11-dev nlohmann-json3-dev
+  # The fuzz pass of scripts/test.sh: clang with libFuzzer and its sanitizer run-times, libomp because ViSP's
+  # CMake config adds -fopenmp to every consumer, llvm for llvm-symbolizer (named stacks in reports).
+  clang libclang-rt-14-dev libomp-14-dev llvm
 )
 
 missing=()

@@ -1,9 +1,142 @@
 #!/usr/bin/env bash
-# The whole test suite: installs what is missing, builds, and runs every ctest test (labels unit,
-# regression, slow). Extra arguments go to ctest (e.g. -L unit).
+# The whole test suite: installs what is missing, then runs four passes, each in its own build folder:
+#   1. normal      build/            Release, every ctest test (labels unit, regression, slow)
+#   2. asan-ubsan  build-asan-ubsan/ AddressSanitizer + UndefinedBehaviorSanitizer, label unit
+#   3. tsan        build-tsan/       ThreadSanitizer, the concurrency tests (ctest -R Concurrency)
+#   4. fuzz        build-fuzz/       clang + libFuzzer, label fuzz: each target for a bounded time
+# A sanitizer report or a fuzzer finding fails its test. Options (for developers; CI runs them all):
+#   --quick              the normal pass only
+#   --skip-asan, --skip-tsan, --skip-fuzz
+#   --sanitize LIST      only one sanitizer pass: address,undefined or thread (other lists work too, in
+#                        build-<names>/); with ctest arguments after it, those select the tests
+#   --fuzz               only the fuzz pass
+# Other arguments go to ctest of the normal pass (e.g. -L unit), or of the --sanitize pass.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+root=$(pwd)
+jobs=${SEMVS_JOBS:-$(nproc)}
+
+run_normal=1 run_asan=1 run_tsan=1 run_fuzz=1
+sanitize_list=
+ctest_args=()
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --quick) run_asan=0 run_tsan=0 run_fuzz=0 ;;
+    --skip-asan) run_asan=0 ;;
+    --skip-tsan) run_tsan=0 ;;
+    --skip-fuzz) run_fuzz=0 ;;
+    --fuzz) run_normal=0 run_asan=0 run_tsan=0 run_fuzz=1 ;;
+    --sanitize)
+      [ $# -ge 2 ] || { echo "test.sh: --sanitize needs a list, e.g. address,undefined or thread" >&2; exit 2; }
+      sanitize_list=$2
+      run_normal=0 run_asan=0 run_tsan=0 run_fuzz=0
+      shift ;;
+    --sanitize=*) sanitize_list=${1#--sanitize=}; run_normal=0 run_asan=0 run_tsan=0 run_fuzz=0 ;;
+    *) ctest_args+=("$1") ;;
+  esac
+  shift
+done
+
+# Sanitizer run-time options: stop at the first report with a non-zero exit (so the test fails), symbolized
+# stacks. Suppressions live beside this script, each entry with the reason it is third-party.
+export ASAN_OPTIONS=${ASAN_OPTIONS:-abort_on_error=1:halt_on_error=1:detect_leaks=1:detect_stack_use_after_return=0:strict_string_checks=1:check_initialization_order=1:symbolize=1}
+export UBSAN_OPTIONS=${UBSAN_OPTIONS:-halt_on_error=1:abort_on_error=1:print_stacktrace=1:symbolize=1}
+export LSAN_OPTIONS=${LSAN_OPTIONS:-suppressions=$root/scripts/sanitizers/lsan.supp:print_suppressions=0}
+export TSAN_OPTIONS=${TSAN_OPTIONS:-halt_on_error=1:abort_on_error=1:second_deadlock_stack=1:suppressions=$root/scripts/sanitizers/tsan.supp}
+if command -v llvm-symbolizer > /dev/null; then
+  export ASAN_SYMBOLIZER_PATH=${ASAN_SYMBOLIZER_PATH:-$(command -v llvm-symbolizer)}
+fi
+
+pass_header() {  # NAME WHAT
+  pass_start=$(date +%s)
+  echo
+  echo "==== test.sh pass: $1 ($2) ===="
+}
+pass_footer() {  # NAME
+  echo "==== test.sh pass: $1 passed in $(($(date +%s) - pass_start)) s ===="
+}
+
+# Unit test programs (tests/MODULE/NAME_test.cpp, not _regression or _slow) and the tools the CLI tests run.
+unit_targets() {
+  find tests -name '*_test.cpp' ! -name '*_regression_test.cpp' ! -name '*_slow_test.cpp' -printf '%f\n' |
+    sed 's/\.cpp$//' | sort
+  find apps -maxdepth 1 -name 'semvs-*.cpp' -printf '%f\n' | sed 's/\.cpp$//' | sort
+}
+# The test programs that hold the concurrency suites.
+concurrency_targets() {
+  grep -rlE '^TEST(_F|_P)?\(Concurrency' tests --include='*_test.cpp' | xargs -r -n1 basename | sed 's/\.cpp$//'
+}
+
+# configure DIR COMPILER SANITIZER_FLAGS EXTRA_CMAKE_ARGS...
+configure() {
+  local dir=$1 cxx=$2 flags=$3
+  shift 3
+  # -O1 with line tables: reports name the line, and a sanitizer build stays quick to compile.
+  cmake -S . -B "$dir" -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCMAKE_CXX_COMPILER="$cxx" \
+    "-DCMAKE_CXX_FLAGS_RELWITHDEBINFO=-O1 -g1 -DNDEBUG" \
+    "-DCMAKE_CXX_FLAGS=$flags -fno-omit-frame-pointer" \
+    "-DCMAKE_EXE_LINKER_FLAGS=$flags" "-DCMAKE_SHARED_LINKER_FLAGS=$flags" \
+    -DSEMVS_BUILD_BENCH=OFF "$@" > "$dir.configure.log" || { cat "$dir.configure.log"; exit 1; }
+}
+
 bash scripts/install-deps.sh
-bash scripts/build.sh
-build_dir=${SEMVS_BUILD_DIR:-build}
-ctest --test-dir "$build_dir" --output-on-failure -j "${SEMVS_JOBS:-$(nproc)}" --timeout 1500 "$@"
+
+if [ $run_normal = 1 ]; then
+  pass_header normal "build/, every test"
+  bash scripts/build.sh
+  build_dir=${SEMVS_BUILD_DIR:-build}
+  ctest --test-dir "$build_dir" --output-on-failure -j "$jobs" --timeout 1500 "${ctest_args[@]}"
+  pass_footer normal
+  ctest_args=()
+fi
+
+if [ $run_asan = 1 ]; then
+  pass_header asan-ubsan "build-asan-ubsan/, label unit, AddressSanitizer + UndefinedBehaviorSanitizer"
+  configure build-asan-ubsan c++ "-fsanitize=address,undefined -fno-sanitize-recover=all"
+  # shellcheck disable=SC2046
+  cmake --build build-asan-ubsan -j "$jobs" --target semvs $(unit_targets)
+  ctest --test-dir build-asan-ubsan --output-on-failure -j "$jobs" --timeout 1500 --no-tests=error -L unit
+  pass_footer asan-ubsan
+fi
+
+if [ $run_tsan = 1 ]; then
+  pass_header tsan "build-tsan/, ctest -R Concurrency, ThreadSanitizer"
+  configure build-tsan c++ "-fsanitize=thread" -DSEMVS_BUILD_APPS=OFF
+  # shellcheck disable=SC2046
+  cmake --build build-tsan -j "$jobs" --target semvs $(concurrency_targets)
+  # No concurrency test found is an error, not a pass.
+  ctest --test-dir build-tsan --output-on-failure -j "$jobs" --timeout 1500 --no-tests=error -R Concurrency
+  pass_footer tsan
+fi
+
+if [ -n "$sanitize_list" ]; then
+  flags="-fsanitize=$sanitize_list"
+  case ",$sanitize_list," in *,undefined,*) flags="$flags -fno-sanitize-recover=all" ;; esac
+  dir=build-$(echo "$sanitize_list" | sed -e 's/address/asan/; s/undefined/ubsan/; s/thread/tsan/; s/leak/lsan/' -e 's/,/-/g')
+  pass_header "sanitize $sanitize_list" "$dir/"
+  if [ ${#ctest_args[@]} -gt 0 ]; then
+    configure "$dir" c++ "$flags"
+    cmake --build "$dir" -j "$jobs"
+  elif [ "$sanitize_list" = thread ]; then
+    configure "$dir" c++ "$flags" -DSEMVS_BUILD_APPS=OFF
+    # shellcheck disable=SC2046
+    cmake --build "$dir" -j "$jobs" --target semvs $(concurrency_targets)
+    ctest_args=(-R Concurrency)
+  else
+    configure "$dir" c++ "$flags"
+    # shellcheck disable=SC2046
+    cmake --build "$dir" -j "$jobs" --target semvs $(unit_targets)
+    ctest_args=(-L unit)
+  fi
+  ctest --test-dir "$dir" --output-on-failure -j "$jobs" --timeout 1500 --no-tests=error "${ctest_args[@]}"
+  pass_footer "sanitize $sanitize_list"
+fi
+
+if [ $run_fuzz = 1 ]; then
+  pass_header fuzz "build-fuzz/, label fuzz, libFuzzer + AddressSanitizer + UndefinedBehaviorSanitizer"
+  configure build-fuzz clang++ "-fsanitize=fuzzer-no-link,address,undefined -fno-sanitize-recover=all" \
+    -DSEMVS_BUILD_TESTS=OFF -DSEMVS_BUILD_APPS=OFF -DSEMVS_BUILD_FUZZ=ON
+  cmake --build build-fuzz -j "$jobs"
+  ctest --test-dir build-fuzz --output-on-failure -j "$jobs" --no-tests=error -L fuzz
+  pass_footer fuzz
+fi

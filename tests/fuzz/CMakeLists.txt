@@ -1,0 +1,25 @@
+# libFuzzer targets (docs/fuzzing.md), built with clang when SEMVS_BUILD_FUZZ is on: the library then carries
+# -fsanitize=fuzzer-no-link,address,undefined (scripts/test.sh --fuzz sets it), each NAME_fuzz.cpp here is one
+# target linked with -fsanitize=fuzzer, and corpus/NAME/ holds its seed inputs. Adding a target is adding
+# one NAME_fuzz.cpp (and its seeds): the ctest test fuzz.NAME, label fuzz, runs it for SEMVS_FUZZ_SECONDS.
+set(SEMVS_FUZZ_SECONDS 20 CACHE STRING "Seconds each fuzz target runs under ctest")
+set(SEMVS_FUZZ_RSS_MB 2048 CACHE STRING "Memory limit of a fuzz target (libFuzzer -rss_limit_mb)")
+set(SEMVS_FUZZ_TIMEOUT 10 CACHE STRING "Seconds one input may take before libFuzzer reports a hang")
+
+file(GLOB SEMVS_FUZZ_FILES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*_fuzz.cpp)
+foreach(fuzz_file ${SEMVS_FUZZ_FILES})
+  get_filename_component(fuzz_name ${fuzz_file} NAME_WE)
+  string(REGEX REPLACE "_fuzz$" "" corpus_name ${fuzz_name})
+  add_executable(${fuzz_name} ${fuzz_file} ${CMAKE_CURRENT_SOURCE_DIR}/fuzz_support.hpp)
+  target_compile_options(${fuzz_name} PRIVATE -Wall -Wextra -fsanitize=fuzzer)
+  target_link_options(${fuzz_name} PRIVATE -fsanitize=fuzzer)
+  target_link_libraries(${fuzz_name} PRIVATE semvs::semvs)
+  # New inputs go to a work folder in the build tree; the committed seeds are only read.
+  set(work ${CMAKE_CURRENT_BINARY_DIR}/corpus/${corpus_name})
+  file(MAKE_DIRECTORY ${work})
+  add_test(NAME fuzz.${corpus_name}
+    COMMAND $<TARGET_FILE:${fuzz_name}> -max_total_time=${SEMVS_FUZZ_SECONDS} -rss_limit_mb=${SEMVS_FUZZ_RSS_MB}
+      -timeout=${SEMVS_FUZZ_TIMEOUT} -print_final_stats=1
+      ${work} ${CMAKE_CURRENT_SOURCE_DIR}/corpus/${corpus_name})
+  set_tests_properties(fuzz.${corpus_name} PROPERTIES LABELS fuzz TIMEOUT 600)
+endforeach()

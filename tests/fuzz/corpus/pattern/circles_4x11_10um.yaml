@@ -1,0 +1,4 @@
+type: circles
+cols: 4
+rows: 11
+spacing: 10.0e-6

@@ -1,0 +1,36 @@
+#pragma once
+// Shared by the libFuzzer targets (tests/fuzz/NAME_fuzz.cpp). The loaders under test take a path, as the
+// tools do: each input is written to a scratch file and loaded from there, so the fuzzed path is the one a
+// user's file takes.
+
+#include <cstddef>
+#include <cstdint>
+#include <filesystem>
+#include <fstream>
+#include <string>
+
+#include <unistd.h>
+
+namespace semvs::fuzz {
+
+// A scratch directory of this process (libFuzzer's -jobs/-workers run several at once).
+inline const std::filesystem::path& scratchDirectory() {
+  static const std::filesystem::path dir = [] {
+    std::filesystem::path d = std::filesystem::temp_directory_path() /
+                              ("semvs-fuzz-" + std::to_string(static_cast<long>(::getpid())));
+    std::filesystem::create_directories(d);
+    return d;
+  }();
+  return dir;
+}
+
+// Writes the input to `relative` under the scratch directory and returns its path.
+inline std::string writeInput(const std::uint8_t* data, std::size_t size, const std::string& relative) {
+  const std::filesystem::path path = scratchDirectory() / relative;
+  std::filesystem::create_directories(path.parent_path());
+  std::ofstream out(path, std::ios::binary | std::ios::trunc);
+  out.write(reinterpret_cast<const char*>(data), static_cast<std::streamsize>(size));
+  return path.string();
+}
+
+}  // namespace semvs::fuzz
