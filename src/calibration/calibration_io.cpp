@@ -94,9 +94,10 @@ CalibrationFile loadCalibrationYaml(const std::string& path) {
   const std::set<std::string> known = {"model",   "image_size", "px",         "py",     "px_unit",
                                        "u0",      "v0",         "distortion", "rms_px", "magnification",
                                        "visp_xml"};
-  for (const auto& kv : root)
-    if (!known.count(kv.first.as<std::string>()))
-      throw Error(path + ": unknown key " + kv.first.as<std::string>());
+  for (const auto& kv : root) {
+    if (!kv.first.IsScalar()) throw Error(path + ": a key is not a plain name (a list, a map or null)");
+    if (!known.count(kv.first.Scalar())) throw Error(path + ": unknown key " + kv.first.Scalar());
+  }
   CalibrationFile f;
   try {
     f.model = parseCameraModelKind(text(root, "model", ""));

@@ -44,7 +44,9 @@ class SceneReader {
     }
     if (!n.IsMap()) fail(name, "a map of keys", n);
     for (const auto& kv : n) {
-      const std::string key = kv.first.as<std::string>();
+      if (!kv.first.IsScalar())
+        throw Error(file_ + ": a key of section '" + name + "' is not a plain name (a list, a map or null)");
+      const std::string key = kv.first.Scalar();
       if (!allowed.count(key)) {
         std::string list;
         for (const auto& a : allowed) list += (list.empty() ? "" : ", ") + a;
@@ -129,7 +131,9 @@ Scene loadScene(const std::string& path) {
   }
   if (!root.IsMap()) throw Error(path + ": expected a map with sections sem, sample, stage");
   for (const auto& kv : root) {
-    const std::string k = kv.first.as<std::string>();
+    if (!kv.first.IsScalar())
+      throw Error(path + ": a section name is not a plain name (a list, a map or null)");
+    const std::string k = kv.first.Scalar();
     if (k != "sem" && k != "sample" && k != "stage")
       throw Error(path + ": unknown section '" + k + "' (known: sem, sample, stage)");
   }

@@ -119,5 +119,18 @@ TEST(Report, HasTheIssueKeys) {
   EXPECT_EQ(j["model_comparison"]["chosen"], "parallel");
 }
 
+// A key that is a list gave yaml-cpp's conversion error (no file named, exit 1 in the tools), not one line.
+TEST(CalibrationYaml, AKeyThatIsAListIsRefusedNamingTheFile) {
+  const std::string dir = test::scratchDirectory("calibration_yaml_list_key");
+  std::ofstream(dir + "/calib.yaml") << "model: parallel\n[1, 2]: 3\n";
+  try {
+    loadCalibrationYaml(dir + "/calib.yaml");
+    FAIL() << "a list key was accepted";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("calib.yaml: a key is not a plain name"), std::string::npos)
+        << e.what();
+  }
+}
+
 }  // namespace
 }  // namespace semvs

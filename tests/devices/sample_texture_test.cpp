@@ -211,5 +211,14 @@ TEST(PatternTexture, PointsAndSquaresAreWhereTheSpecSays) {
   EXPECT_THROW(makePatternTexture(bad), Error);
 }
 
+// A key that is a list gave yaml-cpp's conversion error (no file named, exit 1 in the tools), not one line.
+TEST(PatternSpec, AKeyThatIsAListIsRefusedNamingTheFile) {
+  const std::string path = test::scratchDirectory("pattern_spec_list_key") + "/pattern.yaml";
+  writeFile(path, "type: chessboard\n[cols]: 9\nrows: 7\nspacing: 5e-6\n");
+  const std::string e = errorOf([&] { loadPatternSpec(path); });
+  EXPECT_NE(e.find(path), std::string::npos) << e;
+  EXPECT_NE(e.find("got a list"), std::string::npos) << e;
+}
+
 }  // namespace
 }  // namespace semvs

@@ -147,5 +147,17 @@ TEST(AtomicFile, FailedWriteLeavesThePreviousFileUntouched) {
   EXPECT_EQ(files, 1);
 }
 
+// A key that is a list or a map (a case the scene fuzz target reaches) is a bad file like any other: one line
+// naming the file, not a yaml-cpp conversion error.
+TEST_F(SceneFile, AKeyThatIsAListOrAMapIsRefusedNamingTheFile) {
+  const std::string texts[] = {std::string("[a, b]: 1\n") + kIssueExample,
+                               std::string(kIssueExample) + "  ? {x: 1}\n  : 2\n"};
+  for (const std::string& text : texts) {
+    const std::string err = errorOf(text);
+    EXPECT_NE(err.find("scene.yaml: "), std::string::npos) << "error was: " << err;
+    EXPECT_NE(err.find("not a plain name"), std::string::npos) << "error was: " << err;
+  }
+}
+
 }  // namespace
 }  // namespace semvs

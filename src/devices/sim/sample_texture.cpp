@@ -203,7 +203,9 @@ PatternSpec loadPatternSpec(const std::string& path) {
   }
   if (!root.IsMap()) throw Error(who + ": expected a map with keys type, cols, rows, spacing");
   for (const auto& kv : root) {
-    const std::string key = kv.first.as<std::string>();
+    if (!kv.first.IsScalar())
+      throw Error(who + ": expected keys type, cols, rows, spacing, got " + nodeText(kv.first));
+    const std::string key = kv.first.Scalar();
     if (key != "type" && key != "cols" && key != "rows" && key != "spacing")
       throw Error(who + ": unknown key '" + key + "' (expected type, cols, rows, spacing)");
   }
