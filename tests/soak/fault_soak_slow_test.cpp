@@ -333,6 +333,13 @@ TEST(FaultSoak, RandomEpisodesBreakNoRule) {
     }
     const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     if (wall > kWallBound || sim_time > kSimBound) c.note(&c.hangs, tag + ": " + std::to_string(wall) + " s");
+    // A long run says how far it got, with the counts so far.
+    if ((e + 1) % 500 == 0 && e + 1 < episodes) {
+      std::fprintf(stderr,
+                   "%d episodes: %d limit, %d untyped, %d exceptions, %d NaN, %d hangs, %d moving, %d wd\n",
+                   e + 1, c.limit_violations, c.untyped_stops, c.exceptions, c.nan_commands, c.hangs,
+                   c.left_moving, c.silent_working_distance);
+    }
   }
   done = true;
   watchdog.join();
