@@ -187,7 +187,8 @@ namespace semvs {
 
 namespace {
 
-#if defined(__GNUC__) && defined(__x86_64__) && !defined(__clang__)
+// Not under ThreadSanitizer: the ifunc resolver would run, instrumented, before the sanitizer is set up.
+#if defined(__GNUC__) && defined(__x86_64__) && !defined(__clang__) && !defined(__SANITIZE_THREAD__)
 #define SEMVS_CLONES __attribute__((target_clones("avx2", "default")))
 #else
 #define SEMVS_CLONES

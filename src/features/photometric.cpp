@@ -104,8 +104,9 @@ struct ImageMoments {
 };
 
 // The hot row of the fused pass: sums of gx e, gx x e, gy e, gy x e, e^2 for e = c - ref. Built for AVX2
-// as well as the baseline; the loader picks the clone the CPU runs (GCC function multi-versioning).
-#if defined(__GNUC__) && defined(__x86_64__) && !defined(__clang__)
+// as well as the baseline; the loader picks the clone the CPU runs (GCC function multi-versioning; not under
+// ThreadSanitizer, whose instrumented ifunc resolver would run before the sanitizer is set up).
+#if defined(__GNUC__) && defined(__x86_64__) && !defined(__clang__) && !defined(__SANITIZE_THREAD__)
 __attribute__((target_clones("avx2", "default")))
 #endif
 void rowMoments(const unsigned char* c, const float* ref, const float* gx, const float* gy, const float* xf, int w,
