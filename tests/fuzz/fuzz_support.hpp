@@ -13,14 +13,25 @@
 
 namespace semvs::fuzz {
 
-// A scratch directory of this process (libFuzzer's -jobs/-workers run several at once).
+// A scratch directory of this process (libFuzzer's -jobs/-workers run several at once), in memory where the
+// system has /dev/shm: a file written and read back per input is then not what sets the speed.
 inline const std::filesystem::path& scratchDirectory() {
   static const std::filesystem::path dir = [] {
-    std::filesystem::path d = std::filesystem::temp_directory_path() /
-                              ("semvs-fuzz-" + std::to_string(static_cast<long>(::getpid())));
+    std::error_code ec;
+    const std::filesystem::path base = std::filesystem::is_directory("/dev/shm", ec)
+                                           ? std::filesystem::path("/dev/shm")
+                                           : std::filesystem::temp_directory_path();
+    std::filesystem::path d = base / ("semvs-fuzz-" + std::to_string(static_cast<long>(::getpid())));
     std::filesystem::create_directories(d);
     return d;
   }();
+  // Removed when the run ends normally; a crashing run leaves it for the post-mortem.
+  static const struct Remover {
+    ~Remover() {
+      std::error_code ec;
+      std::filesystem::remove_all(dir, ec);
+    }
+  } remover;
   return dir;
 }
 
