@@ -4,7 +4,9 @@
 # one NAME_fuzz.cpp (and its seeds): the ctest test fuzz.NAME, label fuzz, runs it for SEMVS_FUZZ_SECONDS.
 set(SEMVS_FUZZ_SECONDS 20 CACHE STRING "Seconds each fuzz target runs under ctest")
 set(SEMVS_FUZZ_RSS_MB 2048 CACHE STRING "Memory limit of a fuzz target (libFuzzer -rss_limit_mb)")
-set(SEMVS_FUZZ_TIMEOUT 10 CACHE STRING "Seconds one input may take before libFuzzer reports a hang")
+# One view through findChessboardCornersSB can take 10 s under ASan on a loaded 2-core machine (a fuzzed
+# 192 x 160 image took 10 to 12 s): a hang is what takes longer than that.
+set(SEMVS_FUZZ_TIMEOUT 30 CACHE STRING "Seconds one input may take before libFuzzer reports a hang")
 
 file(GLOB SEMVS_FUZZ_FILES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*_fuzz.cpp)
 foreach(fuzz_file ${SEMVS_FUZZ_FILES})
