@@ -72,11 +72,12 @@ configure() {
   local dir=$1 cxx=$2 flags=$3
   shift 3
   # -O1 with line tables: reports name the line, and a sanitizer build stays quick to compile.
+  mkdir -p "$dir"
   cmake -S . -B "$dir" -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCMAKE_CXX_COMPILER="$cxx" \
     "-DCMAKE_CXX_FLAGS_RELWITHDEBINFO=-O1 -g1 -DNDEBUG" \
     "-DCMAKE_CXX_FLAGS=$flags -fno-omit-frame-pointer" \
     "-DCMAKE_EXE_LINKER_FLAGS=$flags" "-DCMAKE_SHARED_LINKER_FLAGS=$flags" \
-    -DSEMVS_BUILD_BENCH=OFF "$@" > "$dir.configure.log" || { cat "$dir.configure.log"; exit 1; }
+    -DSEMVS_BUILD_BENCH=OFF "$@" > "$dir/configure.log" || { cat "$dir/configure.log"; exit 1; }
 }
 
 bash scripts/install-deps.sh
