@@ -89,21 +89,27 @@ int main(int argc, char** argv) {
   std::string scene_file, method, motion_text = "none", json_out, log_out, plots_dir;
   double initial_defocus = 0;
   int frames = 0;
-  app.add_option("--scene", scene_file, "scene file (YAML, see docs/scene-file.md)")->required();
+  app.add_option("--scene", scene_file, "scene file (YAML, see docs/scene-file.md)")
+      ->required()
+      ->check(semvs::cli::inputFile("scene"));
   app.add_option("--method", method, "sweep, golden, fit, servo or dynamic")
       ->required()
       ->check(CLI::IsMember({"sweep", "golden", "fit", "servo", "dynamic"}));
   app.add_option("--initial-defocus", initial_defocus,
-                 "metres: start with the working distance this far from the sample's focus");
+                 "metres: start with the working distance this far from the sample's focus (within the "
+                 "SEM's working distances, 1 to 50 mm)")
+      ->check(semvs::cli::finiteIn(-49e-3, 49e-3));
   app.add_option("--motion", motion_text,
                  "sample motion: none, sine:axis=z,max_speed=10e-6,period=20 or rotate:axis=x,speed_deg=0.2"
                  "[,pivot=x;y;z]");
   app.add_option("--frames", frames,
                  "dynamic: frames to run (default 200); static: frame budget (default "
-                 "per method)");
-  app.add_option("--json", json_out, "write the summary as JSON");
-  app.add_option("--log", log_out, "write the per-frame log as CSV");
-  app.add_option("--plots", plots_dir, "write PNG plots into this directory");
+                 "per method); at most 100000 (about 7 min at 4 ms a 1024 x 768 frame)")
+      ->check(CLI::Range(1, 100000));
+  app.add_option("--json", json_out, "write the summary as JSON")->check(semvs::cli::nonEmptyPath());
+  app.add_option("--log", log_out, "write the per-frame log as CSV")->check(semvs::cli::nonEmptyPath());
+  app.add_option("--plots", plots_dir, "write PNG plots into this directory")
+      ->check(semvs::cli::nonEmptyPath());
   const int parsed = semvs::cli::parse(app, argc, argv);
   if (parsed >= 0) return parsed;
 
@@ -133,7 +139,11 @@ int main(int argc, char** argv) {
     if (app.count("--initial-defocus")) {
       const semvs::Status st =
           sem.setWorkingDistance(sem.sampleFocusDistance(sim.clock->now()) + initial_defocus);
-      if (!st) throw Error("--initial-defocus " + std::to_string(initial_defocus) + ": " + st.toString());
+      if (!st) {  // a value of the command line outside what this scene's SEM can set: usage
+        semvs::cli::printError(kProgram, "--initial-defocus " + std::to_string(initial_defocus) + ": " +
+                                             st.toString());
+        return semvs::cli::kExitUsage;
+      }
     }
     semvs::MovingSampleMicroscope microscope(sem, *sim.stage, motion, sim.clock);
 

@@ -16,6 +16,7 @@
 #include "semvs/core/status.hpp"
 #include "semvs/devices/sim/sample_texture.hpp"
 #include "semvs/io/atomic_file.hpp"
+#include "semvs/io/input_file.hpp"
 
 #include <glog/logging.h>
 #include <nlohmann/json.hpp>
@@ -39,6 +40,7 @@ using semvs::Error;
 namespace {
 
 const char* kProgram = "semvs-calibrate";
+const std::string kUnreadable = "unreadable: ";  // prefix of a detection's reason when the file was no image
 
 // Fails before any work if an output could not be written, so that a long run does not end in a write error.
 void checkWritableParent(const std::string& path, const std::string& what) {
@@ -70,28 +72,36 @@ int main(int argc, char** argv) {
   double magnification = 0, loss_scale = 1.0;
   std::vector<std::string> images;
   app.add_option("--pattern", pattern_file, "pattern file {type: chessboard|circles, cols, rows, spacing}")
-      ->required();
+      ->required()
+      ->check(semvs::cli::inputFile("pattern"));
   app.add_option("--model", model_text, "parallel, perspective or auto (fit both, choose)")
       ->check(CLI::IsMember({"parallel", "perspective", "auto"}))
       ->required();
   app.add_option("--distortion", distortion_text, "none, radial or full (radial k, skew, spiral s1, s2)")
       ->check(CLI::IsMember({"none", "radial", "full"}));
-  app.add_option("--magnification", magnification, "SEM magnification, to report px/M and py/M")
-      ->check(CLI::PositiveNumber);
+  app.add_option("--magnification", magnification, "SEM magnification, to report px/M and py/M (1e-3 to 1e7)")
+      ->check(semvs::cli::finiteIn(1e-3, 1e7));
   app.add_option("--robust-loss", loss_text, "none, huber or cauchy")
       ->check(CLI::IsMember({"none", "huber", "cauchy"}));
-  app.add_option("--robust-scale", loss_scale, "residual (px) where the robust loss bends")
-      ->check(CLI::PositiveNumber);
+  app.add_option("--robust-scale", loss_scale, "residual (px) where the robust loss bends (1e-6 to 1e6)")
+      ->check(semvs::cli::finiteIn(1e-6, 1e6));
   app.add_option("--output", output,
                  "calibration file (YAML); with the perspective model also a ViSP XML beside it")
-      ->required();
-  app.add_option("--report", report, "JSON report");
+      ->required()
+      ->check(semvs::cli::nonEmptyPath());
+  app.add_option("--report", report, "JSON report")->check(semvs::cli::nonEmptyPath());
   app.add_option(
       "--approximate-poses", approx_file,
       "JSON array, one [x, y, z, rx_deg, ry_deg, rz_deg] pose cMo per image (the report's 'pose'), "
-      "to pick each view's tilt sign (parallel model)");
-  app.add_option("--plots", plots, "directory for residual images and the summary plot");
-  app.add_option("images", images, "pattern images")->required();
+      "to pick each view's tilt sign (parallel model)")
+      ->check(semvs::cli::inputFile("approximate poses"));
+  app.add_option("--plots", plots, "directory for residual images and the summary plot")
+      ->check(semvs::cli::nonEmptyPath());
+  app.add_option("images", images,
+                 "pattern images (regular files, at most " + std::to_string(semvs::kMaxInputImagePixels) +
+                     " pixels each)")
+      ->required()
+      ->check(semvs::cli::inputFile("image"));
   const int parsed = semvs::cli::parse(app, argc, argv);
   if (parsed >= 0) return parsed;
 
@@ -125,6 +135,8 @@ int main(int argc, char** argv) {
         for (size_t i = next++; i < images.size(); i = next++) {
           try {
             detections[i] = semvs::detectPatternInFile(images[i], spec);
+          } catch (const semvs::Error& e) {  // the file is not a readable image: fatal after the join
+            detections[i].reason = kUnreadable + std::string(e.what());
           } catch (const std::exception& e) {  // a worker must not throw: keep it as the view's reason
             detections[i].reason = std::string("detection failed (") + e.what() + ")";
           }
@@ -144,7 +156,7 @@ int main(int argc, char** argv) {
     for (size_t i = 0; i < images.size(); ++i) {
       const semvs::PatternDetection& d = detections[i];
       // A file that cannot be read is a mistake on the command line, not a view without the pattern.
-      if (d.reason == "unreadable image") throw Error("image '" + images[i] + "' cannot be read");
+      if (d.reason.rfind(kUnreadable, 0) == 0) throw Error(d.reason.substr(kUnreadable.size()));
       semvs::CalibrationView view;
       view.name = images[i];
       view.used = d.found;
@@ -170,11 +182,10 @@ int main(int argc, char** argv) {
                   kind + "; check cols and rows in " + pattern_file + ")");
 
     if (!approx_file.empty()) {
-      std::ifstream in(approx_file);
-      if (!in) throw Error("--approximate-poses '" + approx_file + "' cannot be read");
+      const std::string text = semvs::readInputFile(approx_file, semvs::kMaxTextFileBytes, "approximate poses");
       nlohmann::json j;
       try {
-        in >> j;
+        j = nlohmann::json::parse(text);
       } catch (const std::exception&) {
         throw Error("--approximate-poses '" + approx_file + "': not valid JSON");
       }

@@ -105,10 +105,15 @@ int main(int argc, char** argv) {
   CLI::App app{"Hybrid 6-DoF visual servoing on the simulated SEM for a scene file.", kProgram};
   std::string scene_file, json_out, log_out, plots_dir;
   int max_iterations = 300;
-  app.add_option("--scene", scene_file, "scene file (YAML, see docs/scene-file.md)")->required();
-  app.add_option("--json", json_out, "write the run's summary as JSON to this file");
-  app.add_option("--log", log_out, "write a CSV log (one row per iteration) to this file");
-  app.add_option("--plots", plots_dir, "write error and velocity plots and I - I* images to this directory");
+  app.add_option("--scene", scene_file, "scene file (YAML, see docs/scene-file.md)")
+      ->required()
+      ->check(semvs::cli::inputFile("scene"));
+  app.add_option("--json", json_out, "write the run's summary as JSON to this file")
+      ->check(semvs::cli::nonEmptyPath());
+  app.add_option("--log", log_out, "write a CSV log (one row per iteration) to this file")
+      ->check(semvs::cli::nonEmptyPath());
+  app.add_option("--plots", plots_dir, "write error and velocity plots and I - I* images to this directory")
+      ->check(semvs::cli::nonEmptyPath());
   app.add_option("--max-iterations", max_iterations, "iteration budget (frames)")
       ->check(CLI::Range(1, 100000));
   const int parsed = semvs::cli::parse(app, argc, argv);
@@ -117,6 +122,10 @@ int main(int argc, char** argv) {
   return semvs::cli::run(kProgram, [&]() -> int {
     const auto wall0 = std::chrono::steady_clock::now();
     semvs::Scene scene = semvs::loadScene(scene_file);
+    // The desired pose is where the references are taken: a pose outside the travel is the scene's fault,
+    // named by its key (the simulation below would start there and blame stage.initial_pose).
+    const semvs::Status reachable = semvs::SimulatedStageOptions().limits.check(scene.stage.desired_pose);
+    if (!reachable) throw Error(scene_file + ": key 'stage.desired_pose': " + reachable.toString());
     semvs::HybridServoOptions options;
     options.max_iterations = max_iterations;
     options.validate();

@@ -1,8 +1,14 @@
 #include "cli.hpp"
 
 #include "semvs/core/status.hpp"
+#include "semvs/io/input_file.hpp"
 
+#include <opencv2/core/utils/logger.hpp>
+
+#include <cmath>
 #include <cstdio>
+#include <limits>
+#include <sstream>
 #include <iostream>
 #include <unistd.h>
 
@@ -25,7 +31,44 @@ void progress(const std::string& program, int i, int n, const std::string& what)
   std::fflush(stderr);
 }
 
+CLI::Validator finiteIn(double lo, double hi) {
+  std::ostringstream range;
+  range << "a finite number in [" << lo << ", " << hi << "]";
+  const std::string expected = range.str();
+  return CLI::Validator(
+      [lo, hi, expected](std::string& text) -> std::string {
+        double v = 0;
+        if (!CLI::detail::lexical_cast(text, v) || !std::isfinite(v) || v < lo || v > hi)
+          return "expected " + expected + ", got '" + text + "'";
+        return "";
+      },
+      expected, "FINITE");
+}
+
+CLI::Validator nonEmptyPath() {
+  return CLI::Validator(
+      [](std::string& text) -> std::string {
+        return text.empty() ? "expected a path, got an empty string" : "";
+      },
+      "", "NONEMPTY");
+}
+
+CLI::Validator inputFile(const std::string& what) {
+  return CLI::Validator(
+      [what](std::string& path) -> std::string {
+        try {
+          checkInputFile(path, std::numeric_limits<std::uintmax_t>::max(), what);
+        } catch (const semvs::Error& e) {
+          return e.what();
+        }
+        return "";
+      },
+      "", "FILE");
+}
+
 int parse(CLI::App& app, int argc, char** argv) {
+  // OpenCV's log lines ("[ WARN:0@0.1] ...") are not this tool's messages; failures are reported by it.
+  cv::utils::logging::setLogLevel(cv::utils::logging::LOG_LEVEL_SILENT);
   try {
     app.parse(argc, argv);
   } catch (const CLI::CallForHelp& e) {

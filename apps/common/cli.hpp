@@ -1,7 +1,12 @@
 #pragma once
 // What every semvs tool shares: one-line errors, exit codes, and running a tool body safely.
-//   exit 0: success; 1: the run failed (bad file, device fault, did not converge when asked to);
-//   2: usage error (bad or missing argument).
+//   exit 0: success.
+//   exit 2, usage error: the command line itself is wrong, which is known before any file is opened: an
+//     unknown or missing option, a malformed value, a value outside its documented range (NaN and
+//     infinities included), an empty path, an input path that names no readable regular file (missing, a
+//     directory, a FIFO, a device). Checked at parsing by the validators below.
+//   exit 1, the run failed: an input file that exists but whose content is wrong (a bad key, a corrupt or
+//     oversized image), a device fault, an output that cannot be written, not converging when asked to.
 
 #include <CLI/CLI.hpp>
 
@@ -13,6 +18,14 @@ namespace semvs::cli {
 constexpr int kExitOk = 0;
 constexpr int kExitFailure = 1;
 constexpr int kExitUsage = 2;
+
+// Validators for options (CLI11's PositiveNumber and Range let NaN through):
+// a finite number in [lo, hi];
+CLI::Validator finiteIn(double lo, double hi);
+// a path that is not empty (an output named "" is a mistake, not "no output");
+CLI::Validator nonEmptyPath();
+// a readable regular file (io/input_file.hpp's checkInputFile; its size is checked when it is read).
+CLI::Validator inputFile(const std::string& what);
 
 // Parses argv with CLI11; on a usage error prints "PROGRAM: error: MESSAGE" on one line and returns 2,
 // on --help prints the help and returns 0; returns -1 when the program should go on.

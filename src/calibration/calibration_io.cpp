@@ -3,6 +3,7 @@
 #include "semvs/core/pose.hpp"
 #include "semvs/core/status.hpp"
 #include "semvs/io/atomic_file.hpp"
+#include "semvs/io/input_file.hpp"
 
 #include <visp3/core/vpXmlParserCamera.h>
 
@@ -67,36 +68,35 @@ void saveCalibrationYaml(const CalibrationFile& f, const std::string& path) {
 }
 
 CalibrationFile loadCalibrationYaml(const std::string& path) {
+  const std::string content = readInputFile(path, kMaxTextFileBytes, "calibration");
   YAML::Node root;
   try {
-    root = YAML::LoadFile(path);
+    root = YAML::Load(content);
   } catch (const YAML::Exception& ex) {
-    throw Error(path + ": cannot read calibration (" + std::string(ex.what()) + ")");
+    throw Error(path + ": not valid YAML (line " + std::to_string(ex.mark.line + 1) + ": " + ex.msg + ")");
   }
   if (!root.IsMap()) throw Error(path + ": expected a map of calibration keys");
   auto num = [&](const YAML::Node& parent, const std::string& key, const std::string& where) {
     const YAML::Node n = parent[key];
     if (!n) throw Error(path + ": missing key " + where + key);
+    if (n.IsNull()) throw Error(path + ": key " + where + key + " has an empty value, expected a number");
     double v;
-    try {
-      v = n.as<double>();
-    } catch (const YAML::Exception&) {
+    if (!n.IsScalar() || !YAML::convert<double>::decode(n, v))
       throw Error(path + ": key " + where + key + " is not a number");
-    }
     if (!std::isfinite(v)) throw Error(path + ": key " + where + key + " is not finite");
     return v;
   };
   auto text = [&](const YAML::Node& parent, const std::string& key, const std::string& where) {
     const YAML::Node n = parent[key];
     if (!n || !n.IsScalar()) throw Error(path + ": missing key " + where + key);
-    return n.as<std::string>();
+    return n.Scalar();
   };
   const std::set<std::string> known = {"model",   "image_size", "px",         "py",     "px_unit",
                                        "u0",      "v0",         "distortion", "rms_px", "magnification",
                                        "visp_xml"};
   for (const auto& kv : root)
-    if (!known.count(kv.first.as<std::string>()))
-      throw Error(path + ": unknown key " + kv.first.as<std::string>());
+    if (!kv.first.IsScalar() || !known.count(kv.first.Scalar()))
+      throw Error(path + ": unknown key " + (kv.first.IsScalar() ? kv.first.Scalar() : "(a list or map)"));
   CalibrationFile f;
   try {
     f.model = parseCameraModelKind(text(root, "model", ""));
@@ -106,14 +106,9 @@ CalibrationFile loadCalibrationYaml(const std::string& path) {
   const YAML::Node size = root["image_size"];
   if (!size || !size.IsSequence() || size.size() != 2)
     throw Error(path + ": key image_size must be [width, height]");
-  try {
-    f.width = size[0].as<unsigned>();
-    f.height = size[1].as<unsigned>();
-  } catch (const YAML::Exception&) {
-    throw Error(path + ": key image_size must be [width, height] in pixels");
-  }
-  if (f.width == 0 || f.height == 0)
-    throw Error(path + ": key image_size must be [width, height] in pixels, both > 0");
+  if (!YAML::convert<unsigned>::decode(size[0], f.width) || !YAML::convert<unsigned>::decode(size[1], f.height) ||
+      f.width == 0 || f.height == 0 || f.width > 65535 || f.height > 65535)
+    throw Error(path + ": key image_size must be [width, height] in pixels, each in [1, 65535]");
   f.px = num(root, "px", "");
   f.py = num(root, "py", "");
   f.u0 = num(root, "u0", "");

@@ -1,6 +1,7 @@
 #include "semvs/calibration/pattern_detection.hpp"
 
 #include "semvs/core/status.hpp"
+#include "semvs/io/input_file.hpp"
 
 #include <opencv2/calib3d.hpp>
 #include <opencv2/features2d.hpp>
@@ -153,14 +154,7 @@ PatternDetection detectPattern(const cv::Mat& image, const PatternSpec& spec,
 
 PatternDetection detectPatternInFile(const std::string& path, const PatternSpec& spec,
                                      const DetectionOptions& options) {
-  std::error_code ec;
-  const cv::Mat image =
-      std::filesystem::is_regular_file(path, ec) ? cv::imread(path, cv::IMREAD_UNCHANGED) : cv::Mat();
-  if (image.empty()) {
-    PatternDetection d;
-    d.reason = "unreadable image";
-    return d;
-  }
+  const cv::Mat image = readInputImage(path, cv::IMREAD_UNCHANGED, "image");
   return detectPattern(image, spec, options);
 }
 

@@ -21,6 +21,26 @@ std::string defaultScene() {
   return test::dataPath("scenes/default.yaml");
 }
 
+// A complete scene (every required key) with `extra` lines appended to the sem section, replacing the keys
+// they name.
+std::string sceneText(const std::string& extra = "") {
+  std::string sem =
+      "  image_size: [1024, 768]\n  magnification: 1000\n  px_per_m_per_mag: 8970\n"
+      "  working_distance: 5.0e-3\n  aperture: 30.0e-6\n  screen_pixel: 1.0e-4\n  scan_speed: 2\n"
+      "  projection: parallel\n  seed: 1\n";
+  std::string tail = extra;
+  for (size_t at = 0; at < tail.size();) {
+    const size_t end = tail.find('\n', at);
+    const std::string line = tail.substr(at, end - at);
+    const std::string key = line.substr(0, line.find(':') + 1);
+    const size_t old = sem.find(key);
+    if (old != std::string::npos) sem.erase(old, sem.find('\n', old) - old + 1);
+    at = end == std::string::npos ? tail.size() : end + 1;
+  }
+  return "sem:\n" + sem + tail + "sample:\n  texture: " + test::dataPath("textures/gold.png") +
+         "\n  texture_pixel_size: 60.0e-9\n";
+}
+
 int lineCount(const std::string& s) {
   int n = 0;
   for (char c : s) n += c == '\n';
@@ -50,13 +70,12 @@ TEST(SimulateCli, UsageErrorsExitTwoWithOneLineNamingTheArgument) {
 
 TEST(SimulateCli, BadSceneNamesTheFileAndTheKey) {
   const std::string dir = test::scratchDirectory("SimulateCliBadScene");
-  std::ofstream(dir + "/bad.yaml") << "sem:\n  magnification: -5\nsample:\n  texture: "
-                                   << test::dataPath("textures/gold.png") << "\n";
+  std::ofstream(dir + "/bad.yaml") << sceneText("  magnification: -5\n");
   const test::CommandResult r = test::runCommand(test::app("semvs-simulate") + " --scene " + dir +
                                                  "/bad.yaml --frame " + dir + "/f.png");
   EXPECT_EQ(r.exit_code, 1) << r.err;
   EXPECT_EQ(lineCount(r.err), 1) << r.err;
-  EXPECT_NE(r.err.find("bad.yaml: key 'sem.magnification': expected a positive number, got '-5'"),
+  EXPECT_NE(r.err.find("bad.yaml: key 'sem.magnification': expected a number in [10, 500000], got '-5'"),
             std::string::npos)
       << r.err;
   EXPECT_FALSE(fs::exists(dir + "/f.png"));
@@ -154,9 +173,8 @@ TEST(SimulateCli, CalibrationGroundTruthMatchesTheRenderedCornersParallel) {
 
 TEST(SimulateCli, CalibrationGroundTruthMatchesTheRenderedCornersPerspective) {
   const std::string dir = test::scratchDirectory("SimulateCliCalibTruthPerspective");
-  std::ofstream(dir + "/scene.yaml") << "sem:\n  magnification: 100\n  projection: perspective\n"
-                                        "  perspective_distance: 0.01\n  scan_speed: 5\nsample:\n  texture: "
-                                     << test::dataPath("textures/gold.png") << "\n";
+  std::ofstream(dir + "/scene.yaml") << sceneText(
+      "  magnification: 100\n  projection: perspective\n  perspective_distance: 0.01\n  scan_speed: 5\n");
   std::ofstream(dir + "/pattern.yaml") << "type: chessboard\ncols: 9\nrows: 7\nspacing: 60.0e-6\n";
   const test::CommandResult r =
       test::runCommand(test::app("semvs-simulate") + " --scene " + dir + "/scene.yaml --calibration-set 3 --pattern " +

@@ -146,7 +146,7 @@ TEST_F(CalibrateCli, UnreadableImage) {
   writeText(dir_ + "/broken.png", "not an image");
   expectFailure(
       "--pattern " + dir_ + "/grid.yaml --model perspective" + gridImages() + " " + dir_ + "/broken.png",
-      "broken.png' cannot be read");
+      "broken.png: not an image OpenCV can decode");
 }
 
 TEST_F(CalibrateCli, PatternNotFoundAnywhere) {

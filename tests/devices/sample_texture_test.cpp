@@ -92,7 +92,7 @@ TEST(RasterTexture, LoadErrorsNameTheFile) {
   const std::string missing = dir + "/missing.png";
   std::string e = errorOf([&] { loadRasterTexture(missing, 20e-9); });
   EXPECT_NE(e.find(missing), std::string::npos) << e;
-  EXPECT_NE(e.find("cannot be read"), std::string::npos) << e;
+  EXPECT_NE(e.find("texture file not found"), std::string::npos) << e;
   EXPECT_EQ(e.find('\n'), std::string::npos);
   const std::string not_image = dir + "/text.png";
   writeFile(not_image, "this is not a PNG\n");
@@ -153,7 +153,7 @@ TEST(PatternSpec, LoadsAndRefusesBadFilesWithOneLine) {
     EXPECT_EQ(e.find('\n'), std::string::npos) << e;
   }
   const std::string e = errorOf([&] { loadPatternSpec(dir + "/none.yaml"); });
-  EXPECT_NE(e.find("cannot be read"), std::string::npos) << e;
+  EXPECT_NE(e.find("none.yaml: pattern file not found"), std::string::npos) << e;
 }
 
 TEST(PatternTexture, PointsAndSquaresAreWhereTheSpecSays) {

@@ -96,11 +96,11 @@ TEST_F(SceneFile, BadFilesNameTheFileTheKeyAndTheExpectation) {
     std::string text, must_contain;
   } cases[] = {
       {replace(base, "magnification: 1000", "magnification: -3"),
-       "'sem.magnification': expected a positive number, got '-3'"},
+       "'sem.magnification': expected a number in [10, 500000], got '-3'"},
       {replace(base, "magnification: 1000", "magnification: 0"),
-       "'sem.magnification': expected a positive number"},
+       "'sem.magnification': expected a number in [10, 500000], got '0'"},
       {replace(base, "magnification: 1000", "magnification: lots"),
-       "'sem.magnification': expected a positive number, got 'lots'"},
+       "'sem.magnification': expected a number in [10, 500000], got 'lots'"},
       {replace(base, "projection: parallel", "projection: fisheye"),
        "'sem.projection': expected parallel or perspective, got 'fisheye'"},
       {replace(base, "scan_speed: 2", "scan_speed: 9"), "'sem.scan_speed': expected an integer in [1, 8]"},

@@ -62,7 +62,22 @@ struct Scene {
   StageSettings stage;
 };
 
-// Throws semvs::Error with one line naming the file, the key and what was expected.
+// Bounds of the scene file (docs/scene-file.md says why). The image size bounds a frame's memory (the
+// renderer keeps about 40 bytes per pixel for a tilted sample); the pixel scales keep the renderer's pixel
+// coordinates far from overflow; the blur budget bounds a frame's time: the Gaussian blur (sigma, pixels)
+// at the scene's own depth from focus plus kSceneBlurDepthOfFields must stay within
+// kSceneMaxBlurSigmaPixels (a 1024 x 768 frame at sigma 256 px costs about 0.3 s, at 1024 px 4 s).
+constexpr unsigned kSceneMinImageSide = 16, kSceneMaxImageSide = 8192;
+constexpr double kSceneMaxImagePixels = 16777216;  // 4096 x 4096
+constexpr double kSceneMinPixelsPerMetre = 1e3, kSceneMaxPixelsPerMetre = 1e11;
+constexpr double kSceneMaxBeamHalfAngle = 0.1;  // radians; SEM beams converge by a few milliradians
+constexpr double kSceneMaxBlurSigmaPixels = 256;
+constexpr double kSceneBlurDepthOfFields = 10;
+constexpr double kSceneMaxDriftPixelsPerSecond = 1;
+
+// Reads a regular file of at most kMaxTextFileBytes (io/input_file.hpp). Every key of the main block is
+// required (an empty value is refused, never read as a default); the optional keys have defaults. Throws
+// semvs::Error with one line naming the file, the key and what was expected.
 Scene loadScene(const std::string& path);
 // Writes atomically (temporary file, then rename).
 void saveScene(const Scene& scene, const std::string& path);

@@ -12,7 +12,13 @@ namespace semvs {
 
 namespace {
 constexpr double kFwhmToSigma = 1.0 / 2.3548200450309493;  // 2 sqrt(2 ln 2)
+
+// NaN (a pixel scale so large that px * py overflows) renders as no blur, anything past the cap as the cap,
+// so that the kernel radius and the grids derived from it stay small integers.
+double boundedSigma(double sigma) {
+  return sigma >= 0 ? std::min(sigma, PlaneRenderer::kMaxSigmaPixels) : 0.0;
 }
+}  // namespace
 
 double RenderGeometry::sigmaPixels(double dz) const {
   const double beam = 2 * alpha * dz;
@@ -85,6 +91,7 @@ bool PlaneRenderer::depthAt(const RenderGeometry& g, const vpHomogeneousMatrix& 
 
 void PlaneRenderer::varianceKernel(double variance, std::vector<float>* kernel) {
   kernel->clear();
+  variance = variance >= 0 ? std::min(variance, kMaxSigmaPixels * kMaxSigmaPixels) : 0.0;
   if (variance < 0.4) {
     const float w = static_cast<float>(std::max(0.0, variance) / 2);
     kernel->assign({w, 1 - 2 * w, w});
@@ -145,6 +152,7 @@ const cv::Mat& PlaneRenderer::boxLevel(const TexturePyramid& tex, double pixel, 
 void PlaneRenderer::renderUniform(const TexturePyramid& tex, const RenderGeometry& g, const Map& map,
                                   double sigma, int row0, int row1, int col0, int col1, cv::Mat* dst,
                                   double gain, double offset) {
+  sigma = boundedSigma(sigma);
   const double p = 1.0 / std::sqrt(g.px * g.py);
   // Total variance with the pixel's box taken as a Gaussian of the same variance (1/12 px^2).
   const double total = sigma * sigma + 1.0 / 12.0;
@@ -244,6 +252,8 @@ void PlaneRenderer::render(const TexturePyramid& tex, const RenderGeometry& g, c
     (*out)(cv::Rect(0, row0, g.width, row1 - row0)).setTo(gain * tex.background + offset);
     return;
   }
+  smin = boundedSigma(smin);
+  smax = boundedSigma(smax);
   if (smax - smin <= 0.005 + 0.01 * smin) {
     renderUniform(tex, g, map, 0.5 * (smin + smax), row0, row1, 0, g.width, out, gain, offset);
     return;
@@ -282,6 +292,8 @@ void PlaneRenderer::render(const TexturePyramid& tex, const RenderGeometry& g, c
     smin = std::min<double>(smin, lo);
     smax = std::max<double>(smax, hi);
   }
+  smin = std::max(boundedSigma(smin), 1e-3);  // the ladder's ratio smax / smin must be finite
+  smax = std::max(boundedSigma(smax), smin);
   const int n = std::max(1, static_cast<int>(std::ceil(std::log(smax / smin) / std::log(std::sqrt(2.0)))));
   std::vector<double> levels(n + 1);
   for (int i = 0; i <= n; ++i) levels[i] = smin * std::pow(smax / smin, static_cast<double>(i) / n);

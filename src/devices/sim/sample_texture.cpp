@@ -1,6 +1,7 @@
 #include "semvs/devices/sim/sample_texture.hpp"
 
 #include "semvs/core/status.hpp"
+#include "semvs/io/input_file.hpp"
 
 #include <yaml-cpp/yaml.h>
 #include <opencv2/core.hpp>
@@ -158,17 +159,7 @@ std::shared_ptr<SampleTexture> makeRasterTexture(const cv::Mat& grey, double pix
 
 std::shared_ptr<SampleTexture> loadRasterTexture(const std::string& path, double pixel_size) {
   checkPixelSize(pixel_size, "texture '" + path + "'");
-  std::ifstream probe(path, std::ios::binary);
-  if (!probe) throw Error("texture '" + path + "': cannot be read (no such file or no permission)");
-  probe.close();
-  cv::Mat img;
-  try {
-    img = cv::imread(path, cv::IMREAD_ANYDEPTH | cv::IMREAD_GRAYSCALE);
-  } catch (const cv::Exception&) {
-    img.release();
-  }
-  if (img.empty())
-    throw Error("texture '" + path + "': not an image OpenCV can decode (expected PNG, TIFF, JPEG...)");
+  cv::Mat img = readInputImage(path, cv::IMREAD_ANYDEPTH | cv::IMREAD_GRAYSCALE, "texture");
   if (img.depth() == CV_16U) {
     img.convertTo(img, CV_32F, 1.0 / 65535.0);
   } else if (img.depth() != CV_8U) {
@@ -191,19 +182,16 @@ void PatternSpec::validate() const {
 
 PatternSpec loadPatternSpec(const std::string& path) {
   const std::string who = "pattern file '" + path + "'";
-  std::ifstream in(path);
-  if (!in) throw Error(who + ": cannot be read (no such file or no permission)");
-  std::stringstream text;
-  text << in.rdbuf();
+  const std::string text = readInputFile(path, kMaxTextFileBytes, "pattern");
   YAML::Node root;
   try {
-    root = YAML::Load(text.str());
+    root = YAML::Load(text);
   } catch (const YAML::Exception& e) {
     throw Error(who + ": not valid YAML at line " + std::to_string(e.mark.line + 1) + ": " + e.msg);
   }
   if (!root.IsMap()) throw Error(who + ": expected a map with keys type, cols, rows, spacing");
   for (const auto& kv : root) {
-    const std::string key = kv.first.as<std::string>();
+    const std::string key = kv.first.IsScalar() ? kv.first.Scalar() : "(a list or map as a key)";
     if (key != "type" && key != "cols" && key != "rows" && key != "spacing")
       throw Error(who + ": unknown key '" + key + "' (expected type, cols, rows, spacing)");
   }

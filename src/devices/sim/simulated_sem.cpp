@@ -205,6 +205,14 @@ SimulatedSem::SimulatedSem(const SemSettings& settings, std::shared_ptr<const Sa
   };
   positive(settings.pxPerMetre(), "px_per_m_per_mag (or px)");
   positive(settings.pyPerMetre(), "px_per_m_per_mag (or py)");
+  // The renderer works in pixel coordinates of doubles and ints: keep px * py and the image's extent in
+  // sample metres far from overflow and underflow (the scene file's bounds are tighter).
+  for (const double v : {settings.pxPerMetre(), settings.pyPerMetre()})
+    if (v < 1 || v > 1e12) {
+      std::ostringstream os;
+      os << "SimulatedSem: sem.px, py (pixels per metre on the sample) must be in [1, 1e12], got " << v;
+      throw Error(os.str());
+    }
   positive(settings.aperture, "aperture");
   positive(settings.screen_pixel, "screen_pixel");
   if (settings.projection == ProjectionKind::kPerspective)

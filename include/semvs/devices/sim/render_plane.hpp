@@ -43,6 +43,11 @@ struct RenderGeometry {
 
 class PlaneRenderer {
  public:
+  // Blur beyond this sigma (pixels) is rendered at this sigma: the frame is then flat but for the texture's
+  // largest features, and its time (about 4 s for 1024 x 768) and memory stay bounded. Scene files keep
+  // their frames below a quarter of it (io/scene.hpp); a focus sweep far from focus can reach it.
+  static constexpr double kMaxSigmaPixels = 1024;
+
   // Renders rows [row0, row1) of *out (resized to height x width CV_32F if needed; other rows untouched)
   // for the sample pose cMs: gain * grey + offset, grey in [0, 1]. Pixels whose line of sight misses the
   // plane get the background.
@@ -54,7 +59,8 @@ class PlaneRenderer {
                       double* cZ);
 
   // Discrete symmetric kernel with variance `variance` (pixels^2): 3 taps below 0.4, else a sampled
-  // Gaussian whose sigma is solved so that the discrete variance is exact.
+  // Gaussian whose sigma is solved so that the discrete variance is exact. The variance is taken within
+  // [0, kMaxSigmaPixels^2] (NaN as 0).
   static void varianceKernel(double variance, std::vector<float>* kernel);
 
  private:
