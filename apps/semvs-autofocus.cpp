@@ -140,8 +140,8 @@ int main(int argc, char** argv) {
       const semvs::Status st =
           sem.setWorkingDistance(sem.sampleFocusDistance(sim.clock->now()) + initial_defocus);
       if (!st) {  // a value of the command line outside what this scene's SEM can set: usage
-        semvs::cli::printError(kProgram, "--initial-defocus " + std::to_string(initial_defocus) + ": " +
-                                             st.toString());
+        semvs::cli::printError(kProgram,
+                               "--initial-defocus " + std::to_string(initial_defocus) + ": " + st.toString());
         return semvs::cli::kExitUsage;
       }
     }

@@ -91,9 +91,9 @@ int main(int argc, char** argv) {
       ->check(semvs::cli::nonEmptyPath());
   app.add_option("--report", report, "JSON report")->check(semvs::cli::nonEmptyPath());
   app.add_option(
-      "--approximate-poses", approx_file,
-      "JSON array, one [x, y, z, rx_deg, ry_deg, rz_deg] pose cMo per image (the report's 'pose'), "
-      "to pick each view's tilt sign (parallel model)")
+         "--approximate-poses", approx_file,
+         "JSON array, one [x, y, z, rx_deg, ry_deg, rz_deg] pose cMo per image (the report's 'pose'), "
+         "to pick each view's tilt sign (parallel model)")
       ->check(semvs::cli::inputFile("approximate poses"));
   app.add_option("--plots", plots, "directory for residual images and the summary plot")
       ->check(semvs::cli::nonEmptyPath());
@@ -182,7 +182,8 @@ int main(int argc, char** argv) {
                   kind + "; check cols and rows in " + pattern_file + ")");
 
     if (!approx_file.empty()) {
-      const std::string text = semvs::readInputFile(approx_file, semvs::kMaxTextFileBytes, "approximate poses");
+      const std::string text =
+          semvs::readInputFile(approx_file, semvs::kMaxTextFileBytes, "approximate poses");
       nlohmann::json j;
       try {
         j = nlohmann::json::parse(text);

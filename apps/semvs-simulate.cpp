@@ -218,18 +218,17 @@ int main(int argc, char** argv) {
       ->required()
       ->check(semvs::cli::inputFile("scene"));
   auto* frame_opt = app.add_option("--frame", frame_out, "render one frame to this image file")
-                         ->check(semvs::cli::nonEmptyPath());
+                        ->check(semvs::cli::nonEmptyPath());
   app.add_option("--pose", pose_text, "stage pose x,y,z,rx,ry,rz (metres, degrees) for --frame")
       ->needs(frame_opt);
   auto* sweep_opt = app.add_option("--focus-sweep", sweep_text, "FROM:TO:STEP working distances in metres");
-  auto* calib_opt =
-      app.add_option("--calibration-set", calibration_n, "render N views of a calibration pattern (1 to 1000)")
-          ->check(CLI::Range(1, 1000));
+  auto* calib_opt = app.add_option("--calibration-set", calibration_n,
+                                   "render N views of a calibration pattern (1 to 1000)")
+                        ->check(CLI::Range(1, 1000));
   auto* pattern_opt = app.add_option("--pattern", pattern_file, "pattern file for --calibration-set")
-                           ->check(semvs::cli::inputFile("pattern"));
-  auto* out_opt =
-      app.add_option("--out", out_dir, "output directory for --focus-sweep and --calibration-set")
-          ->check(semvs::cli::nonEmptyPath());
+                          ->check(semvs::cli::inputFile("pattern"));
+  auto* out_opt = app.add_option("--out", out_dir, "output directory for --focus-sweep and --calibration-set")
+                      ->check(semvs::cli::nonEmptyPath());
   calib_opt->needs(pattern_opt)->needs(out_opt);
   sweep_opt->needs(out_opt);
   frame_opt->excludes(sweep_opt)->excludes(calib_opt);
@@ -247,7 +246,8 @@ int main(int argc, char** argv) {
     if (*sweep_opt) sweep = parseNumbers(sweep_text, ':', 3, "--focus-sweep", "FROM:TO:STEP in metres");
     // Values the devices would refuse mid-run are refused here, as usage errors.
     if (!pose.empty()) {
-      const semvs::StagePose p = semvs::StagePose::fromArray({pose[0], pose[1], pose[2], pose[3], pose[4], pose[5]});
+      const semvs::StagePose p =
+          semvs::StagePose::fromArray({pose[0], pose[1], pose[2], pose[3], pose[4], pose[5]});
       const semvs::Status st = semvs::SimulatedStageOptions().limits.check(p);
       if (!st) throw CLI::ValidationError("--pose", st.toString());
     }

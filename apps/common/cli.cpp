@@ -5,12 +5,12 @@
 
 #include <opencv2/core/utils/logger.hpp>
 
+#include <unistd.h>
 #include <cmath>
 #include <cstdio>
+#include <iostream>
 #include <limits>
 #include <sstream>
-#include <iostream>
-#include <unistd.h>
 
 namespace semvs::cli {
 
@@ -24,7 +24,8 @@ void printError(const std::string& program, const std::string& message) {
 void progress(const std::string& program, int i, int n, const std::string& what) {
   static const bool tty = ::isatty(2) == 1;
   if (tty) {
-    std::fprintf(stderr, "\r%s: %d of %d (%s)\033[K%s", program.c_str(), i, n, what.c_str(), i == n ? "\n" : "");
+    std::fprintf(stderr, "\r%s: %d of %d (%s)\033[K%s", program.c_str(), i, n, what.c_str(),
+                 i == n ? "\n" : "");
   } else if (i == n || i == 1 || (n >= 10 && i % (n / 10) == 0)) {
     std::fprintf(stderr, "%s: %d of %d (%s)\n", program.c_str(), i, n, what.c_str());
   }

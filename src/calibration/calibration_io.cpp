@@ -106,8 +106,9 @@ CalibrationFile loadCalibrationYaml(const std::string& path) {
   const YAML::Node size = root["image_size"];
   if (!size || !size.IsSequence() || size.size() != 2)
     throw Error(path + ": key image_size must be [width, height]");
-  if (!YAML::convert<unsigned>::decode(size[0], f.width) || !YAML::convert<unsigned>::decode(size[1], f.height) ||
-      f.width == 0 || f.height == 0 || f.width > 65535 || f.height > 65535)
+  if (!YAML::convert<unsigned>::decode(size[0], f.width) ||
+      !YAML::convert<unsigned>::decode(size[1], f.height) || f.width == 0 || f.height == 0 ||
+      f.width > 65535 || f.height > 65535)
     throw Error(path + ": key image_size must be [width, height] in pixels, each in [1, 65535]");
   f.px = num(root, "px", "");
   f.py = num(root, "py", "");

@@ -24,8 +24,7 @@ std::string mebibytes(std::uintmax_t bytes) {
 std::string refusal(const struct stat& st, std::uintmax_t max_bytes, const std::string& what) {
   if (S_ISDIR(st.st_mode)) return "is a directory, expected a " + what + " file";
   if (S_ISFIFO(st.st_mode)) return "is a FIFO (named pipe), expected a regular " + what + " file";
-  if (S_ISCHR(st.st_mode) || S_ISBLK(st.st_mode))
-    return "is a device, expected a regular " + what + " file";
+  if (S_ISCHR(st.st_mode) || S_ISBLK(st.st_mode)) return "is a device, expected a regular " + what + " file";
   if (S_ISSOCK(st.st_mode)) return "is a socket, expected a regular " + what + " file";
   if (!S_ISREG(st.st_mode)) return "is not a regular file, expected a " + what + " file";
   if (static_cast<std::uintmax_t>(st.st_size) > max_bytes)
@@ -163,7 +162,8 @@ bool imageHeaderSize(const std::string& b, std::uint64_t* width, std::uint64_t* 
   return false;
 }
 
-cv::Mat readInputImage(const std::string& path, int flags, const std::string& what, std::uint64_t max_pixels) {
+cv::Mat readInputImage(const std::string& path, int flags, const std::string& what,
+                       std::uint64_t max_pixels) {
   const std::string bytes = readInputFile(path, kMaxImageFileBytes, what);
   std::uint64_t w = 0, h = 0;
   if (imageHeaderSize(bytes, &w, &h) && (w == 0 || h == 0 || w * h > max_pixels))
@@ -180,11 +180,13 @@ cv::Mat readInputImage(const std::string& path, int flags, const std::string& wh
     img.release();  // OpenCV's own pixel limit, or a decoder that throws: reported below in one line
   }
   if (img.empty())
-    throw Error(path + ": not an image OpenCV can decode (corrupt, or not PNG, PGM, TIFF, JPEG...), expected "
-                "the " + what);
+    throw Error(path +
+                ": not an image OpenCV can decode (corrupt, or not PNG, PGM, TIFF, JPEG...), expected "
+                "the " +
+                what);
   if (static_cast<std::uint64_t>(img.total()) > max_pixels)
-    throw Error(path + ": " + std::to_string(img.cols) + " x " + std::to_string(img.rows) + " pixels, more than " +
-                std::to_string(max_pixels) + " allowed for a " + what);
+    throw Error(path + ": " + std::to_string(img.cols) + " x " + std::to_string(img.rows) +
+                " pixels, more than " + std::to_string(max_pixels) + " allowed for a " + what);
   return img;
 }
 

@@ -136,7 +136,8 @@ class SceneReader {
     const auto v = list(sec, "stage", key, 6,
                         "6 numbers [x, y, z (m, within +-1), rx, ry, rz (deg, within +-360)]", -360, 360);
     for (int i = 0; i < 3; ++i)
-      if (std::abs(v[i]) > 1) fail("stage." + key, "6 numbers [x, y, z (m, within +-1), rx, ry, rz (deg)]", sec[key]);
+      if (std::abs(v[i]) > 1)
+        fail("stage." + key, "6 numbers [x, y, z (m, within +-1), rx, ry, rz (deg)]", sec[key]);
     return StagePose::fromArray({v[0], v[1], v[2], v[3], v[4], v[5]});
   }
 
@@ -159,8 +160,8 @@ void checkSceneBudget(const Scene& scene, const SceneReader& r, const YAML::Node
   const double alpha = s.aperture / (2 * s.working_distance);
   if (alpha > kSceneMaxBeamHalfAngle)
     r.fail("sem.aperture", "the beam half-angle aperture / (2 working_distance) must be at most " +
-                               show(kSceneMaxBeamHalfAngle) + " rad, got " + show(alpha) +
-                               " (aperture " + show(s.aperture) + " m)");
+                               show(kSceneMaxBeamHalfAngle) + " rad, got " + show(alpha) + " (aperture " +
+                               show(s.aperture) + " m)");
   // The blur the scene's own frames need: the poses' depth, the depth span of a tilted sample over the
   // field, and the 10 DOF the autofocus and the sweeps explore around focus.
   const double half_diagonal = 0.5 * std::hypot(s.width / px, s.height / py);
@@ -183,12 +184,13 @@ void checkSceneBudget(const Scene& scene, const SceneReader& r, const YAML::Node
   }
   const double drift_px = s.drift_speed * std::max(px, py);
   if (drift_px > kSceneMaxDriftPixelsPerSecond)
-    r.fail("sem.drift_speed", "expected at most " + show(kSceneMaxDriftPixelsPerSecond) +
-                                  " pixel per second (" + show(kSceneMaxDriftPixelsPerSecond / std::max(px, py)) +
-                                  " m/s here), got " + show(s.drift_speed) + " m/s (" + show(drift_px) +
-                                  " pixels per second)");
+    r.fail("sem.drift_speed",
+           "expected at most " + show(kSceneMaxDriftPixelsPerSecond) + " pixel per second (" +
+               show(kSceneMaxDriftPixelsPerSecond / std::max(px, py)) + " m/s here), got " +
+               show(s.drift_speed) + " m/s (" + show(drift_px) + " pixels per second)");
   if (s.scan_bands > static_cast<int>(s.height))
-    r.fail("sem.scan_bands", "at most the image height (" + std::to_string(s.height) + ")", sem["scan_bands"]);
+    r.fail("sem.scan_bands", "at most the image height (" + std::to_string(s.height) + ")",
+           sem["scan_bands"]);
 }
 
 Scene parseScene(const YAML::Node& root, const std::string& path) {
@@ -217,8 +219,10 @@ Scene parseScene(const YAML::Node& root, const std::string& path) {
   s.width = static_cast<unsigned>(v[0]);
   s.height = static_cast<unsigned>(v[1]);
   s.magnification = r.number(sem, "sem", "magnification", 0, 10, 500000, true);
-  s.px = r.number(sem, "sem", "px", 0, kSceneMinPixelsPerMetre, kSceneMaxPixelsPerMetre, false, " pixels per metre");
-  s.py = r.number(sem, "sem", "py", 0, kSceneMinPixelsPerMetre, kSceneMaxPixelsPerMetre, false, " pixels per metre");
+  s.px = r.number(sem, "sem", "px", 0, kSceneMinPixelsPerMetre, kSceneMaxPixelsPerMetre, false,
+                  " pixels per metre");
+  s.py = r.number(sem, "sem", "py", 0, kSceneMinPixelsPerMetre, kSceneMaxPixelsPerMetre, false,
+                  " pixels per metre");
   if ((s.px > 0) != (s.py > 0))
     throw Error(path + ": keys 'sem.px' and 'sem.py' go together: give both or neither");
   // px_per_m_per_mag is required unless px and py are given.
@@ -242,7 +246,8 @@ Scene parseScene(const YAML::Node& root, const std::string& path) {
       r.number(sem, "sem", "perspective_distance", s.perspective_distance, 1e-3, 1, false, " m");
   s.drift_speed = r.number(sem, "sem", "drift_speed", s.drift_speed, 0, 1e-3, false, " m/s");
   s.noise_scale = r.number(sem, "sem", "noise_scale", s.noise_scale, 0, 10, false);
-  s.brightness_per_wd = r.number(sem, "sem", "brightness_per_wd", s.brightness_per_wd, -20, 20, false, " per m");
+  s.brightness_per_wd =
+      r.number(sem, "sem", "brightness_per_wd", s.brightness_per_wd, -20, 20, false, " per m");
   s.contrast_per_wd = r.number(sem, "sem", "contrast_per_wd", s.contrast_per_wd, -20, 20, false, " per m");
   s.scan_bands = static_cast<int>(r.integer(sem, "sem", "scan_bands", s.scan_bands, 1, 4096, false));
 
@@ -258,7 +263,8 @@ Scene parseScene(const YAML::Node& root, const std::string& path) {
   } catch (const Error& e) {
     throw Error(path + ": key 'sample.texture': file " + e.what());
   }
-  scene.sample.texture_pixel_size = r.number(sample, "sample", "texture_pixel_size", 0, 1e-11, 1e-3, true, " m");
+  scene.sample.texture_pixel_size =
+      r.number(sample, "sample", "texture_pixel_size", 0, 1e-11, 1e-3, true, " m");
 
   const YAML::Node stage = r.section(root, "stage", false, {"initial_pose", "desired_pose"});
   scene.stage.initial_pose = r.pose(stage, "initial_pose");
@@ -276,8 +282,8 @@ Scene loadScene(const std::string& path) {
   } catch (const YAML::Exception& e) {
     // yaml-cpp's own words name neither the file nor the key: say where in the file.
     const std::string where = e.mark.is_null() ? ""
-                              : "line " + std::to_string(e.mark.line + 1) + ", column " +
-                                    std::to_string(e.mark.column + 1) + ": ";
+                                               : "line " + std::to_string(e.mark.line + 1) + ", column " +
+                                                     std::to_string(e.mark.column + 1) + ": ";
     throw Error(path + ": not valid YAML (" + where + e.msg + ")");
   }
 }

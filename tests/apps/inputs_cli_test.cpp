@@ -29,8 +29,8 @@ int lineCount(const std::string& s) {
 }
 
 // Runs a tool under `timeout`, so that a tool that blocks fails the test instead of hanging it (124).
-test::CommandResult runTool(const std::string& tool, const std::string& args) {
-  return test::runCommand("timeout 60 " + test::app(tool) + " " + args);
+test::CommandResult runTool(const std::string& tool, const std::string& args, const std::string& cwd = ".") {
+  return test::runCommand("cd " + cwd + " && timeout 30 " + test::app(tool) + " " + args);
 }
 
 void expectOneLine(const test::CommandResult& r, int code, const std::string& must_contain,
@@ -46,9 +46,9 @@ TEST(InputsCli, FifoAsSceneIsRefusedAtOnceAsUsage) {
   ASSERT_EQ(::mkfifo(fifo.c_str(), 0600), 0);
   for (const char* tool : {"semvs-simulate", "semvs-servo", "semvs-autofocus"}) {
     const std::string args = std::string("--scene ") + fifo +
-                             (tool == std::string("semvs-simulate") ? " --frame " + dir + "/f.png"
+                             (tool == std::string("semvs-simulate")    ? " --frame " + dir + "/f.png"
                               : tool == std::string("semvs-autofocus") ? " --method fit"
-                                                                      : "");
+                                                                       : "");
     expectOneLine(runTool(tool, args), 2, fifo + ": is a FIFO (named pipe)", args);
   }
 }
@@ -84,8 +84,7 @@ TEST(InputsCli, NanAndInfiniteNumbersAreUsageErrors) {
 TEST(InputsCli, FramesBeyondTheBudgetAreUsageErrors) {
   for (const char* method : {"dynamic", "fit"}) {
     for (const char* frames : {"100000000", "2147483647"}) {
-      const std::string args =
-          "--scene " + defaultScene() + " --method " + method + " --frames " + frames;
+      const std::string args = "--scene " + defaultScene() + " --method " + method + " --frames " + frames;
       expectOneLine(runTool("semvs-autofocus", args), 2, "--frames", args);
     }
   }
@@ -107,7 +106,7 @@ TEST(InputsCli, EmptyOutputPathsAreUsageErrors) {
        "--output"},
   };
   for (const Case& c : cases) {
-    const test::CommandResult r = runTool(c.tool, c.args);
+    const test::CommandResult r = runTool(c.tool, c.args, dir);  // "" would mean dir itself
     expectOneLine(r, 2, c.option, c.args);
     EXPECT_NE(r.err.find("empty"), std::string::npos) << r.err;
   }

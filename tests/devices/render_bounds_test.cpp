@@ -1,7 +1,7 @@
 // The renderer's arithmetic stays defined for any blur: the kernel is bounded for a huge or NaN variance,
 // and the simulated SEM refuses pixel scales whose products would overflow.
-#include "semvs/core/status.hpp"
 #include "semvs/core/clock.hpp"
+#include "semvs/core/status.hpp"
 #include "semvs/devices/sim/render_plane.hpp"
 #include "semvs/devices/sim/sample_texture.hpp"
 #include "semvs/devices/sim/simulated_sem.hpp"
@@ -16,8 +16,8 @@ namespace {
 
 TEST(RenderBounds, KernelOfAHugeOrNanVarianceIsBoundedAndNormalised) {
   const size_t max_taps = 2 * static_cast<size_t>(std::ceil(3.5 * PlaneRenderer::kMaxSigmaPixels) + 1) + 1;
-  for (const double variance : {1e30, std::numeric_limits<double>::infinity(),
-                                std::numeric_limits<double>::quiet_NaN(), -1.0}) {
+  for (const double variance :
+       {1e30, std::numeric_limits<double>::infinity(), std::numeric_limits<double>::quiet_NaN(), -1.0}) {
     std::vector<float> k;
     PlaneRenderer::varianceKernel(variance, &k);
     ASSERT_FALSE(k.empty()) << variance;

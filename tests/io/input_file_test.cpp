@@ -1,7 +1,7 @@
 // Reading user-named files: only regular files within a size limit, a FIFO refused without blocking, image
 // headers checked before decoding; every refusal one line naming the file.
-#include "semvs/core/status.hpp"
 #include "semvs/io/input_file.hpp"
+#include "semvs/core/status.hpp"
 #include "test_support.hpp"
 
 #include <opencv2/imgcodecs.hpp>
@@ -73,20 +73,24 @@ TEST(InputFile, ImageHeadersAreCheckedBeforeDecoding) {
   EXPECT_EQ(ok.cols, 48);
   EXPECT_EQ(ok.rows, 32);
   // The same image is too large under a limit of 1000 pixels: refused from its header.
-  EXPECT_NE(errorOf([&] { readInputImage(dir + "/ok.png", cv::IMREAD_UNCHANGED, "image", 1000); })
-                .find("ok.png: the image header says 48 x 32 pixels, expected at least 1 x 1 and at most 1000"),
+  EXPECT_NE(errorOf([&] {
+              readInputImage(dir + "/ok.png", cv::IMREAD_UNCHANGED, "image", 1000);
+            }).find("ok.png: the image header says 48 x 32 pixels, expected at least 1 x 1 and at most 1000"),
             std::string::npos);
   std::ofstream(dir + "/cut.png", std::ios::binary) << bytes.substr(0, bytes.size() - 8);
-  EXPECT_NE(errorOf([&] { readInputImage(dir + "/cut.png", cv::IMREAD_UNCHANGED, "image"); })
-                .find("cut.png: truncated PNG"),
+  EXPECT_NE(errorOf([&] {
+              readInputImage(dir + "/cut.png", cv::IMREAD_UNCHANGED, "image");
+            }).find("cut.png: truncated PNG"),
             std::string::npos);
   std::ofstream(dir + "/huge.pgm", std::ios::binary) << "P5\n# comment\n100000 100000\n255\n";
-  EXPECT_NE(errorOf([&] { readInputImage(dir + "/huge.pgm", cv::IMREAD_UNCHANGED, "image"); })
-                .find("huge.pgm: the image header says 100000 x 100000 pixels"),
+  EXPECT_NE(errorOf([&] {
+              readInputImage(dir + "/huge.pgm", cv::IMREAD_UNCHANGED, "image");
+            }).find("huge.pgm: the image header says 100000 x 100000 pixels"),
             std::string::npos);
   std::ofstream(dir + "/text.png") << "not an image";
-  EXPECT_NE(errorOf([&] { readInputImage(dir + "/text.png", cv::IMREAD_UNCHANGED, "image"); })
-                .find("text.png: not an image OpenCV can decode"),
+  EXPECT_NE(errorOf([&] {
+              readInputImage(dir + "/text.png", cv::IMREAD_UNCHANGED, "image");
+            }).find("text.png: not an image OpenCV can decode"),
             std::string::npos);
 }
 

@@ -73,7 +73,8 @@ TEST_F(SceneBounds, TheExampleLoads) {
 }
 
 TEST_F(SceneBounds, NanInfinityAndEmptyValuesAreRefusedNamingTheKey) {
-  for (const char* key : {"magnification", "working_distance", "aperture", "screen_pixel", "px_per_m_per_mag"}) {
+  for (const char* key :
+       {"magnification", "working_distance", "aperture", "screen_pixel", "px_per_m_per_mag"}) {
     for (const char* value : {".nan", ".inf", "-.inf", ""}) {
       const std::string line = std::string(key) + ": " + value;
       expectRefused(key, line, std::string("'sem.") + key + "': expected a number in [");
@@ -109,7 +110,8 @@ TEST_F(SceneBounds, EachKeyHasItsPhysicalRange) {
   } cases[] = {
       {"magnification", "magnification: 5", "'sem.magnification': expected a number in [10, 500000]"},
       {"magnification", "magnification: 1e6", "'sem.magnification'"},
-      {"working_distance", "working_distance: 0.2", "'sem.working_distance': expected a number in [0.001, 0.05] m"},
+      {"working_distance", "working_distance: 0.2",
+       "'sem.working_distance': expected a number in [0.001, 0.05] m"},
       {"aperture", "aperture: 0.1", "'sem.aperture': expected a number in [1e-06, 0.001] m"},
       {"aperture", "aperture: 3", "'sem.aperture'"},
       {"screen_pixel", "screen_pixel: 1", "'sem.screen_pixel'"},
@@ -140,7 +142,8 @@ TEST_F(SceneBounds, PixelScalesStayWhereTheRendererIsExact) {
   // The product px_per_m_per_mag x magnification is bounded too.
   std::string big = edited("px_per_m_per_mag", "px_per_m_per_mag: 1e6");
   big = big.replace(big.find("magnification: 1000"), 19, "magnification: 500000");
-  EXPECT_NE(errorOf(big).find("key 'sem.px_per_m_per_mag': pixels per metre on the sample"), std::string::npos)
+  EXPECT_NE(errorOf(big).find("key 'sem.px_per_m_per_mag': pixels per metre on the sample"),
+            std::string::npos)
       << errorOf(big);
   std::string skewed = edited("px_per_m_per_mag", "px: 8.97e6");
   skewed.replace(skewed.find("  px: 8.97e6\n"), 0, "  py: 8.97e4\n");

@@ -37,7 +37,8 @@ struct PatternDetection {
 PatternDetection detectPattern(const cv::Mat& image, const PatternSpec& spec,
                                const DetectionOptions& options = {});
 // Reads the file first (io/input_file.hpp: a regular file, its header at most kMaxInputImagePixels); a file
-// that is not a readable image throws semvs::Error naming it: it is a mistake, not a view without the pattern.
+// that is not a readable image throws semvs::Error naming it: it is a mistake, not a view without the
+// pattern.
 PatternDetection detectPatternInFile(const std::string& path, const PatternSpec& spec,
                                      const DetectionOptions& options = {});
 

@@ -12,7 +12,7 @@ namespace semvs {
 
 // Size limits by kind of file. Text files (scene, pattern, calibration, poses) are a few kB; images are
 // bounded by pixels (kMaxInputImagePixels) and by bytes (an uncompressed 16-bit image of that many pixels).
-constexpr std::uintmax_t kMaxTextFileBytes = 16u << 20;  // 16 MiB
+constexpr std::uintmax_t kMaxTextFileBytes = 16u << 20;   // 16 MiB
 constexpr std::uint64_t kMaxInputImagePixels = 1u << 26;  // 67 Mpixels, e.g. 8192 x 8192
 constexpr std::uintmax_t kMaxImageFileBytes = 2 * kMaxInputImagePixels + (1u << 20);
 
