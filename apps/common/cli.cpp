@@ -2,10 +2,16 @@
 
 #include "semvs/core/status.hpp"
 #include "semvs/io/usage_error.hpp"
+#include "semvs/io/input_file.hpp"
 
+#include <opencv2/core/utils/logger.hpp>
+
+#include <unistd.h>
+#include <cmath>
 #include <cstdio>
 #include <iostream>
-#include <unistd.h>
+#include <limits>
+#include <sstream>
 
 namespace semvs::cli {
 
@@ -19,14 +25,52 @@ void printError(const std::string& program, const std::string& message) {
 void progress(const std::string& program, int i, int n, const std::string& what) {
   static const bool tty = ::isatty(2) == 1;
   if (tty) {
-    std::fprintf(stderr, "\r%s: %d of %d (%s)\033[K%s", program.c_str(), i, n, what.c_str(), i == n ? "\n" : "");
+    std::fprintf(stderr, "\r%s: %d of %d (%s)\033[K%s", program.c_str(), i, n, what.c_str(),
+                 i == n ? "\n" : "");
   } else if (i == n || i == 1 || (n >= 10 && i % (n / 10) == 0)) {
     std::fprintf(stderr, "%s: %d of %d (%s)\n", program.c_str(), i, n, what.c_str());
   }
   std::fflush(stderr);
 }
 
+CLI::Validator finiteIn(double lo, double hi) {
+  std::ostringstream range;
+  range << "a finite number in [" << lo << ", " << hi << "]";
+  const std::string expected = range.str();
+  return CLI::Validator(
+      [lo, hi, expected](std::string& text) -> std::string {
+        double v = 0;
+        if (!CLI::detail::lexical_cast(text, v) || !std::isfinite(v) || v < lo || v > hi)
+          return "expected " + expected + ", got '" + text + "'";
+        return "";
+      },
+      expected, "FINITE");
+}
+
+CLI::Validator nonEmptyPath() {
+  return CLI::Validator(
+      [](std::string& text) -> std::string {
+        return text.empty() ? "expected a path, got an empty string" : "";
+      },
+      "", "NONEMPTY");
+}
+
+CLI::Validator inputFile(const std::string& what) {
+  return CLI::Validator(
+      [what](std::string& path) -> std::string {
+        try {
+          checkInputFile(path, std::numeric_limits<std::uintmax_t>::max(), what);
+        } catch (const semvs::Error& e) {
+          return e.what();
+        }
+        return "";
+      },
+      "", "FILE");
+}
+
 int parse(CLI::App& app, int argc, char** argv) {
+  // OpenCV's log lines ("[ WARN:0@0.1] ...") are not this tool's messages; failures are reported by it.
+  cv::utils::logging::setLogLevel(cv::utils::logging::LOG_LEVEL_SILENT);
   try {
     app.parse(argc, argv);
   } catch (const CLI::CallForHelp& e) {
