@@ -48,6 +48,8 @@ class CheckingStage : public Stage {
   bool isPoseReachable(const StagePose& pose) const override { return inner_.isPoseReachable(pose); }
   MoveStatus moveStatus() override { return watch(inner_.moveStatus()); }
   const StageLimits& limits() const override { return inner_.limits(); }
+  Status setCommandTimeout(double seconds) override { return watch(inner_.setCommandTimeout(seconds)); }
+  double commandTimeout() const override { return inner_.commandTimeout(); }
 
   // Checks the true pose now (the harness calls it after every frame too).
   void checkPose() {
