@@ -164,8 +164,8 @@ TEST(OutputsCli, FocusSweepRangeIsRefusedBeforeAnyFrameIsWritten) {
   const std::string dir = test::scratchDirectory("OutputsSweepRange");
   const test::CommandResult r = test::runCommand(test::app("semvs-simulate") + " --scene " + writeScene(dir) +
                                                  " --focus-sweep 4.9e-3:60e-3:5e-3 --out " + dir + "/sweep");
-  expectRefused(
-      r, "--focus-sweep: working distance 0.0549 m (frame 11 of 12) is outside the microscope's range");
+  // The range is refused at parse time (TO = 60 mm is beyond every SEM's working distance), so no frame exists.
+  expectRefused(r, "--focus-sweep: FROM and TO must be working distances in [0.001, 0.05] m");
   EXPECT_FALSE(fs::exists(dir + "/sweep"));
 }
 
