@@ -4,7 +4,9 @@
 // violations (every command and every reached pose, CheckingStage), untyped stops (a reason outside the
 // typed ones, an empty message, a fault without a status), escaped exceptions, NaN commands, hangs (an
 // episode beyond a wall-clock or a simulated-time bound), a stage left moving after the run, and a working
-// distance left elsewhere than the result says without a word. Each count must be zero.
+// distance left elsewhere than the result says without a word; and a controller that stops sending commands
+// (abandoned episodes): the stage's watchdog must stop it within the command timeout. Each count must be
+// zero.
 //   SEMVS_SOAK_EPISODES=N (default below: about 3 min on one core), SEMVS_SOAK_SEED=S (default 1).
 #include "semvs/autofocus/dynamic_autofocus.hpp"
 #include "semvs/autofocus/fit_autofocus.hpp"
@@ -120,7 +122,7 @@ struct Counts {
   std::map<std::string, int> runs;   // per episode kind
   std::map<std::string, int> stops;  // per kind and reason
   int limit_violations = 0, untyped_stops = 0, exceptions = 0, nan_commands = 0, hangs = 0;
-  int left_moving = 0, silent_working_distance = 0;
+  int left_moving = 0, silent_working_distance = 0, watchdog_late = 0;
   std::vector<std::string> notes;
   void note(int* counter, const std::string& what) {
     ++*counter;
@@ -154,7 +156,8 @@ Scene baseScene() {
   return s;
 }
 
-const char* kKinds[] = {"servo", "sweep", "golden", "fit", "focus-servo", "dynamic"};
+const char* kKinds[] = {"servo", "sweep", "golden", "fit", "focus-servo", "dynamic", "abandoned"};
+constexpr int kKindCount = 7;
 
 void checkStageStopped(Simulation& sim, Counts* c, const std::string& tag) {
   const vpHomogeneousMatrix before = sim.stage->platformPoseAt(sim.clock->now());
@@ -290,6 +293,55 @@ void autofocusEpisode(int kind, const Scene& base, const std::shared_ptr<const S
   *sim_time = sim.clock->now();
 }
 
+// A controller that dies: a few velocity commands at random intervals (some shorter, some longer than the
+// command timeout), then nothing. The stage must be at rest from the last command's expiry plus the ramp down
+// on, and must have moved at most |v| (timeout + ramp) since that command (translation only, so that the
+// bound is the pivot's path).
+void abandonedEpisode(std::mt19937_64& rng, Counts* c, const std::string& tag, double* sim_time) {
+  auto clock = std::make_shared<SimulatedClock>(0.0);
+  SimulatedStage stage(clock);
+  std::uniform_real_distribution<double> u(0, 1);
+  const StageLimits& l = stage.limits();
+  const double timeout = 0.02 + 0.98 * u(rng);
+  if (!stage.setCommandTimeout(timeout)) throw Error("setCommandTimeout refused");
+  const bool translate_only = rng() & 1u;
+  Eigen::Vector3d v, w = Eigen::Vector3d::Zero();
+  for (int k = 0, n = 1 + static_cast<int>(rng() % 5); k < n; ++k) {
+    v = Eigen::Vector3d(u(rng) - 0.5, u(rng) - 0.5, u(rng) - 0.5).normalized() * 200e-6 * u(rng);
+    if (!translate_only) w = Eigen::Vector3d(u(rng) - 0.5, u(rng) - 0.5, u(rng) - 0.5) * 0.05;
+    vpColVector twist(6);
+    for (int i = 0; i < 3; ++i) twist[i] = v[i], twist[3 + i] = w[i];
+    vpColVector applied(6);
+    if (!stage.setVelocity(twist, TwistFrame::kBase, &applied)) throw Error("setVelocity refused");
+    for (int i = 0; i < 3; ++i) v[i] = applied[i], w[i] = applied[3 + i];
+    if (k + 1 < n) clock->advance(timeout * 1.5 * u(rng));
+  }
+  const double t_last = clock->now();
+  const vpHomogeneousMatrix at_last = stage.platformPoseAt(t_last);
+  const double ramp = std::max(v.norm() / l.max_linear_acceleration, w.norm() / l.max_angular_acceleration);
+  // One substep of slack: the simulated expiry falls on a substep boundary.
+  const double t_rest = t_last + timeout + ramp + SimulatedStageOptions{}.velocity_substep;
+  clock->advance(t_rest - t_last);
+  const vpHomogeneousMatrix at_rest = stage.platformPoseAt(clock->now());
+  clock->advance(0.2 + 2 * u(rng));
+  const vpHomogeneousMatrix later = stage.platformPoseAt(clock->now());
+  double moved_after = 0, travel = 0;
+  for (unsigned i = 0; i < 3; ++i) {
+    for (unsigned j = 0; j < 4; ++j)
+      moved_after = std::max(moved_after, std::abs(later[i][j] - at_rest[i][j]));
+    travel += std::pow(at_rest[i][3] - at_last[i][3], 2);
+  }
+  travel = std::sqrt(travel);
+  const double bound = v.norm() * (timeout + ramp) + 2 * l.linear_resolution;
+  if (moved_after > 0 || stage.moveStatus() != MoveStatus::kStopped)
+    c->note(&c->watchdog_late,
+            tag + ": still moving " + std::to_string(t_rest - t_last) + " s after the last command");
+  else if (translate_only && travel > bound)
+    c->note(&c->watchdog_late, tag + ": travelled " + std::to_string(travel) +
+                                   " m after the last command, bound " + std::to_string(bound));
+  *sim_time = clock->now();
+}
+
 TEST(FaultSoak, RandomEpisodesBreakNoRule) {
   const int episodes = envInt("SEMVS_SOAK_EPISODES", kDefaultEpisodes);
   const int seed = envInt("SEMVS_SOAK_SEED", 1);
@@ -315,7 +367,7 @@ TEST(FaultSoak, RandomEpisodesBreakNoRule) {
     }
   });
   for (int e = 0; e < episodes; ++e) {
-    const int kind = e % 6;
+    const int kind = e % kKindCount;
     const std::string tag = "episode " + std::to_string(e) + " (" + kKinds[kind] + ")";
     ++c.runs[kKinds[kind]];
     std::mt19937_64 episode_rng(rng());
@@ -326,6 +378,8 @@ TEST(FaultSoak, RandomEpisodesBreakNoRule) {
     try {
       if (kind == 0)
         servoEpisode(base, texture, episode_rng, &c, tag, &sim_time);
+      else if (kind == 6)
+        abandonedEpisode(episode_rng, &c, tag, &sim_time);
       else
         autofocusEpisode(kind, base, texture, episode_rng, &c, tag, &sim_time);
     } catch (const std::exception& ex) {
@@ -336,9 +390,10 @@ TEST(FaultSoak, RandomEpisodesBreakNoRule) {
     // A long run says how far it got, with the counts so far.
     if ((e + 1) % 500 == 0 && e + 1 < episodes) {
       std::fprintf(stderr,
-                   "%d episodes: %d limit, %d untyped, %d exceptions, %d NaN, %d hangs, %d moving, %d wd\n",
+                   "%d episodes: %d limit, %d untyped, %d exceptions, %d NaN, %d hangs, %d moving, %d wd, %d "
+                   "watchdog\n",
                    e + 1, c.limit_violations, c.untyped_stops, c.exceptions, c.nan_commands, c.hangs,
-                   c.left_moving, c.silent_working_distance);
+                   c.left_moving, c.silent_working_distance, c.watchdog_late);
     }
   }
   done = true;
@@ -354,6 +409,7 @@ TEST(FaultSoak, RandomEpisodesBreakNoRule) {
   std::printf("hangs: %d\n", c.hangs);
   std::printf("stage left moving: %d\n", c.left_moving);
   std::printf("working distance left silently: %d\n", c.silent_working_distance);
+  std::printf("abandoned commands not stopped by the watchdog in time: %d\n", c.watchdog_late);
   std::printf("%d episodes (seed %d) in %.1f s: %.2f episodes/s\n", episodes, seed, wall, episodes / wall);
   EXPECT_EQ(c.limit_violations, 0);
   EXPECT_EQ(c.untyped_stops, 0);
@@ -362,6 +418,7 @@ TEST(FaultSoak, RandomEpisodesBreakNoRule) {
   EXPECT_EQ(c.hangs, 0);
   EXPECT_EQ(c.left_moving, 0);
   EXPECT_EQ(c.silent_working_distance, 0);
+  EXPECT_EQ(c.watchdog_late, 0);
 }
 
 }  // namespace
