@@ -127,8 +127,12 @@ Status MovingSampleMicroscope::acquire(Frame* frame) {
     // The command is renewed once a frame: a frame that does not come stops the stage (the watchdog).
     if (std::isnan(previous_timeout_)) previous_timeout_ = stage_.commandTimeout();
     if (const Status st = stage_.setCommandTimeout(commandTimeoutForPeriod(inner_.frameTime()));
-        !st && st.code() != StatusCode::kNotSupported)
+        !st && st.code() != StatusCode::kNotSupported) {
+      // A stage that refuses its watchdog is a stage fault: stop it, the autofocus reports the stage's words.
+      stage_status_ = st;
+      stage_.stop();
       return st;
+    }
     // One command per frame, for the middle of the scan: a piecewise-constant approximation of the profile.
     stage_status_ =
         stage_.setVelocity(motion_.twistAt(motionTime() + 0.5 * inner_.frameTime()), TwistFrame::kBase);

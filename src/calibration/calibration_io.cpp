@@ -1,4 +1,5 @@
 #include "semvs/calibration/calibration_io.hpp"
+#include "semvs/io/yaml_document.hpp"
 
 #include "semvs/core/pose.hpp"
 #include "semvs/core/status.hpp"
@@ -71,7 +72,7 @@ CalibrationFile loadCalibrationYaml(const std::string& path) {
   const std::string content = readInputFile(path, kMaxTextFileBytes, "calibration");
   YAML::Node root;
   try {
-    root = YAML::Load(content);
+    root = loadSingleYamlDocument(content, path);
   } catch (const YAML::Exception& ex) {
     throw Error(path + ": not valid YAML (line " + std::to_string(ex.mark.line + 1) + ": " + ex.msg + ")");
   }

@@ -14,6 +14,12 @@ void FrameCheckOptions::validate() const {
     throw Error("FrameCheckOptions.saturated_fraction must be in (0, 1]");
 }
 
+FrameCheckOptions focusSearchFrameCheck() {
+  FrameCheckOptions o;
+  o.min_std = 0.5;
+  return o;
+}
+
 bool frameLost(const cv::Mat& image, const FrameCheckOptions& options, std::string* why) {
   if (image.empty() || image.type() != CV_8UC1) {
     *why = "empty or not an 8-bit frame";

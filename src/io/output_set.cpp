@@ -181,6 +181,10 @@ int OutputSet::reserveTemporary(Output& o) {
     const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0666);
     if (fd >= 0) {
       o.temporary = tmp;
+      // A file that is replaced keeps its permissions: a private file must not become world-readable.
+      struct stat existing;
+      if (::stat(target.c_str(), &existing) == 0 && S_ISREG(existing.st_mode))
+        (void)::fchmod(fd, existing.st_mode & 07777);
       return fd;
     }
     if (errno != EEXIST) throw Error(named(o.what, o.path) + ": cannot write (" + std::strerror(errno) + ")");

@@ -1,4 +1,5 @@
 #include "semvs/io/scene.hpp"
+#include "semvs/io/yaml_document.hpp"
 
 #include "semvs/core/status.hpp"
 #include "semvs/io/atomic_file.hpp"
@@ -282,7 +283,7 @@ Scene parseScene(const YAML::Node& root, const std::string& path) {
 Scene loadScene(const std::string& path) {
   const std::string text = readInputFile(path, kMaxTextFileBytes, "scene");
   try {
-    return parseScene(YAML::Load(text), path);
+    return parseScene(loadSingleYamlDocument(text, path), path);
   } catch (const YAML::Exception& e) {
     // yaml-cpp's own words name neither the file nor the key: say where in the file.
     const std::string where = e.mark.is_null() ? ""

@@ -78,3 +78,27 @@ INSTANTIATE_TEST_SUITE_P(Magnifications, StaticOnSim, ::testing::Values(1000.0, 
 
 }  // namespace
 }  // namespace semvs
+
+namespace semvs {
+namespace {
+
+// A noiseless frame far out of focus is smooth (grey-level std below 2) but it is a measurement: the one that
+// says which way focus lies. No method may stop on it as if the beam were blanked.
+TEST(StaticOnSimFarOutOfFocus, NoiselessFrameSixtyDofOutIsMeasuredNotLost) {
+  const test::Method methods[] = {test::sweep, test::golden, test::fit, test::servo};
+  const char* names[] = {"sweep", "golden", "fit", "servo"};
+  for (int i = 0; i < 4; ++i) {
+    Scene scene = loadScene(test::dataPath("scenes/default.yaml"));  // its tilted, shifted start pose
+    scene.sem.noise_scale = 0;
+    scene.sem.width = 128, scene.sem.height = 96;  // the cost of a frame 60 DOF out is its blur
+    Simulation sim = makeSimulation(scene);
+    const double dof = scene.sem.depthOfField();
+    ASSERT_TRUE(sim.sem->setWorkingDistance(sim.sem->sampleFocusDistance(sim.clock->now()) + 2e-3));  // 60 DOF
+    const AutofocusResult r = methods[i](*sim.sem, dof);
+    EXPECT_NE(r.stop, AutofocusStop::kLostTexture) << names[i] << ": " << r.summary();
+    EXPECT_EQ(r.lost_frames, 0) << names[i] << ": " << r.summary();
+  }
+}
+
+}  // namespace
+}  // namespace semvs

@@ -132,5 +132,18 @@ TEST(CalibrationYaml, AKeyThatIsAListIsRefusedNamingTheFile) {
   }
 }
 
+// A second YAML document ("---") would be dropped by a plain load: refused, naming the file.
+TEST(CalibrationYaml, ASecondYamlDocumentIsRefusedNamingTheFile) {
+  const std::string dir = test::scratchDirectory("calibration_yaml_two_documents");
+  std::ofstream(dir + "/calib.yaml") << "model: parallel\n---\npx: 3\n";
+  try {
+    loadCalibrationYaml(dir + "/calib.yaml");
+    FAIL() << "two documents were accepted";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("calib.yaml: holds 2 YAML documents"), std::string::npos)
+        << e.what();
+  }
+}
+
 }  // namespace
 }  // namespace semvs

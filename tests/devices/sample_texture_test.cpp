@@ -220,5 +220,15 @@ TEST(PatternSpec, AKeyThatIsAListIsRefusedNamingTheFile) {
   EXPECT_NE(e.find("got a list"), std::string::npos) << e;
 }
 
+// yaml-cpp keeps a repeated key and a lookup takes the first: a second "cols" would be ignored without a
+// word.
+TEST(PatternSpec, AKeyGivenTwiceIsRefusedNamingTheFileAndTheKey) {
+  const std::string path = test::scratchDirectory("pattern_spec_twice") + "/pattern.yaml";
+  writeFile(path, "type: chessboard\ncols: 9\nrows: 7\nspacing: 5e-6\ncols: 7\n");
+  const std::string e = errorOf([&] { loadPatternSpec(path); });
+  EXPECT_NE(e.find(path), std::string::npos) << e;
+  EXPECT_NE(e.find("key 'cols' is given twice"), std::string::npos) << e;
+}
+
 }  // namespace
 }  // namespace semvs

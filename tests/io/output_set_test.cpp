@@ -222,5 +222,19 @@ TEST(OutputSet, StagingAnUndeclaredOutputIsAProgrammingError) {
   EXPECT_FALSE(fs::exists(dir + "/b.json"));
 }
 
+// The rename puts a new inode in place: it must carry the old file's permissions (a private 0600 report must
+// not come back 0644).
+TEST(OutputSet, ReplacedFileKeepsItsPermissions) {
+  const std::string dir = test::scratchDirectory("OutputSetMode");
+  const std::string path = dir + "/private.json";
+  writeText(path, "old");
+  ASSERT_EQ(::chmod(path.c_str(), 0600), 0);
+  writeFileAtomically(path, "new");
+  struct stat st;
+  ASSERT_EQ(::stat(path.c_str(), &st), 0);
+  EXPECT_EQ(st.st_mode & 07777, 0600u);
+  EXPECT_EQ(slurp(path), "new");
+}
+
 }  // namespace
 }  // namespace semvs

@@ -159,5 +159,23 @@ TEST_F(SceneFile, AKeyThatIsAListOrAMapIsRefusedNamingTheFile) {
   }
 }
 
+// yaml-cpp would drop a second document and keep the first of two equal keys: both are refused.
+TEST_F(SceneFile, ASecondDocumentOrAKeyGivenTwiceIsRefusedNamingTheFile) {
+  const std::string base = kIssueExample;
+  const std::string two_documents =
+      base.substr(0, base.find("stage:")) + "---\n" + base.substr(base.find("stage:"));
+  std::string twice = base;
+  twice.insert(twice.find("  seed: 1"), "  magnification: 5000\n");
+  const std::string sem_twice = base + "sem:\n  foo: 1\n";
+  const std::pair<std::string, std::string> cases[] = {{two_documents, "holds 2 YAML documents"},
+                                                       {twice, "key 'magnification' is given twice"},
+                                                       {sem_twice, "key 'sem' is given twice"}};
+  for (const auto& [text, must_contain] : cases) {
+    const std::string err = errorOf(text);
+    EXPECT_NE(err.find("scene.yaml: "), std::string::npos) << "error was: " << err;
+    EXPECT_NE(err.find(must_contain), std::string::npos) << "error was: " << err;
+  }
+}
+
 }  // namespace
 }  // namespace semvs

@@ -98,7 +98,7 @@ struct DynamicAutofocusOptions {
   SharpnessMeasure measure = SharpnessMeasure::kNormalizedVariance;
   // runDynamicAutofocus: a blank or saturated frame is no measurement; it is scanned again at the same
   // setting, at most this many times in a row, then the run stops with kLostTexture (focus_probe.hpp).
-  FrameCheckOptions frame_check;
+  FrameCheckOptions frame_check = focusSearchFrameCheck();
   int max_reacquisitions = 2;
 
   void validate() const;  // throws semvs::Error naming the bad field

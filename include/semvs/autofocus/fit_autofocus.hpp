@@ -28,7 +28,7 @@ struct FitOptions {
   double min_window_dof = 2.5;    // the refit uses the frames within max(2 r, this) of the estimate
   double tolerance_dof = 0.1;     // converged when the vertex moves less than this
   int max_refinements = 3;
-  FocusProbeOptions probe{SharpnessMeasure::kNormalizedVariance, {}, 12, FrameCheckOptions{}, 2};
+  FocusProbeOptions probe{SharpnessMeasure::kNormalizedVariance, {}, 12, focusSearchFrameCheck(), 2};
   void validate() const;
 };
 

@@ -20,7 +20,7 @@ struct FocusProbeOptions {
   int max_frames = 40;  // frame budget of one run (a run that needs more stops with kFrameBudget)
   // A blank or saturated frame is no measurement: it is scanned again, at most this many times in a row,
   // then the run stops with kLostTexture. Discarded frames do not count against max_frames.
-  FrameCheckOptions frame_check;
+  FrameCheckOptions frame_check = focusSearchFrameCheck();
   int max_reacquisitions = 2;
   void validate() const;
 };

@@ -31,7 +31,7 @@ struct ServoOptions {
   double polish_window_dof = 2.5;  // ... those within this many DOF of the sharpest frame
   // G: normalized variance by default, not the gradient energy of seed 000: at scan speed 2 the gradient
   // energy of the noise (about sigma_n^2) buries the texture's beyond a few DOF of defocus.
-  FocusProbeOptions probe{SharpnessMeasure::kNormalizedVariance, {}, 12, FrameCheckOptions{}, 2};
+  FocusProbeOptions probe{SharpnessMeasure::kNormalizedVariance, {}, 12, focusSearchFrameCheck(), 2};
   void validate() const;
 };
 

@@ -15,6 +15,11 @@ struct FrameCheckOptions {
   void validate() const;            // throws semvs::Error naming the bad field
 };
 
+// The check for focus searches. Far from focus a sample's frame is smooth (a noiseless frame 60 DOF out has a
+// grey-level std below 2) but it is still a measurement, the one that says which way to go; a blanked beam
+// gives black (the pixels-at-0 rule). Only a frame flatter than half a grey level (the 8-bit step) is blank.
+FrameCheckOptions focusSearchFrameCheck();
+
 // True (and *why says "blank frame (...)" or "saturated frame (...)") when an 8-bit frame holds no texture;
 // an empty frame or one of another type is lost too. Looks at every 4th pixel of every 4th row.
 bool frameLost(const cv::Mat& image, const FrameCheckOptions& options, std::string* why);

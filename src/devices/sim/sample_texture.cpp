@@ -1,4 +1,5 @@
 #include "semvs/devices/sim/sample_texture.hpp"
+#include "semvs/io/yaml_document.hpp"
 
 #include "semvs/core/status.hpp"
 #include "semvs/io/input_file.hpp"
@@ -185,7 +186,7 @@ PatternSpec loadPatternSpec(const std::string& path) {
   const std::string text = readInputFile(path, kMaxTextFileBytes, "pattern");
   YAML::Node root;
   try {
-    root = YAML::Load(text);
+    root = loadSingleYamlDocument(text, who);
   } catch (const YAML::Exception& e) {
     throw Error(who + ": not valid YAML at line " + std::to_string(e.mark.line + 1) + ": " + e.msg);
   }

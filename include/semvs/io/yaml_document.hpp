@@ -1,0 +1,16 @@
+#pragma once
+// YAML documents for the project's loaders: one document per file (a second "---" document would be dropped
+// without a word) and no key twice in a map (yaml-cpp keeps both and a lookup takes the first, so a repeated
+// key would be silently ignored).
+
+#include <yaml-cpp/yaml.h>
+
+#include <string>
+
+namespace semvs {
+
+// Parses `text` as one YAML document; throws semvs::Error naming `who` for a second document or a key given
+// twice (in any map, at any depth). YAML syntax errors come out as YAML::Exception, as from YAML::Load.
+YAML::Node loadSingleYamlDocument(const std::string& text, const std::string& who);
+
+}  // namespace semvs
