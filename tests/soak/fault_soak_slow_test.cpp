@@ -305,8 +305,10 @@ void abandonedEpisode(std::mt19937_64& rng, Counts* c, const std::string& tag, d
   const double timeout = 0.02 + 0.98 * u(rng);
   if (!stage.setCommandTimeout(timeout)) throw Error("setCommandTimeout refused");
   const bool translate_only = rng() & 1u;
-  Eigen::Vector3d v, w = Eigen::Vector3d::Zero();
+  Eigen::Vector3d v = Eigen::Vector3d::Zero(), w = Eigen::Vector3d::Zero();
+  double v_before = 0;  // speed of the command before the last: the last one may start by slowing from it
   for (int k = 0, n = 1 + static_cast<int>(rng() % 5); k < n; ++k) {
+    v_before = v.norm();
     v = Eigen::Vector3d(u(rng) - 0.5, u(rng) - 0.5, u(rng) - 0.5).normalized() * 200e-6 * u(rng);
     if (!translate_only) w = Eigen::Vector3d(u(rng) - 0.5, u(rng) - 0.5, u(rng) - 0.5) * 0.05;
     vpColVector twist(6);
@@ -318,7 +320,8 @@ void abandonedEpisode(std::mt19937_64& rng, Counts* c, const std::string& tag, d
   }
   const double t_last = clock->now();
   const vpHomogeneousMatrix at_last = stage.platformPoseAt(t_last);
-  const double ramp = std::max(v.norm() / l.max_linear_acceleration, w.norm() / l.max_angular_acceleration);
+  const double ramp = std::max(std::max(v.norm(), v_before) / l.max_linear_acceleration,
+                               w.norm() / l.max_angular_acceleration);
   // One substep of slack: the simulated expiry falls on a substep boundary.
   const double t_rest = t_last + timeout + ramp + SimulatedStageOptions{}.velocity_substep;
   clock->advance(t_rest - t_last);
@@ -332,7 +335,11 @@ void abandonedEpisode(std::mt19937_64& rng, Counts* c, const std::string& tag, d
     travel += std::pow(at_rest[i][3] - at_last[i][3], 2);
   }
   travel = std::sqrt(travel);
-  const double bound = v.norm() * (timeout + ramp) + 2 * l.linear_resolution;
+  // From the last command on the pivot moves at most at the faster of the two last speeds, for the timeout
+  // (to the substep that ends it) and the ramp down.
+  const double bound =
+      std::max(v.norm(), v_before) * (timeout + ramp + SimulatedStageOptions{}.velocity_substep) +
+      2 * l.linear_resolution;
   if (moved_after > 0 || stage.moveStatus() != MoveStatus::kStopped)
     c->note(&c->watchdog_late,
             tag + ": still moving " + std::to_string(t_rest - t_last) + " s after the last command");
