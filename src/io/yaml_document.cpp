@@ -2,11 +2,39 @@
 
 #include "semvs/core/status.hpp"
 
+#include <yaml-cpp/eventhandler.h>
+#include <yaml-cpp/parser.h>
+
 #include <set>
-#include <vector>
+#include <sstream>
 
 namespace semvs {
 namespace {
+
+// Parses and forgets: counting documents must not build them all (a file of 16 MiB of "---" is five
+// million documents, which YAML::LoadAll would hold as nodes).
+class IgnoreEvents : public YAML::EventHandler {
+ public:
+  void OnDocumentStart(const YAML::Mark&) override {}
+  void OnDocumentEnd() override {}
+  void OnNull(const YAML::Mark&, YAML::anchor_t) override {}
+  void OnAlias(const YAML::Mark&, YAML::anchor_t) override {}
+  void OnScalar(const YAML::Mark&, const std::string&, YAML::anchor_t, const std::string&) override {}
+  void OnSequenceStart(const YAML::Mark&, const std::string&, YAML::anchor_t,
+                       YAML::EmitterStyle::value) override {}
+  void OnSequenceEnd() override {}
+  void OnMapStart(const YAML::Mark&, const std::string&, YAML::anchor_t, YAML::EmitterStyle::value) override {
+  }
+  void OnMapEnd() override {}
+};
+
+// True when `text` holds a second document (stops there).
+bool hasSecondDocument(const std::string& text) {
+  std::istringstream in(text);
+  YAML::Parser parser(in);
+  IgnoreEvents ignore;
+  return parser.HandleNextDocument(ignore) && parser.HandleNextDocument(ignore);
+}
 
 void refuseDuplicateKeys(const YAML::Node& node, const std::string& who, int depth) {
   if (depth > 64) return;  // the loaders refuse deeper files on their own; no unbounded recursion here
@@ -28,11 +56,8 @@ void refuseDuplicateKeys(const YAML::Node& node, const std::string& who, int dep
 }  // namespace
 
 YAML::Node loadSingleYamlDocument(const std::string& text, const std::string& who) {
-  const std::vector<YAML::Node> docs = YAML::LoadAll(text);
-  if (docs.size() > 1)
-    throw Error(who + ": holds " + std::to_string(docs.size()) +
-                " YAML documents (separated by ---); expected one");
-  const YAML::Node root = docs.empty() ? YAML::Node() : docs.front();
+  const YAML::Node root = YAML::Load(text);
+  if (hasSecondDocument(text)) throw Error(who + ": holds more than one YAML document (---); expected one");
   refuseDuplicateKeys(root, who, 0);
   return root;
 }

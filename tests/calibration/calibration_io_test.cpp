@@ -140,7 +140,7 @@ TEST(CalibrationYaml, ASecondYamlDocumentIsRefusedNamingTheFile) {
     loadCalibrationYaml(dir + "/calib.yaml");
     FAIL() << "two documents were accepted";
   } catch (const Error& e) {
-    EXPECT_NE(std::string(e.what()).find("calib.yaml: holds 2 YAML documents"), std::string::npos)
+    EXPECT_NE(std::string(e.what()).find("calib.yaml: holds more than one YAML document"), std::string::npos)
         << e.what();
   }
 }

@@ -167,7 +167,7 @@ TEST_F(SceneFile, ASecondDocumentOrAKeyGivenTwiceIsRefusedNamingTheFile) {
   std::string twice = base;
   twice.insert(twice.find("  seed: 1"), "  magnification: 5000\n");
   const std::string sem_twice = base + "sem:\n  foo: 1\n";
-  const std::pair<std::string, std::string> cases[] = {{two_documents, "holds 2 YAML documents"},
+  const std::pair<std::string, std::string> cases[] = {{two_documents, "holds more than one YAML document"},
                                                        {twice, "key 'magnification' is given twice"},
                                                        {sem_twice, "key 'sem' is given twice"}};
   for (const auto& [text, must_contain] : cases) {
