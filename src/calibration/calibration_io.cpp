@@ -23,6 +23,25 @@ namespace semvs {
 
 namespace fs = std::filesystem;
 
+namespace {
+
+// The ViSP file's name is written back into YAML and used to open a file: a control character or a byte
+// sequence that is not UTF-8 would not survive the round trip (YAML streams are Unicode), so it is refused.
+bool isPrintableUtf8(const std::string& s) {
+  for (std::size_t i = 0; i < s.size();) {
+    const auto c = static_cast<unsigned char>(s[i]);
+    if (c < 0x20 || c == 0x7f) return false;
+    const std::size_t n = c < 0x80 ? 1 : (c >> 5) == 0x6 ? 2 : (c >> 4) == 0xe ? 3 : (c >> 3) == 0x1e ? 4 : 0;
+    if (n == 0 || i + n > s.size()) return false;
+    for (std::size_t k = 1; k < n; ++k)
+      if ((static_cast<unsigned char>(s[i + k]) >> 6) != 0x2) return false;
+    i += n;
+  }
+  return true;
+}
+
+}  // namespace
+
 CalibrationFile CalibrationFile::from(const CalibrationResult& r, double magnification) {
   CalibrationFile f;
   f.model = r.model;
@@ -62,7 +81,11 @@ void saveCalibrationYaml(const CalibrationFile& f, const std::string& path) {
   e << YAML::EndMap;
   e << YAML::Key << "rms_px" << YAML::Value << f.rms_px;
   if (f.magnification > 0) e << YAML::Key << "magnification" << YAML::Value << f.magnification;
-  if (!f.visp_xml.empty()) e << YAML::Key << "visp_xml" << YAML::Value << f.visp_xml;
+  if (!f.visp_xml.empty()) {
+    if (!isPrintableUtf8(f.visp_xml))
+      throw Error(path + ": the ViSP file name has a control character or is not UTF-8");
+    e << YAML::Key << "visp_xml" << YAML::Value << f.visp_xml;
+  }
   e << YAML::EndMap;
   if (!e.good()) throw Error(path + ": cannot format the calibration (" + e.GetLastError() + ")");
   writeFileAtomically(path, std::string(e.c_str()) + "\n");
@@ -128,7 +151,11 @@ CalibrationFile loadCalibrationYaml(const std::string& path) {
                             num(d, "s1", "distortion."), num(d, "s2", "distortion.")};
   f.rms_px = num(root, "rms_px", "");
   if (root["magnification"]) f.magnification = num(root, "magnification", "");
-  if (root["visp_xml"]) f.visp_xml = text(root, "visp_xml", "");
+  if (root["visp_xml"]) {
+    f.visp_xml = text(root, "visp_xml", "");
+    if (f.visp_xml.empty() || !isPrintableUtf8(f.visp_xml))
+      throw Error(path + ": key visp_xml must be a file name of printable UTF-8 characters");
+  }
   return f;
 }
 

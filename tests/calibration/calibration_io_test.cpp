@@ -145,5 +145,32 @@ TEST(CalibrationYaml, ASecondYamlDocumentIsRefusedNamingTheFile) {
   }
 }
 
+// Found by the fuzz pass: a visp_xml name with bytes 0xff and 0x0e loaded, but did not come back the same
+// from a save and a load. Refused on load, naming the key, and refused by the writer.
+TEST(CalibrationYaml, AViSPFileNameThatIsNotPrintableUtf8IsRefusedOnLoadAndSave) {
+  const std::string dir = test::scratchDirectory("calibration_yaml_visp_name");
+  CalibrationFile f = CalibrationFile::from(perspectiveResult(DistortionModel::kNone), 50);
+  f.visp_xml = "calib.xml";
+  saveCalibrationYaml(f, dir + "/calib.yaml");
+  std::stringstream good;
+  good << std::ifstream(dir + "/calib.yaml").rdbuf();
+  for (const std::string& bad : {std::string("\xff\xff") + "calib.xml", std::string("calib\x0e.xml")}) {
+    std::string text = good.str();
+    text.replace(text.find("visp_xml: calib.xml"), 19, "visp_xml: " + bad);
+    std::ofstream(dir + "/bad.yaml", std::ios::binary | std::ios::trunc) << text;
+    try {
+      loadCalibrationYaml(dir + "/bad.yaml");
+      ADD_FAILURE() << "accepted a visp_xml name of " << bad.size() << " bytes";
+    } catch (const Error& e) {
+      EXPECT_NE(std::string(e.what()).find("bad.yaml: key visp_xml must be a file name of printable UTF-8"),
+                std::string::npos)
+          << e.what();
+    }
+    f.visp_xml = bad;
+    EXPECT_THROW(saveCalibrationYaml(f, dir + "/out.yaml"), Error);
+  }
+  EXPECT_FALSE(std::ifstream(dir + "/out.yaml").good());
+}
+
 }  // namespace
 }  // namespace semvs
