@@ -22,23 +22,33 @@ endif()
 include(GNUInstallDirs)
 include(cmake/SemvsDependencies.cmake)
 
-# One library, one folder per module; a module's sources are picked up by name so that adding a file
-# does not mean editing this list.
-file(GLOB_RECURSE SEMVS_SOURCES CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/src/*.cpp)
-file(GLOB_RECURSE SEMVS_HEADERS CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/include/semvs/*.hpp)
-add_library(semvs ${SEMVS_SOURCES} ${SEMVS_HEADERS})
-add_library(semvs::semvs ALIAS semvs)
-target_include_directories(semvs PUBLIC
-  $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}/include>
-  $<INSTALL_INTERFACE:include>)
-target_compile_options(semvs PRIVATE -Wall -Wextra)
-target_compile_definitions(semvs PRIVATE SEMVS_DATA_DIR="${PROJECT_SOURCE_DIR}/data")
-target_link_libraries(semvs
-  PUBLIC ${VISP_LIBRARIES} Eigen3::Eigen ${OpenCV_LIBS}
-  PRIVATE Ceres::ceres yaml-cpp nlohmann_json::nlohmann_json)
-target_include_directories(semvs SYSTEM PUBLIC ${VISP_INCLUDE_DIRS} ${OpenCV_INCLUDE_DIRS})
-set_target_properties(semvs PROPERTIES VERSION ${PROJECT_VERSION} SOVERSION ${PROJECT_VERSION_MAJOR}
-  POSITION_INDEPENDENT_CODE ON)
+# One library per module, one folder each; a module's sources and headers are picked up by glob so that
+# adding a file does not mean editing this list. DEPENDS is the layer table of docs/ARCHITECTURE.md: a
+# module sees and links only the modules it names (cmake/SemvsModules.cmake says how).
+include(cmake/SemvsModules.cmake)
+semvs_add_module(core)
+semvs_add_module(camera DEPENDS core)
+semvs_add_module(io DEPENDS core)
+semvs_add_module(devices EXCLUDE sim DEPENDS core)
+semvs_add_module(features DEPENDS core camera)
+semvs_add_module(control DEPENDS core camera devices features)
+semvs_add_module(autofocus DEPENDS core devices features)
+semvs_add_module(calibration DEPENDS core camera io)
+# The simulator is one more device implementation: no algorithm links it. It states its beam in the
+# algorithms' defocus model (features) and reads its settings from the scene file (io).
+semvs_add_module(sim FOLDER devices/sim DEPENDS core camera devices io features)
+semvs_add_umbrella()
+
+# The platform every module builds on.
+target_link_libraries(semvs_core PUBLIC ${VISP_LIBRARIES} Eigen3::Eigen ${OpenCV_LIBS})
+target_include_directories(semvs_core SYSTEM PUBLIC ${VISP_INCLUDE_DIRS} ${OpenCV_INCLUDE_DIRS})
+target_link_libraries(semvs_io PUBLIC yaml-cpp)
+target_link_libraries(semvs_calibration PRIVATE Ceres::ceres nlohmann_json::nlohmann_json)
+
+# The renderer's private headers (src/devices/sim/), for white-box tests and benchmarks of the simulator.
+add_library(semvs_sim_internals INTERFACE)
+target_include_directories(semvs_sim_internals INTERFACE ${PROJECT_SOURCE_DIR}/src)
+target_link_libraries(semvs_sim_internals INTERFACE semvs_sim)
 
 if(SEMVS_BUILD_APPS)
   add_subdirectory(apps)

@@ -16,9 +16,9 @@
 #include "semvs/calibration/pattern_detection.hpp"
 #include "semvs/core/pose.hpp"
 #include "semvs/core/status.hpp"
-#include "semvs/devices/sim/sample_texture.hpp"
-#include "semvs/io/output_set.hpp"
 #include "semvs/io/input_file.hpp"
+#include "semvs/io/output_set.hpp"
+#include "semvs/io/pattern_spec.hpp"
 
 #include <glog/logging.h>
 #include <nlohmann/json.hpp>

@@ -6,6 +6,7 @@
 #include "semvs/control/hybrid_servo.hpp"
 #include "semvs/core/pose.hpp"
 #include "semvs/core/status.hpp"
+#include "semvs/devices/sim/beam_from_settings.hpp"
 #include "semvs/devices/sim/simulation.hpp"
 #include "semvs/io/output_set.hpp"
 #include "semvs/io/plot.hpp"
@@ -166,7 +167,7 @@ int main(int argc, char** argv) {
 
     const semvs::PhotometricCamera camera{scene.sem.pxPerMetre(), scene.sem.pyPerMetre(), sim.sem->u0(),
                                           sim.sem->v0()};
-    semvs::HybridServo servo(*sim.sem, *sim.stage, sim.cMf, camera, semvs::BeamModel::fromSettings(scene.sem),
+    semvs::HybridServo servo(*sim.sem, *sim.stage, sim.cMf, camera, semvs::beamModelFromSettings(scene.sem),
                              options);
     servo.setDesired(desired);
     std::vector<Row> rows;

@@ -4,7 +4,7 @@ file(GLOB SEMVS_BENCH_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*_be
 foreach(bench_source ${SEMVS_BENCH_SOURCES})
   get_filename_component(bench ${bench_source} NAME_WE)
   add_executable(${bench} ${bench_source})
-  target_link_libraries(${bench} PRIVATE semvs::semvs benchmark::benchmark)
+  target_link_libraries(${bench} PRIVATE semvs::semvs semvs_sim_internals benchmark::benchmark)
   target_compile_options(${bench} PRIVATE -Wall -Wextra)
   target_compile_definitions(${bench} PRIVATE SEMVS_DATA_DIR="${PROJECT_SOURCE_DIR}/data")
 endforeach()

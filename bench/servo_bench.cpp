@@ -3,6 +3,7 @@
 // (H = (mu diag(L^T L) + L^T L)^-1, v = -lambda H L^T e). Prints the ratio of the two, and counts heap
 // allocations per iteration (operator new and the C allocator, replaced in this binary).
 #include "semvs/control/hybrid_servo.hpp"
+#include "semvs/devices/sim/beam_from_settings.hpp"
 #include "semvs/devices/sim/simulation.hpp"
 #include "semvs/features/sharpness.hpp"
 #include "semvs/io/scene.hpp"
@@ -105,7 +106,7 @@ struct Fixture {
     if (!st) throw Error(st.toString());
     camera = {scene.sem.pxPerMetre(), scene.sem.pyPerMetre(), sim.sem->u0(), sim.sem->v0()};
     servo = std::make_unique<HybridServo>(*sim.sem, *sim.stage, sim.cMf, camera,
-                                          BeamModel::fromSettings(scene.sem), o);
+                                          beamModelFromSettings(scene.sem), o);
     servo->setDesired(d);
     StagePose p = scene.stage.desired_pose;
     p.x += 0.5e-6, p.y -= 0.3e-6, p.z += 3e-6, p.rz_deg += 0.2;

@@ -3,7 +3,7 @@
 // blur, on one core (cv::setNumThreads(1)).
 //   build-sem/bench/simulated_sem_bench
 
-#include "semvs/devices/sim/render_plane.hpp"
+#include "devices/sim/render_plane.hpp"
 #include "semvs/devices/sim/simulated_sem.hpp"
 
 #include <benchmark/benchmark.h>

@@ -1,7 +1,8 @@
 include(GNUInstallDirs)
 include(CMakePackageConfigHelpers)
 
-install(TARGETS semvs EXPORT semvsTargets
+# semvs::semvs (every module) and one target per module: semvs::core, semvs::camera, ...
+install(TARGETS semvs ${SEMVS_MODULE_TARGETS} EXPORT semvsTargets
   LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR} COMPONENT library
   ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR} COMPONENT library
   RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR} COMPONENT library

@@ -5,7 +5,7 @@ include(GoogleTest)
 file(GLOB SEMVS_TEST_SUPPORT CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/support/*.cpp)
 add_library(semvs_test_support STATIC ${SEMVS_TEST_SUPPORT} ${CMAKE_CURRENT_SOURCE_DIR}/support/test_support.hpp)
 target_include_directories(semvs_test_support PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/support)
-target_link_libraries(semvs_test_support PUBLIC semvs::semvs GTest::gtest)
+target_link_libraries(semvs_test_support PUBLIC semvs::semvs semvs_sim_internals GTest::gtest)
 target_compile_definitions(semvs_test_support PUBLIC
   SEMVS_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
   SEMVS_BINARY_DIR="${PROJECT_BINARY_DIR}"
@@ -40,3 +40,4 @@ foreach(test_file ${SEMVS_TEST_FILES})
 endforeach()
 
 add_subdirectory(package)
+add_subdirectory(layers)

@@ -1,6 +1,6 @@
 #include "semvs/autofocus/focus_probe.hpp"
 
-#include "semvs/autofocus/sample_motion.hpp"
+#include "semvs/devices/sample_motion.hpp"
 #include "semvs/features/sharpness.hpp"
 
 #include <algorithm>

@@ -8,15 +8,6 @@
 
 namespace semvs {
 
-BeamModel BeamModel::fromSettings(const SemSettings& sem) {
-  BeamModel b;
-  b.alpha = sem.aperture / (2 * sem.working_distance);
-  b.pixel_size = 1.0 / sem.pxPerMetre();
-  b.probe_size = sem.probe_size > 0 ? sem.probe_size : 0.5 * b.pixel_size;
-  b.validate();
-  return b;
-}
-
 void BeamModel::validate() const {
   if (!(alpha > 0)) throw Error("BeamModel.alpha: must be positive");
   if (!(probe_size >= 0)) throw Error("BeamModel.probe_size: must be >= 0");

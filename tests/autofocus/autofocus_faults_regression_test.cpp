@@ -8,7 +8,7 @@
 #include "semvs/autofocus/servo_autofocus.hpp"
 #include "semvs/autofocus/sweep_autofocus.hpp"
 
-#include "semvs/autofocus/sample_motion.hpp"
+#include "semvs/devices/sample_motion.hpp"
 
 #include "forwarding_microscope.hpp"
 #include "sim_fixture.hpp"

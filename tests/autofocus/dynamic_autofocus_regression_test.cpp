@@ -9,7 +9,7 @@
 // the same std targets. Every frame of the run counts, the start included.
 #include "semvs/autofocus/dynamic_autofocus.hpp"
 #include "semvs/autofocus/focus_error_stats.hpp"
-#include "semvs/autofocus/sample_motion.hpp"
+#include "semvs/devices/sample_motion.hpp"
 
 #include "sim_fixture.hpp"
 

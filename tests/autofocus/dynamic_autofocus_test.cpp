@@ -2,8 +2,8 @@
 // faults, the normalized variance, the motion profiles and the error statistics.
 #include "semvs/autofocus/dynamic_autofocus.hpp"
 #include "semvs/autofocus/focus_error_stats.hpp"
-#include "semvs/autofocus/sample_motion.hpp"
 #include "semvs/core/pose.hpp"
+#include "semvs/devices/sample_motion.hpp"
 #include "semvs/features/sharpness.hpp"
 
 #include "fake_sem.hpp"

@@ -5,6 +5,7 @@
 #include "semvs/control/hybrid_servo.hpp"
 #include "semvs/control/levenberg_marquardt_law.hpp"
 #include "semvs/core/status.hpp"
+#include "semvs/devices/sim/beam_from_settings.hpp"
 #include "semvs/features/defocus.hpp"
 #include "test_support.hpp"
 
@@ -137,7 +138,7 @@ TEST(DepthLaw, SignsFollowTheFocusError) {
   EXPECT_DOUBLE_EQ(focusDepthRate(3e-6, 3e-6, 1.0), 0);
   // The G law: desired in focus (G* the peak), current at f = +10 um on the beam model: G < G*,
   // dG/dsigma < 0, dsigma/df > 0 -> cZ grows (towards focus). At f = -10 um the sign flips.
-  const BeamModel b = BeamModel::fromSettings(SemSettings());
+  const BeamModel b = beamModelFromSettings(SemSettings());
   for (double f : {10e-6, -10e-6}) {
     SharpnessDepthInput in;
     in.G = 80, in.G_star = 100, in.dG_dsigma = -50, in.dsigma_df = b.dSigmaDf(f);

@@ -4,6 +4,7 @@
 // the simulator.
 
 #include "semvs/control/hybrid_servo.hpp"
+#include "semvs/devices/sim/beam_from_settings.hpp"
 #include "semvs/devices/sim/simulation.hpp"
 #include "semvs/io/scene.hpp"
 
@@ -53,7 +54,7 @@ inline ScenarioResult runScenario(const Scene& scene, const HybridServoOptions& 
   const PhotometricCamera cam{s.sem.pxPerMetre(), s.sem.pyPerMetre(), sim.sem->u0(), sim.sem->v0()};
   std::unique_ptr<Microscope> wrapped = wrap ? wrap(*sim.sem) : nullptr;
   Microscope& sem = wrapped ? *wrapped : *sim.sem;
-  HybridServo servo(sem, *sim.stage, sim.cMf, cam, BeamModel::fromSettings(s.sem), options);
+  HybridServo servo(sem, *sim.stage, sim.cMf, cam, beamModelFromSettings(s.sem), options);
   servo.setDesired(desired);
   r.summary = servo.run([&](const ServoIteration& it) {
     if (hook) hook(sim, it);

@@ -4,8 +4,9 @@
 // clock that never goes back, and pose changes that the stage's speed limits allow between two polls.
 // Run under ThreadSanitizer too (ctest -R Concurrency in a -fsanitize=thread build).
 #include "semvs/autofocus/dynamic_autofocus.hpp"
-#include "semvs/autofocus/sample_motion.hpp"
 #include "semvs/control/hybrid_servo.hpp"
+#include "semvs/devices/sample_motion.hpp"
+#include "semvs/devices/sim/beam_from_settings.hpp"
 #include "semvs/devices/sim/simulation.hpp"
 #include "semvs/io/scene.hpp"
 #include "test_support.hpp"
@@ -129,7 +130,7 @@ TEST(ConcurrencyRegression, PollingThePoseDuringAServoRunIsSafeAndConsistent) {
   start.x += 20e-6, start.y -= 15e-6, start.z += 30e-6, start.rz_deg += 3;
   ASSERT_TRUE(sim.stage->move(start));
   const PhotometricCamera cam{scene.sem.pxPerMetre(), scene.sem.pyPerMetre(), sim.sem->u0(), sim.sem->v0()};
-  HybridServo servo(*sim.sem, *sim.stage, sim.cMf, cam, BeamModel::fromSettings(scene.sem), options);
+  HybridServo servo(*sim.sem, *sim.stage, sim.cMf, cam, beamModelFromSettings(scene.sem), options);
   servo.setDesired(desired);
   Poller poller(sim.clock, sim.stage, sim.sem);
   const ServoSummary summary = servo.run();

@@ -1,8 +1,8 @@
 // The renderer's arithmetic stays defined for any blur: the kernel is bounded for a huge or NaN variance,
 // and the simulated SEM refuses pixel scales whose products would overflow.
+#include "devices/sim/render_plane.hpp"
 #include "semvs/core/clock.hpp"
 #include "semvs/core/status.hpp"
-#include "semvs/devices/sim/render_plane.hpp"
 #include "semvs/devices/sim/sample_texture.hpp"
 #include "semvs/devices/sim/simulated_sem.hpp"
 

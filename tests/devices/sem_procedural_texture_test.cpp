@@ -2,7 +2,7 @@
 // deterministic and have the properties data/textures/README.md claims.
 // SEMVS_REGENERATE_TEXTURES=1 rewrites data/textures/gold.png and rig.png from the generators.
 
-#include "semvs/devices/sim/render_procedural_textures.hpp"
+#include "devices/sim/render_procedural_textures.hpp"
 
 #include "semvs/core/status.hpp"
 

@@ -3,10 +3,10 @@
 
 #include "semvs/devices/sim/simulated_sem.hpp"
 
+#include "devices/sim/render_plane.hpp"
 #include "semvs/camera/parallel_projection.hpp"
 #include "semvs/camera/perspective_projection.hpp"
 #include "semvs/core/pose.hpp"
-#include "semvs/devices/sim/render_plane.hpp"
 #include "semvs/features/sharpness.hpp"
 
 #include "test_support.hpp"

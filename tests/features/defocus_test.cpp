@@ -3,6 +3,7 @@
 // scale.
 #include "semvs/features/defocus.hpp"
 #include "semvs/core/status.hpp"
+#include "semvs/devices/sim/beam_from_settings.hpp"
 #include "semvs/features/sharpness.hpp"
 
 #include <opencv2/imgproc.hpp>
@@ -58,7 +59,7 @@ TEST(Defocus, SigmaDerivativeMatchesNumericDerivativeOnBlurredImages) {
 
 TEST(Defocus, BeamModel) {
   SemSettings sem;  // 1000x, WD 5 mm, A 30 um
-  const BeamModel b = BeamModel::fromSettings(sem);
+  const BeamModel b = beamModelFromSettings(sem);
   EXPECT_NEAR(b.alpha, 3e-3, 1e-12);
   EXPECT_NEAR(b.probe_size, 0.5 / sem.pxPerMetre(), 1e-15);
   // DOF = (delta / M) / alpha: at f = +-DOF/2 the cone's diameter 2 alpha |f| is one screen pixel.
@@ -81,7 +82,7 @@ TEST(Defocus, WobbleGivesTheSignedFocusError) {
   // Frames at W + d and W - d of a scene at focus error f, blurred by the beam model, plus a common
   // smoothing: the estimate has f's sign and about its size on both sides of focus, and 0 at focus.
   SemSettings sem;
-  const BeamModel b = BeamModel::fromSettings(sem);
+  const BeamModel b = beamModelFromSettings(sem);
   const cv::Mat sharp = sharpTexture(400, 300, 3);
   const double d = 8e-6, smooth = 1.0;
   for (double f : {-40e-6, -12e-6, -3e-6, 0.0, 3e-6, 12e-6, 40e-6}) {
@@ -137,7 +138,7 @@ TEST(Defocus, WobbleMeterFarEstimateIsMonotonic) {
   // The far estimate (binned, smoothed, each pair's own slope) keeps f's sign and grows with |f| out to
   // the 100 um a start can reach, where the fine estimate with a fixed slope would saturate.
   SemSettings sem;
-  const BeamModel b = BeamModel::fromSettings(sem);
+  const BeamModel b = beamModelFromSettings(sem);
   const cv::Mat sharp = sharpTexture(512, 384, 5);
   WobbleMeter meter(1, 2, 1.0);
   BeamModel far = b;

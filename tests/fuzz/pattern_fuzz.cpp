@@ -1,9 +1,9 @@
-// Fuzzes the calibration pattern loader (loadPatternSpec, src/devices/sim/sample_texture.cpp) and what the
+// Fuzzes the calibration pattern loader (loadPatternSpec, src/io/pattern_spec.cpp) and what the
 // tools do next with a pattern that loads: its model points. A bad file must be rejected with semvs::Error.
 #include "fuzz_support.hpp"
 
 #include "semvs/core/status.hpp"
-#include "semvs/devices/sim/sample_texture.hpp"
+#include "semvs/io/pattern_spec.hpp"
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
   const std::string path = semvs::fuzz::writeInput(data, size, "pattern.yaml");

@@ -11,10 +11,11 @@
 #include "semvs/autofocus/dynamic_autofocus.hpp"
 #include "semvs/autofocus/fit_autofocus.hpp"
 #include "semvs/autofocus/golden_autofocus.hpp"
-#include "semvs/autofocus/sample_motion.hpp"
 #include "semvs/autofocus/servo_autofocus.hpp"
 #include "semvs/autofocus/sweep_autofocus.hpp"
 #include "semvs/control/hybrid_servo.hpp"
+#include "semvs/devices/sample_motion.hpp"
+#include "semvs/devices/sim/beam_from_settings.hpp"
 #include "semvs/devices/sim/simulation.hpp"
 #include "semvs/io/scene.hpp"
 
@@ -197,7 +198,7 @@ void servoEpisode(const Scene& base, const std::shared_ptr<const SampleTexture>&
   });
   FaultyMicroscope sem(sim, stage, randomFaults(rng, 60));
   const PhotometricCamera cam{scene.sem.pxPerMetre(), scene.sem.pyPerMetre(), sim.sem->u0(), sim.sem->v0()};
-  HybridServo servo(sem, stage, sim.cMf, cam, BeamModel::fromSettings(scene.sem), options);
+  HybridServo servo(sem, stage, sim.cMf, cam, beamModelFromSettings(scene.sem), options);
   servo.setDesired(view);
   const ServoSummary s = servo.run();
   ++c->stops["servo: " + std::string(toString(s.stop_reason))];

@@ -6,7 +6,7 @@
 // allows, the one whose rows run along +u (within +-90 deg; +-45 deg for square patterns) and that is
 // right-handed in the image (rows along +u, columns along +v at pose zero, docs/frames.md).
 
-#include "semvs/devices/sim/sample_texture.hpp"
+#include "semvs/io/pattern_spec.hpp"
 
 #include <opencv2/core/mat.hpp>
 

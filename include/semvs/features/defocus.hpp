@@ -15,8 +15,6 @@
 // linear in the signed focus error f whatever d0 is, and the same whatever common smoothing is applied to
 // both frames: the focus wobble tells the side of focus and the distance to it (focusErrorFromWobble).
 
-#include "semvs/io/scene.hpp"
-
 #include <opencv2/core/mat.hpp>
 
 namespace semvs {
@@ -28,8 +26,7 @@ struct BeamModel {
   double probe_size = 55e-9;   // d0, metres: the beam diameter at focus
   double pixel_size = 111e-9;  // metres per pixel on the sample
 
-  // The SEM's model at its settings (probe_size 0 means half a pixel, as the simulator does).
-  static BeamModel fromSettings(const SemSettings& sem);
+  // A simulated SEM's model at its settings: beamModelFromSettings (devices/sim/beam_from_settings.hpp).
   void validate() const;  // throws semvs::Error naming the bad field
 
   double diameter(double f) const;     // metres

@@ -1,4 +1,4 @@
-#include "semvs/devices/sim/render_noise.hpp"
+#include "render_noise.hpp"
 
 #include <opencv2/core.hpp>
 

@@ -1,4 +1,4 @@
-#include "semvs/devices/sim/render_plane.hpp"
+#include "render_plane.hpp"
 
 #include <opencv2/core.hpp>
 #include <opencv2/imgproc.hpp>

@@ -1,4 +1,4 @@
-#include "semvs/devices/sim/render_procedural_textures.hpp"
+#include "render_procedural_textures.hpp"
 
 #include "semvs/core/status.hpp"
 

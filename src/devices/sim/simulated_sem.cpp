@@ -1,7 +1,7 @@
 #include "semvs/devices/sim/simulated_sem.hpp"
 
-#include "semvs/devices/sim/render_noise.hpp"
-#include "semvs/devices/sim/render_plane.hpp"
+#include "render_noise.hpp"
+#include "render_plane.hpp"
 
 #include <opencv2/core.hpp>
 

@@ -4,13 +4,12 @@
 // pattern rendered with supersampling (so that corner positions do not lean on a detector's bias).
 
 #include "semvs/devices/sim/render_pyramid.hpp"
+#include "semvs/io/pattern_spec.hpp"
 
 #include <opencv2/core/mat.hpp>
-#include <opencv2/core/types.hpp>
 
 #include <memory>
 #include <string>
-#include <vector>
 
 namespace semvs {
 
@@ -36,20 +35,6 @@ std::shared_ptr<SampleTexture> loadRasterTexture(const std::string& path, double
 // grey: CV_8UC1 (0..255) or CV_32FC1 (0..1).
 std::shared_ptr<SampleTexture> makeRasterTexture(const cv::Mat& grey, double pixel_size);
 
-struct PatternSpec {
-  enum class Type { kChessboard, kCircles } type = Type::kChessboard;
-  int cols = 9;  // inner corners (chessboard) or circle centres
-  int rows = 7;
-  double spacing = 5e-6;  // metres
-  // Throws semvs::Error naming the field if a value is out of range.
-  void validate() const;
-};
-// Loads {type: chessboard|circles, cols, rows, spacing}; throws semvs::Error naming the file and key.
-PatternSpec loadPatternSpec(const std::string& path);
-// Object points of the pattern (inner corners or circle centres) in the sample frame, metres, row-major
-// from the top-left as the image shows it at pose zero: point (i, j) (column i, row j) is at
-// sX = (i - (cols - 1) / 2) spacing, sY = -(j - (rows - 1) / 2) spacing, z = 0.
-std::vector<cv::Point3d> patternPoints(const PatternSpec& spec);
 // The analytic pattern as a SampleTexture: a chessboard of (cols + 1) x (rows + 1) squares, the top-left
 // one black, with a white margin one square wide; or black discs of diameter spacing / 2 on white with a
 // margin of one spacing. Background (outside the margin) white. Its raster for the renderer has exact

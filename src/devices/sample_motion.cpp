@@ -1,4 +1,4 @@
-#include "semvs/autofocus/sample_motion.hpp"
+#include "semvs/devices/sample_motion.hpp"
 
 #include "semvs/core/pose.hpp"
 

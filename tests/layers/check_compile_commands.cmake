@@ -1,0 +1,33 @@
+# The library's objects carry no absolute path of the source tree in a definition: such a path differs
+# between checkouts, so it would make every object differ and defeat ccache across worktrees (and it would
+# end up inside the installed library). Reads the build's compile_commands.json: every source under src/
+# must be compiled without -D...="SOURCE_DIR...".
+cmake_minimum_required(VERSION 3.19)
+file(READ ${BINARY_DIR}/compile_commands.json json)
+string(JSON n LENGTH "${json}")
+# The source path as a regular expression (a checkout may sit under a path with . or + in it).
+string(REGEX REPLACE "([][+.*()^$?|\\])" "\\\\\\1" source_re "${SOURCE_DIR}")
+set(library_sources 0)
+set(found "")
+math(EXPR last "${n} - 1")
+foreach(i RANGE ${last})
+  string(JSON file GET "${json}" ${i} file)
+  string(JSON command GET "${json}" ${i} command)
+  string(FIND "${file}" "${SOURCE_DIR}/src/" at)
+  if(NOT at EQUAL 0)
+    continue()
+  endif()
+  math(EXPR library_sources "${library_sources} + 1")
+  string(REGEX MATCHALL "-D[A-Za-z_0-9]+=[^ ]*${source_re}[^ ]*" defines "${command}")
+  if(defines)
+    file(RELATIVE_PATH rel ${SOURCE_DIR} ${file})
+    string(APPEND found "\n  ${rel}: ${defines}")
+  endif()
+endforeach()
+if(library_sources EQUAL 0)
+  message(FATAL_ERROR "no library source (under ${SOURCE_DIR}/src) in ${BINARY_DIR}/compile_commands.json")
+endif()
+if(found)
+  message(FATAL_ERROR "library sources compiled with a definition that holds the source path:${found}")
+endif()
+message(STATUS "${library_sources} library sources, none with the source path in a definition")

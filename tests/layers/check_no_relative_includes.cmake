@@ -1,0 +1,20 @@
+# A module's include root hides the other modules' headers only from includes spelled "semvs/...": an
+# include by a relative path (#include "../io/scene.hpp") would step around it. None is allowed in the
+# library's sources and headers.
+file(GLOB_RECURSE files ${SOURCE_DIR}/include/*.hpp ${SOURCE_DIR}/src/*.hpp ${SOURCE_DIR}/src/*.cpp)
+set(found "")
+foreach(f ${files})
+  file(STRINGS ${f} lines REGEX "^[ \t]*#[ \t]*include[ \t]*[\"<]\\.\\.?/")
+  foreach(line ${lines})
+    file(RELATIVE_PATH rel ${SOURCE_DIR} ${f})
+    string(APPEND found "\n  ${rel}: ${line}")
+  endforeach()
+endforeach()
+list(LENGTH files n)
+if(n EQUAL 0)
+  message(FATAL_ERROR "no sources found under ${SOURCE_DIR}/include and ${SOURCE_DIR}/src")
+endif()
+if(found)
+  message(FATAL_ERROR "relative includes step around the module include roots:${found}")
+endif()
+message(STATUS "${n} files, no relative include")
