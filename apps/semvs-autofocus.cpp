@@ -104,7 +104,11 @@ int main(int argc, char** argv) {
       ->check(semvs::cli::finiteIn(-49e-3, 49e-3));
   app.add_option("--motion", motion_text,
                  "sample motion: none, sine:axis=z,max_speed=10e-6,period=20 or rotate:axis=x,speed_deg=0.2"
-                 "[,pivot=x;y;z]");
+                 "[,pivot=x;y;z]; each key once; max_speed (m/s) and speed_deg (deg/s) within the stage's "
+                 "speed limits (1e-3 m/s, 10 deg/s for the simulated stage), a sine's peak acceleration "
+                 "max_speed 2 pi / period within its acceleration limit (1e-2 m/s^2) and its stroke "
+                 "max_speed period / pi within its travel along the axis, period (s) at least two frames, "
+                 "pivot within 1 m");
   app.add_option("--frames", frames,
                  "dynamic: frames to run (default 200); static: frame budget (default "
                  "per method); at most 100000 (about 7 min at 4 ms a 1024 x 768 frame)")
@@ -141,18 +145,18 @@ int main(int argc, char** argv) {
     const semvs::Scene scene = semvs::loadScene(scene_file);
     // Checked before the run, written together after it (docs/outputs.md).
     semvs::OutputSet outputs;
-    outputs.addInput(scene_file, "--scene");
-    outputs.addInput(scene.sample.texture, "the scene's sample.texture");
-    if (app.count("--json")) outputs.addOutput(json_out, "--json");
-    if (app.count("--log")) outputs.addOutput(log_out, "--log");
-    if (app.count("--plots")) {
-      outputs.addOutputDirectory(plots_dir, "--plots");
-      for (const char* name : kPlotFiles) outputs.addOutput(plots_dir + "/" + name, "--plots");
-    }
+    semvs::cli::declareSceneInputs(outputs, scene_file, scene);
+    semvs::cli::declareRunOutputs(outputs, {json_out, log_out, plots_dir},
+                                  {std::begin(kPlotFiles), std::end(kPlotFiles)});
     outputs.check();
     semvs::Simulation sim = semvs::makeSimulation(scene);
     const double dof = scene.sem.depthOfField();
     semvs::SimulatedSem& sem = *sim.sem;
+    // Before anything moves: a motion the stage cannot follow is the command line's mistake.
+    if (const semvs::Status st = motion.check(sim.stage->limits(), sem.frameTime()); !st) {
+      semvs::cli::printError(kProgram, "--motion '" + semvs::echoed(motion_text) + "': " + st.message());
+      return semvs::cli::kExitUsage;
+    }
     if (app.count("--initial-defocus")) {
       const semvs::Status st =
           sem.setWorkingDistance(sem.sampleFocusDistance(sim.clock->now()) + initial_defocus);

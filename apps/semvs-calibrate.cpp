@@ -141,7 +141,8 @@ int main(int argc, char** argv) {
     std::vector<semvs::PatternDetection> detections(images.size());
     {
       std::atomic<size_t> next{0};
-      std::mutex print;
+      // readInputImage redirects stderr while it decodes: a line printed then would be lost.
+      std::mutex& print = semvs::stderrLock();
       const unsigned workers =
           std::max(1u, std::min<unsigned>(std::thread::hardware_concurrency(), images.size()));
       auto work = [&]() {
@@ -151,14 +152,15 @@ int main(int argc, char** argv) {
           } catch (const semvs::Error& e) {  // the file is not a readable image: fatal after the join
             detections[i].reason = kUnreadable + std::string(e.what());
           } catch (const std::exception& e) {  // a worker must not throw: keep it as the view's reason
-            detections[i].reason = std::string("detection failed (") + e.what() + ")";
+            detections[i].reason = "detection failed (" + semvs::echoed(e.what(), 160) + ")";
           }
+          const std::string line =
+              "image " + std::to_string(i + 1) + " of " + std::to_string(images.size()) + " (" + images[i] +
+              "): " +
+              (detections[i].found ? std::to_string(detections[i].points.size()) + " points"
+                                   : detections[i].reason);
           std::lock_guard<std::mutex> lock(print);
-          std::cerr << kProgram << ": image " << i + 1 << " of " << images.size() << " (" << images[i]
-                    << "): "
-                    << (detections[i].found ? std::to_string(detections[i].points.size()) + " points"
-                                            : detections[i].reason)
-                    << "\n";
+          std::cerr << kProgram << ": " << semvs::echoed(line, line.size()) << "\n";  // one line
         }
       };
       std::vector<std::thread> pool;

@@ -135,14 +135,9 @@ int main(int argc, char** argv) {
     if (!reachable) throw Error(scene_file + ": key 'stage.desired_pose': " + reachable.toString());
     // Checked before the run, written together after it (docs/outputs.md).
     semvs::OutputSet outputs;
-    outputs.addInput(scene_file, "--scene");
-    outputs.addInput(scene.sample.texture, "the scene's sample.texture");
-    if (app.count("--json")) outputs.addOutput(json_out, "--json");
-    if (app.count("--log")) outputs.addOutput(log_out, "--log");
-    if (app.count("--plots")) {
-      outputs.addOutputDirectory(plots_dir, "--plots");
-      for (const char* name : kPlotFiles) outputs.addOutput(plots_dir + "/" + name, "--plots");
-    }
+    semvs::cli::declareSceneInputs(outputs, scene_file, scene);
+    semvs::cli::declareRunOutputs(outputs, {json_out, log_out, plots_dir},
+                                  {std::begin(kPlotFiles), std::end(kPlotFiles)});
     outputs.check();
     semvs::HybridServoOptions options;
     options.max_iterations = max_iterations;

@@ -60,7 +60,7 @@ cv::Mat acquire(semvs::Simulation& sim, semvs::Frame* frame) {
 
 int renderOneFrame(semvs::Simulation& sim, const std::string& out, const std::vector<double>& pose,
                    semvs::OutputSet& outputs) {
-  outputs.addOutput(out, "--frame");
+  outputs.addImageOutput(out, "--frame");
   outputs.check();
   if (!pose.empty())
     moveStage(sim, semvs::StagePose::fromArray({pose[0], pose[1], pose[2], pose[3], pose[4], pose[5]}));
@@ -252,8 +252,11 @@ int main(int argc, char** argv) {
   app.add_option("--scene", scene_file, "scene file (YAML, see docs/scene-file.md)")
       ->required()
       ->check(semvs::cli::inputFile("scene"));
-  auto* frame_opt = app.add_option("--frame", frame_out, "render one frame to this image file")
-                        ->check(semvs::cli::nonEmptyPath());
+  auto* frame_opt =
+      app.add_option(
+             "--frame", frame_out,
+             "render one frame to this image file (.png, .pgm, .tif or another extension OpenCV writes)")
+          ->check(semvs::cli::nonEmptyPath());
   app.add_option("--pose", pose_text, "stage pose x,y,z,rx,ry,rz (metres, degrees) for --frame")
       ->needs(frame_opt);
   auto* sweep_opt = app.add_option("--focus-sweep", sweep_text, "FROM:TO:STEP working distances in metres");
@@ -307,8 +310,7 @@ int main(int argc, char** argv) {
     const semvs::Scene scene = semvs::loadScene(scene_file);
     // Each mode declares its outputs and checks them before it renders (docs/outputs.md).
     semvs::OutputSet outputs;
-    outputs.addInput(scene_file, "--scene");
-    outputs.addInput(scene.sample.texture, "the scene's sample.texture");
+    semvs::cli::declareSceneInputs(outputs, scene_file, scene);
     try {
       if (*calib_opt) return calibrationSet(scene, calibration_n, pattern_file, out_dir, outputs);
       semvs::Simulation sim = semvs::makeSimulation(scene);

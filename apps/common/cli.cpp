@@ -16,9 +16,11 @@
 namespace semvs::cli {
 
 void printError(const std::string& program, const std::string& message) {
+  // Every control character, not only newlines: a carriage return or an escape from a file name or a value
+  // would break the one line too. Not cut: the message's parts echo user values through semvs::echoed.
   std::string line = message;
   for (char& c : line)
-    if (c == '\n') c = ' ';
+    if (static_cast<unsigned char>(c) < 0x20 || c == 0x7f) c = ' ';
   std::cerr << program << ": error: " << line << std::endl;
 }
 
@@ -81,6 +83,20 @@ int parse(CLI::App& app, int argc, char** argv) {
     return kExitUsage;
   }
   return -1;
+}
+
+void declareSceneInputs(semvs::OutputSet& outputs, const std::string& scene_file, const semvs::Scene& scene) {
+  outputs.addInput(scene_file, "--scene");
+  outputs.addInput(scene.sample.texture, "the scene's sample.texture");
+}
+
+void declareRunOutputs(semvs::OutputSet& outputs, const RunOutputs& paths,
+                       const std::vector<std::string>& plot_files) {
+  if (!paths.json.empty()) outputs.addOutput(paths.json, "--json");
+  if (!paths.log.empty()) outputs.addOutput(paths.log, "--log");
+  if (paths.plots.empty()) return;
+  outputs.addOutputDirectory(paths.plots, "--plots");
+  for (const std::string& name : plot_files) outputs.addImageOutput(paths.plots + "/" + name, "--plots");
 }
 
 int run(const std::string& program, const std::function<int()>& body) {

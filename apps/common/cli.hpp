@@ -6,12 +6,18 @@
 //     infinities included), an empty path, an input path that names no readable regular file (missing, a
 //     directory, a FIFO, a device). Checked at parsing by the validators below.
 //   exit 1, the run failed: an input file that exists but whose content is wrong (a bad key, a corrupt or
-//     oversized image), a device fault, an output that cannot be written, not converging when asked to.
+//     oversized image), a device fault, an output whose write fails after the up-front checks (a full disk),
+//     not converging when asked to. The outputs' own checks (io/output_set.hpp) are usage errors.
+
+#include "semvs/core/echo.hpp"
+#include "semvs/io/output_set.hpp"
+#include "semvs/io/scene.hpp"
 
 #include <CLI/CLI.hpp>
 
 #include <functional>
 #include <string>
+#include <vector>
 
 namespace semvs::cli {
 
@@ -38,6 +44,16 @@ int run(const std::string& program, const std::function<int()>& body);
 // Progress of long work on stderr: "PROGRAM: i of n (what)". On a terminal one line is rewritten in place;
 // otherwise (a log file, CI) a line is printed about every tenth of the work, and at the end.
 void progress(const std::string& program, int i, int n, const std::string& what);
+
+// The run's --json, --log and --plots DIR outputs; "" for an option not given.
+struct RunOutputs {
+  std::string json, log, plots;
+};
+// Declares the scene file and its texture as inputs of `outputs`.
+void declareSceneInputs(semvs::OutputSet& outputs, const std::string& scene_file, const semvs::Scene& scene);
+// Declares the outputs given, with the images the tool may write in --plots DIR (plot_files: names in DIR).
+void declareRunOutputs(semvs::OutputSet& outputs, const RunOutputs& paths,
+                       const std::vector<std::string>& plot_files);
 
 // Prints "PROGRAM: error: MESSAGE" on stderr.
 void printError(const std::string& program, const std::string& message);

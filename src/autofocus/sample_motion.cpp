@@ -1,20 +1,28 @@
 #include "semvs/autofocus/sample_motion.hpp"
 
+#include "semvs/core/echo.hpp"
 #include "semvs/core/pose.hpp"
 
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
+#include <set>
 #include <sstream>
 
 namespace semvs {
 namespace {
 
-double parseNumber(const std::string& spec, const std::string& key, const std::string& text) {
+// A number in [lo, hi] (NaN and infinities refused); the spec is echoed cut, it comes from a command line.
+double parseNumber(const std::string& spec, const std::string& key, const std::string& text, double lo,
+                   double hi, const std::string& unit) {
   char* end = nullptr;
   const double v = std::strtod(text.c_str(), &end);
-  if (text.empty() || *end != '\0' || !std::isfinite(v))
-    throw Error("motion '" + spec + "': " + key + " = '" + text + "' is not a number");
+  if (text.empty() || *end != '\0' || !std::isfinite(v) || v < lo || v > hi) {
+    std::ostringstream range;
+    range << "a finite number in [" << lo << ", " << hi << "] " << unit;
+    throw Error("motion '" + echoed(spec) + "': " + key + " = '" + echoed(text) + "': expected " +
+                range.str());
+  }
   return v;
 }
 
@@ -22,7 +30,7 @@ int parseAxis(const std::string& spec, const std::string& text) {
   if (text == "x") return 0;
   if (text == "y") return 1;
   if (text == "z") return 2;
-  throw Error("motion '" + spec + "': axis = '" + text + "': expected x, y or z");
+  throw Error("motion '" + echoed(spec) + "': axis = '" + echoed(text) + "': expected x, y or z");
 }
 
 }  // namespace
@@ -56,6 +64,7 @@ std::string SampleMotion::toString() const {
 SampleMotion parseSampleMotion(const std::string& spec) {
   SampleMotion m;
   if (spec.empty() || spec == "none") return m;
+  const std::string shown = echoed(spec);
   const size_t colon = spec.find(':');
   const std::string kind = spec.substr(0, colon);
   if (kind == "sine")
@@ -63,43 +72,77 @@ SampleMotion parseSampleMotion(const std::string& spec) {
   else if (kind == "rotate")
     m.kind = SampleMotion::Kind::kRotate;
   else
-    throw Error("motion '" + spec + "': expected none, sine:... or rotate:...");
+    throw Error("motion '" + shown + "': expected none, sine:... or rotate:...");
   bool have_speed = false;
+  std::set<std::string> seen;
   std::stringstream ss(colon == std::string::npos ? std::string() : spec.substr(colon + 1));
   std::string item;
   while (std::getline(ss, item, ',')) {
     const size_t eq = item.find('=');
-    if (eq == std::string::npos) throw Error("motion '" + spec + "': '" + item + "' is not key=value");
+    if (eq == std::string::npos)
+      throw Error("motion '" + shown + "': '" + echoed(item) + "' is not key=value");
     const std::string key = item.substr(0, eq), value = item.substr(eq + 1);
+    // A key given twice would have the last win without a word: the user meant one of them.
+    if (!seen.insert(key).second)
+      throw Error("motion '" + shown + "': key '" + echoed(key) + "' is given twice");
     if (key == "axis") {
       m.axis = parseAxis(spec, value);
     } else if (m.kind == SampleMotion::Kind::kSine && key == "max_speed") {
-      m.max_speed = parseNumber(spec, key, value);
+      m.max_speed = parseNumber(spec, key, value, -kMaxMotionSpeed, kMaxMotionSpeed, "m/s");
       have_speed = true;
     } else if (m.kind == SampleMotion::Kind::kSine && key == "period") {
-      m.period = parseNumber(spec, key, value);
-      if (!(m.period > 0)) throw Error("motion '" + spec + "': period must be > 0 (seconds)");
+      m.period = parseNumber(spec, key, value, kMinMotionPeriod, kMaxMotionPeriod, "s");
     } else if (m.kind == SampleMotion::Kind::kRotate && key == "speed_deg") {
-      m.speed_deg = parseNumber(spec, key, value);
+      m.speed_deg = parseNumber(spec, key, value, -kMaxMotionSpeedDeg, kMaxMotionSpeedDeg, "deg/s");
       have_speed = true;
     } else if (m.kind == SampleMotion::Kind::kRotate && key == "pivot") {
       std::stringstream ps(value);
       std::string c;
       int i = 0;
       while (std::getline(ps, c, ';')) {
-        if (i > 2) throw Error("motion '" + spec + "': pivot needs three values x;y;z (metres)");
-        m.pivot[i++] = parseNumber(spec, "pivot", c);
+        if (i > 2) throw Error("motion '" + shown + "': pivot needs three values x;y;z (metres)");
+        m.pivot[i++] = parseNumber(spec, "pivot", c, -kMaxMotionPivot, kMaxMotionPivot, "m");
       }
-      if (i != 3) throw Error("motion '" + spec + "': pivot needs three values x;y;z (metres)");
+      if (i != 3) throw Error("motion '" + shown + "': pivot needs three values x;y;z (metres)");
       m.has_pivot = true;
     } else {
-      throw Error("motion '" + spec + "': unknown key '" + key + "' for " + kind);
+      throw Error("motion '" + shown + "': unknown key '" + echoed(key) + "' for " + kind);
     }
   }
   if (!have_speed)
-    throw Error("motion '" + spec + "': missing " +
+    throw Error("motion '" + shown + "': missing " +
                 (m.kind == SampleMotion::Kind::kSine ? "max_speed" : "speed_deg"));
   return m;
+}
+
+Status SampleMotion::check(const StageLimits& limits, double frame_time) const {
+  auto refuse = [](const std::string& what, double got, double bound, const std::string& unit) {
+    std::ostringstream os;
+    os << what << " " << got << " " << unit << " exceeds the stage's " << bound << " " << unit;
+    return Status(StatusCode::kInvalidArgument, os.str());
+  };
+  if (kind == Kind::kSine) {
+    const double speed = std::abs(max_speed);
+    if (speed > limits.max_linear_speed) return refuse("max_speed", speed, limits.max_linear_speed, "m/s");
+    const double acceleration = speed * 2 * kPi / period;
+    if (acceleration > limits.max_linear_acceleration)
+      return refuse("the peak acceleration max_speed 2 pi / period =", acceleration,
+                    limits.max_linear_acceleration, "m/s^2");
+    // v = V sin(2 pi t / T) moves the stage over [0, V T / pi] along the axis.
+    const double stroke = speed * period / kPi,
+                 travel = limits.max.toArray()[axis] - limits.min.toArray()[axis];
+    if (stroke > travel) return refuse("the stroke max_speed period / pi =", stroke, travel, "m of travel");
+    // One velocity command a frame: a period under two frames is aliased into another motion.
+    if (period < 2 * frame_time) {
+      std::ostringstream os;
+      os << "period " << period << " s is shorter than two frames (" << 2 * frame_time
+         << " s): one command a frame cannot follow it";
+      return Status(StatusCode::kInvalidArgument, os.str());
+    }
+  }
+  if (kind == Kind::kRotate && std::abs(deg2rad(speed_deg)) > limits.max_angular_speed)
+    return refuse("speed_deg", std::abs(speed_deg), rad2deg(limits.max_angular_speed), "deg/s");
+  return Status::ok();
 }
 
 MovingSampleMicroscope::MovingSampleMicroscope(Microscope& inner, Stage& stage, const SampleMotion& motion,

@@ -1,5 +1,6 @@
 #include "semvs/calibration/pattern_detection.hpp"
 
+#include "semvs/core/echo.hpp"
 #include "semvs/core/status.hpp"
 #include "semvs/io/input_file.hpp"
 
@@ -67,6 +68,7 @@ cv::Mat toGrey8(const cv::Mat& image) {
   cv::Mat g = image;
   if (g.channels() == 3) cv::cvtColor(g, g, cv::COLOR_BGR2GRAY);
   if (g.channels() == 4) cv::cvtColor(g, g, cv::COLOR_BGRA2GRAY);
+  if (g.channels() == 2) cv::extractChannel(g, g, 0);  // grey and alpha (a TIFF may decode so)
   if (g.depth() != CV_8U) {
     cv::Mat n;
     cv::normalize(g, n, 0, 255, cv::NORM_MINMAX, CV_8U);
@@ -81,11 +83,8 @@ std::vector<Eigen::Vector2d> toEigen(const std::vector<cv::Point2f>& v) {
   return out;
 }
 
-}  // namespace
-
-PatternDetection detectPattern(const cv::Mat& image, const PatternSpec& spec,
-                               const DetectionOptions& options) {
-  options.validate();
+PatternDetection detectPatternOrThrow(const cv::Mat& image, const PatternSpec& spec,
+                                      const DetectionOptions& options) {
   PatternDetection d;
   if (image.empty()) {
     d.reason = "empty image";
@@ -150,6 +149,23 @@ PatternDetection detectPattern(const cv::Mat& image, const PatternSpec& spec,
   d.points = canonicalPatternOrder(toEigen(pts), spec.cols, spec.rows);
   d.found = true;
   return d;
+}
+
+}  // namespace
+
+PatternDetection detectPattern(const cv::Mat& image, const PatternSpec& spec,
+                               const DetectionOptions& options) {
+  options.validate();
+  try {
+    return detectPatternOrThrow(image, spec, options);
+  } catch (const cv::Exception& e) {
+    // OpenCV's what() spans lines (file, line, the failed check); the view's reason is one line.
+    PatternDetection d;
+    d.width = image.cols;
+    d.height = image.rows;
+    d.reason = "detection failed (OpenCV: " + echoed(e.err.empty() ? e.msg : e.err, 160) + ")";
+    return d;
+  }
 }
 
 PatternDetection detectPatternInFile(const std::string& path, const PatternSpec& spec,

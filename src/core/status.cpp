@@ -1,4 +1,5 @@
 #include "semvs/core/status.hpp"
+#include "semvs/core/echo.hpp"
 
 namespace semvs {
 
@@ -35,6 +36,18 @@ const char* toString(StatusCode code) {
 std::string Status::toString() const {
   if (message_.empty()) return semvs::toString(code_);
   return std::string(semvs::toString(code_)) + ": " + message_;
+}
+
+std::string echoed(const std::string& value, size_t max_chars) {
+  size_t end = value.size();
+  if (end > max_chars) {
+    end = max_chars;
+    while (end > 0 && (static_cast<unsigned char>(value[end]) & 0xC0) == 0x80) --end;  // inside a character
+  }
+  std::string out = value.substr(0, end);
+  for (char& c : out)
+    if (static_cast<unsigned char>(c) < 0x20 || c == 0x7f) c = ' ';
+  return end < value.size() ? out + "..." : out;
 }
 
 }  // namespace semvs

@@ -1,5 +1,6 @@
 #include "semvs/io/input_file.hpp"
 
+#include "semvs/core/echo.hpp"
 #include "semvs/core/status.hpp"
 
 #include <opencv2/core.hpp>
@@ -10,7 +11,10 @@
 #include <unistd.h>
 #include <cctype>
 #include <cerrno>
+#include <cstdio>
 #include <cstring>
+#include <mutex>
+#include <sstream>
 
 namespace semvs {
 
@@ -104,7 +108,136 @@ bool pnmToken(const std::string& b, size_t* at, std::uint64_t* value) {
   return digits > 0;
 }
 
+std::uint32_t bigEndian16(const std::string& b, size_t at) {
+  return (static_cast<std::uint32_t>(static_cast<unsigned char>(b[at])) << 8) |
+         static_cast<std::uint32_t>(static_cast<unsigned char>(b[at + 1]));
+}
+
+bool isJpeg(const std::string& b) {
+  return b.size() >= 3 && b.compare(0, 3, "\xff\xd8\xff", 3) == 0;
+}
+
+// The frame size of a JPEG from its first SOF marker (baseline, progressive, lossless, arithmetic: C0-CF but
+// DHT C4, JPG C8 and DAC CC), walking the segments by their lengths; false when the scan (SOS) or the end
+// comes first.
+bool jpegSize(const std::string& b, std::uint64_t* width, std::uint64_t* height) {
+  size_t at = 2;
+  while (at + 4 <= b.size()) {
+    if (static_cast<unsigned char>(b[at]) != 0xff) return false;
+    const unsigned marker = static_cast<unsigned char>(b[at + 1]);
+    if (marker == 0xff) {  // fill byte
+      ++at;
+      continue;
+    }
+    if (marker == 0x01 || (marker >= 0xd0 && marker <= 0xd7)) {  // no length: TEM, RSTn
+      at += 2;
+      continue;
+    }
+    if (marker == 0xda || marker == 0xd9) return false;  // SOS, EOI
+    const size_t length = bigEndian16(b, at + 2);
+    if (length < 2) return false;
+    if (marker >= 0xc0 && marker <= 0xcf && marker != 0xc4 && marker != 0xc8 && marker != 0xcc) {
+      if (at + 9 > b.size() || length < 7) return false;
+      *height = bigEndian16(b, at + 5);
+      *width = bigEndian16(b, at + 7);
+      return true;
+    }
+    at += 2 + length;
+  }
+  return false;
+}
+
+bool isTiff(const std::string& b) {
+  return b.size() >= 8 && (b.compare(0, 4, "II*\0", 4) == 0 || b.compare(0, 4, "MM\0*", 4) == 0);
+}
+
+// ImageWidth (256) and ImageLength (257) of a TIFF's first IFD, the image OpenCV decodes; SHORT or LONG.
+bool tiffSize(const std::string& b, std::uint64_t* width, std::uint64_t* height) {
+  const bool little = b[0] == 'I';
+  auto u16 = [&](size_t at) {
+    return little ? static_cast<std::uint32_t>(static_cast<unsigned char>(b[at])) |
+                        (static_cast<std::uint32_t>(static_cast<unsigned char>(b[at + 1])) << 8)
+                  : bigEndian16(b, at);
+  };
+  auto u32 = [&](size_t at) { return little ? littleEndian32(b, at) : bigEndian32(b, at); };
+  const std::uint64_t ifd = u32(4);
+  if (ifd + 2 > b.size()) return false;
+  const std::uint64_t entries = u16(ifd);
+  if (ifd + 2 + 12 * entries > b.size()) return false;
+  bool have_w = false, have_h = false;
+  for (std::uint64_t k = 0; k < entries; ++k) {
+    const size_t at = ifd + 2 + 12 * k;
+    const std::uint32_t tag = u16(at), type = u16(at + 2), count = u32(at + 4);
+    if ((tag != 256 && tag != 257) || count != 1) continue;
+    if (type != 3 && type != 4) return false;
+    const std::uint64_t v = type == 3 ? u16(at + 8) : u32(at + 8);  // a SHORT sits in the first two bytes
+    (tag == 256 ? *width : *height) = v;
+    (tag == 256 ? have_w : have_h) = true;
+  }
+  return have_w && have_h;
+}
+
+// libpng and libjpeg print their warnings themselves, with fprintf on stderr ("libpng warning: ...",
+// "Premature end of JPEG file"), and OpenCV's imdecode has no way to hand them back. While an image is
+// decoded, fd 2 points at a temporary file, so that the words can be read back and reworded into the
+// tool's one line.
+class CapturedStderr {
+ public:
+  CapturedStderr() : lock_(stderrLock()) {
+    std::fflush(stderr);
+    file_ = std::tmpfile();
+    saved_ = file_ ? ::dup(2) : -1;
+    if (saved_ >= 0 && ::dup2(::fileno(file_), 2) < 0) {
+      ::close(saved_);
+      saved_ = -1;
+    }
+  }
+  ~CapturedStderr() { finish(); }
+  CapturedStderr(const CapturedStderr&) = delete;
+  CapturedStderr& operator=(const CapturedStderr&) = delete;
+
+  // Restores fd 2 and returns what was printed (at most 4 kB of it).
+  std::string finish() {
+    std::string text;
+    if (saved_ >= 0) {
+      std::fflush(stderr);
+      ::dup2(saved_, 2);
+      ::close(saved_);
+      saved_ = -1;
+      std::rewind(file_);
+      char buf[4096];
+      text.assign(buf, std::fread(buf, 1, sizeof buf, file_));
+    }
+    if (file_) std::fclose(file_);
+    file_ = nullptr;
+    return text;
+  }
+
+ private:
+  std::lock_guard<std::mutex> lock_;
+  std::FILE* file_ = nullptr;
+  int saved_ = -1;
+};
+
+// The first line of the decoder's words that says something is wrong with the data: libpng's warnings
+// about colour profiles (iCCP, sRGB) concern metadata OpenCV does not use and are dropped.
+std::string decoderComplaint(const std::string& captured) {
+  std::istringstream in(captured);
+  std::string line;
+  while (std::getline(in, line)) {
+    if (line.find_first_not_of(" \t\r") == std::string::npos) continue;
+    if (line.find("iCCP") != std::string::npos || line.find("sRGB") != std::string::npos) continue;
+    return line;
+  }
+  return "";
+}
+
 }  // namespace
+
+std::mutex& stderrLock() {
+  static std::mutex lock;
+  return lock;
+}
 
 void checkInputFile(const std::string& path, std::uintmax_t max_bytes, const std::string& what) {
   if (path.empty()) throw Error("expected the path of a " + what + " file, got an empty string");
@@ -153,6 +286,8 @@ bool imageHeaderSize(const std::string& b, std::uint64_t* width, std::uint64_t* 
     size_t at = 2;
     return pnmToken(b, &at, width) && pnmToken(b, &at, height);
   }
+  if (isJpeg(b)) return jpegSize(b, width, height);
+  if (isTiff(b)) return tiffSize(b, width, height);
   if (b.size() >= 26 && b[0] == 'B' && b[1] == 'M') {
     *width = littleEndian32(b, 18);
     const std::int32_t h = static_cast<std::int32_t>(littleEndian32(b, 22));  // negative: top-down rows
@@ -166,24 +301,37 @@ cv::Mat readInputImage(const std::string& path, int flags, const std::string& wh
                        std::uint64_t max_pixels) {
   const std::string bytes = readInputFile(path, kMaxImageFileBytes, what);
   std::uint64_t w = 0, h = 0;
-  if (imageHeaderSize(bytes, &w, &h) && (w == 0 || h == 0 || w * h > max_pixels))
+  if (!imageHeaderSize(bytes, &w, &h))
+    throw Error(path +
+                ": not an image OpenCV can decode with its size checked first (expected PNG, PNM, BMP, TIFF "
+                "or JPEG, whose headers give the size), expected the " +
+                what);
+  if (w == 0 || h == 0 || w * h > max_pixels)
     throw Error(path + ": the " + what + " header says " + std::to_string(w) + " x " + std::to_string(h) +
                 " pixels, expected at least 1 x 1 and at most " + std::to_string(max_pixels) + " pixels");
   if (isPng(bytes) && !pngIsComplete(bytes))
     throw Error(path + ": truncated PNG (the file ends before its last chunk), expected a complete " + what +
                 " file");
   cv::Mat img;
-  try {
-    const cv::Mat raw(1, static_cast<int>(bytes.size()), CV_8U, const_cast<char*>(bytes.data()));
-    img = cv::imdecode(raw, flags);
-  } catch (const cv::Exception&) {
-    img.release();  // OpenCV's own pixel limit, or a decoder that throws: reported below in one line
+  std::string complaint;
+  {
+    CapturedStderr captured;
+    try {
+      const cv::Mat raw(1, static_cast<int>(bytes.size()), CV_8U, const_cast<char*>(bytes.data()));
+      img = cv::imdecode(raw, flags);
+    } catch (const cv::Exception&) {
+      img.release();  // OpenCV's own pixel limit, or a decoder that throws: reported below in one line
+    }
+    complaint = decoderComplaint(captured.finish());
   }
+  const std::string decoder_says = complaint.empty() ? "" : " (the decoder says: " + echoed(complaint) + ")";
   if (img.empty())
-    throw Error(path +
-                ": not an image OpenCV can decode (corrupt, or not PNG, PGM, TIFF, JPEG...), expected "
-                "the " +
-                what);
+    throw Error(path + ": not an image OpenCV can decode (corrupt, or not PNG, PGM, TIFF, JPEG...)" +
+                decoder_says + ", expected the " + what);
+  // A decoder that complained and still gave pixels (a truncated JPEG comes back padded with grey): the
+  // pixels are not the file's, the file is refused.
+  if (!complaint.empty())
+    throw Error(path + ": corrupt image data" + decoder_says + ", expected a complete " + what + " file");
   if (static_cast<std::uint64_t>(img.total()) > max_pixels)
     throw Error(path + ": " + std::to_string(img.cols) + " x " + std::to_string(img.rows) +
                 " pixels, more than " + std::to_string(max_pixels) + " allowed for a " + what);

@@ -3,6 +3,8 @@
 #include "semvs/io/atomic_file.hpp"
 #include "semvs/io/usage_error.hpp"
 
+#include <opencv2/imgcodecs.hpp>
+
 #include <fcntl.h>
 #include <sys/stat.h>
 #include <unistd.h>
@@ -50,6 +52,76 @@ bool isWithin(const std::string& path, const std::string& dir) {
   return !rel.empty() && *rel.begin() != "..";
 }
 
+std::string randomSuffix() {
+  static thread_local std::mt19937_64 rng(std::random_device{}() ^ static_cast<uint64_t>(::getpid()));
+  char suffix[32];
+  std::snprintf(suffix, sizeof suffix, ".tmp%016llx", static_cast<unsigned long long>(rng()));
+  return suffix;
+}
+
+// A symlink whose target does not exist, or a loop of links: a rename onto it would silently replace the
+// link by a regular file, and a directory cannot be made through it. Refused: the user named a link, and
+// where its content should go (a new file where it points? the link replaced?) is a guess.
+void refuseBrokenLink(const std::string& name, const std::string& path) {
+  struct stat lst, st;
+  if (::lstat(path.c_str(), &lst) != 0 || !S_ISLNK(lst.st_mode) || ::stat(path.c_str(), &st) == 0) return;
+  if (errno == ELOOP) throw UsageError(name + ": '" + path + "' is a symlink loop; refusing to replace it");
+  std::error_code ec;
+  const std::string target = fs::read_symlink(path, ec).string();
+  throw UsageError(name + ": '" + path + "' is a symlink to '" + target +
+                   "', which does not exist; refusing to replace the link (name the target itself)");
+}
+
+// The nearest existing ancestor of `path` (or `path` itself), which must be a directory: the directories
+// still missing are made there when the first file is staged.
+std::string nearestExistingDirectory(const std::string& name, const std::string& path) {
+  for (fs::path p(path);; p = p.parent_path()) {
+    struct stat lst, st;
+    if (::lstat(p.c_str(), &lst) == 0) {
+      refuseBrokenLink(name, p.string());
+      if (::stat(p.c_str(), &st) == 0 && !S_ISDIR(st.st_mode))
+        throw UsageError(name + ": '" + p.string() + "' is " + kindOf(st.st_mode) +
+                         ", not a directory: the output cannot be made under it");
+      return p.string();
+    }
+    if (p == p.parent_path()) return p.string();
+  }
+}
+
+// Makes and removes a file in `dir`: write permission, a read-only file system or a directory the user may
+// not enter all show before the run instead of when its first output is staged (access() would not: it
+// says yes to root on every directory of a read-only /sys).
+void probeWritable(const std::string& name, const std::string& dir) {
+  for (int attempt = 0; attempt < 100; ++attempt) {
+    const std::string probe = (fs::path(dir) / (".semvs-probe" + randomSuffix())).string();
+    const int fd = ::open(probe.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0600);
+    if (fd >= 0) {
+      ::close(fd);
+      ::unlink(probe.c_str());
+      return;
+    }
+    if (errno != EEXIST)
+      throw UsageError(name + ": cannot write in directory '" + dir + "' (" + std::strerror(errno) + ")");
+  }
+  throw UsageError(name + ": cannot create a file in directory '" + dir + "'");
+}
+
+// An image output's extension must name a format OpenCV writes: known before the run, not at its end.
+void checkImageExtension(const std::string& name, const std::string& path) {
+  const std::string ext = fs::path(path).extension().string();
+  bool writable = false;
+  try {
+    writable = !ext.empty() && cv::haveImageWriter(path);
+  } catch (const cv::Exception&) {
+    writable = false;
+  }
+  if (!writable)
+    throw UsageError(name +
+                     ": expected an image file name ending in .png, .pgm, .tif or another extension "
+                     "OpenCV writes, got '" +
+                     ext + "'");
+}
+
 void writeAll(int fd, const std::string& bytes, const std::string& what) {
   size_t done = 0;
   while (done < bytes.size()) {
@@ -88,6 +160,11 @@ void OutputSet::addOutput(const std::string& path, const std::string& what) {
   checked_ = false;
 }
 
+void OutputSet::addImageOutput(const std::string& path, const std::string& what) {
+  addOutput(path, what);
+  outputs_.back().image = true;
+}
+
 void OutputSet::addOutputDirectory(const std::string& path, const std::string& what) {
   Output o;
   o.path = path, o.what = what, o.directory = true;
@@ -96,23 +173,38 @@ void OutputSet::addOutputDirectory(const std::string& path, const std::string& w
 }
 
 void OutputSet::check() {
-  std::vector<std::string> directories;
-  for (Output& o : outputs_) {
+  std::vector<size_t> directories;
+  for (size_t k = 0; k < outputs_.size(); ++k) {
+    Output& o = outputs_[k];
     if (o.path.empty()) throw UsageError((o.what.empty() ? "output" : o.what) + ": expected a path, got ''");
     o.resolved = resolve(o.path);
-    if (o.directory) directories.push_back(o.resolved);
+    if (o.directory) directories.push_back(k);
   }
-  // Indexed, not searched: a focus sweep declares one output per frame.
+  // Indexed, not searched: a focus sweep declares one output per frame (and probes its directory once).
   by_path_.clear(), by_resolved_.clear();
+  std::unordered_map<std::string, bool> probed;
+  auto writableDirectory = [&](const std::string& name, const std::string& path) {
+    const std::string dir = nearestExistingDirectory(name, path);
+    if (probed.emplace(dir, true).second) probeWritable(name, dir);
+  };
   for (size_t k = 0; k < outputs_.size(); ++k) {
     const Output& o = outputs_[k];
     const std::string name = named(o.what, o.path);
+    refuseBrokenLink(name, o.resolved);
     struct stat st;
     const bool exists = statPath(o.resolved, &st);
     if (o.directory) {
       if (exists && !S_ISDIR(st.st_mode))
         throw UsageError(name + " exists and is " + kindOf(st.st_mode) + ", not a directory");
+      writableDirectory(name, o.resolved);
       continue;
+    }
+    if (o.image) checkImageExtension(name, o.path);
+    for (const size_t d : directories) {
+      const Output& dir = outputs_[d];
+      if (dir.resolved == o.resolved || isWithin(dir.resolved, o.resolved))
+        throw UsageError(name + " is a file and " + named(dir.what, dir.path) +
+                         " a directory at the same path; expected two different paths");
     }
     if (exists && S_ISDIR(st.st_mode)) throw UsageError(name + " is a directory, expected a file");
     if (exists && !S_ISREG(st.st_mode))
@@ -126,13 +218,18 @@ void OutputSet::check() {
           throw UsageError(name + " is the input " + named(in.what, in.path) +
                            "; refusing to overwrite an input");
       }
-    } else {
-      const std::string parent = fs::path(o.resolved).parent_path().string();
+    }
+    const std::string parent = fs::path(o.resolved).parent_path().string();
+    if (!exists) {
       bool in_declared_directory = false;
-      for (const std::string& d : directories) in_declared_directory |= parent == d || isWithin(parent, d);
+      for (const size_t d : directories) {
+        const std::string& dir = outputs_[d].resolved;
+        in_declared_directory |= parent == dir || isWithin(parent, dir);
+      }
       if (!in_declared_directory && !fs::is_directory(parent))
         throw UsageError(name + ": directory '" + parent + "' does not exist");
     }
+    writableDirectory(name, parent);
     const auto same = by_resolved_.find(o.resolved);
     if (same != by_resolved_.end()) {
       const Output& p = outputs_[same->second];
@@ -173,11 +270,9 @@ int OutputSet::reserveTemporary(Output& o) {
   }
   // Beside the target, so that the rename stays on one file system (and is atomic there). O_EXCL: never
   // reuse a file someone else made.
-  static thread_local std::mt19937_64 rng(std::random_device{}() ^ static_cast<uint64_t>(::getpid()));
   for (int attempt = 0; attempt < 100; ++attempt) {
-    char suffix[32];
-    std::snprintf(suffix, sizeof suffix, ".tmp%016llx", static_cast<unsigned long long>(rng()));
-    const std::string tmp = (target.parent_path() / ("." + target.filename().string() + suffix)).string();
+    const std::string tmp =
+        (target.parent_path() / ("." + target.filename().string() + randomSuffix())).string();
     const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0666);
     if (fd >= 0) {
       o.temporary = tmp;

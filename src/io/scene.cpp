@@ -1,6 +1,7 @@
 #include "semvs/io/scene.hpp"
 #include "semvs/io/yaml_document.hpp"
 
+#include "semvs/core/echo.hpp"
 #include "semvs/core/status.hpp"
 #include "semvs/io/atomic_file.hpp"
 #include "semvs/io/input_file.hpp"
@@ -31,12 +32,13 @@ std::string show(double v) {
   return os.str();
 }
 
-// "[1024, 768]" for a list of scalars, else "a list".
+// "[1024, 768]" for a list of scalars, else "a list"; a long list is cut as echoed() cuts a value.
 std::string flowList(const YAML::Node& n) {
   std::string out = "[";
   for (const auto& e : n) {
     if (!e.IsScalar()) return "a list";
-    out += (out.size() > 1 ? ", " : "") + e.Scalar();
+    out += (out.size() > 1 ? ", " : "") + echoed(e.Scalar());
+    if (out.size() > kMaxEchoedChars) return echoed(out) + "]";
   }
   return out + "]";
 }
@@ -53,7 +55,7 @@ class SceneReader {
     else if (got.IsNull())
       shown = "an empty value";
     else if (got.IsScalar())
-      shown = "'" + got.Scalar() + "'";
+      shown = "'" + echoed(got.Scalar()) + "'";
     else if (got.IsSequence())
       shown = flowList(got);
     else
@@ -79,7 +81,7 @@ class SceneReader {
       if (!allowed.count(key)) {
         std::string list;
         for (const auto& a : allowed) list += (list.empty() ? "" : ", ") + a;
-        throw Error(file_ + ": unknown key '" + name + "." + key + "' (known: " + list + ")");
+        throw Error(file_ + ": unknown key '" + name + "." + echoed(key) + "' (known: " + list + ")");
       }
     }
     return n;
@@ -203,7 +205,7 @@ Scene parseScene(const YAML::Node& root, const std::string& path) {
       throw Error(path + ": a section name is not a plain name (a list, a map or null)");
     const std::string k = kv.first.Scalar();
     if (k != "sem" && k != "sample" && k != "stage")
-      throw Error(path + ": unknown section '" + k + "' (known: sem, sample, stage)");
+      throw Error(path + ": unknown section '" + echoed(k) + "' (known: sem, sample, stage)");
   }
   const SceneReader r(path);
   Scene scene;
@@ -258,8 +260,9 @@ Scene parseScene(const YAML::Node& root, const std::string& path) {
 
   const YAML::Node sample = r.section(root, "sample", true, {"texture", "texture_pixel_size"});
   const YAML::Node tex = sample["texture"];
-  if (!tex.IsDefined() || !tex.IsScalar() || tex.Scalar().empty())
-    r.fail("sample.texture", "the path of a grayscale image", tex);
+  // PATH_MAX: a longer value names no file, and the message below would echo it whole.
+  if (!tex.IsDefined() || !tex.IsScalar() || tex.Scalar().empty() || tex.Scalar().size() > 4096)
+    r.fail("sample.texture", "the path of a grayscale image (at most 4096 characters)", tex);
   fs::path texture(tex.Scalar());
   if (texture.is_relative()) texture = fs::absolute(path).parent_path() / texture;
   scene.sample.texture = texture.lexically_normal().string();

@@ -1,5 +1,6 @@
 #include "semvs/io/yaml_document.hpp"
 
+#include "semvs/core/echo.hpp"
 #include "semvs/core/status.hpp"
 
 #include <yaml-cpp/eventhandler.h>
@@ -43,8 +44,8 @@ void refuseDuplicateKeys(const YAML::Node& node, const std::string& who, int dep
     for (const auto& kv : node) {
       if (kv.first.IsScalar() && !seen.insert(kv.first.Scalar()).second) {
         const std::string key = kv.first.Scalar();
-        throw Error(who + ": key '" + (key.size() > 60 ? key.substr(0, 60) + "..." : key) +
-                    "' is given twice (line " + std::to_string(kv.first.Mark().line + 1) + ")");
+        throw Error(who + ": key '" + echoed(key) + "' is given twice (line " +
+                    std::to_string(kv.first.Mark().line + 1) + ")");
       }
       refuseDuplicateKeys(kv.second, who, depth + 1);
     }

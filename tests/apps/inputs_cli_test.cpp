@@ -10,6 +10,7 @@
 #include <sys/stat.h>
 #include <filesystem>
 #include <fstream>
+#include <sstream>
 
 namespace semvs {
 namespace {
@@ -177,6 +178,71 @@ TEST(InputsCli, UnreachableDesiredPoseNamesItsKey) {
   const test::CommandResult r = runTool("semvs-servo", args);
   expectOneLine(r, 1, "scene.yaml: key 'stage.desired_pose'", args);
   EXPECT_EQ(r.err.find("initial_pose"), std::string::npos) << r.err;
+}
+
+// Every line a tool printed on stderr is its own ("PROGRAM: ..."), none a library's.
+void expectOnlyOwnLines(const test::CommandResult& r, const std::string& program) {
+  std::istringstream in(r.err);
+  std::string line;
+  while (std::getline(in, line))
+    EXPECT_EQ(line.rfind(program + ": ", 0), 0u) << "'" << line << "' in:\n" << r.err;
+}
+
+// libjpeg wrote "Premature end of JPEG file" on the tool's stderr, and the grey-padded view was used.
+TEST(InputsCli, TruncatedJpegIsFatalWithTheToolsOwnLinesOnly) {
+  if (!fs::exists(kGrid + "1.pgm")) GTEST_SKIP() << "visp-images-data is not installed";
+  const std::string dir = test::scratchDirectory("InputsCliJpeg");
+  cv::Mat noise(256, 256, CV_8UC1);
+  cv::randu(noise, 0, 255);
+  std::vector<uchar> jpeg;
+  ASSERT_TRUE(cv::imencode(".jpg", noise, jpeg));
+  test::writeFile(dir + "/cut.jpg", std::string(jpeg.begin(), jpeg.begin() + jpeg.size() / 2));
+  test::writeFile(dir + "/grid.yaml", "type: circles\ncols: 6\nrows: 6\nspacing: 0.03\n");
+  std::string images;
+  for (int i = 1; i <= 4; ++i) images += " " + kGrid + std::to_string(i) + ".pgm";
+  const test::CommandResult r =
+      runTool("semvs-calibrate", "--pattern " + dir + "/grid.yaml --model perspective --output " + dir +
+                                     "/c.yaml" + images + " " + dir + "/cut.jpg");
+  EXPECT_EQ(r.exit_code, 1) << r.err;
+  expectOnlyOwnLines(r, "semvs-calibrate");
+  EXPECT_NE(r.err.find("semvs-calibrate: error: " + dir +
+                       "/cut.jpg: corrupt image data (the decoder says: Premature end of JPEG file)"),
+            std::string::npos)
+      << r.err;
+  EXPECT_FALSE(fs::exists(dir + "/c.yaml"));
+}
+
+// cols: 2 passed the loader, and OpenCV's multi-line exception text became each view's progress line.
+TEST(InputsCli, ChessboardOfTwoColumnsIsRefusedInOneLineNamingTheKey) {
+  if (!fs::exists(kGrid + "1.pgm")) GTEST_SKIP() << "visp-images-data is not installed";
+  const std::string dir = test::scratchDirectory("InputsCliTwoCols");
+  test::writeFile(dir + "/board.yaml", "type: chessboard\ncols: 2\nrows: 5\nspacing: 0.03\n");
+  const std::string args = "--pattern " + dir + "/board.yaml --model perspective --output " + dir +
+                           "/c.yaml " + kGrid + "1.pgm " + kGrid + "2.pgm";
+  const test::CommandResult r = runTool("semvs-calibrate", args);
+  expectOneLine(r, 1, "board.yaml': key 'cols': expected an integer in [3, 200]", args);
+  expectOnlyOwnLines(r, "semvs-calibrate");
+}
+
+// Duplicate keys were taken (the last won), and any finite speed was commanded.
+TEST(InputsCli, MotionWithAKeyTwiceOrBeyondTheStageIsAUsageError) {
+  const struct {
+    std::string motion, must_contain;
+  } cases[] = {
+      {"sine:axis=z,max_speed=10e-6,max_speed=1e-6", "key 'max_speed' is given twice"},
+      {"sine:axis=z,max_speed=nan", "max_speed = 'nan': expected a finite number in [-1, 1] m/s"},
+      {"sine:axis=z,max_speed=1e300", "expected a finite number in [-1, 1] m/s"},
+      {"sine:axis=z,max_speed=0.5,period=20", "max_speed 0.5 m/s exceeds the stage's 0.001 m/s"},
+      {"sine:axis=z,max_speed=1e-3,period=0.2", "peak acceleration"},
+      {"rotate:axis=x,speed_deg=90", "speed_deg 90 deg/s exceeds the stage's"},
+  };
+  for (const auto& c : cases) {
+    const std::string args =
+        "--scene " + defaultScene() + " --method dynamic --frames 2 --motion '" + c.motion + "'";
+    const test::CommandResult r = runTool("semvs-autofocus", args);
+    expectOneLine(r, 2, "--motion", args);
+    EXPECT_NE(r.err.find(c.must_contain), std::string::npos) << args << "\n" << r.err;
+  }
 }
 
 }  // namespace

@@ -14,19 +14,6 @@
 namespace semvs {
 namespace {
 
-std::string errorOf(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const Error& e) {
-    return e.what();
-  }
-  return "";
-}
-
-void writeFile(const std::string& path, const std::string& text) {
-  std::ofstream(path) << text;
-}
-
 TEST(RasterTexture, TexelCentresFollowFramesMd) {
   cv::Mat img = cv::Mat::zeros(10, 16, CV_8U);
   img.at<uchar>(3, 5) = 255;  // row 3, column 5
@@ -90,18 +77,18 @@ TEST(TexturePyramid, LevelsShareTheTexelOriginAndTheirBlurIsKnown) {
 TEST(RasterTexture, LoadErrorsNameTheFile) {
   const std::string dir = test::scratchDirectory("raster_texture_errors");
   const std::string missing = dir + "/missing.png";
-  std::string e = errorOf([&] { loadRasterTexture(missing, 20e-9); });
+  std::string e = test::errorOf([&] { loadRasterTexture(missing, 20e-9); });
   EXPECT_NE(e.find(missing), std::string::npos) << e;
   EXPECT_NE(e.find("texture file not found"), std::string::npos) << e;
   EXPECT_EQ(e.find('\n'), std::string::npos);
   const std::string not_image = dir + "/text.png";
-  writeFile(not_image, "this is not a PNG\n");
-  e = errorOf([&] { loadRasterTexture(not_image, 20e-9); });
+  test::writeFile(not_image, "this is not a PNG\n");
+  e = test::errorOf([&] { loadRasterTexture(not_image, 20e-9); });
   EXPECT_NE(e.find(not_image), std::string::npos) << e;
   EXPECT_NE(e.find("not an image"), std::string::npos) << e;
   const std::string good = dir + "/good.png";
   ASSERT_TRUE(cv::imwrite(good, cv::Mat(8, 8, CV_8U, cv::Scalar(100))));
-  e = errorOf([&] { loadRasterTexture(good, -1.0); });
+  e = test::errorOf([&] { loadRasterTexture(good, -1.0); });
   EXPECT_NE(e.find("pixel_size"), std::string::npos) << e;
   EXPECT_NE(e.find(good), std::string::npos) << e;
   auto tex = loadRasterTexture(good, 50e-9);
@@ -115,7 +102,7 @@ TEST(RasterTexture, LoadErrorsNameTheFile) {
 TEST(PatternSpec, LoadsAndRefusesBadFilesWithOneLine) {
   const std::string dir = test::scratchDirectory("pattern_spec");
   const std::string good = dir + "/good.yaml";
-  writeFile(good, "type: circles\ncols: 5\nrows: 4\nspacing: 2.5e-6\n");
+  test::writeFile(good, "type: circles\ncols: 5\nrows: 4\nspacing: 2.5e-6\n");
   const PatternSpec spec = loadPatternSpec(good);
   EXPECT_EQ(spec.type, PatternSpec::Type::kCircles);
   EXPECT_EQ(spec.cols, 5);
@@ -133,7 +120,8 @@ TEST(PatternSpec, LoadsAndRefusesBadFilesWithOneLine) {
       {"type: chessboard\ncols: nine\nrows: 7\nspacing: 5e-6\n", "cols", "integer"},
       {"type: chessboard\ncols: 9.5\nrows: 7\nspacing: 5e-6\n", "cols", "integer"},
       {"type: chessboard\ncols: 9\nrows: [7]\nspacing: 5e-6\n", "rows", "scalar"},
-      {"type: chessboard\ncols: 9\nrows: 0\nspacing: 5e-6\n", "rows", "[2, 200]"},
+      {"type: chessboard\ncols: 9\nrows: 0\nspacing: 5e-6\n", "rows", "[3, 200]"},
+      {"type: circles\ncols: 9\nrows: 1\nspacing: 5e-6\n", "rows", "[2, 200] (circle centres)"},
       {"type: chessboard\ncols: 9\nrows: 7\nspacing: .nan\n", "spacing", "finite"},
       {"type: chessboard\ncols: 9\nrows: 7\nspacing: -5e-6\n", "spacing", "positive"},
       {"type: chessboard\ncols: 9\nrows: 7\nspacing: 0\n", "spacing", "positive"},
@@ -145,14 +133,14 @@ TEST(PatternSpec, LoadsAndRefusesBadFilesWithOneLine) {
   int i = 0;
   for (const Case& c : cases) {
     const std::string path = dir + "/bad" + std::to_string(i++) + ".yaml";
-    writeFile(path, c.text);
-    const std::string e = errorOf([&] { loadPatternSpec(path); });
+    test::writeFile(path, c.text);
+    const std::string e = test::errorOf([&] { loadPatternSpec(path); });
     EXPECT_NE(e.find(path), std::string::npos) << e;
     EXPECT_NE(e.find(c.key), std::string::npos) << e;
     EXPECT_NE(e.find(c.expect), std::string::npos) << e;
     EXPECT_EQ(e.find('\n'), std::string::npos) << e;
   }
-  const std::string e = errorOf([&] { loadPatternSpec(dir + "/none.yaml"); });
+  const std::string e = test::errorOf([&] { loadPatternSpec(dir + "/none.yaml"); });
   EXPECT_NE(e.find("none.yaml: pattern file not found"), std::string::npos) << e;
 }
 
@@ -214,8 +202,8 @@ TEST(PatternTexture, PointsAndSquaresAreWhereTheSpecSays) {
 // A key that is a list gave yaml-cpp's conversion error (no file named, exit 1 in the tools), not one line.
 TEST(PatternSpec, AKeyThatIsAListIsRefusedNamingTheFile) {
   const std::string path = test::scratchDirectory("pattern_spec_list_key") + "/pattern.yaml";
-  writeFile(path, "type: chessboard\n[cols]: 9\nrows: 7\nspacing: 5e-6\n");
-  const std::string e = errorOf([&] { loadPatternSpec(path); });
+  test::writeFile(path, "type: chessboard\n[cols]: 9\nrows: 7\nspacing: 5e-6\n");
+  const std::string e = test::errorOf([&] { loadPatternSpec(path); });
   EXPECT_NE(e.find(path), std::string::npos) << e;
   EXPECT_NE(e.find("got a list"), std::string::npos) << e;
 }
@@ -224,10 +212,42 @@ TEST(PatternSpec, AKeyThatIsAListIsRefusedNamingTheFile) {
 // word.
 TEST(PatternSpec, AKeyGivenTwiceIsRefusedNamingTheFileAndTheKey) {
   const std::string path = test::scratchDirectory("pattern_spec_twice") + "/pattern.yaml";
-  writeFile(path, "type: chessboard\ncols: 9\nrows: 7\nspacing: 5e-6\ncols: 7\n");
-  const std::string e = errorOf([&] { loadPatternSpec(path); });
+  test::writeFile(path, "type: chessboard\ncols: 9\nrows: 7\nspacing: 5e-6\ncols: 7\n");
+  const std::string e = test::errorOf([&] { loadPatternSpec(path); });
   EXPECT_NE(e.find(path), std::string::npos) << e;
   EXPECT_NE(e.find("key 'cols' is given twice"), std::string::npos) << e;
+}
+
+// OpenCV's chessboard detectors throw (a multi-line text) for fewer than 3 inner corners either way: the
+// file is refused when it is loaded. A circle grid of 2 is what findCirclesGrid can find.
+TEST(PatternSpec, ChessboardOfTwoInnerCornersIsRefusedAndCirclesOfTwoLoad) {
+  const std::string dir = test::scratchDirectory("pattern_spec_two");
+  test::writeFile(dir + "/board.yaml", "type: chessboard\ncols: 2\nrows: 7\nspacing: 5e-6\n");
+  const std::string e = test::errorOf([&] { loadPatternSpec(dir + "/board.yaml"); });
+  EXPECT_NE(
+      e.find("board.yaml': key 'cols': expected an integer in [3, 200] (inner corners of a chessboard), "
+             "got 2"),
+      std::string::npos)
+      << e;
+  PatternSpec spec;
+  spec.cols = 2;
+  EXPECT_THROW(spec.validate(), Error);
+  test::writeFile(dir + "/circles.yaml", "type: circles\ncols: 2\nrows: 2\nspacing: 5e-6\n");
+  EXPECT_EQ(loadPatternSpec(dir + "/circles.yaml").cols, 2);
+}
+
+// A 1 MB value with a newline in it is echoed cut and on one line.
+TEST(PatternSpec, LongValueIsEchoedCutOnOneLine) {
+  const std::string path = test::scratchDirectory("pattern_spec_long") + "/pattern.yaml";
+  test::writeFile(
+      path, "type: \"chess\\nboard" + std::string(1 << 20, 'x') + "\"\ncols: 9\nrows: 7\nspacing: 5e-6\n");
+  const std::string e = test::errorOf([&] { loadPatternSpec(path); });
+  EXPECT_NE(
+      e.find("key 'type': expected chessboard or circles, got 'chess board" + std::string(49, 'x') + "...'"),
+      std::string::npos)
+      << e;
+  EXPECT_LT(e.size(), path.size() + 200) << e.size();
+  EXPECT_EQ(e.find('\n'), std::string::npos);
 }
 
 }  // namespace

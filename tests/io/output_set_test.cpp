@@ -9,6 +9,7 @@
 
 #include <gtest/gtest.h>
 
+#include <fcntl.h>
 #include <sys/stat.h>
 #include <sys/sysmacros.h>
 #include <unistd.h>
@@ -21,17 +22,6 @@ namespace semvs {
 namespace {
 
 namespace fs = std::filesystem;
-
-std::string slurp(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  std::stringstream s;
-  s << in.rdbuf();
-  return s.str();
-}
-
-void writeText(const std::string& path, const std::string& text) {
-  std::ofstream(path, std::ios::binary) << text;
-}
 
 // Every entry of dir, so that a test sees a temporary left behind.
 std::vector<std::string> entries(const std::string& dir) {
@@ -78,7 +68,7 @@ TEST(OutputSet, WriteFileAtomicallyRefusesAFifoAndACharacterDevice) {
 TEST(OutputSet, DirectoryTargetIsRefusedAndAFileWhereADirectoryGoesToo) {
   const std::string dir = test::scratchDirectory("OutputSetDirectory");
   fs::create_directories(dir + "/d");
-  writeText(dir + "/f", "file");
+  test::writeFile(dir + "/f", "file");
   OutputSet a;
   a.addOutput(dir + "/d", "--log");
   EXPECT_NE(usageErrorOf(a).find("is a directory"), std::string::npos);
@@ -87,13 +77,13 @@ TEST(OutputSet, DirectoryTargetIsRefusedAndAFileWhereADirectoryGoesToo) {
   EXPECT_NE(usageErrorOf(b).find("--plots '" + dir + "/f' exists and is a regular file, not a directory"),
             std::string::npos)
       << usageErrorOf(b);
-  EXPECT_EQ(slurp(dir + "/f"), "file");
+  EXPECT_EQ(test::readFile(dir + "/f"), "file");
 }
 
 TEST(OutputSet, OutputThatIsAnInputIsRefusedThroughSymlinkDotDotAndHardLink) {
   const std::string dir = test::scratchDirectory("OutputSetInput");
   fs::create_directories(dir + "/sub");
-  writeText(dir + "/scene.yaml", "scene");
+  test::writeFile(dir + "/scene.yaml", "scene");
   fs::create_symlink(dir + "/scene.yaml", dir + "/link.yaml");
   fs::create_hard_link(dir + "/scene.yaml", dir + "/hard.yaml");
   for (const std::string& out :
@@ -110,7 +100,7 @@ TEST(OutputSet, OutputThatIsAnInputIsRefusedThroughSymlinkDotDotAndHardLink) {
   outputs.addInput(dir + "/link.yaml", "--scene");
   outputs.addOutput(dir + "/scene.yaml", "--log");
   EXPECT_NE(usageErrorOf(outputs).find("is the input"), std::string::npos);
-  EXPECT_EQ(slurp(dir + "/scene.yaml"), "scene");
+  EXPECT_EQ(test::readFile(dir + "/scene.yaml"), "scene");
 }
 
 TEST(OutputSet, TwoOutputsNamingOneFileAreRefused) {
@@ -145,8 +135,8 @@ TEST(OutputSet, EmptyPathAndMissingDirectoryAreRefused) {
 
 TEST(OutputSet, FailingLaterOutputLeavesEarlierTargetsUnchangedAndNoTemporaries) {
   const std::string dir = test::scratchDirectory("OutputSetAllOrNothing");
-  writeText(dir + "/a.json", "old json");
-  writeText(dir + "/b.csv", "old csv");
+  test::writeFile(dir + "/a.json", "old json");
+  test::writeFile(dir + "/b.csv", "old csv");
   {
     OutputSet outputs;
     outputs.addOutput(dir + "/a.json", "--json");
@@ -161,14 +151,14 @@ TEST(OutputSet, FailingLaterOutputLeavesEarlierTargetsUnchangedAndNoTemporaries)
                                    [](const std::string&) { throw std::runtime_error("the log failed"); }),
                  std::runtime_error);
   }  // not committed: the set cleans up
-  EXPECT_EQ(slurp(dir + "/a.json"), "old json");
-  EXPECT_EQ(slurp(dir + "/b.csv"), "old csv");
+  EXPECT_EQ(test::readFile(dir + "/a.json"), "old json");
+  EXPECT_EQ(test::readFile(dir + "/b.csv"), "old csv");
   EXPECT_EQ(entries(dir), (std::vector<std::string>{"a.json", "b.csv"}));
 }
 
 TEST(OutputSet, NothingIsReplacedBeforeCommitAndCommitRenamesAll) {
   const std::string dir = test::scratchDirectory("OutputSetCommit");
-  writeText(dir + "/a.json", "old json");
+  test::writeFile(dir + "/a.json", "old json");
   OutputSet outputs;
   outputs.addOutput(dir + "/a.json", "--json");
   outputs.addOutput(dir + "/b.csv", "--log");
@@ -179,20 +169,20 @@ TEST(OutputSet, NothingIsReplacedBeforeCommitAndCommitRenamesAll) {
   outputs.stage(dir + "/b.csv", "csv");
   const cv::Mat image(4, 6, CV_8U, cv::Scalar(9));
   outputs.stageImage(dir + "/plots/p.png", image);
-  EXPECT_EQ(slurp(dir + "/a.json"), "old json");
+  EXPECT_EQ(test::readFile(dir + "/a.json"), "old json");
   EXPECT_FALSE(fs::exists(dir + "/b.csv"));
   EXPECT_EQ(outputs.commit(),
             (std::vector<std::string>{dir + "/a.json", dir + "/b.csv", dir + "/plots/p.png"}));
-  EXPECT_EQ(slurp(dir + "/a.json"), "new json");
-  EXPECT_EQ(slurp(dir + "/b.csv"), "csv");
-  EXPECT_EQ(slurp(dir + "/plots/p.png"), encodeImage("p.png", image));
+  EXPECT_EQ(test::readFile(dir + "/a.json"), "new json");
+  EXPECT_EQ(test::readFile(dir + "/b.csv"), "csv");
+  EXPECT_EQ(test::readFile(dir + "/plots/p.png"), encodeImage("p.png", image));
   EXPECT_EQ(entries(dir), (std::vector<std::string>{"a.json", "b.csv", "plots"}));
   EXPECT_EQ(entries(dir + "/plots"), (std::vector<std::string>{"p.png"}));
 }
 
 TEST(OutputSet, TargetThatBecameAFifoBeforeCommitIsRefusedAndNothingIsRenamed) {
   const std::string dir = test::scratchDirectory("OutputSetLateFifo");
-  writeText(dir + "/a.json", "old json");
+  test::writeFile(dir + "/a.json", "old json");
   OutputSet outputs;
   outputs.addOutput(dir + "/a.json", "--json");
   outputs.addOutput(dir + "/b.csv", "--log");
@@ -201,17 +191,17 @@ TEST(OutputSet, TargetThatBecameAFifoBeforeCommitIsRefusedAndNothingIsRenamed) {
   outputs.stage(dir + "/b.csv", "csv");
   ASSERT_EQ(::mkfifo((dir + "/b.csv").c_str(), 0666), 0);
   EXPECT_THROW(outputs.commit(), UsageError);
-  EXPECT_EQ(slurp(dir + "/a.json"), "old json");
+  EXPECT_EQ(test::readFile(dir + "/a.json"), "old json");
   EXPECT_TRUE(fs::is_fifo(dir + "/b.csv"));
 }
 
 TEST(OutputSet, SymlinkTargetIsWrittenThroughAndStaysALink) {
   const std::string dir = test::scratchDirectory("OutputSetSymlink");
-  writeText(dir + "/real.json", "old");
+  test::writeFile(dir + "/real.json", "old");
   fs::create_symlink("real.json", dir + "/link.json");
   writeFileAtomically(dir + "/link.json", "new");
   EXPECT_TRUE(fs::is_symlink(dir + "/link.json"));
-  EXPECT_EQ(slurp(dir + "/real.json"), "new");
+  EXPECT_EQ(test::readFile(dir + "/real.json"), "new");
 }
 
 TEST(OutputSet, StagingAnUndeclaredOutputIsAProgrammingError) {
@@ -227,13 +217,102 @@ TEST(OutputSet, StagingAnUndeclaredOutputIsAProgrammingError) {
 TEST(OutputSet, ReplacedFileKeepsItsPermissions) {
   const std::string dir = test::scratchDirectory("OutputSetMode");
   const std::string path = dir + "/private.json";
-  writeText(path, "old");
+  test::writeFile(path, "old");
   ASSERT_EQ(::chmod(path.c_str(), 0600), 0);
   writeFileAtomically(path, "new");
   struct stat st;
   ASSERT_EQ(::stat(path.c_str(), &st), 0);
   EXPECT_EQ(st.st_mode & 07777, 0600u);
-  EXPECT_EQ(slurp(path), "new");
+  EXPECT_EQ(test::readFile(path), "new");
+}
+
+// Each of these used to pass check() and fail only when the first file was staged, after the run's work.
+TEST(OutputSet, DirectoryUnderARegularFileIsRefusedByCheck) {
+  const std::string dir = test::scratchDirectory("OutputSetUnderFile");
+  test::writeFile(dir + "/notes.txt", "notes");
+  OutputSet outputs;
+  outputs.addOutputDirectory(dir + "/notes.txt/plots", "--plots");
+  outputs.addOutput(dir + "/notes.txt/plots/a.png", "--plots");
+  const std::string message = usageErrorOf(outputs);
+  EXPECT_NE(message.find("--plots '" + dir + "/notes.txt/plots': '" + dir +
+                         "/notes.txt' is a regular file, not a directory"),
+            std::string::npos)
+      << message;
+  EXPECT_EQ(test::readFile(dir + "/notes.txt"), "notes");
+}
+
+// /sys refuses new files even to root (whom access() would let write anywhere).
+TEST(OutputSet, UnwritableDirectoryIsRefusedByCheck) {
+  if (!fs::is_directory("/sys") || ::open("/sys/.semvs", O_WRONLY | O_CREAT | O_EXCL, 0600) >= 0)
+    GTEST_SKIP() << "needs a /sys that refuses new files";
+  for (const bool directory : {false, true}) {
+    OutputSet outputs;
+    if (directory) {
+      outputs.addOutputDirectory("/sys/semvs_plots", "--plots");
+      outputs.addOutput("/sys/semvs_plots/a.png", "--plots");
+    } else {
+      outputs.addOutput("/sys/run.json", "--json");
+    }
+    const std::string message = usageErrorOf(outputs);
+    EXPECT_NE(message.find(": cannot write in directory '/sys' ("), std::string::npos) << message;
+  }
+}
+
+TEST(OutputSet, ImageOutputWithAnExtensionOpenCVCannotWriteIsRefusedByCheck) {
+  const std::string dir = test::scratchDirectory("OutputSetImageExtension");
+  for (const std::string name : {"frame.xyz", "frame"}) {
+    OutputSet outputs;
+    outputs.addImageOutput(dir + "/" + name, "--frame");
+    const std::string message = usageErrorOf(outputs);
+    EXPECT_NE(message.find("--frame '" + dir + "/" + name + "': expected an image file name ending in .png"),
+              std::string::npos)
+        << message;
+  }
+  OutputSet ok;
+  ok.addImageOutput(dir + "/frame.tif", "--frame");
+  EXPECT_NO_THROW(ok.check());
+}
+
+TEST(OutputSet, FileAndDirectoryAtOnePathAreRefusedByCheck) {
+  const std::string dir = test::scratchDirectory("OutputSetFileAndDirectory");
+  for (const std::string plots : {dir + "/out", dir + "/out/plots"}) {
+    OutputSet outputs;
+    outputs.addOutput(dir + "/out", "--json");
+    outputs.addOutputDirectory(plots, "--plots");
+    outputs.addOutput(plots + "/a.png", "--plots");
+    const std::string message = usageErrorOf(outputs);
+    EXPECT_NE(message.find("--json '" + dir + "/out' is a file and --plots '" + plots +
+                           "' a directory at the same path"),
+              std::string::npos)
+        << message;
+  }
+  EXPECT_FALSE(fs::exists(dir + "/out"));
+}
+
+// A rename onto a dangling link replaced the link by a regular file; a loop went the same way.
+TEST(OutputSet, DanglingSymlinkAndSymlinkLoopTargetsAreRefusedAndKept) {
+  const std::string dir = test::scratchDirectory("OutputSetBrokenLink");
+  fs::create_symlink("missing.json", dir + "/dangling.json");
+  fs::create_symlink("loop_b", dir + "/loop_a");
+  fs::create_symlink("loop_a", dir + "/loop_b");
+  struct Case {
+    std::string path, must_contain;
+  } cases[] = {
+      {dir + "/dangling.json", "is a symlink to 'missing.json', which does not exist; refusing to replace"},
+      {dir + "/loop_a", "is a symlink loop; refusing to replace it"},
+  };
+  for (const Case& c : cases) {
+    EXPECT_THROW(writeFileAtomically(c.path, "x"), UsageError) << c.path;
+    OutputSet outputs;
+    outputs.addOutput(c.path, "--json");
+    const std::string message = usageErrorOf(outputs);
+    EXPECT_NE(message.find(c.must_contain), std::string::npos) << message;
+    EXPECT_TRUE(fs::is_symlink(c.path));
+  }
+  OutputSet plots;
+  plots.addOutputDirectory(dir + "/dangling.json", "--plots");
+  EXPECT_NE(usageErrorOf(plots).find("which does not exist"), std::string::npos) << usageErrorOf(plots);
+  EXPECT_FALSE(fs::exists(dir + "/missing.json"));
 }
 
 }  // namespace

@@ -1,6 +1,7 @@
 // The scene file's bounds: every numeric key within its documented range, NaN, infinities and empty values
 // refused, required keys required, and the render budget (image size, blur, drift, pixel scales) enforced;
 // each refusal one line naming the file and the key.
+#include "example_scene.hpp"
 #include "semvs/core/status.hpp"
 #include "semvs/io/scene.hpp"
 #include "test_support.hpp"
@@ -12,23 +13,7 @@
 namespace semvs {
 namespace {
 
-const char* kScene = R"(sem:
-  image_size: [1024, 768]
-  magnification: 1000
-  px_per_m_per_mag: 8970
-  working_distance: 5.0e-3
-  aperture: 30.0e-6
-  screen_pixel: 1.0e-4
-  scan_speed: 2
-  projection: parallel
-  seed: 1
-sample:
-  texture: tex.png
-  texture_pixel_size: 20.0e-9
-stage:
-  initial_pose: [1.0e-6, 0, 30.0e-6, 0.5, 0, 3]
-  desired_pose: [0, 0, 0, 5, 0, 0]
-)";
+const std::string kScene = test::kExampleScene;
 
 class SceneBounds : public ::testing::Test {
  protected:

@@ -1,6 +1,7 @@
 // The scene file contract: the documented keys load as written, and every bad file gives one line that
 // names the file, the key and what was expected.
 #include "semvs/io/scene.hpp"
+#include "example_scene.hpp"
 #include "semvs/core/status.hpp"
 #include "semvs/io/atomic_file.hpp"
 #include "test_support.hpp"
@@ -37,24 +38,7 @@ class SceneFile : public ::testing::Test {
   std::string dir_;
 };
 
-const char* kIssueExample = R"(
-sem:
-  image_size: [1024, 768]
-  magnification: 1000
-  px_per_m_per_mag: 8970
-  working_distance: 5.0e-3
-  aperture: 30.0e-6
-  screen_pixel: 1.0e-4
-  scan_speed: 2
-  projection: parallel
-  seed: 1
-sample:
-  texture: tex.png
-  texture_pixel_size: 20.0e-9
-stage:
-  initial_pose: [1.0e-6, 0, -2.0e-6, 0.5, 0, 3]
-  desired_pose: [0, 0, 0, 5, 0, 0]
-)";
+const char* const kIssueExample = test::kExampleScene;
 
 TEST_F(SceneFile, LoadsTheIssueExample) {
   const Scene s = loadScene(write(kIssueExample));
@@ -109,7 +93,7 @@ TEST_F(SceneFile, BadFilesNameTheFileTheKeyAndTheExpectation) {
       {replace(base, "texture: tex.png", "texture: missing.png"), "'sample.texture': file"},
       {replace(base, "  texture: tex.png\n", ""),
        "'sample.texture': expected the path of a grayscale image, got nothing"},
-      {replace(base, "initial_pose: [1.0e-6, 0, -2.0e-6, 0.5, 0, 3]", "initial_pose: [1, 2]"),
+      {replace(base, "initial_pose: [1.0e-6, 0, 30.0e-6, 0.5, 0, 3]", "initial_pose: [1, 2]"),
        "'stage.initial_pose': expected 6 numbers"},
       {replace(base, "working_distance: 5.0e-3", "working_distance: .nan"), "'sem.working_distance'"},
       {replace(base, "seed: 1", "sed: 1"), "unknown key 'sem.sed'"},
@@ -175,6 +159,27 @@ TEST_F(SceneFile, ASecondDocumentOrAKeyGivenTwiceIsRefusedNamingTheFile) {
     EXPECT_NE(err.find("scene.yaml: "), std::string::npos) << "error was: " << err;
     EXPECT_NE(err.find(must_contain), std::string::npos) << "error was: " << err;
   }
+}
+
+// The error echoed a 10 MB value whole, newlines and all.
+TEST_F(SceneFile, LongValueIsEchoedCutAndOnOneLine) {
+  std::string text = kIssueExample;
+  const std::string from = "projection: parallel";
+  text.replace(text.find(from), from.size(),
+               "projection: \"para\\nllel\\r" + std::string(10 << 20, 'p') + "\"");
+  const std::string e = errorOf(text);
+  EXPECT_NE(e.find("key 'sem.projection': expected parallel or perspective, got 'para llel " +
+                   std::string(50, 'p') + "...'"),
+            std::string::npos)
+      << e.substr(0, 300);
+  EXPECT_LT(e.size(), 400u);
+  EXPECT_EQ(e.find_first_of("\n\r"), std::string::npos);
+  // An unknown key of that size too.
+  const std::string key_text = std::string(kIssueExample) + "  ? " + std::string(1 << 20, 'k') + "\n  : 1\n";
+  const std::string k = errorOf(key_text);
+  EXPECT_NE(k.find("unknown key 'stage." + std::string(60, 'k') + "...'"), std::string::npos)
+      << k.substr(0, 300);
+  EXPECT_LT(k.size(), 400u);
 }
 
 }  // namespace

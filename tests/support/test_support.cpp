@@ -1,5 +1,7 @@
 #include "test_support.hpp"
 
+#include "semvs/core/status.hpp"
+
 #include <gtest/gtest.h>
 
 #include <sys/wait.h>
@@ -41,6 +43,26 @@ std::string scratchDirectory(const std::string& name) {
   return dir.string();
 }
 
+std::string readFile(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  std::stringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+void writeFile(const std::string& path, const std::string& bytes) {
+  std::ofstream(path, std::ios::binary) << bytes;
+}
+
+std::string errorOf(const std::function<void()>& f) {
+  try {
+    f();
+  } catch (const Error& e) {
+    return e.what();
+  }
+  return "";
+}
+
 std::string dataPath(const std::string& relative) {
   return std::string(SEMVS_TEST_DATA_DIR) + "/" + relative;
 }
@@ -55,14 +77,8 @@ CommandResult runCommand(const std::string& command_line) {
   const int status = std::system(full.c_str());
   CommandResult r;
   r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-  auto slurp = [](const std::string& path) {
-    std::ifstream in(path);
-    std::stringstream ss;
-    ss << in.rdbuf();
-    return ss.str();
-  };
-  r.out = slurp(stem + ".out");
-  r.err = slurp(stem + ".err");
+  r.out = readFile(stem + ".out");
+  r.err = readFile(stem + ".err");
   fs::remove(stem + ".out");
   fs::remove(stem + ".err");
   return r;

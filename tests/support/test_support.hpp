@@ -1,5 +1,5 @@
 #pragma once
-// Helpers shared by the tests: numeric differentiation and scratch directories.
+// Helpers shared by the tests: numeric differentiation, scratch directories and files, running the tools.
 
 #include <Eigen/Core>
 
@@ -17,6 +17,13 @@ double relativeError(const Eigen::MatrixXd& A, const Eigen::MatrixXd& B, double 
 
 // A fresh, empty directory under the build tree: test_scratch/NAME/SUITE.TEST for the running test.
 std::string scratchDirectory(const std::string& name);
+
+// The whole content of a file ("" if it cannot be read) and a file written with exactly `bytes`.
+std::string readFile(const std::string& path);
+void writeFile(const std::string& path, const std::string& bytes);
+
+// The message of the semvs::Error that f() throws, "" if it throws none.
+std::string errorOf(const std::function<void()>& f);
 
 // Path of a file in the repository's data/ directory.
 std::string dataPath(const std::string& relative);

@@ -34,10 +34,24 @@ struct SampleMotion {
   // Twist (v, w) in F, m/s and rad/s, t seconds after the motion started.
   vpColVector twistAt(double t) const;
   std::string toString() const;
+  // kInvalidArgument naming the value when the stage cannot follow the motion: a speed above its speed
+  // limit, a sine whose peak acceleration (max_speed 2 pi / period) or stroke (max_speed period / pi) is
+  // above its acceleration limit or travel along the axis, a period under two frames (one command a frame).
+  Status check(const StageLimits& limits, double frame_time) const;
 };
 
-// "none", "sine:axis=z,max_speed=10e-6,period=20" or "rotate:axis=x,speed_deg=0.2[,pivot=x;y;z]".
-// Throws semvs::Error naming the spec and the bad key.
+// Bounds of parseSampleMotion, before any stage is known (SampleMotion::check then holds the motion to the
+// stage's limits): no stage of the SEM moves the sample at 1 m/s or turns it at 360 deg/s, and a pivot
+// farther than 1 m is outside every chamber.
+constexpr double kMaxMotionSpeed = 1.0;       // m/s
+constexpr double kMaxMotionSpeedDeg = 360.0;  // deg/s
+constexpr double kMinMotionPeriod = 1e-3;     // s
+constexpr double kMaxMotionPeriod = 1e6;      // s
+constexpr double kMaxMotionPivot = 1.0;       // m, each coordinate
+
+// "none", "sine:axis=z,max_speed=10e-6,period=20" or "rotate:axis=x,speed_deg=0.2[,pivot=x;y;z]": each key
+// at most once, each number finite and within the bounds above. Throws semvs::Error naming the spec (cut
+// to 60 characters) and the bad key.
 SampleMotion parseSampleMotion(const std::string& spec);
 
 class MovingSampleMicroscope : public Microscope {

@@ -6,6 +6,7 @@
 #include <opencv2/core/mat.hpp>
 
 #include <cstdint>
+#include <mutex>
 #include <string>
 
 namespace semvs {
@@ -25,13 +26,22 @@ void checkInputFile(const std::string& path, std::uintmax_t max_bytes, const std
 // opened file itself (a FIFO is opened without blocking and refused).
 std::string readInputFile(const std::string& path, std::uintmax_t max_bytes, const std::string& what);
 
-// Width and height from an image header (PNG, PNM, TIFF, JPEG and BMP are read; false for other formats).
+// Width and height from an image header: PNG (IHDR), PNM, BMP, JPEG (the first SOF marker) and TIFF
+// (ImageWidth and ImageLength of the first IFD, the image OpenCV decodes); false for other formats and for a
+// header that does not give them.
 bool imageHeaderSize(const std::string& bytes, std::uint64_t* width, std::uint64_t* height);
 
 // An image file decoded by OpenCV (cv::imdecode flags), after readInputFile and a check of the header: a
-// header that says more than max_pixels, a truncated PNG or data OpenCV cannot decode all give one
-// semvs::Error line naming the file. Never an empty Mat.
+// format whose header size is not read above, a header that says more than max_pixels, a truncated PNG,
+// data OpenCV cannot decode, and data the decoder complains about (libjpeg's "Premature end of JPEG
+// file", libpng's warnings but those on colour profiles) all give one semvs::Error line naming the file.
+// Never an empty Mat, and nothing of the decoders on stderr: during the decode fd 2 is redirected to a
+// temporary file (read back into the message) under stderrLock(). That redirection is process-wide: a
+// thread that writes to stderr while another decodes must hold stderrLock(), or its line is captured
+// (and taken for the decoder's complaint).
 cv::Mat readInputImage(const std::string& path, int flags, const std::string& what,
                        std::uint64_t max_pixels = kMaxInputImagePixels);
 
+// Held by readInputImage while it redirects stderr; hold it to write to stderr from another thread.
+std::mutex& stderrLock();
 }  // namespace semvs

@@ -2,12 +2,17 @@
 // The outputs of one run, written all or nothing (docs/outputs.md). A tool declares up front the files it
 // reads and the files and directories it writes; check() refuses, with a semvs::UsageError naming the
 // argument, an empty path, an existing target that is not a regular file (a device, a FIFO, a directory),
-// an output that is one of the inputs (through symlinks, "..", or a hard link) and two outputs that are one
-// file. Staged files are written to temporaries beside their targets (on disk: a focus sweep may have
-// hundreds of frames); commit() renames them all at the end. An OutputSet destroyed before commit() removes
-// its temporaries and the directories it created, so a failed run leaves nothing new and nothing replaced.
+// a target that is a dangling symlink or a symlink loop, an output that is one of the inputs (through
+// symlinks, "..", or a hard link), two outputs that are one file, a file and a directory at one path, a
+// directory that cannot be made (under a regular file) or written (permissions, a read-only file system:
+// probed by making and removing a file) and an image output whose extension OpenCV does not write; all
+// before the run. Staged files are written to temporaries beside their targets (on disk: a focus sweep may
+// have hundreds of frames); commit() renames them all at the end. An OutputSet destroyed before commit()
+// removes its temporaries and the directories it created, so a failed run leaves nothing new and nothing
+// replaced.
 //
-// A target that is a symlink is written through: the file it points to is replaced, the link stays.
+// A target that is a symlink to an existing file is written through: the file it points to is replaced, the
+// link stays. A dangling link or a loop is refused (docs/outputs.md).
 
 #include <opencv2/core/mat.hpp>
 
@@ -30,6 +35,8 @@ class OutputSet {
   void addInput(const std::string& path, const std::string& what);
   // A file the run may write. Its directory must exist, unless it is a declared output directory.
   void addOutput(const std::string& path, const std::string& what);
+  // A file written with stageImage(): check() also refuses an extension OpenCV cannot write.
+  void addImageOutput(const std::string& path, const std::string& what);
   // A directory the run writes files into, created (with its parents) when its first file is staged; its
   // files are declared with addOutput(dir + "/name", what).
   void addOutputDirectory(const std::string& path, const std::string& what);
@@ -57,6 +64,7 @@ class OutputSet {
   struct Output {
     std::string path, what;
     bool directory = false;
+    bool image = false;
     std::string resolved;   // absolute, symlinks and ".." resolved: where the file is really written
     std::string temporary;  // staged content, "" until staged
   };

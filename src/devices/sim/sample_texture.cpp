@@ -1,6 +1,7 @@
 #include "semvs/devices/sim/sample_texture.hpp"
 #include "semvs/io/yaml_document.hpp"
 
+#include "semvs/core/echo.hpp"
 #include "semvs/core/status.hpp"
 #include "semvs/io/input_file.hpp"
 
@@ -146,7 +147,7 @@ class PatternTexture : public SampleTexture {
 };
 
 std::string nodeText(const YAML::Node& n) {
-  if (n.IsScalar()) return "'" + n.Scalar() + "'";
+  if (n.IsScalar()) return "'" + echoed(n.Scalar()) + "'";
   if (n.IsSequence()) return "a list";
   if (n.IsMap()) return "a map";
   return "nothing";
@@ -169,11 +170,27 @@ std::shared_ptr<SampleTexture> loadRasterTexture(const std::string& path, double
   return makeRasterTexture(img, pixel_size);
 }
 
+namespace {
+
+// OpenCV's detectors: findChessboardCorners(SB) throws below 3 inner corners either way; findCirclesGrid
+// needs 2 centres either way (1 x N is never found).
+int minPatternSide(PatternSpec::Type type) {
+  return type == PatternSpec::Type::kChessboard ? 3 : 2;
+}
+
+std::string sideRange(PatternSpec::Type type) {
+  return "[" + std::to_string(minPatternSide(type)) + ", 200] (" +
+         (type == PatternSpec::Type::kChessboard ? "inner corners of a chessboard" : "circle centres") + ")";
+}
+
+}  // namespace
+
 void PatternSpec::validate() const {
-  if (cols < 2 || cols > 200)
-    throw Error("pattern: cols must be an integer in [2, 200], got " + std::to_string(cols));
-  if (rows < 2 || rows > 200)
-    throw Error("pattern: rows must be an integer in [2, 200], got " + std::to_string(rows));
+  const int lo = minPatternSide(type);
+  if (cols < lo || cols > 200)
+    throw Error("pattern: cols must be an integer in " + sideRange(type) + ", got " + std::to_string(cols));
+  if (rows < lo || rows > 200)
+    throw Error("pattern: rows must be an integer in " + sideRange(type) + ", got " + std::to_string(rows));
   if (!(spacing > 0) || !std::isfinite(spacing)) {
     std::ostringstream s;
     s << "pattern: spacing must be a positive number of metres, got " << spacing;
@@ -196,7 +213,7 @@ PatternSpec loadPatternSpec(const std::string& path) {
       throw Error(who + ": expected keys type, cols, rows, spacing, got " + nodeText(kv.first));
     const std::string key = kv.first.Scalar();
     if (key != "type" && key != "cols" && key != "rows" && key != "spacing")
-      throw Error(who + ": unknown key '" + key + "' (expected type, cols, rows, spacing)");
+      throw Error(who + ": unknown key '" + echoed(key) + "' (expected type, cols, rows, spacing)");
   }
   auto need = [&](const char* key) {
     const YAML::Node n = root[key];
@@ -211,15 +228,16 @@ PatternSpec loadPatternSpec(const std::string& path) {
   } else if (type == "circles") {
     spec.type = PatternSpec::Type::kCircles;
   } else {
-    throw Error(who + ": key 'type': expected chessboard or circles, got '" + type + "'");
+    throw Error(who + ": key 'type': expected chessboard or circles, got '" + echoed(type) + "'");
   }
   auto integer = [&](const char* key) {
     const YAML::Node n = need(key);
     int v = 0;
     if (!YAML::convert<int>::decode(n, v))
       throw Error(who + ": key '" + key + "': expected an integer, got " + nodeText(n));
-    if (v < 2 || v > 200)
-      throw Error(who + ": key '" + key + "': expected an integer in [2, 200], got " + std::to_string(v));
+    if (v < minPatternSide(spec.type) || v > 200)
+      throw Error(who + ": key '" + key + "': expected an integer in " + sideRange(spec.type) + ", got " +
+                  std::to_string(v));
     return v;
   };
   spec.cols = integer("cols");
