@@ -1,6 +1,6 @@
 // The sample motion of --motion: each key once, every number finite and physical when parsed, and a motion
 // the stage cannot follow (speed, acceleration, stroke, a period under two frames) refused before it runs.
-#include "semvs/autofocus/sample_motion.hpp"
+#include "semvs/devices/sample_motion.hpp"
 
 #include "semvs/core/status.hpp"
 #include "test_support.hpp"
