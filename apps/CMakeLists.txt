@@ -1,5 +1,6 @@
 # Thin command-line tools over the library: each apps/semvs-NAME.cpp is one program.
 add_library(semvs_cli STATIC ${CMAKE_CURRENT_SOURCE_DIR}/common/cli.cpp ${CMAKE_CURRENT_SOURCE_DIR}/common/cli.hpp)
+target_sources(semvs_cli PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/common/devices.cpp ${CMAKE_CURRENT_SOURCE_DIR}/common/devices.hpp)
 target_include_directories(semvs_cli PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/common)
 target_link_libraries(semvs_cli PUBLIC semvs::semvs CLI11::CLI11 nlohmann_json::nlohmann_json)
 target_compile_options(semvs_cli PRIVATE -Wall -Wextra)

@@ -2,7 +2,10 @@
 // and reports the focus error against the simulator's ground truth.
 //   static (sweep, golden, fit, servo): frames used, final focus error, DOF, converged;
 //   dynamic: error statistics over the run and the fraction of frames inside the depth of field.
+// With --devices the microscope comes from a device plugin: there is no ground truth, so the focus errors
+// are left out (NaN in the log) and the final working distance is reported.
 #include "cli.hpp"
+#include "devices.hpp"
 
 #include "semvs/autofocus/dynamic_autofocus.hpp"
 #include "semvs/autofocus/fit_autofocus.hpp"
@@ -113,9 +116,14 @@ int main(int argc, char** argv) {
   app.add_option("--log", log_out, "write the per-frame log as CSV")->check(semvs::cli::nonEmptyPath());
   app.add_option("--plots", plots_dir, "write PNG plots into this directory")
       ->check(semvs::cli::nonEmptyPath());
+  semvs::cli::DeviceOptions devices;
+  semvs::cli::addDeviceOptions(app, &devices)->excludes("--motion");
   app.footer(
       "Outputs (docs/outputs.md): checked before the run (each a regular file or new, none an input, exit 2 "
-      "otherwise) and written together at its end, all or none.");
+      "otherwise) and written together at its end, all or none.\nWith --devices the --scene still gives the "
+      "depth of field; --initial-defocus then moves the working distance from the microscope's current "
+      "one (the sample's focus is unknown), and --motion (the simulated stage moving the sample) is not "
+      "available.");
   const int parsed = semvs::cli::parse(app, argc, argv);
   if (parsed >= 0) return parsed;
 
@@ -143,6 +151,10 @@ int main(int argc, char** argv) {
     semvs::OutputSet outputs;
     outputs.addInput(scene_file, "--scene");
     outputs.addInput(scene.sample.texture, "the scene's sample.texture");
+    if (devices.fromPlugin()) {
+      outputs.addInput(devices.plugin, "--devices");
+      outputs.addInput(devices.config, "--device-config");
+    }
     if (app.count("--json")) outputs.addOutput(json_out, "--json");
     if (app.count("--log")) outputs.addOutput(log_out, "--log");
     if (app.count("--plots")) {
@@ -150,19 +162,28 @@ int main(int argc, char** argv) {
       for (const char* name : kPlotFiles) outputs.addOutput(plots_dir + "/" + name, "--plots");
     }
     outputs.check();
-    semvs::Simulation sim = semvs::makeSimulation(scene);
+    semvs::Simulation sim;
+    semvs::LoadedDevices lab;
+    if (devices.fromPlugin())
+      lab = semvs::cli::openDevices(devices);
+    else
+      sim = semvs::makeSimulation(scene);
     const double dof = scene.sem.depthOfField();
-    semvs::SimulatedSem& sem = *sim.sem;
+    semvs::Microscope& sem = lab.microscope ? *lab.microscope : *sim.sem;
+    // The simulator's true focus distance at time t; NaN for a lab's microscope.
+    auto trueFocus = [&](double t) { return sim.sem ? sim.sem->sampleFocusDistance(t) : NAN; };
     if (app.count("--initial-defocus")) {
-      const semvs::Status st =
-          sem.setWorkingDistance(sem.sampleFocusDistance(sim.clock->now()) + initial_defocus);
+      const double from = sim.sem ? trueFocus(sim.clock->now()) : sem.workingDistance();
+      const semvs::Status st = sem.setWorkingDistance(from + initial_defocus);
       if (!st) {  // a value of the command line outside what this scene's SEM can set: usage
         semvs::cli::printError(kProgram,
                                "--initial-defocus " + std::to_string(initial_defocus) + ": " + st.toString());
         return semvs::cli::kExitUsage;
       }
     }
-    semvs::MovingSampleMicroscope microscope(sem, *sim.stage, motion, sim.clock);
+    std::unique_ptr<semvs::MovingSampleMicroscope> moving;
+    if (sim.sem) moving = std::make_unique<semvs::MovingSampleMicroscope>(sem, *sim.stage, motion, sim.clock);
+    semvs::Microscope& microscope = moving ? static_cast<semvs::Microscope&>(*moving) : sem;
 
     std::vector<Row> rows;
     nlohmann::json out;
@@ -178,7 +199,7 @@ int main(int argc, char** argv) {
       run.frames = frames > 0 ? frames : 200;
       semvs::FocusErrorStats wd_stats(dof), est_stats(dof);
       auto hook = [&](const semvs::Frame& f, const semvs::FocusSample& s) {
-        const double truth = sem.sampleFocusDistance(0.5 * (f.scan_start + f.timestamp));
+        const double truth = trueFocus(0.5 * (f.scan_start + f.timestamp));
         rows.push_back({s.frame, f.timestamp, s.working_distance, s.sharpness, s.estimate, truth});
         wd_stats.add(s.working_distance - truth);
         est_stats.add(s.estimate - truth);
@@ -221,12 +242,12 @@ int main(int argc, char** argv) {
       }
       for (const semvs::FocusSample& s : summary.trace) {
         // Ground truth at mid-scan (the scan took one frame time before the timestamp).
-        const double truth = sem.sampleFocusDistance(s.timestamp - 0.5 * sem.frameTime());
+        const double truth = trueFocus(s.timestamp - 0.5 * sem.frameTime());
         rows.push_back({s.frame, s.timestamp, s.working_distance, s.sharpness, s.estimate, truth});
       }
-      const double final_error = sem.workingDistance() - sem.sampleFocusDistance(sim.clock->now());
+      const double final_error = sim.sem ? sem.workingDistance() - trueFocus(sim.clock->now()) : NAN;
       out["frames_used"] = summary.frames_used;
-      out["final_focus_error_m"] = final_error;
+      if (std::isfinite(final_error)) out["final_focus_error_m"] = final_error;
       out["converged"] = summary.converged;
       out["final_working_distance_m"] = summary.working_distance;
     }
@@ -250,10 +271,14 @@ int main(int argc, char** argv) {
                   out["estimate_error_std_m"].get<double>(), out["estimate_error_max_abs_m"].get<double>(),
                   dof);
     } else {
-      std::printf("  final focus error %.3g m (DOF %.3g m, %.2f DOF) after %d frames, %s\n",
-                  out["final_focus_error_m"].get<double>(), dof,
-                  out["final_focus_error_m"].get<double>() / dof, summary.frames_used,
-                  summary.converged ? "converged" : "not converged");
+      if (out.contains("final_focus_error_m"))
+        std::printf("  final focus error %.3g m (DOF %.3g m, %.2f DOF) after %d frames, %s\n",
+                    out["final_focus_error_m"].get<double>(), dof,
+                    out["final_focus_error_m"].get<double>() / dof, summary.frames_used,
+                    summary.converged ? "converged" : "not converged");
+      else
+        std::printf("  final working distance %.9g m after %d frames, %s\n", summary.working_distance,
+                    summary.frames_used, summary.converged ? "converged" : "not converged");
     }
     // A device fault is a failed run; not converging is reported, not an error.
     return summary.status.isOk() ? semvs::cli::kExitOk : semvs::cli::kExitFailure;

@@ -1,7 +1,10 @@
 // semvs-servo: hybrid 6-DoF visual servoing on the simulated SEM. Acquires the desired frames at the scene's
 // stage.desired_pose (as a lab would: the stage is moved there and frames are scanned at the run's scan
 // speed), moves the stage to stage.initial_pose, and servos back; reports the true final pose error.
+// With --devices the stage and the SEM come from a device plugin; the scene then gives the servo's model
+// (camera, cMf, beam) and the two poses, and the pose error is the stage's reported one.
 #include "cli.hpp"
+#include "devices.hpp"
 
 #include "semvs/control/hybrid_servo.hpp"
 #include "semvs/core/pose.hpp"
@@ -120,9 +123,14 @@ int main(int argc, char** argv) {
       ->check(semvs::cli::nonEmptyPath());
   app.add_option("--max-iterations", max_iterations, "iteration budget (frames)")
       ->check(CLI::Range(1, 100000));
+  semvs::cli::DeviceOptions devices;
+  semvs::cli::addDeviceOptions(app, &devices)->excludes("--plots");
   app.footer(
       "Outputs (docs/outputs.md): checked before the run (each a regular file or new, none an input, exit 2 "
-      "otherwise) and written together at its end, all or none.");
+      "otherwise) and written together at its end, all or none.\nWith --devices the --scene is still "
+      "required: it gives the servo's model of the devices (SEM camera and beam, stage base cMf) and the "
+      "initial and desired poses; the pose error is then the stage's reported one, and --plots (which "
+      "renders the simulator's noise-free images) is not available.");
   const int parsed = semvs::cli::parse(app, argc, argv);
   if (parsed >= 0) return parsed;
 
@@ -137,6 +145,10 @@ int main(int argc, char** argv) {
     semvs::OutputSet outputs;
     outputs.addInput(scene_file, "--scene");
     outputs.addInput(scene.sample.texture, "the scene's sample.texture");
+    if (devices.fromPlugin()) {
+      outputs.addInput(devices.plugin, "--devices");
+      outputs.addInput(devices.config, "--device-config");
+    }
     if (app.count("--json")) outputs.addOutput(json_out, "--json");
     if (app.count("--log")) outputs.addOutput(log_out, "--log");
     if (app.count("--plots")) {
@@ -152,26 +164,50 @@ int main(int argc, char** argv) {
     const semvs::StagePose start = scene.stage.initial_pose, desired_pose = scene.stage.desired_pose;
     semvs::Scene at_desired = scene;
     at_desired.stage.initial_pose = desired_pose;
-    semvs::Simulation sim = semvs::makeSimulation(at_desired);
-    const vpHomogeneousMatrix cMs_desired = sim.sampleInSem(sim.clock->now());
+    semvs::Simulation sim;
+    semvs::LoadedDevices lab;
+    semvs::Stage* stage = nullptr;
+    semvs::Microscope* microscope = nullptr;
+    vpHomogeneousMatrix cMs_desired;
+    semvs::Status st;
+    if (devices.fromPlugin()) {
+      lab = semvs::cli::openDevices(devices);
+      stage = lab.stage.get(), microscope = lab.microscope.get();
+      sim.cMf = semvs::semFromStageBase(scene.sem.working_distance);
+      st = stage->move(desired_pose);
+      if (!st) throw Error("stage.desired_pose " + desired_pose.toString() + ": " + st.toString());
+      cMs_desired = sim.cMf * semvs::platformFromPose(desired_pose, stage->pivot());
+    } else {
+      sim = semvs::makeSimulation(at_desired);
+      stage = sim.stage.get(), microscope = sim.sem.get();
+      cMs_desired = sim.sampleInSem(sim.clock->now());
+    }
+    // The pose error's pose: the simulator's truth, or what the lab's stage reports.
+    auto stagePose = [&]() {
+      semvs::StagePose p;
+      if (sim.stage) return sim.stage->currentPose();
+      stage->getPose(&p);
+      return p;
+    };
     semvs::DesiredView desired;
-    semvs::Status st = semvs::acquireDesired(*sim.sem, options, kDesiredFrames, cMs_desired, &desired);
+    st = semvs::acquireDesired(*microscope, options, kDesiredFrames, cMs_desired, &desired);
     if (!st) throw Error("acquiring the desired frames: " + st.toString());
     cv::Mat desired_clean, start_clean, end_clean;
-    sim.sem->renderNoiseFree(cMs_desired, &desired_clean);
-    st = sim.stage->move(start);
+    if (sim.sem) sim.sem->renderNoiseFree(cMs_desired, &desired_clean);
+    st = stage->move(start);
     if (!st) throw Error("stage.initial_pose " + start.toString() + ": " + st.toString());
-    sim.sem->renderNoiseFree(sim.sampleInSem(sim.clock->now()), &start_clean);
-    const double sim_t0 = sim.clock->now();
+    if (sim.sem) sim.sem->renderNoiseFree(sim.sampleInSem(sim.clock->now()), &start_clean);
+    const double sim_t0 = sim.clock ? sim.clock->now() : 0.0;
 
-    const semvs::PhotometricCamera camera{scene.sem.pxPerMetre(), scene.sem.pyPerMetre(), sim.sem->u0(),
-                                          sim.sem->v0()};
-    semvs::HybridServo servo(*sim.sem, *sim.stage, sim.cMf, camera, semvs::BeamModel::fromSettings(scene.sem),
+    // The image centre, as the simulated SEM's (u0, v0).
+    const semvs::PhotometricCamera camera{scene.sem.pxPerMetre(), scene.sem.pyPerMetre(),
+                                          (microscope->width() - 1) / 2.0, (microscope->height() - 1) / 2.0};
+    semvs::HybridServo servo(*microscope, *stage, sim.cMf, camera, semvs::BeamModel::fromSettings(scene.sem),
                              options);
     servo.setDesired(desired);
     std::vector<Row> rows;
     const semvs::ServoSummary summary = servo.run([&](const semvs::ServoIteration& it) {
-      Row r{it, poseError(sim.stage->currentPose(), desired_pose)};
+      Row r{it, poseError(stagePose(), desired_pose)};
       rows.push_back(r);
       // The depth error the law acts on (hybrid), else the measured focus-error difference.
       const double depth_err = !std::isfinite(it.focus_error) ? NAN
@@ -184,7 +220,7 @@ int main(int argc, char** argv) {
           it.command.tail<3>().norm());
       std::fflush(stdout);
     });
-    const semvs::StagePose final_error = poseError(sim.stage->currentPose(), desired_pose);
+    const semvs::StagePose final_error = poseError(stagePose(), desired_pose);
     const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0).count();
     std::printf("%s\nfinal pose error: %s\n", summary.toString().c_str(), final_error.toString().c_str());
 
@@ -221,7 +257,7 @@ int main(int argc, char** argv) {
       j["converged"] = summary.converged;
       j["iterations"] = summary.iterations;
       j["registration_moves"] = summary.registration_moves;
-      j["sim_time_s"] = sim.clock->now() - sim_t0;
+      if (sim.clock) j["sim_time_s"] = sim.clock->now() - sim_t0;
       j["wall_time_s"] = wall;
       j["final_pose_error"] = {{"x_m", final_error.x},         {"y_m", final_error.y},
                                {"z_m", final_error.z},         {"rx_deg", final_error.rx_deg},
@@ -231,12 +267,13 @@ int main(int argc, char** argv) {
           "stage twist columns per um and per mrad; photometric rows RMS grey levels, depth row um of focus "
           "error";
       j["photometric_singular_values"] = summary.photometric_singular_values;
-      j["stage_limit_violations"] = summary.stage_limit_violations + sim.stage->limitInterventions();
+      j["stage_limit_violations"] =
+          summary.stage_limit_violations + (sim.stage ? sim.stage->limitInterventions() : 0);
       j["limit_interventions"] = summary.limit_interventions;
       j["stop_reason"] = semvs::toString(summary.stop_reason);
       j["stop_message"] = summary.message;
       j["working_distance_restored"] = summary.working_distance_restored;
-      j["final_true_focus_error_m"] = sim.sem->focusError(sim.clock->now());
+      if (sim.sem) j["final_true_focus_error_m"] = sim.sem->focusError(sim.clock->now());
       outputs.stage(json_out, j.dump(2) + "\n");
     }
     outputs.commit();

@@ -39,4 +39,5 @@ foreach(test_file ${SEMVS_TEST_FILES})
     DISCOVERY_TIMEOUT 60)
 endforeach()
 
+add_subdirectory(devices/plugins)
 add_subdirectory(package)

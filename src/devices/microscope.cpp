@@ -30,4 +30,14 @@ Status Microscope::checkScanSpeed(const MicroscopeLimits& l, int s) {
   return Status::ok();
 }
 
+Status MicroscopeBase::setMagnification(double m) {
+  if (m == magnification()) return Status::ok();
+  return Status(StatusCode::kNotSupported, "this microscope cannot change its magnification");
+}
+
+Status MicroscopeBase::setScanSpeed(int s) {
+  if (s == scanSpeed()) return Status::ok();
+  return Status(StatusCode::kNotSupported, "this microscope cannot change its scan speed");
+}
+
 }  // namespace semvs

@@ -70,6 +70,22 @@ double Stage::commandTimeout() const {
   return std::numeric_limits<double>::infinity();
 }
 
+Status StageBase::reference() {
+  return Status(StatusCode::kNotSupported, "this stage has no referencing");
+}
+
+Status StageBase::move(const StagePose&, const MoveOptions&) {
+  return Status(StatusCode::kNotSupported, "this stage has no pose moves");
+}
+
+Status StageBase::setVelocity(const vpColVector&, TwistFrame, vpColVector*) {
+  return Status(StatusCode::kNotSupported, "this stage has no velocity control");
+}
+
+Status StageBase::setPivot(const Eigen::Vector3d&, PivotMode) {
+  return Status(StatusCode::kNotSupported, "this stage has no settable pivot");
+}
+
 double commandTimeoutForPeriod(double period) {
   return std::max(1.5 * period, period + 0.1);
 }

@@ -20,8 +20,12 @@ struct MicroscopeLimits {
   double frame_timeout = 2.0;
 };
 
+// Not copyable, like Stage: one object per instrument.
 class Microscope {
  public:
+  Microscope() = default;
+  Microscope(const Microscope&) = delete;
+  Microscope& operator=(const Microscope&) = delete;
   virtual ~Microscope() = default;
 
   // Scans one frame with the current settings. Blocks for the frame time.
@@ -50,6 +54,16 @@ class Microscope {
   static Status checkWorkingDistance(const MicroscopeLimits& l, double wd);
   static Status checkMagnification(const MicroscopeLimits& l, double m);
   static Status checkScanSpeed(const MicroscopeLimits& l, int s);
+};
+
+// A starting point for a lab's microscope: settings it cannot change answer kNotSupported (the capability
+// query), unless asked for the value it already has. A driver implements acquire(), the getters and
+// limits(); workingDistance() must be settable for autofocus and the servo's focus wobble, so it has no
+// default.
+class MicroscopeBase : public Microscope {
+ public:
+  Status setMagnification(double magnification) override;
+  Status setScanSpeed(int speed) override;
 };
 
 }  // namespace semvs

@@ -66,8 +66,13 @@ Eigen::Matrix<double, 6, 6> stageJacobian(const Eigen::Vector3d& pivot_in_base, 
 // max(1.5 period, period + 0.1 s), so that the loop's own jitter never trips the watchdog.
 double commandTimeoutForPeriod(double period);
 
+// A device is one piece of hardware: it cannot be copied (a copy would be a second handle on the same
+// controller); it is shared by reference or by pointer.
 class Stage {
  public:
+  Stage() = default;
+  Stage(const Stage&) = delete;
+  Stage& operator=(const Stage&) = delete;
   virtual ~Stage() = default;
 
   virtual bool isReferenced() const = 0;
@@ -99,6 +104,23 @@ class Stage {
   virtual bool isPoseReachable(const StagePose& pose) const = 0;
   virtual MoveStatus moveStatus() = 0;
   virtual const StageLimits& limits() const = 0;
+};
+
+// A starting point for a lab's stage: what a stage may not have answers kNotSupported (the capability
+// query: a loop that needs the feature stops with that status), so a driver implements only getPose(),
+// stop(), moveStatus() and limits(), then what its hardware does. Defaults: always referenced (absolute
+// encoders) and reference() not supported; no move(), no setVelocity(); the pivot fixed at the platform
+// origin (relative) and setPivot() not supported; reachable = inside limits(); no watchdog (Stage's).
+class StageBase : public Stage {
+ public:
+  bool isReferenced() const override { return true; }
+  Status reference() override;
+  Status move(const StagePose& target, const MoveOptions& options = {}) override;
+  Status setVelocity(const vpColVector& twist, TwistFrame frame, vpColVector* applied = nullptr) override;
+  Eigen::Vector3d pivot() const override { return Eigen::Vector3d::Zero(); }
+  PivotMode pivotMode() const override { return PivotMode::kRelative; }
+  Status setPivot(const Eigen::Vector3d& pivot, PivotMode mode) override;
+  bool isPoseReachable(const StagePose& pose) const override { return limits().contains(pose); }
 };
 
 }  // namespace semvs
