@@ -40,6 +40,7 @@ target_include_directories(semvs SYSTEM PUBLIC ${VISP_INCLUDE_DIRS} ${OpenCV_INC
 set_target_properties(semvs PROPERTIES VERSION ${PROJECT_VERSION} SOVERSION ${PROJECT_VERSION_MAJOR}
   POSITION_INDEPENDENT_CODE ON)
 
+add_subdirectory(proto)
 if(SEMVS_BUILD_APPS)
   add_subdirectory(apps)
 endif()

@@ -15,3 +15,7 @@ foreach(app_source ${SEMVS_APP_SOURCES})
   target_compile_options(${app} PRIVATE -Wall -Wextra)
   install(TARGETS ${app} RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR} COMPONENT apps)
 endforeach()
+
+if(TARGET semvs_devices_proto)
+  add_subdirectory(device-server)
+endif()

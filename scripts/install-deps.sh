@@ -10,6 +10,9 @@ packages=(
   libeigen3-dev libopencv-dev libceres-dev
   libgtest-dev libgmock-dev libbenchmark-dev
   libyaml-cpp-dev libcli11-dev nlohmann-json3-dev
+  # Device plugins over gRPC (semvs-device-server, examples/grpc-devices): libgrpc++-dev ships the gRPC CMake
+  # config (gRPCConfig.cmake) and pkg-config files; protoc and its gRPC C++ plugin generate the stubs.
+  libgrpc++-dev libprotobuf-dev protobuf-compiler protobuf-compiler-grpc
   # The fuzz pass of scripts/test.sh: clang with libFuzzer and its sanitizer run-times, libomp because ViSP's
   # CMake config adds -fopenmp to every consumer, llvm for llvm-symbolizer (named stacks in reports).
   clang libclang-rt-14-dev libomp-14-dev llvm

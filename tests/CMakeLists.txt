@@ -40,4 +40,5 @@ foreach(test_file ${SEMVS_TEST_FILES})
 endforeach()
 
 add_subdirectory(devices/plugins)
+add_subdirectory(grpc)
 add_subdirectory(package)

@@ -1,0 +1,29 @@
+# The gRPC device link: examples/grpc-devices built out of tree against the installed package, and the tools
+# driving semvs-device-server through it (grpc_devices_regression_test.cpp). Needs gRPC (proto/).
+if(NOT TARGET semvs-device-server)
+  if(TARGET grpc_devices_regression_test)
+    target_compile_definitions(grpc_devices_regression_test PRIVATE SEMVS_NO_GRPC)
+  endif()
+  return()
+endif()
+set(work_dir ${CMAKE_CURRENT_BINARY_DIR}/example)
+string(TOUPPER "${CMAKE_BUILD_TYPE}" build_type_upper)
+set(build_example ${CMAKE_CURRENT_BINARY_DIR}/build_example.sh)
+file(GENERATE OUTPUT ${build_example} CONTENT
+"#!/bin/sh
+exec '${CMAKE_COMMAND}' '-DSEMVS_BINARY_DIR=${PROJECT_BINARY_DIR}' \\
+  '-DEXAMPLE_SOURCE_DIR=${PROJECT_SOURCE_DIR}/examples/grpc-devices' '-DWORK_DIR=${work_dir}' \\
+  '-DGENERATOR=${CMAKE_GENERATOR}' '-DCXX_COMPILER=${CMAKE_CXX_COMPILER}' '-DBUILD_TYPE=${CMAKE_BUILD_TYPE}' \\
+  '-DCXX_FLAGS=${CMAKE_CXX_FLAGS}' '-DCXX_FLAGS_CONFIG=${CMAKE_CXX_FLAGS_${build_type_upper}}' \\
+  '-DSHARED_LINKER_FLAGS=${CMAKE_SHARED_LINKER_FLAGS}' '-DMODULE_LINKER_FLAGS=${CMAKE_MODULE_LINKER_FLAGS}' \\
+  -P '${CMAKE_CURRENT_SOURCE_DIR}/build_example.cmake'
+")
+add_test(NAME grpc.example_plugin_builds_against_the_installed_package COMMAND sh ${build_example})
+set_tests_properties(grpc.example_plugin_builds_against_the_installed_package PROPERTIES LABELS unit TIMEOUT 900)
+if(TARGET grpc_devices_regression_test)
+  # The test builds the example itself (the same locked script) before its first run.
+  target_compile_definitions(grpc_devices_regression_test PRIVATE
+    SEMVS_GRPC_BUILD_EXAMPLE="sh ${build_example}"
+    SEMVS_GRPC_PLUGIN="${work_dir}/build/semvs_grpc_devices.so")
+  add_dependencies(grpc_devices_regression_test semvs-device-server semvs-servo semvs-autofocus)
+endif()
