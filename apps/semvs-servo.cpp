@@ -182,11 +182,11 @@ int main(int argc, char** argv) {
       stage = sim.stage.get(), microscope = sim.sem.get();
       cMs_desired = sim.sampleInSem(sim.clock->now());
     }
-    // The pose error's pose: the simulator's truth, or what the lab's stage reports.
+    // The pose error's pose: the simulator's truth, or what the lab's stage reports (NaN if it cannot).
     auto stagePose = [&]() {
       semvs::StagePose p;
       if (sim.stage) return sim.stage->currentPose();
-      stage->getPose(&p);
+      if (!stage->getPose(&p)) p = {NAN, NAN, NAN, NAN, NAN, NAN};
       return p;
     };
     semvs::DesiredView desired;

@@ -78,5 +78,20 @@ TEST_F(DevicesCli, PluginWithoutConfigIsUsage) {
   expectRefused("--devices " + pluginPath("semvs_test_sim_devices"), "--device-config");
 }
 
+// What needs the simulator's truth is refused with a plugin: the servo's --plots, the autofocus's --motion.
+TEST_F(DevicesCli, SimulatorOnlyOptionsAreUsageWithAPlugin) {
+  const std::string devices =
+      " --devices " + pluginPath("semvs_test_sim_devices") + " --device-config " + good_config_;
+  const std::string scene = " --scene " + test::dataPath("scenes/default.yaml");
+  for (const std::string& line : {test::app("semvs-servo") + scene + devices + " --plots " + dir_ + "/plots",
+                                  test::app("semvs-autofocus") + scene + devices +
+                                      " --method fit --motion sine:axis=z,max_speed=10e-6,period=20"}) {
+    const test::CommandResult r = test::runCommand("timeout 60 " + line);
+    EXPECT_EQ(r.exit_code, 2) << line << "\n" << r.err;
+    EXPECT_EQ(lineCount(r.err), 1) << line << "\n" << r.err;
+    EXPECT_NE(r.err.find("--devices"), std::string::npos) << r.err;
+  }
+}
+
 }  // namespace
 }  // namespace semvs

@@ -47,25 +47,29 @@ double seconds(WallClock::time_point a, WallClock::time_point b) {
   return std::chrono::duration<double>(b - a).count();
 }
 
+// Starts a program with stdout and stderr into `log`; its pid (-1 if it could not be started).
+pid_t spawnLogged(std::vector<std::string> args, const std::string& log) {
+  std::vector<char*> argv;
+  for (std::string& a : args) argv.push_back(a.data());
+  argv.push_back(nullptr);
+  posix_spawn_file_actions_t actions;
+  posix_spawn_file_actions_init(&actions);
+  posix_spawn_file_actions_addopen(&actions, 1, log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+  posix_spawn_file_actions_adddup2(&actions, 1, 2);
+  pid_t pid = -1;
+  const int rc = posix_spawn(&pid, argv[0], &actions, nullptr, argv.data(), environ);
+  posix_spawn_file_actions_destroy(&actions);
+  return rc == 0 ? pid : -1;
+}
+
 // semvs-device-server on a free port, stopped (SIGTERM) when the test is done with it.
 class DeviceServer {
  public:
   DeviceServer(const std::string& dir, const std::string& scene, double latency_ms) {
     log_ = dir + "/server.log";
-    const std::string program = test::app("semvs-device-server");
-    const std::string latency = std::to_string(latency_ms);
-    std::vector<std::string> args = {program,       "--scene",      scene,  "--address",
-                                     "127.0.0.1:0", "--latency-ms", latency};
-    std::vector<char*> argv;
-    for (std::string& a : args) argv.push_back(a.data());
-    argv.push_back(nullptr);
-    posix_spawn_file_actions_t actions;
-    posix_spawn_file_actions_init(&actions);
-    posix_spawn_file_actions_addopen(&actions, 1, log_.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-    posix_spawn_file_actions_adddup2(&actions, 1, 2);
-    const int rc = posix_spawn(&pid_, program.c_str(), &actions, nullptr, argv.data(), environ);
-    posix_spawn_file_actions_destroy(&actions);
-    if (rc != 0) pid_ = -1;
+    pid_ = spawnLogged({test::app("semvs-device-server"), "--scene", scene, "--address", "127.0.0.1:0",
+                        "--latency-ms", std::to_string(latency_ms)},
+                       log_);
     // It prints "listening on 127.0.0.1:PORT" once it serves.
     const std::regex listening("listening on (127\\.0\\.0\\.1:[0-9]+)");
     for (int i = 0; i < 200 && pid_ > 0 && address_.empty(); ++i) {
@@ -314,6 +318,44 @@ TEST_F(GrpcDevices, KillingTheServerStopsTheCommandStreamWithinOneFrameTime) {
   std::printf("killed after %zu commands; the servo returned %.1f ms later (frame time %.0f ms): %s\n",
               stage.commands().size(), 1e3 * stop_delay, 1e3 * frame_time, summary.message.c_str());
   EXPECT_LT(stop_delay, frame_time);
+}
+
+// The same through the tool: semvs-servo ends with exit 1 and a communication failure as its stop reason
+// (in its JSON summary), soon after the server is killed mid-run, instead of waiting on a dead link.
+TEST_F(GrpcDevices, ServoToolStopsWithACommunicationFailureWhenTheServerIsKilled) {
+  DeviceServer server(dir_, scenePath(), 0);
+  ASSERT_FALSE(server.address().empty()) << server.log();
+  const std::string log = dir_ + "/servo.log", json = dir_ + "/servo.json";
+  const pid_t servo = spawnLogged({test::app("semvs-servo"), "--scene", scenePath(), "--devices",
+                                   SEMVS_GRPC_PLUGIN, "--device-config", config(server), "--json", json},
+                                  log);
+  ASSERT_GT(servo, 0);
+  // Killed once the servo has printed its 10th iteration.
+  bool running = false;
+  for (int i = 0; i < 1200 && !running; ++i) {
+    running = slurp(log).find("iter  10 ") != std::string::npos;
+    if (!running) std::this_thread::sleep_for(std::chrono::milliseconds(25));
+  }
+  ASSERT_TRUE(running) << slurp(log);
+  const auto killed_at = WallClock::now();
+  server.kill();
+  int status = 0;
+  pid_t done = 0;
+  while ((done = waitpid(servo, &status, WNOHANG)) == 0 && seconds(killed_at, WallClock::now()) < 30)
+    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  if (done == 0) ::kill(servo, SIGKILL), waitpid(servo, &status, 0);
+  const double exit_delay = seconds(killed_at, WallClock::now());
+  ASSERT_NE(done, 0) << "semvs-servo still ran 30 s after the server was killed";
+  EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 1) << slurp(log);
+  const nlohmann::json j = nlohmann::json::parse(slurp(json), nullptr, false);
+  ASSERT_TRUE(j.is_object()) << slurp(log);
+  EXPECT_FALSE(j["converged"].get<bool>());
+  const std::string reason = j["stop_reason"].get<std::string>();
+  EXPECT_TRUE(reason == "frame failure" || reason == "stage fault") << reason;
+  EXPECT_NE(j["stop_message"].get<std::string>().find("communication failed"), std::string::npos)
+      << j["stop_message"];
+  std::printf("semvs-servo exited %.0f ms after the kill: %s\n", 1e3 * exit_delay,
+              j["stop_message"].get<std::string>().c_str());
 }
 
 #else
