@@ -39,5 +39,7 @@ foreach(test_file ${SEMVS_TEST_FILES})
     DISCOVERY_TIMEOUT 60)
 endforeach()
 
+add_subdirectory(devices/plugins)
+add_subdirectory(grpc)
 add_subdirectory(package)
 add_subdirectory(layers)
