@@ -21,7 +21,10 @@ function(semvs_module_defaults target)
   set_target_properties(${target} PROPERTIES
     VERSION ${PROJECT_VERSION}
     SOVERSION ${PROJECT_VERSION_MAJOR}
-    POSITION_INDEPENDENT_CODE ON)
+    POSITION_INDEPENDENT_CODE ON
+    # An installed shared module finds the modules it needs next to itself (a program's own RUNPATH does
+    # not serve the libraries it loads).
+    INSTALL_RPATH "$ORIGIN")
   # A shared module must name every module it uses: an undeclared dependency is then a link error too.
   # Not with a sanitizer, whose runtime a shared library leaves to the executable.
   if(BUILD_SHARED_LIBS AND NOT CMAKE_CXX_FLAGS MATCHES "-fsanitize")
