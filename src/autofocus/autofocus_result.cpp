@@ -25,6 +25,8 @@ const char* toString(AutofocusStop stop) {
       return "lost texture";
     case AutofocusStop::kStageFault:
       return "stage fault";
+    case AutofocusStop::kStopped:
+      return "stopped by request";
   }
   return "?";
 }

@@ -34,7 +34,11 @@ Status acquireTextured(Microscope& microscope, const FrameCheckOptions& check, i
 
 AutofocusStop acquireFailureStop(const Microscope& microscope, const Status& status) {
   const auto* moving = dynamic_cast<const MovingSampleMicroscope*>(&microscope);
-  if (moving && !moving->stageStatus().isOk()) return AutofocusStop::kStageFault;
+  // A stop on request is no fault: the run ends as the operator (or a tool's interrupt) asked.
+  if (status.code() == StatusCode::kStopped) return AutofocusStop::kStopped;
+  if (moving && !moving->stageStatus().isOk())
+    return moving->stageStatus().code() == StatusCode::kStopped ? AutofocusStop::kStopped
+                                                                : AutofocusStop::kStageFault;
   return status.code() == StatusCode::kTimeout ? AutofocusStop::kFrameTimeout : AutofocusStop::kAcquireFailed;
 }
 

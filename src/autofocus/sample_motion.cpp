@@ -122,6 +122,7 @@ double MovingSampleMicroscope::motionTime() const {
 }
 
 Status MovingSampleMicroscope::acquire(Frame* frame) {
+  if (stage_status_.code() == StatusCode::kStopped) return stage_status_;
   if (motion_.kind != SampleMotion::Kind::kNone) {
     if (t0_ < 0) t0_ = clock_->now();
     // The command is renewed once a frame: a frame that does not come stops the stage (the watchdog).

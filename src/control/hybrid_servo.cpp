@@ -35,9 +35,19 @@ const char* toString(StopReason r) {
       return "numerical failure";
     case StopReason::kRegistrationFailed:
       return "registration failed";
+    case StopReason::kStopped:
+      return "stopped by request";
   }
   return "?";
 }
+
+namespace {
+// A stage command refused or cut short by a stop() from another thread ends the run as stopped, not as a
+// fault: the operator (or a tool's interrupt) asked for it.
+StopReason stageStopReason(const Status& s, StopReason otherwise) {
+  return s.code() == StatusCode::kStopped ? StopReason::kStopped : otherwise;
+}
+}  // namespace
 
 std::string ServoSummary::toString() const {
   std::ostringstream os;
@@ -529,7 +539,7 @@ ServoSummary HybridServo::run(const std::function<void(const ServoIteration&)>& 
       MoveOptions mo;
       mo.wait = true;
       const Status s = stage_.move(target, mo);
-      if (!s) return finish(StopReason::kStageFault, "move: " + s.toString());
+      if (!s) return finish(stageStopReason(s, StopReason::kStageFault), "move: " + s.toString());
       ++summary.registration_moves;
     }
   }
@@ -596,9 +606,9 @@ ServoSummary HybridServo::run(const std::function<void(const ServoIteration&)>& 
     summary.history.push_back(it);
     if (on_iteration) on_iteration(it);
     if (!s) {
-      return finish(
-          s.code() == StatusCode::kPoseUnreachable ? StopReason::kStageLimit : StopReason::kStageFault,
-          "setVelocity: " + s.toString());
+      return finish(stageStopReason(s, s.code() == StatusCode::kPoseUnreachable ? StopReason::kStageLimit
+                                                                                : StopReason::kStageFault),
+                    "setVelocity: " + s.toString());
     }
     if (!finest && (small_steps >= 2 || on_rung >= ps.max_iterations)) {
       ++rung;

@@ -18,6 +18,7 @@ enum class AutofocusStop {
   kNumericalFailure,  // the sharpness was not finite or the model fit was degenerate
   kLostTexture,       // frame after frame blank or saturated (beyond the re-acquisitions allowed)
   kStageFault,        // a stage command of the run failed (a moving sample: sample_motion.hpp)
+  kStopped,           // stop() came from another thread (an operator, a tool's interrupt): kStopped
 };
 const char* toString(AutofocusStop stop);
 

@@ -30,8 +30,9 @@ struct FocusProbeOptions {
 // kNumericalFailure naming the last lost frame, with *lost_texture set; or kOk with a textured frame.
 Status acquireTextured(Microscope& microscope, const FrameCheckOptions& check, int max_reacquisitions,
                        Frame* frame, int* lost_frames, bool* lost_texture);
-// The stop reason for a failed acquire(): kStageFault when the microscope moves the sample and its stage
-// command failed (MovingSampleMicroscope), kFrameTimeout on kTimeout, else kAcquireFailed.
+// The stop reason for a failed acquire(): kStopped when it (or the stage command of a moving sample) was
+// stopped on request, kStageFault when the microscope moves the sample and its stage command failed
+// (MovingSampleMicroscope), kFrameTimeout on kTimeout, else kAcquireFailed.
 AutofocusStop acquireFailureStop(const Microscope& microscope, const Status& status);
 
 class FocusProbe {

@@ -49,6 +49,8 @@ class MovingSampleMicroscope : public Microscope {
 
   // Commands the stage velocity for mid-scan, then scans. A refused stage command stops the stage and ends
   // the scan with the stage's status, kept in stageStatus() so that the autofocus reports a stage fault.
+  // After a stop on request (kStopped: stop() from another thread) it commands nothing more: every
+  // further acquire() answers that status.
   Status acquire(Frame* frame) override;
   // The failed stage command's status from the last acquire(); ok if its stage command succeeded.
   const Status& stageStatus() const { return stage_status_; }

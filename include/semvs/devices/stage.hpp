@@ -12,6 +12,8 @@
 // Threads: one thread (the loop) commands the stage. The queries getPose(), moveStatus(), isReferenced(),
 // pivot(), pivotMode(), isPoseReachable(), limits() and commandTimeout(), and the command stop(), may come
 // from other threads at any time (a GUI polling the pose, an emergency stop), also while a command blocks.
+// A stop() from another thread cancels the loop's motion: its blocking call, else its next motion command,
+// answers kStopped (docs/stage.md, "Threads"); the loops then end with that reason.
 // Velocity watchdog: a velocity command that is not renewed within commandTimeout() stops the stage, so a
 // loop that blocks (a frame that does not come) cannot leave it moving. docs/stage.md has the contract.
 

@@ -8,6 +8,7 @@
 #include <limits>
 #include <mutex>
 #include <string>
+#include <thread>
 
 namespace semvs {
 namespace {
@@ -201,6 +202,45 @@ struct SimulatedStage::State {
   enum class CommandFault { kNone, kTimeout, kCommunicationFailed, kBusy };
   CommandFault command_fault = CommandFault::kNone;
   int command_fault_count = 0;
+
+  // A stop() from another thread than the commanding loop's (docs/stage.md, "Threads"): the loop's blocking
+  // call answers kStopped, else its next motion command does (and is not sent).
+  std::thread::id commander;  // the thread of the last motion command (move, setVelocity, reference)
+  bool session = false;       // the commander gave a motion command and has not called stop() since
+  unsigned remote_stops = 0;  // stops from another thread during a session
+  bool cancel_pending = false;
+
+  // A motion command from the commander answers a stop not yet reported; a new thread starts afresh.
+  Status claimCommand() {
+    const std::thread::id self = std::this_thread::get_id();
+    if (self != commander) {
+      commander = self;
+      cancel_pending = false;
+    } else if (cancel_pending) {
+      cancel_pending = false;
+      return Status(StatusCode::kStopped,
+                    "stopped by request: stop() came from another thread; this command was not sent");
+    }
+    session = true;
+    return Status::ok();
+  }
+  void noteStop() {
+    if (std::this_thread::get_id() == commander) {
+      session = false;  // the loop stops itself: it has ended, nothing is left to tell it
+      cancel_pending = false;
+      return;
+    }
+    if (!session) return;  // no loop to tell: the stop only stops
+    ++remote_stops;
+    cancel_pending = true;
+  }
+  // After a blocking wait that began with `stops_before`: kStopped if a stop from another thread came.
+  Status cancelledWhileWaiting(unsigned stops_before, const char* what) {
+    if (remote_stops == stops_before) return Status::ok();
+    cancel_pending = false;  // reported here
+    return Status(StatusCode::kStopped,
+                  std::string("stopped by request: stop() came from another thread during the ") + what);
+  }
 
   // Everything that evolves with time, copyable so that platformPoseAt() can predict ahead of the clock.
   struct Dynamics {
@@ -566,6 +606,7 @@ bool SimulatedStage::isReferenced() const {
 
 Status SimulatedStage::reference() {
   Lock lock(state_->mutex);
+  if (Status c = state_->claimCommand(); !c) return c;
   if (Status pre = state_->preamble(lock, *clock_, false); !pre) return pre;
   State& s = *state_;
   State::Dynamics& d = s.dyn;
@@ -576,11 +617,13 @@ Status SimulatedStage::reference() {
   d.hold_time = 0;
   s.referenced = false;
   s.settleIfDone();
+  const unsigned stops_before = s.remote_stops;
   s.waitForMotion(lock, *clock_);
   if (d.endstop_latched) {
     d.endstop_latched = false;
     return Status(StatusCode::kEndstopReached, "a positioner reached an end stop while referencing");
   }
+  if (Status c = s.cancelledWhileWaiting(stops_before, "referencing"); !c) return c;
   s.referenced = true;
   return Status::ok();
 }
@@ -602,6 +645,7 @@ Status SimulatedStage::getPose(StagePose* pose) {
 
 Status SimulatedStage::move(const StagePose& target, const MoveOptions& options) {
   Lock lock(state_->mutex);
+  if (Status c = state_->claimCommand(); !c) return c;
   if (Status pre = state_->preamble(lock, *clock_, true); !pre) return pre;
   State& s = *state_;
   State::Dynamics& d = s.dyn;
@@ -617,14 +661,17 @@ Status SimulatedStage::move(const StagePose& target, const MoveOptions& options)
   d.hold_time = options.hold_time;
   s.settleIfDone();
   if (!options.wait) return Status::ok();
+  const unsigned stops_before = s.remote_stops;
   s.waitForMotion(lock, *clock_);
   if (d.endstop_latched) {
     d.endstop_latched = false;
     return Status(StatusCode::kEndstopReached, "a positioner reached an end stop during the move");
   }
+  if (Status c = s.cancelledWhileWaiting(stops_before, "move"); !c) return c;
   if (options.hold_time > 0) {
     sleepUnlocked(lock, *clock_, options.hold_time);
     s.commitTo(clock_->now());
+    if (Status c = s.cancelledWhileWaiting(stops_before, "hold after the move"); !c) return c;
   }
   return Status::ok();
 }
@@ -633,6 +680,7 @@ Status SimulatedStage::setVelocity(const vpColVector& twist, TwistFrame frame, v
   if (twist.size() != 6 || !allFinite(twist))
     return Status(StatusCode::kInvalidArgument, "setVelocity: twist must have 6 finite entries (v, w)");
   Lock lock(state_->mutex);
+  if (Status c = state_->claimCommand(); !c) return c;
   if (Status pre = state_->preamble(lock, *clock_, true); !pre) return pre;
   State& s = *state_;
   State::Dynamics& d = s.dyn;
@@ -676,6 +724,7 @@ Status SimulatedStage::setVelocity(const vpColVector& twist, TwistFrame frame, v
 
 Status SimulatedStage::stop() {
   Lock lock(state_->mutex);
+  state_->noteStop();
   const Status pre = state_->preamble(lock, *clock_, false);
   State::stopMotion(state_->dyn);  // a stop stops, whatever the link says
   return pre;
