@@ -14,13 +14,16 @@ option(SEMVS_BUILD_BENCH "Build the Google Benchmark programs" ON)
 option(SEMVS_BUILD_APPS "Build the command-line tools" ON)
 option(SEMVS_BUILD_FUZZ "Build the libFuzzer targets of tests/fuzz (clang; docs/fuzzing.md)" OFF)
 
-find_program(CCACHE_PROGRAM ccache)
-if(CCACHE_PROGRAM)
-  set(CMAKE_CXX_COMPILER_LAUNCHER "${CCACHE_PROGRAM}")
-endif()
-
 include(GNUInstallDirs)
 include(cmake/SemvsDependencies.cmake)
+include(cmake/SemvsTargetDefaults.cmake)
+
+find_program(CCACHE_PROGRAM ccache)
+if(CCACHE_PROGRAM)
+  # ccache caches compiles that use a precompiled header only with this sloppiness (ccache's manual).
+  set(CMAKE_CXX_COMPILER_LAUNCHER ${CMAKE_COMMAND} -E env CCACHE_SLOPPINESS=pch_defines,time_macros
+    ${CCACHE_PROGRAM})
+endif()
 
 # One library, one folder per module; a module's sources are picked up by name so that adding a file
 # does not mean editing this list.
@@ -31,7 +34,7 @@ add_library(semvs::semvs ALIAS semvs)
 target_include_directories(semvs PUBLIC
   $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}/include>
   $<INSTALL_INTERFACE:include>)
-target_compile_options(semvs PRIVATE -Wall -Wextra)
+semvs_target_defaults(semvs)
 target_compile_definitions(semvs PRIVATE SEMVS_DATA_DIR="${PROJECT_SOURCE_DIR}/data")
 target_link_libraries(semvs
   PUBLIC ${VISP_LIBRARIES} Eigen3::Eigen ${OpenCV_LIBS}

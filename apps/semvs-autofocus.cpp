@@ -3,6 +3,7 @@
 //   static (sweep, golden, fit, servo): frames used, final focus error, DOF, converged;
 //   dynamic: error statistics over the run and the fraction of frames inside the depth of field.
 #include "cli.hpp"
+#include "interrupt.hpp"
 
 #include "semvs/autofocus/dynamic_autofocus.hpp"
 #include "semvs/autofocus/fit_autofocus.hpp"
@@ -162,7 +163,11 @@ int main(int argc, char** argv) {
         return semvs::cli::kExitUsage;
       }
     }
-    semvs::MovingSampleMicroscope microscope(sem, *sim.stage, motion, sim.clock);
+    // Ctrl-C: the stage stops (a moving sample) and the SEM answers "stopped" (interrupt.hpp), so every
+    // method ends "stopped by request" at its next frame.
+    semvs::cli::InterruptibleMicroscope interruptible(sem);
+    semvs::MovingSampleMicroscope microscope(interruptible, *sim.stage, motion, sim.clock);
+    const semvs::cli::OnInterrupt stop_stage("before the autofocus started", [&sim] { sim.stage->stop(); });
 
     std::vector<Row> rows;
     nlohmann::json out;
@@ -182,6 +187,7 @@ int main(int argc, char** argv) {
         rows.push_back({s.frame, f.timestamp, s.working_distance, s.sharpness, s.estimate, truth});
         wd_stats.add(s.working_distance - truth);
         est_stats.add(s.estimate - truth);
+        semvs::cli::progress(kProgram, s.frame + 1, run.frames, "frame");
       };
       summary = semvs::runDynamicAutofocus(microscope, options, run, hook).summary;
       out["frames"] = summary.frames_used;
@@ -230,6 +236,7 @@ int main(int argc, char** argv) {
       out["converged"] = summary.converged;
       out["final_working_distance_m"] = summary.working_distance;
     }
+    semvs::cli::checkInterrupted(method + ": " + summary.summary() + "; stage stopped");
     out["stop_reason"] = semvs::toString(summary.stop);
     out["restored_last_good_wd"] = summary.restored;
     if (!summary.status.isOk()) out["status"] = summary.status.toString();
@@ -237,6 +244,7 @@ int main(int argc, char** argv) {
     if (!json_out.empty()) outputs.stage(json_out, out.dump(2) + "\n");
     if (!log_out.empty()) writeLog(outputs, log_out, rows);
     if (!plots_dir.empty()) writePlots(outputs, plots_dir, rows, dynamic, dof, method);
+    semvs::cli::checkInterrupted("while writing the outputs");
     outputs.commit();
 
     std::cout << method << ": " << summary.summary() << "\n";

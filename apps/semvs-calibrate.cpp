@@ -8,6 +8,7 @@
 // failure nothing is written, the previous outputs stay as they were, and the exit code is 1 with a one-line
 // reason.
 #include "cli.hpp"
+#include "interrupt.hpp"
 
 #include "semvs/calibration/calibration_io.hpp"
 #include "semvs/calibration/calibration_plots.hpp"
@@ -17,8 +18,8 @@
 #include "semvs/core/pose.hpp"
 #include "semvs/core/status.hpp"
 #include "semvs/devices/sim/sample_texture.hpp"
-#include "semvs/io/output_set.hpp"
 #include "semvs/io/input_file.hpp"
+#include "semvs/io/output_set.hpp"
 
 #include <glog/logging.h>
 #include <nlohmann/json.hpp>
@@ -145,7 +146,8 @@ int main(int argc, char** argv) {
       const unsigned workers =
           std::max(1u, std::min<unsigned>(std::thread::hardware_concurrency(), images.size()));
       auto work = [&]() {
-        for (size_t i = next++; i < images.size(); i = next++) {
+        // After Ctrl-C no new image is started (interrupt.hpp).
+        for (size_t i = next++; i < images.size() && !semvs::cli::interrupted(); i = next++) {
           try {
             detections[i] = semvs::detectPatternInFile(images[i], spec);
           } catch (const semvs::Error& e) {  // the file is not a readable image: fatal after the join
@@ -166,6 +168,7 @@ int main(int argc, char** argv) {
       work();
       for (auto& t : pool) t.join();
     }
+    semvs::cli::checkInterrupted("while detecting the pattern");
     for (size_t i = 0; i < images.size(); ++i) {
       const semvs::PatternDetection& d = detections[i];
       // A file that cannot be read is a mistake on the command line, not a view without the pattern.
@@ -231,6 +234,7 @@ int main(int argc, char** argv) {
       result = semvs::calibrate(problem, options);
     }
 
+    semvs::cli::checkInterrupted("while calibrating");
     // ---- outputs: every file is staged first, then all are published together ----
     const bool perspective = result.model == semvs::CameraModelKind::kPerspective;
     semvs::CalibrationFile file = semvs::CalibrationFile::from(result, magnification);
@@ -244,6 +248,7 @@ int main(int argc, char** argv) {
     if (perspective)
       outputs.stageWith(xml, [&](const std::string& tmp) { semvs::saveVispCameraXml(result, tmp); });
     outputs.stageWith(output, [&](const std::string& tmp) { semvs::saveCalibrationYaml(file, tmp); });
+    semvs::cli::checkInterrupted("while writing the outputs");
     outputs.commit();
 
     // ---- summary ----

@@ -2,6 +2,7 @@
 // stage.desired_pose (as a lab would: the stage is moved there and frames are scanned at the run's scan
 // speed), moves the stage to stage.initial_pose, and servos back; reports the true final pose error.
 #include "cli.hpp"
+#include "interrupt.hpp"
 
 #include "semvs/control/hybrid_servo.hpp"
 #include "semvs/core/pose.hpp"
@@ -153,10 +154,13 @@ int main(int argc, char** argv) {
     semvs::Scene at_desired = scene;
     at_desired.stage.initial_pose = desired_pose;
     semvs::Simulation sim = semvs::makeSimulation(at_desired);
+    // Ctrl-C: the stage stops from the watcher thread, the servo ends "stopped by request" (interrupt.hpp).
+    const semvs::cli::OnInterrupt stop_stage("before the servo started", [&sim] { sim.stage->stop(); });
     const vpHomogeneousMatrix cMs_desired = sim.sampleInSem(sim.clock->now());
     semvs::DesiredView desired;
     semvs::Status st = semvs::acquireDesired(*sim.sem, options, kDesiredFrames, cMs_desired, &desired);
     if (!st) throw Error("acquiring the desired frames: " + st.toString());
+    semvs::cli::checkInterrupted("while acquiring the desired frames");
     cv::Mat desired_clean, start_clean, end_clean;
     sim.sem->renderNoiseFree(cMs_desired, &desired_clean);
     st = sim.stage->move(start);
@@ -166,7 +170,9 @@ int main(int argc, char** argv) {
 
     const semvs::PhotometricCamera camera{scene.sem.pxPerMetre(), scene.sem.pyPerMetre(), sim.sem->u0(),
                                           sim.sem->v0()};
-    semvs::HybridServo servo(*sim.sem, *sim.stage, sim.cMf, camera, semvs::BeamModel::fromSettings(scene.sem),
+    // A signal also ends the scans (interrupt.hpp): the servo stops at its next frame or stage command.
+    semvs::cli::InterruptibleMicroscope sem(*sim.sem);
+    semvs::HybridServo servo(sem, *sim.stage, sim.cMf, camera, semvs::BeamModel::fromSettings(scene.sem),
                              options);
     servo.setDesired(desired);
     std::vector<Row> rows;
@@ -184,6 +190,7 @@ int main(int argc, char** argv) {
           it.command.tail<3>().norm());
       std::fflush(stdout);
     });
+    semvs::cli::checkInterrupted("servo: " + summary.toString() + "; stage stopped");
     const semvs::StagePose final_error = poseError(sim.stage->currentPose(), desired_pose);
     const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0).count();
     std::printf("%s\nfinal pose error: %s\n", summary.toString().c_str(), final_error.toString().c_str());
@@ -239,6 +246,7 @@ int main(int argc, char** argv) {
       j["final_true_focus_error_m"] = sim.sem->focusError(sim.clock->now());
       outputs.stage(json_out, j.dump(2) + "\n");
     }
+    semvs::cli::checkInterrupted("while writing the outputs");
     outputs.commit();
     // A converged run that left the SEM at W +- wobble failed too (the message says so).
     return summary.ok() ? semvs::cli::kExitOk : semvs::cli::kExitFailure;

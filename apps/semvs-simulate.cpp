@@ -1,6 +1,7 @@
 // semvs-simulate: renders frames of the simulated SEM for a scene: one frame, a focus sweep with its
 // sharpness curve, or a calibration set with ground truth.
 #include "cli.hpp"
+#include "interrupt.hpp"
 
 #include "semvs/camera/parallel_projection.hpp"
 #include "semvs/camera/perspective_projection.hpp"
@@ -67,6 +68,7 @@ int renderOneFrame(semvs::Simulation& sim, const std::string& out, const std::ve
   semvs::Frame frame;
   const cv::Mat img = acquire(sim, &frame);
   outputs.stageImage(out, img);
+  semvs::cli::checkInterrupted("while writing the outputs");
   outputs.commit();
   std::cout << "wrote " << out << " (" << img.cols << "x" << img.rows << ", focus error "
             << (sim.sem->workingDistance() - sim.sem->sampleFocusDistance(frame.timestamp)) << " m, DOF "
@@ -113,6 +115,7 @@ int focusSweep(semvs::Simulation& sim, const std::vector<double>& range, const s
   std::vector<double> err_um, nv, ge;
   const double dof = sim.sem->depthOfField();
   for (int i = 0; i < n; ++i) {
+    semvs::cli::checkInterrupted("at frame " + std::to_string(i + 1) + " of " + std::to_string(n));
     const double wd = from + dir_sign * step * i;
     const semvs::Status st = sim.sem->setWorkingDistance(wd);
     if (!st) throw Error("--focus-sweep: working distance " + std::to_string(wd) + " m: " + st.toString());
@@ -145,6 +148,7 @@ int focusSweep(semvs::Simulation& sim, const std::vector<double>& range, const s
   semvs::savePlot(
       outputs, plot_file,
       {{"normalized variance", err_um, normalised(nv)}, {"gradient energy", err_um, normalised(ge)}}, po);
+  semvs::cli::checkInterrupted("while writing the outputs");
   outputs.commit();
   std::cout << "wrote " << n << " frames, " << csv_file << " and " << plot_file << "\n";
   return semvs::cli::kExitOk;
@@ -185,6 +189,7 @@ int calibrationSet(const semvs::Scene& scene, int n, const std::string& pattern_
 
   nlohmann::json views = nlohmann::json::array();
   for (int i = 0; i < n; ++i) {
+    semvs::cli::checkInterrupted("at frame " + std::to_string(i + 1) + " of " + std::to_string(n));
     // Rotations about z from 0 to 40 deg and tilts up to 8 deg, as in seed 000. The tilt directions stay
     // within +-50 deg of the y axis: a parallel projection cannot tell a tilt from its mirror image, and a
     // real tilt stage also tilts one way (docs/calibration.md).
@@ -238,6 +243,7 @@ int calibrationSet(const semvs::Scene& scene, int n, const std::string& pattern_
       {"object_points", pts},
       {"views", views}};
   outputs.stage(truth_file, gt.dump(2) + "\n");
+  semvs::cli::checkInterrupted("while writing the outputs");
   outputs.commit();
   std::cout << "wrote " << n << " views and " << truth_file << "\n";
   return semvs::cli::kExitOk;

@@ -62,11 +62,17 @@ unit_targets() {
     sed 's/\.cpp$//' | sort
   find apps -maxdepth 1 -name 'semvs-*.cpp' -printf '%f\n' | sed 's/\.cpp$//' | sort
 }
+# The libFuzzer targets (tests/fuzz/NAME_fuzz.cpp): the fuzz pass builds these and what they link only.
+fuzz_targets() {
+  find tests/fuzz -maxdepth 1 -name '*_fuzz.cpp' -printf '%f\n' | sed 's/\.cpp$//' | sort
+}
 # The test programs that hold the concurrency suites.
 concurrency_targets() {
   grep -rlE '^TEST(_F|_P)?\(Concurrency' tests --include='*_test.cpp' | xargs -r -n1 basename | sed 's/\.cpp$//'
 }
 
+# Every pass compiles with precompiled headers (SEMVS_PCH, on by default: cmake/SemvsTargetDefaults.cmake),
+# which roughly halves a from-scratch build (docs/fuzzing.md, "Build time").
 # configure DIR COMPILER SANITIZER_FLAGS EXTRA_CMAKE_ARGS...
 configure() {
   local dir=$1 cxx=$2 flags=$3
@@ -137,7 +143,8 @@ if [ $run_fuzz = 1 ]; then
   pass_header fuzz "build-fuzz/, label fuzz, libFuzzer + AddressSanitizer + UndefinedBehaviorSanitizer"
   configure build-fuzz clang++ "-fsanitize=fuzzer-no-link,address,undefined -fno-sanitize-recover=all" \
     -DSEMVS_BUILD_TESTS=OFF -DSEMVS_BUILD_APPS=OFF -DSEMVS_BUILD_FUZZ=ON
-  cmake --build build-fuzz -j "$jobs"
+  # shellcheck disable=SC2046
+  cmake --build build-fuzz -j "$jobs" --target $(fuzz_targets)
   ctest --test-dir build-fuzz --output-on-failure -j "$jobs" --no-tests=error -L fuzz
   pass_footer fuzz
 fi

@@ -6,6 +6,8 @@ file(GLOB SEMVS_TEST_SUPPORT CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/suppo
 add_library(semvs_test_support STATIC ${SEMVS_TEST_SUPPORT} ${CMAKE_CURRENT_SOURCE_DIR}/support/test_support.hpp)
 target_include_directories(semvs_test_support PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/support)
 target_link_libraries(semvs_test_support PUBLIC semvs::semvs GTest::gtest)
+# One precompiled header (the library's heavy headers and gtest) for every test program: they reuse it.
+semvs_target_defaults(semvs_test_support HEADERS <gtest/gtest.h>)
 target_compile_definitions(semvs_test_support PUBLIC
   SEMVS_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
   SEMVS_BINARY_DIR="${PROJECT_BINARY_DIR}"
@@ -28,7 +30,7 @@ foreach(test_file ${SEMVS_TEST_FILES})
     set(label slow)
   endif()
   add_executable(${test_name} ${test_file})
-  target_compile_options(${test_name} PRIVATE -Wall -Wextra)
+  semvs_target_defaults(${test_name} PCH_FROM semvs_test_support)
   target_link_libraries(${test_name} PRIVATE semvs_test_support GTest::gtest_main)
   # gtest_discover_tests takes one value per property, so the module goes into the test names instead of a
   # second label: `ctest -R '^calibration\.'` runs one module, `ctest -L regression` one kind.

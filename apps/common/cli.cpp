@@ -1,8 +1,10 @@
 #include "cli.hpp"
 
+#include "interrupt.hpp"
+
 #include "semvs/core/status.hpp"
-#include "semvs/io/usage_error.hpp"
 #include "semvs/io/input_file.hpp"
+#include "semvs/io/usage_error.hpp"
 
 #include <opencv2/core/utils/logger.hpp>
 
@@ -83,15 +85,36 @@ int parse(CLI::App& app, int argc, char** argv) {
   return -1;
 }
 
+namespace {
+// After SIGINT or SIGTERM whatever ended the body: one line, exit 128 + the signal (interrupt.hpp).
+int interruptedExit(const std::string& program, const std::string& what) {
+  const int sig = interruptSignal();
+  std::string line = program + ": interrupted by " + signalName(sig);
+  if (!what.empty()) line += ": " + what;
+  for (char& c : line)
+    if (c == '\n' || c == '\r') c = ' ';
+  std::cerr << line << "\n";
+  return 128 + sig;
+}
+}  // namespace
+
 int run(const std::string& program, const std::function<int()>& body) {
+  installInterruptHandlers();
   try {
-    return body();
+    const int code = body();
+    if (interrupted()) return interruptedExit(program, "after its outputs were written");
+    return code;
+  } catch (const Interrupted& e) {
+    return interruptedExit(program, std::string(e.what()) + "; no outputs written");
   } catch (const semvs::UsageError& e) {
+    if (interrupted()) return interruptedExit(program, std::string(e.what()) + "; no outputs written");
     printError(program, e.what());
     return kExitUsage;
   } catch (const semvs::Error& e) {
+    if (interrupted()) return interruptedExit(program, std::string(e.what()) + "; no outputs written");
     printError(program, e.what());
   } catch (const std::exception& e) {
+    if (interrupted()) return interruptedExit(program, std::string(e.what()) + "; no outputs written");
     printError(program, e.what());
   }
   return kExitFailure;

@@ -32,7 +32,9 @@ CLI::Validator inputFile(const std::string& what);
 int parse(CLI::App& app, int argc, char** argv);
 
 // Runs body(), turning semvs::Error and std::exception into "PROGRAM: error: MESSAGE" (one line) and
-// exit code 1; semvs::UsageError (io/usage_error.hpp) into the same line and exit code 2.
+// exit code 1; semvs::UsageError (io/usage_error.hpp) into the same line and exit code 2. It installs the
+// SIGINT/SIGTERM handlers first (interrupt.hpp): after a signal, whatever ends the body is reported as
+// "PROGRAM: interrupted by SIGINT: ..." with exit code 128 + the signal.
 int run(const std::string& program, const std::function<int()>& body);
 
 // Progress of long work on stderr: "PROGRAM: i of n (what)". On a terminal one line is rewritten in place;

@@ -42,8 +42,8 @@ const char* toString(StopReason r) {
 }
 
 namespace {
-// A stage command refused or cut short by a stop() from another thread ends the run as stopped, not as a
-// fault: the operator (or a tool's interrupt) asked for it.
+// A stage command refused or cut short by a stop() from another thread (or a frame refused as stopped on
+// request) ends the run as stopped, not as a fault: the operator (or a tool's interrupt) asked for it.
 StopReason stageStopReason(const Status& s, StopReason otherwise) {
   return s.code() == StatusCode::kStopped ? StopReason::kStopped : otherwise;
 }
@@ -455,7 +455,7 @@ ServoSummary HybridServo::run(const std::function<void(const ServoIteration&)>& 
     }
     s = sem_.acquire(&frame);
     if (!s) {
-      fail_reason = StopReason::kFrameFailure;
+      fail_reason = stageStopReason(s, StopReason::kFrameFailure);  // a SEM stopped on request too
       fail_message = "acquire: " + s.toString();
       return false;
     }

@@ -6,10 +6,12 @@
 #include <fcntl.h>
 #include <sys/stat.h>
 #include <unistd.h>
+#include <atomic>
 #include <cerrno>
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
+#include <iterator>
 #include <random>
 #include <stdexcept>
 #include <unordered_map>
@@ -65,12 +67,46 @@ void writeAll(int fd, const std::string& bytes, const std::string& what) {
   if (::close(fd) != 0) throw Error(what + ": write failed (" + std::strerror(errno) + ")");
 }
 
+// The temporaries of every OutputSet, for unlinkTemporariesNow() in a signal handler: fixed storage and
+// lock-free states only (0 free, 1 being filled, 2 a path), so the handler never reads a half-written one.
+struct TemporarySlot {
+  std::atomic<int> state{0};
+  char path[1024];
+};
+TemporarySlot g_temporaries[1024];
+static_assert(std::atomic<int>::is_always_lock_free, "a signal handler reads the slots");
+
+int registerTemporary(const std::string& path) {
+  if (path.size() >= sizeof(TemporarySlot::path)) return -1;
+  for (int i = 0; i < static_cast<int>(std::size(g_temporaries)); ++i) {
+    int expected = 0;
+    if (!g_temporaries[i].state.compare_exchange_strong(expected, 1)) continue;
+    std::memcpy(g_temporaries[i].path, path.c_str(), path.size() + 1);
+    g_temporaries[i].state.store(2);
+    return i;
+  }
+  return -1;
+}
+void unregisterTemporary(int* slot) {
+  if (*slot >= 0) g_temporaries[*slot].state.store(0);
+  *slot = -1;
+}
+
 }  // namespace
+
+int OutputSet::unlinkTemporariesNow() noexcept {
+  int n = 0;
+  for (TemporarySlot& t : g_temporaries)
+    if (t.state.load() == 2 && ::unlink(t.path) == 0) ++n;
+  return n;
+}
 
 OutputSet::~OutputSet() {
   std::error_code ec;
-  for (const Output& o : outputs_)
+  for (Output& o : outputs_) {
     if (!o.temporary.empty()) fs::remove(o.temporary, ec);
+    unregisterTemporary(&o.temporary_slot);
+  }
   if (committed_) return;
   // Innermost first; fs::remove leaves a directory that is not empty.
   for (auto it = created_directories_.rbegin(); it != created_directories_.rend(); ++it) fs::remove(*it, ec);
@@ -181,6 +217,7 @@ int OutputSet::reserveTemporary(Output& o) {
     const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0666);
     if (fd >= 0) {
       o.temporary = tmp;
+      o.temporary_slot = registerTemporary(tmp);
       // A file that is replaced keeps its permissions: a private file must not become world-readable.
       struct stat existing;
       if (::stat(target.c_str(), &existing) == 0 && S_ISREG(existing.st_mode))
@@ -226,6 +263,7 @@ std::vector<std::string> OutputSet::commit() {
     if (::rename(o.temporary.c_str(), o.resolved.c_str()) != 0)
       throw Error(named(o.what, o.path) + ": cannot write (rename failed: " + std::strerror(errno) + ")");
     o.temporary.clear();
+    unregisterTemporary(&o.temporary_slot);
     written.push_back(o.path);
   }
   committed_ = true;

@@ -44,7 +44,7 @@ enum class StopReason {
   kStageLimit,    // the next command would leave the stage's limits
   kNumericalFailure,
   kRegistrationFailed,
-  kStopped,  // stop() came from another thread (an operator, a tool's interrupt): StatusCode::kStopped
+  kStopped,  // stopped on request: a stage command or a frame answered StatusCode::kStopped (docs/stage.md)
 };
 const char* toString(StopReason reason);
 

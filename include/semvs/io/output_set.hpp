@@ -50,6 +50,11 @@ class OutputSet {
   // non-regular file meanwhile. Returns the targets written, in the order they were declared.
   std::vector<std::string> commit();
 
+  // Async-signal-safe: unlinks the temporaries of every OutputSet of the process, for a signal handler that
+  // ends the process at once (docs/outputs.md, "Interrupting a tool"). They are kept in a fixed table (1024
+  // paths of up to 1023 bytes); one that does not fit is removed only by the destructor. Returns the count.
+  static int unlinkTemporariesNow() noexcept;
+
  private:
   struct Input {
     std::string path, what;
@@ -57,8 +62,9 @@ class OutputSet {
   struct Output {
     std::string path, what;
     bool directory = false;
-    std::string resolved;   // absolute, symlinks and ".." resolved: where the file is really written
-    std::string temporary;  // staged content, "" until staged
+    std::string resolved;     // absolute, symlinks and ".." resolved: where the file is really written
+    std::string temporary;    // staged content, "" until staged
+    int temporary_slot = -1;  // its entry in unlinkTemporariesNow()'s table, -1: none
   };
 
   Output& declared(const std::string& path);

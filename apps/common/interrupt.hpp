@@ -1,0 +1,75 @@
+#pragma once
+// Ctrl-C and SIGTERM in the tools (docs/outputs.md, "Interrupting a tool"). cli::run() installs the handlers.
+// The first SIGINT or SIGTERM only sets a flag and wakes a watcher thread, which runs the actions registered
+// with OnInterrupt: a device tool's stage.stop(), so that its loop ends with "stopped by request" at its
+// next stage command (docs/stage.md, "Threads"). The tool then ends at its next checkInterrupted(), before
+// any output is committed: the OutputSet removes its temporaries as the exception unwinds, cli::run() prints
+// one line and returns 128 + the signal (130 for SIGINT, 143 for SIGTERM). A second signal ends the process
+// at once, with the same exit code, after unlinking the temporaries (OutputSet::unlinkTemporariesNow()).
+
+#include "semvs/devices/microscope.hpp"
+
+#include <functional>
+#include <stdexcept>
+#include <string>
+
+namespace semvs::cli {
+
+// Idempotent. The watcher thread starts with the first call.
+void installInterruptHandlers();
+// The signal that came first (SIGINT, SIGTERM), 0 if none came.
+int interruptSignal();
+inline bool interrupted() {
+  return interruptSignal() != 0;
+}
+
+// What ends a tool that was interrupted; cli::run() turns it into the one line and the exit code.
+class Interrupted : public std::runtime_error {
+ public:
+  explicit Interrupted(const std::string& what) : std::runtime_error(what) {}
+};
+// Throws Interrupted with `what` (what the tool was doing, the loop's stop reason) if a signal came.
+void checkInterrupted(const std::string& what);
+
+// Runs `action` on the watcher thread when the first signal comes, while this object lives. If a signal
+// already came, the constructor throws Interrupted instead (the action would run on the tool's own thread).
+class OnInterrupt {
+ public:
+  OnInterrupt(const std::string& what, std::function<void()> action);
+  ~OnInterrupt();
+  OnInterrupt(const OnInterrupt&) = delete;
+  OnInterrupt& operator=(const OnInterrupt&) = delete;
+
+ private:
+  int id_;
+};
+
+// The cancel token of loops that command no stage (a static autofocus): once a signal came, acquire()
+// answers StatusCode::kStopped ("interrupted by SIGINT") without scanning, so the loop ends with "stopped by
+// request" at its next frame. Everything else is forwarded (a run that ends still sets its working distance
+// back).
+class InterruptibleMicroscope : public Microscope {
+ public:
+  explicit InterruptibleMicroscope(Microscope& inner) : inner_(inner) {}
+  Status acquire(Frame* frame) override;
+  Status setWorkingDistance(double m) override { return inner_.setWorkingDistance(m); }
+  double workingDistance() const override { return inner_.workingDistance(); }
+  double magnification() const override { return inner_.magnification(); }
+  Status setMagnification(double m) override { return inner_.setMagnification(m); }
+  int scanSpeed() const override { return inner_.scanSpeed(); }
+  Status setScanSpeed(int s) override { return inner_.setScanSpeed(s); }
+  double frameTime() const override { return inner_.frameTime(); }
+  double pixelSizeX() const override { return inner_.pixelSizeX(); }
+  double pixelSizeY() const override { return inner_.pixelSizeY(); }
+  unsigned width() const override { return inner_.width(); }
+  unsigned height() const override { return inner_.height(); }
+  const MicroscopeLimits& limits() const override { return inner_.limits(); }
+
+ private:
+  Microscope& inner_;
+};
+
+// "SIGINT", "SIGTERM" (else "signal N").
+std::string signalName(int sig);
+
+}  // namespace semvs::cli

@@ -1,0 +1,30 @@
+# Build settings shared by the project's targets: warnings, and the precompiled headers that cut the compile
+# time (docs/fuzzing.md, "Build time", has the figures). Apply to a target with
+#   semvs_target_defaults(TARGET)                   its own precompiled header (a library: one per target)
+#   semvs_target_defaults(TARGET PCH_FROM OTHER)    reuse OTHER's (test programs, tools: one header for all)
+# A target that reuses must have the same compile flags and definitions as OTHER, or the compiler ignores
+# (GCC) or refuses (clang) the header; the test programs and the tools get theirs from the target they link.
+#
+# SEMVS_PCH (ON): most of a translation unit's compile time here is ViSP, OpenCV, Eigen, gtest and CLI11
+# being parsed again; a precompiled header parses them once per target. ccache caches such builds only
+# with sloppiness pch_defines,time_macros, which CMakeLists.txt sets for its launcher.
+option(SEMVS_PCH "Precompile the heavy third-party headers (ViSP, OpenCV, Eigen, gtest, CLI11)" ON)
+
+# What (nearly) every translation unit of the library includes, directly or through semvs/core/pose.hpp.
+set(SEMVS_PCH_LIBRARY_HEADERS
+  <algorithm> <array> <cmath> <cstdio> <functional> <limits> <memory> <sstream> <string> <vector>
+  <Eigen/Core> <Eigen/Geometry>
+  <opencv2/core.hpp> <opencv2/imgproc.hpp>
+  <visp3/core/vpColVector.h> <visp3/core/vpHomogeneousMatrix.h> <visp3/core/vpImage.h> <visp3/core/vpMatrix.h>)
+
+function(semvs_target_defaults target)
+  cmake_parse_arguments(PARSE_ARGV 1 arg "" "PCH_FROM" "HEADERS")
+  target_compile_options(${target} PRIVATE -Wall -Wextra)
+  if(SEMVS_PCH)
+    if(arg_PCH_FROM)
+      target_precompile_headers(${target} REUSE_FROM ${arg_PCH_FROM})
+    else()
+      target_precompile_headers(${target} PRIVATE ${SEMVS_PCH_LIBRARY_HEADERS} ${arg_HEADERS})
+    endif()
+  endif()
+endfunction()
