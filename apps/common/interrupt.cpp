@@ -66,7 +66,10 @@ void installInterruptHandlers() {
     }
     struct sigaction sa {};
     sa.sa_handler = onSignal;
+    // Both blocked while either runs: the second signal's handler starts after the first's has returned.
     sigemptyset(&sa.sa_mask);
+    sigaddset(&sa.sa_mask, SIGINT);
+    sigaddset(&sa.sa_mask, SIGTERM);
     sa.sa_flags = SA_RESTART;
     sigaction(SIGINT, &sa, nullptr);
     sigaction(SIGTERM, &sa, nullptr);

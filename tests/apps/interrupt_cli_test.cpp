@@ -123,7 +123,7 @@ TEST(InterruptCli, SigintDuringAServoRunStopsTheStageWritesNothingAndExits130) {
       runAndSignal(dir,
                    {test::app("semvs-servo"), "--scene", scene, "--json", dir + "/run.json", "--log",
                     dir + "/run.csv", "--plots", dir + "/plots", "--max-iterations", "100000"},
-                   "iter   3 ", {SIGINT});
+                   "iter   6 ", {SIGINT});  // in velocity control
   ASSERT_TRUE(r.exited) << r.err;
   EXPECT_EQ(r.exit_code, 130) << r.err;
   EXPECT_EQ(lineCount(r.err), 1) << r.err;
