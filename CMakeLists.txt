@@ -14,13 +14,16 @@ option(SEMVS_BUILD_BENCH "Build the Google Benchmark programs" ON)
 option(SEMVS_BUILD_APPS "Build the command-line tools" ON)
 option(SEMVS_BUILD_FUZZ "Build the libFuzzer targets of tests/fuzz (clang; docs/fuzzing.md)" OFF)
 
-find_program(CCACHE_PROGRAM ccache)
-if(CCACHE_PROGRAM)
-  set(CMAKE_CXX_COMPILER_LAUNCHER "${CCACHE_PROGRAM}")
-endif()
-
 include(GNUInstallDirs)
 include(cmake/SemvsDependencies.cmake)
+include(cmake/SemvsTargetDefaults.cmake)
+
+find_program(CCACHE_PROGRAM ccache)
+if(CCACHE_PROGRAM)
+  # ccache caches compiles that use a precompiled header only with this sloppiness (ccache's manual).
+  set(CMAKE_CXX_COMPILER_LAUNCHER ${CMAKE_COMMAND} -E env CCACHE_SLOPPINESS=pch_defines,time_macros
+    ${CCACHE_PROGRAM})
+endif()
 
 # One library per module, one folder each; a module's sources and headers are picked up by glob so that
 # adding a file does not mean editing this list. DEPENDS is the layer table of docs/ARCHITECTURE.md: a

@@ -6,6 +6,7 @@
 // are left out (NaN in the log) and the final working distance is reported.
 #include "cli.hpp"
 #include "devices.hpp"
+#include "interrupt.hpp"
 
 #include "semvs/autofocus/dynamic_autofocus.hpp"
 #include "semvs/autofocus/fit_autofocus.hpp"
@@ -188,9 +189,17 @@ int main(int argc, char** argv) {
         return semvs::cli::kExitUsage;
       }
     }
+    // Ctrl-C: the stage stops (a moving sample) and the SEM answers "stopped" (interrupt.hpp), so every
+    // method ends "stopped by request" at its next frame.
+    semvs::cli::InterruptibleMicroscope interruptible(sem);
     std::unique_ptr<semvs::MovingSampleMicroscope> moving;
-    if (sim.sem) moving = std::make_unique<semvs::MovingSampleMicroscope>(sem, *sim.stage, motion, sim.clock);
-    semvs::Microscope& microscope = moving ? static_cast<semvs::Microscope&>(*moving) : sem;
+    if (sim.sem)
+      moving = std::make_unique<semvs::MovingSampleMicroscope>(interruptible, *sim.stage, motion, sim.clock);
+    semvs::Microscope& microscope = moving ? static_cast<semvs::Microscope&>(*moving) : interruptible;
+    semvs::Stage* stage = sim.stage ? sim.stage.get() : lab.stage.get();
+    const semvs::cli::OnInterrupt stop_stage("before the autofocus started", [stage] {
+      if (stage) stage->stop();
+    });
 
     std::vector<Row> rows;
     nlohmann::json out;
@@ -210,6 +219,7 @@ int main(int argc, char** argv) {
         rows.push_back({s.frame, f.timestamp, s.working_distance, s.sharpness, s.estimate, truth});
         wd_stats.add(s.working_distance - truth);
         est_stats.add(s.estimate - truth);
+        semvs::cli::progress(kProgram, s.frame + 1, run.frames, "frame");
       };
       summary = semvs::runDynamicAutofocus(microscope, options, run, hook).summary;
       out["frames"] = summary.frames_used;
@@ -258,6 +268,7 @@ int main(int argc, char** argv) {
       out["converged"] = summary.converged;
       out["final_working_distance_m"] = summary.working_distance;
     }
+    semvs::cli::checkInterrupted(method + ": " + summary.summary() + "; stage stopped");
     out["stop_reason"] = semvs::toString(summary.stop);
     out["restored_last_good_wd"] = summary.restored;
     if (!summary.status.isOk()) out["status"] = summary.status.toString();
@@ -265,6 +276,7 @@ int main(int argc, char** argv) {
     if (!json_out.empty()) outputs.stage(json_out, out.dump(2) + "\n");
     if (!log_out.empty()) writeLog(outputs, log_out, rows);
     if (!plots_dir.empty()) writePlots(outputs, plots_dir, rows, dynamic, dof, method);
+    semvs::cli::checkInterrupted("while writing the outputs");
     outputs.commit();
 
     std::cout << method << ": " << summary.summary() << "\n";

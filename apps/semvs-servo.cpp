@@ -5,6 +5,7 @@
 // (camera, cMf, beam) and the two poses, and the pose error is the stage's reported one.
 #include "cli.hpp"
 #include "devices.hpp"
+#include "interrupt.hpp"
 
 #include "semvs/control/hybrid_servo.hpp"
 #include "semvs/core/pose.hpp"
@@ -185,9 +186,12 @@ int main(int argc, char** argv) {
       if (!stage->getPose(&p)) p = {NAN, NAN, NAN, NAN, NAN, NAN};
       return p;
     };
+    // Ctrl-C: the stage stops from the watcher thread, the servo ends "stopped by request" (interrupt.hpp).
+    const semvs::cli::OnInterrupt stop_stage("before the servo started", [stage] { stage->stop(); });
     semvs::DesiredView desired;
     st = semvs::acquireDesired(*microscope, options, kDesiredFrames, cMs_desired, &desired);
     if (!st) throw Error("acquiring the desired frames: " + st.toString());
+    semvs::cli::checkInterrupted("while acquiring the desired frames");
     cv::Mat desired_clean, start_clean, end_clean;
     if (sim.sem) sim.sem->renderNoiseFree(cMs_desired, &desired_clean);
     st = stage->move(start);
@@ -198,8 +202,9 @@ int main(int argc, char** argv) {
     // The image centre, as the simulated SEM's (u0, v0).
     const semvs::PhotometricCamera camera{scene.sem.pxPerMetre(), scene.sem.pyPerMetre(),
                                           (microscope->width() - 1) / 2.0, (microscope->height() - 1) / 2.0};
-    semvs::HybridServo servo(*microscope, *stage, sim.cMf, camera, semvs::beamModelFromSettings(scene.sem),
-                             options);
+    // A signal also ends the scans (interrupt.hpp): the servo stops at its next frame or stage command.
+    semvs::cli::InterruptibleMicroscope sem(*microscope);
+    semvs::HybridServo servo(sem, *stage, sim.cMf, camera, semvs::beamModelFromSettings(scene.sem), options);
     servo.setDesired(desired);
     std::vector<Row> rows;
     const semvs::ServoSummary summary = servo.run([&](const semvs::ServoIteration& it) {
@@ -216,6 +221,7 @@ int main(int argc, char** argv) {
           it.command.tail<3>().norm());
       std::fflush(stdout);
     });
+    semvs::cli::checkInterrupted("servo: " + summary.toString() + "; stage stopped");
     const semvs::StagePose final_error = poseError(stagePose(), desired_pose);
     const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0).count();
     std::printf("%s\nfinal pose error: %s\n", summary.toString().c_str(), final_error.toString().c_str());
@@ -272,6 +278,7 @@ int main(int argc, char** argv) {
       if (sim.sem) j["final_true_focus_error_m"] = sim.sem->focusError(sim.clock->now());
       outputs.stage(json_out, j.dump(2) + "\n");
     }
+    semvs::cli::checkInterrupted("while writing the outputs");
     outputs.commit();
     // A converged run that left the SEM at W +- wobble failed too (the message says so).
     return summary.ok() ? semvs::cli::kExitOk : semvs::cli::kExitFailure;

@@ -17,7 +17,7 @@ file(REMOVE_RECURSE ${SEMVS_LAYERS_DIR})
 # Settings shared by every library target of the project (the module libraries): one place to add
 # compile options or definitions for all of them.
 function(semvs_module_defaults target)
-  target_compile_options(${target} PRIVATE -Wall -Wextra)
+  semvs_target_defaults(${target})  # warnings and the precompiled header (cmake/SemvsTargetDefaults.cmake)
   set_target_properties(${target} PROPERTIES
     VERSION ${PROJECT_VERSION}
     SOVERSION ${PROJECT_VERSION_MAJOR}

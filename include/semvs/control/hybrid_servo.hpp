@@ -44,6 +44,7 @@ enum class StopReason {
   kStageLimit,    // the next command would leave the stage's limits
   kNumericalFailure,
   kRegistrationFailed,
+  kStopped,  // stopped on request: a stage command or a frame answered StatusCode::kStopped (docs/stage.md)
 };
 const char* toString(StopReason reason);
 
