@@ -147,6 +147,27 @@ bool jpegSize(const std::string& b, std::uint64_t* width, std::uint64_t* height)
   return false;
 }
 
+// A JPEG's entropy-coded data stuffs every 0xff (ff 00) and has no markers but RSTn, so the end-of-image
+// marker ff d9 after the first scan is where the data ends. Without it the file was cut, and libjpeg
+// decodes it without a word (from memory), padding the missing rows with grey.
+bool jpegIsComplete(const std::string& b) {
+  size_t at = 2;
+  while (at + 4 <= b.size() && static_cast<unsigned char>(b[at]) == 0xff) {
+    const unsigned marker = static_cast<unsigned char>(b[at + 1]);
+    if (marker == 0xff) {
+      ++at;
+      continue;
+    }
+    if (marker == 0x01 || (marker >= 0xd0 && marker <= 0xd7)) {
+      at += 2;
+      continue;
+    }
+    if (marker == 0xda) return b.find("\xff\xd9", at + 2) != std::string::npos;  // SOS
+    at += 2 + bigEndian16(b, at + 2);
+  }
+  return false;
+}
+
 bool isTiff(const std::string& b) {
   return b.size() >= 8 && (b.compare(0, 4, "II*\0", 4) == 0 || b.compare(0, 4, "MM\0*", 4) == 0);
 }
@@ -178,9 +199,9 @@ bool tiffSize(const std::string& b, std::uint64_t* width, std::uint64_t* height)
 }
 
 // libpng and libjpeg print their warnings themselves, with fprintf on stderr ("libpng warning: ...",
-// "Premature end of JPEG file"), and OpenCV's imdecode has no way to hand them back. While an image is
-// decoded, fd 2 points at a temporary file, so that the words can be read back and reworded into the
-// tool's one line.
+// "Corrupt JPEG data: premature end of data segment"), and OpenCV's imdecode has no way to hand them back.
+// While an image is decoded, fd 2 points at a temporary file, so that the words can be read back and reworded
+// into the tool's one line.
 class CapturedStderr {
  public:
   CapturedStderr() : lock_(stderrLock()) {
@@ -312,6 +333,9 @@ cv::Mat readInputImage(const std::string& path, int flags, const std::string& wh
   if (isPng(bytes) && !pngIsComplete(bytes))
     throw Error(path + ": truncated PNG (the file ends before its last chunk), expected a complete " + what +
                 " file");
+  if (isJpeg(bytes) && !jpegIsComplete(bytes))
+    throw Error(path + ": truncated JPEG (no end-of-image marker after the scan), expected a complete " +
+                what + " file");
   cv::Mat img;
   std::string complaint;
   {

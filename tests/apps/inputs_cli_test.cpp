@@ -188,15 +188,16 @@ void expectOnlyOwnLines(const test::CommandResult& r, const std::string& program
     EXPECT_EQ(line.rfind(program + ": ", 0), 0u) << "'" << line << "' in:\n" << r.err;
 }
 
-// libjpeg wrote "Premature end of JPEG file" on the tool's stderr, and the grey-padded view was used.
-TEST(InputsCli, TruncatedJpegIsFatalWithTheToolsOwnLinesOnly) {
+// libjpeg wrote "Corrupt JPEG data: ..." on the tool's stderr, and the damaged view was used.
+TEST(InputsCli, CorruptJpegIsFatalWithTheToolsOwnLinesOnly) {
   if (!fs::exists(kGrid + "1.pgm")) GTEST_SKIP() << "visp-images-data is not installed";
   const std::string dir = test::scratchDirectory("InputsCliJpeg");
   cv::Mat noise(256, 256, CV_8UC1);
   cv::randu(noise, 0, 255);
   std::vector<uchar> jpeg;
   ASSERT_TRUE(cv::imencode(".jpg", noise, jpeg));
-  test::writeFile(dir + "/cut.jpg", std::string(jpeg.begin(), jpeg.begin() + jpeg.size() / 2));
+  // Cut in the scan and closed with an end-of-image marker.
+  test::writeFile(dir + "/cut.jpg", std::string(jpeg.begin(), jpeg.begin() + jpeg.size() / 2) + "\xff\xd9");
   test::writeFile(dir + "/grid.yaml", "type: circles\ncols: 6\nrows: 6\nspacing: 0.03\n");
   std::string images;
   for (int i = 1; i <= 4; ++i) images += " " + kGrid + std::to_string(i) + ".pgm";
@@ -206,7 +207,7 @@ TEST(InputsCli, TruncatedJpegIsFatalWithTheToolsOwnLinesOnly) {
   EXPECT_EQ(r.exit_code, 1) << r.err;
   expectOnlyOwnLines(r, "semvs-calibrate");
   EXPECT_NE(r.err.find("semvs-calibrate: error: " + dir +
-                       "/cut.jpg: corrupt image data (the decoder says: Premature end of JPEG file)"),
+                       "/cut.jpg: corrupt image data (the decoder says: Corrupt JPEG data: premature end"),
             std::string::npos)
       << r.err;
   EXPECT_FALSE(fs::exists(dir + "/c.yaml"));

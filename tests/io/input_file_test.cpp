@@ -130,14 +130,20 @@ TEST(InputFile, JpegAndTiffSizesAreReadFromTheirHeadersBeforeDecoding) {
   }
 }
 
-// libjpeg printed "Premature end of JPEG file" on the tool's stderr and the grey-padded image was used.
-TEST(InputFile, TruncatedJpegIsRefusedInOneLineAndNothingReachesStderr) {
+// A JPEG cut short was decoded without a word, its missing rows grey; one cut and closed with an
+// end-of-image marker made libjpeg print "Corrupt JPEG data: ..." on the tool's stderr, and was used too.
+TEST(InputFile, TruncatedAndCorruptJpegsAreRefusedInOneLineAndNothingReachesStderr) {
   const std::string dir = test::scratchDirectory("InputFileCutJpeg");
   cv::Mat noise(256, 256, CV_8UC1);
   cv::randu(noise, 0, 255);
   const std::string bytes = encoded(".jpg", noise);
-  const std::string path = dir + "/cut.jpg";
-  test::writeFile(path, bytes.substr(0, bytes.size() / 2));
+  test::writeFile(dir + "/cut.jpg", bytes.substr(0, bytes.size() / 2));
+  EXPECT_NE(test::errorOf([&] {
+              readInputImage(dir + "/cut.jpg", cv::IMREAD_UNCHANGED, "image");
+            }).find("cut.jpg: truncated JPEG (no end-of-image marker after the scan)"),
+            std::string::npos);
+  const std::string path = dir + "/corrupt.jpg";
+  test::writeFile(path, bytes.substr(0, bytes.size() / 2) + "\xff\xd9");
   // This test's own stderr goes to a file for the call, to see whether anything was printed there.
   const std::string err_file = dir + "/stderr.txt";
   std::fflush(stderr);
@@ -151,7 +157,8 @@ TEST(InputFile, TruncatedJpegIsRefusedInOneLineAndNothingReachesStderr) {
   ::dup2(saved, 2);
   ::close(saved);
   EXPECT_EQ(test::readFile(err_file), "");
-  EXPECT_NE(e.find("cut.jpg: corrupt image data (the decoder says: Premature end of JPEG file)"),
+  EXPECT_NE(e.find("corrupt.jpg: corrupt image data (the decoder says: Corrupt JPEG data: premature end of "
+                   "data segment)"),
             std::string::npos)
       << e;
   EXPECT_EQ(e.find('\n'), std::string::npos) << e;

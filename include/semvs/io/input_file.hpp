@@ -32,9 +32,9 @@ std::string readInputFile(const std::string& path, std::uintmax_t max_bytes, con
 bool imageHeaderSize(const std::string& bytes, std::uint64_t* width, std::uint64_t* height);
 
 // An image file decoded by OpenCV (cv::imdecode flags), after readInputFile and a check of the header: a
-// format whose header size is not read above, a header that says more than max_pixels, a truncated PNG,
-// data OpenCV cannot decode, and data the decoder complains about (libjpeg's "Premature end of JPEG
-// file", libpng's warnings but those on colour profiles) all give one semvs::Error line naming the file.
+// format whose header size is not read above, a header that says more than max_pixels, a truncated PNG or
+// JPEG, data OpenCV cannot decode, and data the decoder complains about (libjpeg's "Corrupt JPEG data:
+// ...", libpng's warnings but those on colour profiles) all give one semvs::Error line naming the file.
 // Never an empty Mat, and nothing of the decoders on stderr: during the decode fd 2 is redirected to a
 // temporary file (read back into the message) under stderrLock(). That redirection is process-wide: a
 // thread that writes to stderr while another decodes must hold stderrLock(), or its line is captured
