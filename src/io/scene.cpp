@@ -260,8 +260,10 @@ Scene parseScene(const YAML::Node& root, const std::string& path) {
 
   const YAML::Node sample = r.section(root, "sample", true, {"texture", "texture_pixel_size"});
   const YAML::Node tex = sample["texture"];
+  if (!tex.IsDefined() || !tex.IsScalar() || tex.Scalar().empty())
+    r.fail("sample.texture", "the path of a grayscale image", tex);
   // PATH_MAX: a longer value names no file, and the message below would echo it whole.
-  if (!tex.IsDefined() || !tex.IsScalar() || tex.Scalar().empty() || tex.Scalar().size() > 4096)
+  if (tex.Scalar().size() > 4096)
     r.fail("sample.texture", "the path of a grayscale image (at most 4096 characters)", tex);
   fs::path texture(tex.Scalar());
   if (texture.is_relative()) texture = fs::absolute(path).parent_path() / texture;
