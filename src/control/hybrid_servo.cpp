@@ -1,5 +1,6 @@
 #include "semvs/control/hybrid_servo.hpp"
 
+#include "semvs/devices/stage_prediction.hpp"
 #include "semvs/features/frame_check.hpp"
 #include "semvs/features/sharpness.hpp"
 
@@ -39,11 +40,15 @@ const char* toString(StopReason r) {
   return "?";
 }
 
-std::string ServoSummary::toString() const {
+std::string ServoSummary::brief() const {
   std::ostringstream os;
   os << (converged ? "converged" : "not converged") << " after " << iterations << " iterations ("
      << semvs::toString(stop_reason) << (message.empty() ? "" : ": " + message) << ")";
   return os.str();
+}
+
+std::string ServoSummary::toString() const {
+  return brief();
 }
 
 std::vector<PyramidStage> defaultPyramid() {
@@ -93,17 +98,6 @@ void HybridServoOptions::validate() const {
 }
 
 namespace {
-
-// Twist at the sample point p (on the axis) <-> twist at c's origin: u0 = T u_p, T = [I, [p]x; 0, I].
-// The LM law works at p: a rotation about the sample does not move its centre, which keeps the rotation and
-// translation columns apart (about c's origin they differ only by the 5 mm lever arm).
-Matrix6d pointToOrigin(double Zp) {
-  Matrix6d T = Matrix6d::Identity();
-  // v0 = v_p + p x w = v_p + [p]x w with p = (0, 0, Zp): (-Zp wy, Zp wx, 0).
-  T(0, 4) = -Zp;
-  T(1, 3) = Zp;
-  return T;
-}
 
 // Sets W back after the wobble, a second time if the first attempt fails (one lost command on the link):
 // a run must not end with the SEM defocused by the wobble. The status of the last attempt.
@@ -161,6 +155,16 @@ Status acquireDesired(Microscope& sem, const HybridServoOptions& options, int fr
   return Status::ok();
 }
 
+DepthFeatureOptions HybridServoOptions::depthFeature() const {
+  DepthFeatureOptions o;
+  o.level = depth_level;
+  o.far_level = depth_far_level;
+  o.far_smoothing = depth_far_smoothing;
+  o.far_switch = far_switch;
+  o.filter = depth_filter;
+  return o;
+}
+
 HybridServo::HybridServo(Microscope& sem, Stage& stage, const vpHomogeneousMatrix& cMf,
                          const PhotometricCamera& camera, const BeamModel& beam,
                          const HybridServoOptions& options)
@@ -170,8 +174,9 @@ HybridServo::HybridServo(Microscope& sem, Stage& stage, const vpHomogeneousMatri
       camera_(camera),
       beam_(beam),
       options_(options),
-      lm_(options.lm),
-      meter_(options.depth_level, options.depth_far_level, options.depth_far_smoothing) {
+      law_(cMf, options.lm),
+      command_(6),
+      applied_(6) {
   options_.validate();
   beam_.validate();
 }
@@ -182,50 +187,16 @@ void HybridServo::setDesired(const DesiredView& d) {
   if (!(d.wobble > 0) || !(d.working_distance > 0))
     throw Error("HybridServo::setDesired: wobble and working_distance must be positive");
   desired_ = d;
-  rungs_.clear();
   const DepthPlane plane = DepthPlane::fromPose(d.cMs, PhotometricModel::kParallel);
-  for (const PyramidStage& p : options_.pyramid) {
-    PhotometricOptions po;
-    po.model = PhotometricModel::kParallel;
-    po.gradient = p.gradient;
-    po.smoothing_sigma = p.smoothing_sigma;
-    po.border = std::max(4, 10 >> p.level);
-    const PhotometricCamera cam = camera_.atLevel(p.level);
-    Rung r;
-    r.stage = p;
-    r.ref_plus = PhotometricReference(pyramidLevel(d.image_plus, p.level), cam, plane, po);
-    r.ref_minus = PhotometricReference(pyramidLevel(d.image_minus, p.level), cam, plane, po);
-    rungs_.push_back(std::move(r));
-  }
-  // The desired pair: its slope dG/dvar (averaged, low-noise frames) serves the current pairs too; its focus
-  // errors come from the per-frame means, as the current pairs' do.
-  if (!(d.plus.G > 0 && d.minus.G > 0))
-    throw Error("HybridServo::setDesired: the desired view has no per-frame sharpness (use acquireDesired)");
-  cv::Mat bp, bm;
-  binImage(d.image_plus, options_.depth_level, &bp);
-  binImage(d.image_minus, options_.depth_level, &bm);
-  desired_dG_dvariance_ = 0.5 * (measureDefocus(bp).dG_dvariance + measureDefocus(bm).dG_dvariance);
-  BeamModel fine = beam_, far = beam_;
-  fine.pixel_size = beam_.pixel_size * std::ldexp(1.0, options_.depth_level);
-  far.pixel_size = beam_.pixel_size * std::ldexp(1.0, options_.depth_far_level);
-  desired_focus_error_ = focusErrorFromWobble(d.plus.G, d.minus.G, desired_dG_dvariance_, fine, d.wobble);
-  desired_far_focus_error_ = focusErrorFromWobble(
-      d.plus.G_far, d.minus.G_far, 0.5 * (d.plus.dG_dvariance_far + d.minus.dG_dvariance_far), far, d.wobble);
-  if (!std::isfinite(desired_focus_error_) || !std::isfinite(desired_far_focus_error_))
-    throw Error("HybridServo::setDesired: the desired images have no texture (no sharpness slope)");
-  int levels = 1;
-  for (const PyramidStage& p : options_.pyramid) levels = std::max(levels, p.level + 1);
-  pyramid_.assign(static_cast<std::size_t>(levels), cv::Mat());
-}
-
-void HybridServo::buildPyramid(const cv::Mat& frame, int levels) {
-  if (static_cast<int>(pyramid_.size()) < levels) pyramid_.resize(static_cast<std::size_t>(levels));
-  pyramid_[0] = frame;  // a header: no copy
-  for (int l = 1; l < levels; ++l) {
-    // pyrDown into the kept buffer: OpenCV reuses it when the size and type match (no allocation).
-    cv::Mat& dst = pyramid_[static_cast<std::size_t>(l)];
-    if (dst.data == frame.data) dst = cv::Mat();
-    cv::pyrDown(pyramid_[static_cast<std::size_t>(l - 1)], dst);
+  std::vector<PhotometricLevel> levels;
+  for (const PyramidStage& p : options_.pyramid) levels.push_back({p.level, p.smoothing_sigma, p.gradient});
+  try {
+    photometric_ = PhotometricPyramidFeature(d.image_plus, d.image_minus, camera_, plane, levels);
+    depth_ =
+        DepthFeature(d.image_plus, d.image_minus, d.plus, d.minus, d.wobble, beam_, options_.depthFeature());
+  } catch (const Error& e) {
+    photometric_ = PhotometricPyramidFeature();
+    throw Error(std::string("HybridServo::setDesired: ") + e.what());
   }
 }
 
@@ -236,98 +207,38 @@ bool HybridServo::frameLost(const cv::Mat& image, std::string* why) const {
   return semvs::frameLost(image, check, why);
 }
 
-double HybridServo::depthError(const WobbleSample& p, const WobbleSample& m, double* focus_error) const {
-  // Near the goal: the precise estimate (fine level, slope of the desired pair). It is linear in f only to
-  // first order: far out of focus the frames' slope is much smaller than the desired pair's and it
-  // saturates (at f = -66 um it read -18 um), so that f^ - f^* can even cross zero at a false depth. The far
-  // estimate (coarser, smoothed, each pair's own slope) stays monotonic; it takes over beyond far_switch.
-  BeamModel fine = beam_, far = beam_;
-  fine.pixel_size = beam_.pixel_size * std::ldexp(1.0, options_.depth_level);
-  far.pixel_size = beam_.pixel_size * std::ldexp(1.0, options_.depth_far_level);
-  const double f = focusErrorFromWobble(p.G, m.G, desired_dG_dvariance_, fine, desired_.wobble);
-  const double ff = focusErrorFromWobble(p.G_far, m.G_far, 0.5 * (p.dG_dvariance_far + m.dG_dvariance_far),
-                                         far, desired_.wobble);
-  *focus_error = f;
-  if (!std::isfinite(f)) return std::numeric_limits<double>::quiet_NaN();
-  const double e_far = ff - desired_far_focus_error_;
-  if (std::isfinite(e_far) && std::abs(e_far) > options_.far_switch) return e_far;
-  return f - desired_focus_error_;
-}
-
-void HybridServo::fineStep(const cv::Mat& frame, int parity, int rung_index, const StagePose& pose,
+void HybridServo::fineStep(const cv::Mat& frame, int parity, int rung, const StagePose& pose,
                            ServoIteration* out) {
-  if (rungs_.empty()) throw Error("HybridServo::fineStep: setDesired() first");
-  const Rung& rung = rungs_[static_cast<std::size_t>(rung_index)];
-  buildPyramid(frame, rung.stage.level + 1);
+  if (photometric_.empty()) throw Error("HybridServo::fineStep: setDesired() first");
+  // Features: this frame's sharpness with the previous frame's (the other wobble side) gives the depth
+  // error; the photometric normal equations on the rung's level.
+  depth_.update(frame, parity);
+  photometric_.compute(frame, parity, rung, &photometric_eq_);
+  depth_.equations(&depth_eq_);
 
-  // Depth: this frame's sharpness with the previous frame's (the other wobble side) gives the focus error.
-  const WobbleSample sample = meter_.measure(frame);
-  if (last_parity_ == -parity) {
-    double f = 0;
-    const double e = parity > 0 ? depthError(sample, last_sample_, &f) : depthError(last_sample_, sample, &f);
-    if (std::isfinite(e)) {
-      focus_error_ = f;
-      depth_error_ = e;
-      have_focus_ = true;
-      filtered_depth_error_ =
-          have_filtered_ ? (1 - options_.depth_filter) * filtered_depth_error_ + options_.depth_filter * e
-                         : e;
-      have_filtered_ = true;
-    }
-  }
-  last_sample_ = sample;
-  last_parity_ = parity;
-
-  // Photometric: normal equations at the rung, LM step for the sample twist at the sample point.
-  const PhotometricReference& ref = parity > 0 ? rung.ref_plus : rung.ref_minus;
-  ref.accumulate(pyramid_[static_cast<std::size_t>(rung.stage.level)], &eq_);
-  const double Zp = ref.plane().a;
-  const Matrix6d T = pointToOrigin(Zp);
-  const Matrix6d Hp = T.transpose() * eq_.JtJ * T;
-  const Vector6d gp = T.transpose() * eq_.Jte;
-  // The law returns the camera displacement that cancels e (e + L d = 0); the sample moves by -d.
-  Vector6d step = -lm_.step(Hp, gp, eq_.squared_error / std::max<long>(1, eq_.count), rung.stage.dofs);
-  if (options_.law == ServoLaw::kHybrid && have_focus_) step(2) = depth_error_;
-
-  // Velocity of the sample (twist at p, in c), then at c's origin, then the stage command.
-  Vector6d u_p = step * (options_.photometric_gain / frame_time_);
-  const bool finest = rung_index + 1 == static_cast<int>(rungs_.size());
-  const bool settled = have_filtered_ && std::abs(filtered_depth_error_) < options_.settle_band;
+  // The law. The depth gain: coarse rungs, the finest, and the finest once the depth has settled.
+  const bool finest = rung + 1 == photometric_.rungs();
+  const bool settled = depth_.filteredValid() && std::abs(depth_.filteredError()) < options_.settle_band;
   const double kz = !finest   ? options_.depth_gain
                     : settled ? options_.depth_gain_settle
                               : options_.depth_gain_fine;
-  u_p(2) = options_.law == ServoLaw::kHybrid && have_focus_ ? step(2) * (kz / frame_time_) : 0.0;
-  const Vector6d u = T * u_p;
-  const Eigen::Vector3d q = pivotInBase(pose, stage_.pivot(), stage_.pivotMode());
-  const Matrix6d M = semTwistFromStageCommand(cMf_, q);
-  out->command = M.fullPivLu().solve(u);
-  out->step = step;
+  HybridLawInput in;
+  in.photometric = &photometric_eq_;
+  in.photometric_dofs = options_.pyramid[static_cast<std::size_t>(rung)].dofs;
+  in.photometric_lambda = options_.photometric_gain / frame_time_;
+  in.depth = options_.law == ServoLaw::kHybrid && depth_.valid() ? &depth_eq_ : nullptr;
+  in.depth_lambda = kz / frame_time_;
+  in.axis_depth = photometric_.axisDepth(rung, parity);
+  in.pivot_in_base = pivotInBase(pose, stage_.pivot(), stage_.pivotMode());
+  law_.compute(in, &law_out_);
+  out->command = law_out_.command;
+  out->step = law_out_.step;
   out->parity = parity;
-  out->photometric_rms = eq_.rmsError();
-  out->focus_error = have_focus_ ? focus_error_ : std::numeric_limits<double>::quiet_NaN();
-  out->desired_focus_error = desired_focus_error_;
-  out->mu = lm_.mu();
+  out->photometric_rms = photometric_eq_.rmsError();
+  out->focus_error = depth_.valid() ? depth_.focusError() : std::numeric_limits<double>::quiet_NaN();
+  out->desired_focus_error = depth_.desiredFocusError();
+  out->mu = law_.mu();
   out->pose = pose;
-}
-
-void HybridServo::jacobianReport(const PhotometricNormalEquations& eq, const Matrix6d& M,
-                                 ServoSummary* summary) const {
-  Vector6d s;
-  s << 1e-6, 1e-6, 1e-6, 1e-3, 1e-3, 1e-3;  // per um, per mrad of stage command
-  const Matrix6d S = s.asDiagonal();
-  const Matrix6d Hs = S * M.transpose() * eq.JtJ * M * S / std::max<long>(1, eq.count);
-  // Depth row: f = W - cZ, df = -e_z^T M xi, in um of focus error.
-  Eigen::Matrix<double, 1, 6> r = -M.row(2) * S / 1e-6;
-  Matrix6d Ht = Hs;
-  if (options_.law == ServoLaw::kHybrid) Ht += r.transpose() * r;
-  auto sv = [](const Matrix6d& H) {
-    Eigen::SelfAdjointEigenSolver<Matrix6d> es(H);
-    std::vector<double> v;
-    for (int i = 5; i >= 0; --i) v.push_back(std::sqrt(std::max(0.0, es.eigenvalues()(i))));
-    return v;
-  };
-  summary->jacobian_singular_values = sv(Ht);
-  summary->photometric_singular_values = sv(Hs);
 }
 
 Status HybridServo::applyCommand(const Vector6d& xi_in, const StagePose& pose, ServoIteration* it,
@@ -344,27 +255,9 @@ Status HybridServo::applyCommand(const Vector6d& xi_in, const StagePose& pose, S
   xi *= k;
   // Limits: the pose one cycle and a half ahead must stay inside, else halve the command.
   const double horizon = 1.5 * frame_time_;
-  // The chart's t is the displacement of the platform point at the pivot: with a fixed pivot c the command's
-  // v is the velocity of the platform point passing through c, and the point at c + t moves with v + w x t.
-  const bool fixed_pivot = stage_.pivotMode() == PivotMode::kFixed;
-  const Eigen::Matrix3d R0 =
-      rotationFromXyzFixed(deg2rad(pose.rx_deg), deg2rad(pose.ry_deg), deg2rad(pose.rz_deg));
-  auto predicted = [&](const Vector6d& c) {
-    StagePose p = pose;
-    Eigen::Vector3d v = c.head<3>();
-    if (fixed_pivot) v += c.tail<3>().cross(Eigen::Vector3d(pose.x, pose.y, pose.z));
-    p.x += v(0) * horizon, p.y += v(1) * horizon, p.z += v(2) * horizon;
-    const Eigen::Vector3d w = c.tail<3>() * horizon;
-    const Eigen::Matrix3d R = (w.norm() > 0 ? Eigen::AngleAxisd(w.norm(), w.normalized()).toRotationMatrix()
-                                            : Eigen::Matrix3d::Identity()) *
-                              R0;
-    const Eigen::Vector3d a = xyzFixedFromRotation(R);
-    p.rx_deg = rad2deg(a.x()), p.ry_deg = rad2deg(a.y()), p.rz_deg = rad2deg(a.z());
-    return p;
-  };
   int halvings = 0;
-  for (StagePose next = predicted(xi); !(lim.contains(next) && stage_.isPoseReachable(next));
-       next = predicted(xi)) {
+  StagePose next;
+  while (!predictedPoseAllowed(stage_, pose, xi, horizon, &next)) {
     if (++halvings > 12) {
       stage_.stop();
       const Status why = lim.check(next);
@@ -376,26 +269,25 @@ Status HybridServo::applyCommand(const Vector6d& xi_in, const StagePose& pose, S
     xi *= 0.5;
   }
   if (halvings > 0) ++summary->limit_interventions;
-  vpColVector cmd(6), applied(6);
-  for (int i = 0; i < 6; ++i) cmd[i] = xi(i);
-  const Status s = stage_.setVelocity(cmd, TwistFrame::kBase, &applied);
+  for (int i = 0; i < 6; ++i) command_[i] = xi(i);
+  const Status s = stage_.setVelocity(command_, TwistFrame::kBase, &applied_);
   if (!s) return s;
   double diff = 0;
   for (int i = 0; i < 6; ++i)
-    diff = std::max(diff, std::abs(applied[i] - cmd[i]) / std::max(1e-12, std::abs(cmd[i])));
+    diff = std::max(diff, std::abs(applied_[i] - command_[i]) / std::max(1e-12, std::abs(command_[i])));
   if (diff > 1e-6) ++summary->stage_limit_violations;
   it->command = xi;
   return Status::ok();
 }
 
 ServoSummary HybridServo::run(const std::function<void(const ServoIteration&)>& on_iteration) {
-  if (rungs_.empty()) throw Error("HybridServo::run: setDesired() first");
+  if (photometric_.empty()) throw Error("HybridServo::run: setDesired() first");
   ServoSummary summary;
+  // Room for every iteration's record, so that the loop does not grow the history.
+  summary.history.reserve(static_cast<std::size_t>(options_.max_iterations));
   frame_time_ = sem_.frameTime();
-  lm_.reset();
-  have_focus_ = false;
-  have_filtered_ = false;
-  last_parity_ = 0;
+  law_.reset();
+  depth_.reset();
   const double W = desired_.working_distance;
   const double delta = desired_.wobble;
   // A velocity command lasts until the next one: whatever throws below (a frame of another size, the caller's
@@ -489,10 +381,10 @@ ServoSummary HybridServo::run(const std::function<void(const ServoIteration&)>& 
       asMat(frame.image).convertTo(plus, CV_32F);
       if (!grab(-1, &pose)) return finish(fail_reason, fail_message);
       ++iteration;
-      const WobbleSample sp = meter_.measure(plus);
-      const WobbleSample sm = meter_.measure(asMat(frame.image));
+      const WobbleSample sp = depth_.measure(plus);
+      const WobbleSample sm = depth_.measure(asMat(frame.image));
       double f = 0;
-      const double e_depth = depthError(sp, sm, &f);
+      const double e_depth = depth_.pairError(sp, sm, &f);
       const CoarseRegistration reg =
           registerCoarse(plus, desired_.image_plus, camera_.u0, camera_.v0, options_.registration);
       ServoIteration it;
@@ -501,7 +393,7 @@ ServoSummary HybridServo::run(const std::function<void(const ServoIteration&)>& 
       it.phase = "register";
       it.parity = -1;
       it.focus_error = f;
-      it.desired_focus_error = desired_focus_error_;
+      it.desired_focus_error = depth_.desiredFocusError();
       it.pose = pose;
       const double dz = options_.law == ServoLaw::kHybrid && std::isfinite(e_depth) ? e_depth : 0.0;
       it.step << reg.du / camera_.px, reg.dv / camera_.py, dz, 0, 0, reg.angle_rad;
@@ -539,7 +431,8 @@ ServoSummary HybridServo::run(const std::function<void(const ServoIteration&)>& 
   int on_rung = 0, small_steps = 0, converged_count = 0, diverging = 0;
   double best_rms = std::numeric_limits<double>::infinity();
   int parity = +1;
-  lm_.reset();
+  law_.reset();
+  const std::size_t rungs = static_cast<std::size_t>(photometric_.rungs());
   while (iteration < options_.max_iterations) {
     StagePose pose;
     if (!grab(parity, &pose)) return finish(fail_reason, fail_message);
@@ -547,7 +440,7 @@ ServoSummary HybridServo::run(const std::function<void(const ServoIteration&)>& 
     ServoIteration it;
     it.iteration = iteration;
     it.time = frame.timestamp;
-    it.phase = "level" + std::to_string(rungs_[rung].stage.level);
+    it.phase = "level" + std::to_string(options_.pyramid[rung].level);
     fineStep(asMat(frame.image), parity, static_cast<int>(rung), pose, &it);
     if (!it.command.allFinite() || !it.step.allFinite()) {
       summary.history.push_back(it);
@@ -567,13 +460,17 @@ ServoSummary HybridServo::run(const std::function<void(const ServoIteration&)>& 
       return finish(StopReason::kDiverged, buf);
     }
 
-    const PyramidStage& ps = rungs_[rung].stage;
-    const bool finest = rung + 1 == rungs_.size();
-    const Matrix6d M = semTwistFromStageCommand(cMf_, pivotInBase(pose, stage_.pivot(), stage_.pivotMode()));
-    if (finest) jacobianReport(eq_, M, &summary);
+    const PyramidStage& ps = options_.pyramid[rung];
+    const bool finest = rung + 1 == rungs;
+    if (finest) {
+      const Matrix6d M = law_.commandToSampleTwist(pivotInBase(pose, stage_.pivot(), stage_.pivotMode()));
+      HybridLaw::singularValues(photometric_eq_, M, options_.law == ServoLaw::kHybrid,
+                                &summary.jacobian_singular_values, &summary.photometric_singular_values);
+    }
     const double pix = std::ldexp(1.0, ps.level) / camera_.px;
-    const bool depth_ok = options_.law != ServoLaw::kHybrid ||
-                          (have_filtered_ && std::abs(filtered_depth_error_) < options_.converge_depth);
+    const bool depth_ok =
+        options_.law != ServoLaw::kHybrid ||
+        (depth_.filteredValid() && std::abs(depth_.filteredError()) < options_.converge_depth);
     if (finest) {
       const bool small = std::abs(it.step(0)) < options_.converge_translation &&
                          std::abs(it.step(1)) < options_.converge_translation &&
@@ -604,7 +501,7 @@ ServoSummary HybridServo::run(const std::function<void(const ServoIteration&)>& 
       ++rung;
       on_rung = 0, small_steps = 0, diverging = 0;
       best_rms = std::numeric_limits<double>::infinity();
-      lm_.reset();
+      law_.reset();
     }
     parity = -parity;
   }

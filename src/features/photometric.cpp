@@ -167,7 +167,7 @@ void PhotometricOptions::validate() const {
   if (roi.width < 0 || roi.height < 0) throw Error("PhotometricOptions.roi: negative size");
 }
 
-double PhotometricNormalEquations::rmsError() const {
+double FeatureEquations::rmsError() const {
   return count > 0 ? std::sqrt(squared_error / static_cast<double>(count)) : 0.0;
 }
 

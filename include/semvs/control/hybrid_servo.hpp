@@ -6,6 +6,12 @@
 //   + depth from sharpness with a focus wobble (vz; the wobble resolves the side of focus)
 //   -> sample twist u in c -> stage command xi = (cV_F FJ(q))^-1 u -> saturation, limits -> setVelocity.
 //
+// In three parts (docs/servo.md, "A loop in three parts"): the features (features/photometric_feature.hpp,
+// features/depth_feature.hpp) turn a frame into normal equations, the law (control/hybrid_law.hpp) turns
+// those into the stage twist, and this class is the loop around them: it acquires, checks faults and frames,
+// applies the speed and workspace limits (devices/stage_prediction.hpp), sends, decides when to stop and
+// reports.
+//
 // Phases (docs/servo.md): a look-and-move coarse registration (rotation search + phase correlation) for
 // starts far outside the photometric basin, then Levenberg-Marquardt photometric servoing coarse-to-fine
 // over an image pyramid (heavily smoothed small images first, the full noisy image last).
@@ -14,13 +20,16 @@
 
 #include "semvs/control/coarse_registration.hpp"
 #include "semvs/control/eye_to_hand.hpp"
+#include "semvs/control/hybrid_law.hpp"
 #include "semvs/control/levenberg_marquardt_law.hpp"
 #include "semvs/core/pose.hpp"
 #include "semvs/core/status.hpp"
 #include "semvs/devices/microscope.hpp"
 #include "semvs/devices/stage.hpp"
 #include "semvs/features/defocus.hpp"
+#include "semvs/features/depth_feature.hpp"
 #include "semvs/features/photometric.hpp"
+#include "semvs/features/photometric_feature.hpp"
 
 #include <array>
 #include <functional>
@@ -113,7 +122,8 @@ struct HybridServoOptions {
   double lost_texture_min_std = 2.0;  // grey levels: a flatter frame is blank
   double saturated_fraction = 0.5;    // fraction of pixels at 0 or 255 that makes a frame lost
 
-  void validate() const;  // throws semvs::Error naming the bad field
+  void validate() const;                     // throws semvs::Error naming the bad field
+  DepthFeatureOptions depthFeature() const;  // the depth feature's share of these options
 };
 
 // What the servo knows about the goal. A lab acquires these at the desired pose (acquireDesired).
@@ -169,7 +179,10 @@ struct ServoSummary {
   std::vector<ServoIteration> history;
   // Converged, and the SEM left at W: what a caller that needs the goal reached tests.
   bool ok() const { return converged && working_distance_restored; }
-  std::string toString() const;  // "converged in 57 iterations (converged: ...)"
+  // The one-line report, as AutofocusResult::summary() is the autofocus one: "converged after 57
+  // iterations (converged: ...)".
+  std::string brief() const;
+  std::string toString() const;  // the same as brief()
 };
 
 class HybridServo {
@@ -193,16 +206,8 @@ class HybridServo {
   const HybridServoOptions& options() const { return options_; }
 
  private:
-  struct Rung {
-    PyramidStage stage;
-    PhotometricReference ref_plus, ref_minus;
-  };
   bool frameLost(const cv::Mat& image, std::string* why) const;
-  // Depth error f - f* of a wobble pair; sets *focus_error to the current pair's precise estimate.
-  double depthError(const WobbleSample& plus, const WobbleSample& minus, double* focus_error) const;
-  void buildPyramid(const cv::Mat& frame, int levels);
   Status applyCommand(const Vector6d& u, const StagePose& pose, ServoIteration* it, ServoSummary* summary);
-  void jacobianReport(const PhotometricNormalEquations& eq, const Matrix6d& M, ServoSummary* summary) const;
 
   Microscope& sem_;
   Stage& stage_;
@@ -211,23 +216,14 @@ class HybridServo {
   BeamModel beam_;
   HybridServoOptions options_;
   DesiredView desired_;
-  std::vector<Rung> rungs_;
-  LevenbergMarquardtLaw lm_;
-  // Depth: the desired pair's measures and the last current frame's.
-  double desired_focus_error_ = 0;
-  double desired_dG_dvariance_ = 0;
-  WobbleMeter meter_;
-  WobbleSample last_sample_;
-  double desired_far_focus_error_ = 0;
-  int last_parity_ = 0;
-  double focus_error_ = 0;
-  bool have_focus_ = false;
-  double filtered_depth_error_ = 0;
-  double depth_error_ = 0;  // the depth error the law uses (depthError)
-  bool have_filtered_ = false;
+  // The three parts: the features, the law (the loop is run()).
+  PhotometricPyramidFeature photometric_;
+  DepthFeature depth_;
+  HybridLaw law_;
   // Buffers kept between iterations (no allocation in the loop).
-  std::vector<cv::Mat> pyramid_;
-  PhotometricNormalEquations eq_;
+  FeatureEquations photometric_eq_, depth_eq_;
+  HybridLawOutput law_out_;
+  vpColVector command_, applied_;
   double frame_time_ = 0.2;
 };
 

@@ -67,14 +67,19 @@ struct PhotometricOptions {
   void validate() const;  // throws semvs::Error naming the bad field
 };
 
-// J^T J, J^T e and e^T e of the photometric error e = I - I*, with J the N x 6 interaction (rows above).
-struct PhotometricNormalEquations {
+// What a feature of the servo gives its law: J^T J, J^T e and e^T e of its error e over `count` samples,
+// with J the interaction (camera twist at c's origin, in c: e + J d = 0 for the camera displacement d that
+// cancels e), and the measured noise of e (the feature says how; 0: not measured).
+struct FeatureEquations {
   Eigen::Matrix<double, 6, 6> JtJ = Eigen::Matrix<double, 6, 6>::Zero();
   Eigen::Matrix<double, 6, 1> Jte = Eigen::Matrix<double, 6, 1>::Zero();
   double squared_error = 0;
-  long count = 0;  // pixels used
+  long count = 0;  // samples (pixels) used
+  double noise = 0;
   double rmsError() const;
 };
+// The photometric error e = I - I*, J the N x 6 interaction (rows above).
+using PhotometricNormalEquations = FeatureEquations;
 
 // The desired image prepared once: its region, smoothed image, gradients and pixel coordinates, so that
 // each servo iteration is a single pass over the current image that does not allocate.

@@ -1,0 +1,107 @@
+#include "semvs/features/depth_feature.hpp"
+
+#include "semvs/core/status.hpp"
+
+#include <cmath>
+#include <limits>
+
+namespace semvs {
+
+void DepthFeatureOptions::validate() const {
+  if (level < 0 || level > 4) throw Error("DepthFeatureOptions.level: must be in [0, 4]");
+  if (far_level < level || far_level > 5) throw Error("DepthFeatureOptions.far_level: must be in [level, 5]");
+  // gaussianSmooth's kernel holds at most 63 taps: sigma <= 10 px.
+  if (!(far_smoothing > 0 && far_smoothing <= 10))
+    throw Error("DepthFeatureOptions.far_smoothing: must be in (0, 10] pixels");
+  if (!(far_switch > 0)) throw Error("DepthFeatureOptions.far_switch: must be positive");
+  if (!(filter > 0 && filter <= 1)) throw Error("DepthFeatureOptions.filter: must be in (0, 1]");
+}
+
+DepthFeature::DepthFeature(const cv::Mat& desired_plus, const cv::Mat& desired_minus,
+                           const WobbleSample& plus, const WobbleSample& minus, double wobble,
+                           const BeamModel& beam, const DepthFeatureOptions& options)
+    : options_(options),
+      fine_(beam),
+      far_(beam),
+      wobble_(wobble),
+      meter_(options.level, options.far_level, options.far_smoothing) {
+  options_.validate();
+  beam.validate();
+  if (!(wobble > 0)) throw Error("DepthFeature: the wobble must be positive");
+  if (!(plus.G > 0 && minus.G > 0))
+    throw Error("DepthFeature: the desired view has no per-frame sharpness (use acquireDesired)");
+  fine_.pixel_size = beam.pixel_size * std::ldexp(1.0, options_.level);
+  far_.pixel_size = beam.pixel_size * std::ldexp(1.0, options_.far_level);
+  // The desired pair: its slope dG/dvar (averaged, low-noise frames) serves the current pairs too; its focus
+  // errors come from the per-frame means, as the current pairs' do.
+  cv::Mat bp, bm;
+  binImage(desired_plus, options_.level, &bp);
+  binImage(desired_minus, options_.level, &bm);
+  desired_dG_dvariance_ = 0.5 * (measureDefocus(bp).dG_dvariance + measureDefocus(bm).dG_dvariance);
+  desired_focus_error_ = focusErrorFromWobble(plus.G, minus.G, desired_dG_dvariance_, fine_, wobble);
+  desired_far_focus_error_ = focusErrorFromWobble(
+      plus.G_far, minus.G_far, 0.5 * (plus.dG_dvariance_far + minus.dG_dvariance_far), far_, wobble);
+  if (!std::isfinite(desired_focus_error_) || !std::isfinite(desired_far_focus_error_))
+    throw Error("DepthFeature: the desired images have no texture (no sharpness slope)");
+}
+
+void DepthFeature::reset() {
+  last_parity_ = 0;
+  have_error_ = have_filtered_ = false;
+  change_square_ = 0;
+  changes_ = 0;
+}
+
+double DepthFeature::pairError(const WobbleSample& p, const WobbleSample& m, double* focus_error) const {
+  // Near the goal: the precise estimate. It is linear in f only to first order: far out of focus the frames'
+  // slope is much smaller than the desired pair's and it saturates (at f = -66 um it read -18 um), so that
+  // f^ - f^* can even cross zero at a false depth. The far estimate takes over beyond far_switch.
+  const double f = focusErrorFromWobble(p.G, m.G, desired_dG_dvariance_, fine_, wobble_);
+  const double ff =
+      focusErrorFromWobble(p.G_far, m.G_far, 0.5 * (p.dG_dvariance_far + m.dG_dvariance_far), far_, wobble_);
+  *focus_error = f;
+  if (!std::isfinite(f)) return std::numeric_limits<double>::quiet_NaN();
+  const double e_far = ff - desired_far_focus_error_;
+  if (std::isfinite(e_far) && std::abs(e_far) > options_.far_switch) return e_far;
+  return f - desired_focus_error_;
+}
+
+bool DepthFeature::update(const cv::Mat& frame, int parity) {
+  const WobbleSample sample = meter_.measure(frame);
+  bool paired = false;
+  if (last_parity_ == -parity) {
+    double f = 0;
+    const double e = parity > 0 ? pairError(sample, last_sample_, &f) : pairError(last_sample_, sample, &f);
+    if (std::isfinite(e)) {
+      if (have_error_) {
+        const double d2 = (e - error_) * (e - error_);
+        change_square_ = changes_ == 0 ? d2 : (1 - options_.filter) * change_square_ + options_.filter * d2;
+        ++changes_;
+      }
+      focus_error_ = f;
+      error_ = e;
+      have_error_ = true;
+      filtered_ = have_filtered_ ? (1 - options_.filter) * filtered_ + options_.filter * e : e;
+      have_filtered_ = true;
+      paired = true;
+    }
+  }
+  last_sample_ = sample;
+  last_parity_ = parity;
+  return paired;
+}
+
+void DepthFeature::equations(FeatureEquations* out) const {
+  out->JtJ.setZero();
+  out->Jte.setZero();
+  out->squared_error = 0;
+  out->count = 0;
+  out->noise = changes_ > 0 ? std::sqrt(0.5 * change_square_) : 0.0;
+  if (!have_error_) return;
+  out->JtJ(2, 2) = 1;
+  out->Jte(2) = error_;
+  out->squared_error = error_ * error_;
+  out->count = 1;
+}
+
+}  // namespace semvs

@@ -1,0 +1,177 @@
+// A steady-state iteration of the hybrid servo allocates nothing: every heap allocation of the program is
+// counted (operator new, and the C allocator that OpenCV's cv::fastMalloc and ViSP's vpMatrix use, interposed
+// over glibc's as bench/servo_bench does), and one iteration of each rung after the warm-up must add none.
+// SEMVS_TRACE_ALLOCATIONS=1 prints a backtrace of every counted allocation (to find a new one).
+#include "semvs/control/hybrid_servo.hpp"
+#include "semvs/devices/sim/simulation.hpp"
+#include "semvs/devices/stage_prediction.hpp"
+#include "semvs/features/sharpness.hpp"
+#include "semvs/io/scene.hpp"
+
+#include "test_support.hpp"
+
+#include <gtest/gtest.h>
+
+#include <execinfo.h>
+#include <unistd.h>
+
+#include <atomic>
+#include <cmath>
+#include <cstdlib>
+#include <memory>
+#include <new>
+
+namespace {
+std::atomic<long> g_allocations{0};
+std::atomic<bool> g_counting{false};
+thread_local bool t_in_trace = false;
+
+void counted() {
+  if (!g_counting.load(std::memory_order_relaxed)) return;
+  g_allocations.fetch_add(1, std::memory_order_relaxed);
+  static const bool trace = std::getenv("SEMVS_TRACE_ALLOCATIONS") != nullptr;
+  if (trace && !t_in_trace) {
+    t_in_trace = true;
+    void* frames[32];
+    const int n = backtrace(frames, 32);
+    const char line[] = "--- allocation\n";
+    (void)!write(2, line, sizeof line - 1);
+    backtrace_symbols_fd(frames, n, 2);
+    t_in_trace = false;
+  }
+}
+}  // namespace
+
+extern "C" {
+void* __libc_malloc(std::size_t);
+void* __libc_calloc(std::size_t, std::size_t);
+void* __libc_realloc(void*, std::size_t);
+void* __libc_memalign(std::size_t, std::size_t);
+void __libc_free(void*);
+
+void* malloc(std::size_t n) {
+  counted();
+  return __libc_malloc(n);
+}
+void* calloc(std::size_t n, std::size_t m) {
+  counted();
+  return __libc_calloc(n, m);
+}
+void* realloc(void* p, std::size_t n) {
+  counted();
+  return __libc_realloc(p, n);
+}
+void* memalign(std::size_t a, std::size_t n) {
+  counted();
+  return __libc_memalign(a, n);
+}
+void* aligned_alloc(std::size_t a, std::size_t n) {
+  return memalign(a, n);
+}
+int posix_memalign(void** out, std::size_t a, std::size_t n) {
+  void* p = memalign(a, n);
+  if (!p) return 12;  // ENOMEM
+  *out = p;
+  return 0;
+}
+void free(void* p) {
+  __libc_free(p);
+}
+}
+
+void* operator new(std::size_t n) {
+  if (void* p = std::malloc(n ? n : 1)) return p;  // counted in malloc
+  throw std::bad_alloc();
+}
+void* operator new[](std::size_t n) {
+  return operator new(n);
+}
+void operator delete(void* p) noexcept {
+  std::free(p);
+}
+void operator delete[](void* p) noexcept {
+  std::free(p);
+}
+void operator delete(void* p, std::size_t) noexcept {
+  std::free(p);
+}
+void operator delete[](void* p, std::size_t) noexcept {
+  std::free(p);
+}
+
+namespace semvs {
+namespace {
+
+// Allocations made while f runs.
+template <class F>
+long allocationsOf(F&& f) {
+  const long before = g_allocations.load();
+  g_counting.store(true);
+  f();
+  g_counting.store(false);
+  return g_allocations.load() - before;
+}
+
+// The bench's scene: desired frames at the desired pose, current frames a little away from it.
+struct ServoAllocationTest : ::testing::Test {
+  Simulation sim;
+  std::unique_ptr<HybridServo> servo;
+  Frame plus, minus;
+  StagePose pose;
+
+  void SetUp() override {
+    Scene scene = loadScene(test::dataPath("scenes/default.yaml"));
+    scene.stage.initial_pose = scene.stage.desired_pose;
+    sim = makeSimulation(scene);
+    HybridServoOptions o;
+    DesiredView d;
+    ASSERT_TRUE(acquireDesired(*sim.sem, o, 2, sim.sampleInSem(sim.clock->now()), &d).isOk());
+    const PhotometricCamera camera{scene.sem.pxPerMetre(), scene.sem.pyPerMetre(), sim.sem->u0(),
+                                   sim.sem->v0()};
+    servo = std::make_unique<HybridServo>(*sim.sem, *sim.stage, sim.cMf, camera,
+                                          BeamModel::fromSettings(scene.sem), o);
+    servo->setDesired(d);
+    StagePose p = scene.stage.desired_pose;
+    p.x += 0.5e-6, p.y -= 0.3e-6, p.z += 3e-6, p.rz_deg += 0.2;
+    ASSERT_TRUE(sim.stage->move(p).isOk());
+    ASSERT_TRUE(sim.sem->setWorkingDistance(d.working_distance + d.wobble).isOk());
+    ASSERT_TRUE(sim.sem->acquire(&plus).isOk());
+    ASSERT_TRUE(sim.sem->setWorkingDistance(d.working_distance - d.wobble).isOk());
+    ASSERT_TRUE(sim.sem->acquire(&minus).isOk());
+    ASSERT_TRUE(sim.stage->getPose(&pose).isOk());
+  }
+};
+
+// The finest rung is where a run spends most of its iterations and what bench/servo_bench times.
+TEST_F(ServoAllocationTest, FinestRungIterationAllocatesNothing) {
+  const cv::Mat p = asMat(plus.image), m = asMat(minus.image);
+  const int finest = static_cast<int>(servo->options().pyramid.size()) - 1;
+  ServoIteration it;
+  // Warm-up: the first pair sizes the buffers.
+  servo->fineStep(p, +1, finest, pose, &it);
+  servo->fineStep(m, -1, finest, pose, &it);
+  const long allocations = allocationsOf([&] {
+    servo->fineStep(p, +1, finest, pose, &it);
+    servo->fineStep(m, -1, finest, pose, &it);
+  });
+  EXPECT_EQ(allocations, 0) << "allocations in one wobble pair (two iterations)";
+  EXPECT_TRUE(it.command.allFinite());
+  EXPECT_TRUE(std::isfinite(it.focus_error));
+}
+
+TEST_F(ServoAllocationTest, StageLimitPredictionAllocatesNothing) {
+  Vector6d xi;
+  xi << 1e-6, -2e-6, 0.5e-6, 1e-4, -2e-4, 3e-4;
+  const StageLimits limits = sim.stage->limits();
+  StagePose next;
+  bool inside = false;
+  const long allocations = allocationsOf([&] {
+    next = predictPose(pose, xi, 0.3, sim.stage->pivotMode());
+    inside = limits.contains(next);
+  });
+  EXPECT_EQ(allocations, 0);
+  EXPECT_TRUE(inside);
+}
+
+}  // namespace
+}  // namespace semvs
