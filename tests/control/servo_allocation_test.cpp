@@ -113,7 +113,7 @@ long allocationsOf(F&& f) {
 }
 
 // The bench's scene: desired frames at the desired pose, current frames a little away from it.
-struct ServoAllocationTest : ::testing::Test {
+struct ServoAllocation : ::testing::Test {
   Simulation sim;
   std::unique_ptr<HybridServo> servo;
   Frame plus, minus;
@@ -143,7 +143,7 @@ struct ServoAllocationTest : ::testing::Test {
 };
 
 // The finest rung is where a run spends most of its iterations and what bench/servo_bench times.
-TEST_F(ServoAllocationTest, FinestRungIterationAllocatesNothing) {
+TEST_F(ServoAllocation, FinestRungIterationAllocatesNothing) {
   const cv::Mat p = asMat(plus.image), m = asMat(minus.image);
   const int finest = static_cast<int>(servo->options().pyramid.size()) - 1;
   ServoIteration it;
@@ -159,7 +159,7 @@ TEST_F(ServoAllocationTest, FinestRungIterationAllocatesNothing) {
   EXPECT_TRUE(std::isfinite(it.focus_error));
 }
 
-TEST_F(ServoAllocationTest, StageLimitPredictionAllocatesNothing) {
+TEST_F(ServoAllocation, StageLimitPredictionAllocatesNothing) {
   Vector6d xi;
   xi << 1e-6, -2e-6, 0.5e-6, 1e-4, -2e-4, 3e-4;
   const StageLimits limits = sim.stage->limits();

@@ -3,6 +3,7 @@
 // scale.
 #include "semvs/features/defocus.hpp"
 #include "semvs/core/status.hpp"
+#include "semvs/features/depth_feature.hpp"
 #include "semvs/features/sharpness.hpp"
 
 #include <opencv2/imgproc.hpp>
@@ -157,6 +158,57 @@ TEST(Defocus, WobbleMeterFarEstimateIsMonotonic) {
     EXPECT_NEAR(est, f, 0.25 * std::abs(f) + 1.5e-6);
     previous = est;
   }
+}
+
+// The depth feature's error e = f^ - f^* has J = e_z: a camera displacement d_z towards the sample raises
+// the focus error f = W - cZ by d_z, so de/dd_z = 1 to first order (numeric derivative over frames blurred
+// with the beam model); its equations are J^T J = e_z e_z^T, J^T e = e e_z, and its noise the RMS change of
+// e between pairs.
+TEST(DepthFeature, ErrorDerivativeIsTheUnitDepthRowAndTheEquationsCarryIt) {
+  SemSettings sem;
+  const BeamModel b = BeamModel::fromSettings(sem);
+  const cv::Mat sharp = sharpTexture(512, 384, 6);
+  const double d = 8e-6;
+  // A common 0.5 px smoothing on top of the beam keeps every frame's blur above the texture's own (it does
+  // not change sigma+^2 - sigma-^2, which is what the wobble measures).
+  auto frame = [&](double f) { return blur(sharp, std::hypot(b.sigmaPixels(f), 0.5)); };
+  // The feature is linear to first order about the desired depth (the desired pair's slope): in focus.
+  const double f_star = 0;
+  WobbleMeter meter(1, 2, 1.0);
+  const cv::Mat dp = frame(f_star + d), dm = frame(f_star - d);
+  DepthFeature feature(dp, dm, meter.measure(dp), meter.measure(dm), d, b, DepthFeatureOptions());
+  // The error of a pair at focus error f (the frames at f + d, f - d), from a fresh state.
+  auto error = [&](double f) {
+    feature.reset();
+    EXPECT_FALSE(feature.update(frame(f + d), +1));
+    EXPECT_TRUE(feature.update(frame(f - d), -1));
+    return feature.error();
+  };
+  const double h = 1e-6;
+  const double numeric = (error(f_star + h) - error(f_star - h)) / (2 * h);
+  // J's sign, and its scale to within the estimate's: the slope dG/dvar is the desired pair's, an average
+  // over the wobble (+-8 um), while the derivative takes the local one; on this texture de/df reads 1.57
+  // (the servo's depth gains are set on the simulated SEM, docs/servo.md).
+  EXPECT_GT(numeric, 0.5);
+  EXPECT_LT(numeric, 2.0);
+  EXPECT_NEAR(error(f_star), 0, 0.05e-6);
+  const double f = f_star + h, e = error(f);
+  FeatureEquations eq;
+  feature.equations(&eq);
+  Eigen::Matrix<double, 6, 6> JtJ = Eigen::Matrix<double, 6, 6>::Zero();
+  JtJ(2, 2) = 1;
+  EXPECT_EQ(eq.JtJ, JtJ);
+  EXPECT_EQ(eq.Jte(2), e);
+  EXPECT_EQ(eq.Jte.norm(), std::abs(e));
+  EXPECT_EQ(eq.squared_error, e * e);
+  EXPECT_EQ(eq.count, 1);
+  EXPECT_EQ(eq.noise, 0);  // one pair: no change measured yet
+  // The next pair at another depth: the noise is then |the change of e| / sqrt(2).
+  EXPECT_FALSE(feature.update(frame(f + 2e-6 - d), -1));  // same side as the last frame: no pair
+  EXPECT_TRUE(feature.update(frame(f + 2e-6 + d), +1));
+  feature.equations(&eq);
+  EXPECT_GT(feature.error() - e, 1.5e-6);
+  EXPECT_NEAR(eq.noise, (feature.error() - e) / std::sqrt(2.0), 1e-15);
 }
 
 }  // namespace

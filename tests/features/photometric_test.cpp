@@ -4,6 +4,7 @@
 #include "semvs/features/photometric.hpp"
 #include "semvs/core/pose.hpp"
 #include "semvs/core/status.hpp"
+#include "semvs/features/photometric_feature.hpp"
 #include "test_support.hpp"
 
 #include <visp3/core/vpExponentialMap.h>
@@ -216,6 +217,49 @@ TEST(PhotometricFeature, OptionsAreChecked) {
   EXPECT_THROW(ref.accumulate(small, &eq), Error);  // size differs from the desired image's
   o.mask = cv::Mat(10, 10, CV_8U, cv::Scalar(1));
   EXPECT_THROW(PhotometricReference(img, {1, 1, 0, 0}, DepthPlane{}, o), Error);  // mask of another size
+}
+
+// The pyramid feature on a rung is the reference of that level applied to the frame's pyrDown levels, and
+// its J^T e is half the derivative of e^T e along a camera displacement: a frame shifted by the image motion
+// of a displacement +-h in x (parallel model: the image moves by -px h) changes e^T e by 2 (J^T e)_x h.
+TEST(PhotometricFeature, PyramidFeatureNormalEquationsMatchTheLevelAndTheNumericDerivative) {
+  const cv::Mat des = texture(400, 300, 7, 8.0);
+  const PhotometricCamera cam{8.97e6, 8.95e6, 199.5, 149.5};
+  const DepthPlane plane = DepthPlane::constant(5e-3, PhotometricModel::kParallel);
+  PhotometricPyramidFeature feature(des, des, cam, plane, {{1, 0.0, GradientSource::kCurrent}});
+  auto shifted = [&](double du) {
+    cv::Mat out;
+    const cv::Mat A = (cv::Mat_<double>(2, 3) << 1, 0, du, 0, 1, 0.4);
+    cv::warpAffine(des, out, A, des.size(), cv::INTER_CUBIC, cv::BORDER_REFLECT);
+    return out;
+  };
+  const double du0 = 1.2;  // pixels of level 0: the current frame
+  const cv::Mat cur = shifted(du0);
+  FeatureEquations eq;
+  feature.compute(cur, +1, 0, &eq);
+  // The level's own reference on the pyrDown images.
+  PhotometricOptions o;
+  o.gradient = GradientSource::kCurrent;
+  o.border = 5;
+  cv::Mat d1, c1;
+  cv::pyrDown(des, d1);
+  cv::pyrDown(cur, c1);
+  PhotometricReference ref(d1, cam.atLevel(1), plane, o);
+  FeatureEquations direct;
+  ref.accumulate(c1, &direct);
+  EXPECT_EQ(eq.count, direct.count);
+  EXPECT_LT(test::relativeError(eq.JtJ, direct.JtJ), 1e-12);
+  EXPECT_LT(test::relativeError(eq.Jte, direct.Jte), 1e-12);
+  EXPECT_DOUBLE_EQ(eq.noise, eq.rmsError());
+  // Numeric derivative along d_x (metres): the frame moves by -px d_x.
+  const double h = 0.05 / cam.px;
+  FeatureEquations ep, em;
+  feature.compute(shifted(du0 - cam.px * h), +1, 0, &ep);
+  feature.compute(shifted(du0 + cam.px * h), +1, 0, &em);
+  const double numeric = (ep.squared_error - em.squared_error) / (2 * h);
+  // The 7-tap derivative filter is a smoothed derivative: on this texture (structure from 4 px of the level
+  // up) it is within 0.4 %; on finer textures it reads lower (0.72 with 1 px structure).
+  EXPECT_NEAR(numeric, 2 * eq.Jte(0), 0.01 * std::abs(2 * eq.Jte(0)));
 }
 
 }  // namespace
