@@ -269,6 +269,11 @@ Status HybridServo::applyCommand(const Vector6d& xi_in, const StagePose& pose, S
     xi *= 0.5;
   }
   if (halvings > 0) ++summary->limit_interventions;
+  if (!stage_.supportsVelocity()) {
+    const Status st = streamTarget(xi, pose);
+    if (st) it->command = xi;
+    return st;
+  }
   for (int i = 0; i < 6; ++i) command_[i] = xi(i);
   const Status s = stage_.setVelocity(command_, TwistFrame::kBase, &applied_);
   if (!s) return s;
@@ -278,6 +283,15 @@ Status HybridServo::applyCommand(const Vector6d& xi_in, const StagePose& pose, S
   if (diff > 1e-6) ++summary->stage_limit_violations;
   it->command = xi;
   return Status::ok();
+}
+
+Status HybridServo::streamTarget(const Vector6d& xi, const StagePose& pose) {
+  // The pose the twist reaches in one loop period: the stage gets there before the next frame's target
+  // replaces it, so that the motion per period is the velocity command's. The target passed the same
+  // speed and workspace checks as a velocity command (it lies inside the 1.5-period horizon).
+  MoveOptions mo;
+  mo.wait = false;
+  return stage_.move(predictPose(pose, xi, frame_time_, stage_.pivotMode()), mo);
 }
 
 ServoSummary HybridServo::run(const std::function<void(const ServoIteration&)>& on_iteration) {
@@ -495,7 +509,7 @@ ServoSummary HybridServo::run(const std::function<void(const ServoIteration&)>& 
     if (!s) {
       return finish(
           s.code() == StatusCode::kPoseUnreachable ? StopReason::kStageLimit : StopReason::kStageFault,
-          "setVelocity: " + s.toString());
+          (stage_.supportsVelocity() ? "setVelocity: " : "move: ") + s.toString());
     }
     if (!finest && (small_steps >= 2 || on_rung >= ps.max_iterations)) {
       ++rung;

@@ -36,11 +36,12 @@ using MicroscopeWrapper = std::function<std::unique_ptr<Microscope>(SimulatedSem
 inline ScenarioResult runScenario(const Scene& scene, const HybridServoOptions& options,
                                   const std::function<void(Simulation&, const ServoIteration&)>& hook = {},
                                   std::shared_ptr<const SampleTexture> texture = nullptr,
-                                  const MicroscopeWrapper& wrap = {}) {
+                                  const MicroscopeWrapper& wrap = {},
+                                  const SimulatedStageOptions& stage_options = {}) {
   Scene s = scene;
   const StagePose start = s.stage.initial_pose;
   s.stage.initial_pose = s.stage.desired_pose;  // acquire the desired images first
-  Simulation sim = makeSimulation(s, texture);
+  Simulation sim = makeSimulation(s, texture, stage_options);
   DesiredView desired;
   const vpHomogeneousMatrix cMs = sim.sampleInSem(sim.clock->now());
   Status st = acquireDesired(*sim.sem, options, 8, cMs, &desired);

@@ -4,7 +4,8 @@
 //
 //   photometric feature (5 DoF: vx, vy, wx, wy, wz of the sample in the SEM frame)
 //   + depth from sharpness with a focus wobble (vz; the wobble resolves the side of focus)
-//   -> sample twist u in c -> stage command xi = (cV_F FJ(q))^-1 u -> saturation, limits -> setVelocity.
+//   -> sample twist u in c -> stage command xi = (cV_F FJ(q))^-1 u -> saturation, limits -> setVelocity
+//   (or, for a stage that takes only pose targets, move() to the pose xi reaches in one period).
 //
 // In three parts (docs/servo.md, "A loop in three parts"): the features (features/photometric_feature.hpp,
 // features/depth_feature.hpp) turn a frame into normal equations, the law (control/hybrid_law.hpp) turns
@@ -208,6 +209,8 @@ class HybridServo {
  private:
   bool frameLost(const cv::Mat& image, std::string* why) const;
   Status applyCommand(const Vector6d& u, const StagePose& pose, ServoIteration* it, ServoSummary* summary);
+  // A stage without velocity control (Stage::supportsVelocity): the command as a pose target.
+  Status streamTarget(const Vector6d& xi, const StagePose& pose);
 
   Microscope& sem_;
   Stage& stage_;

@@ -84,6 +84,11 @@ class Stage {
   virtual Status setVelocity(const vpColVector& twist, TwistFrame frame, vpColVector* applied = nullptr) = 0;
   virtual Status stop() = 0;
 
+  // Capability: false for a stage that takes only pose targets (the SmarPod C API moves to a target with
+  // Smarpod_Move, without waiting, at the speed of Smarpod_SetSpeed, and has no velocity call). Such a
+  // stage answers setVelocity() with kNotSupported; a loop streams targets to move() with wait = false.
+  virtual bool supportsVelocity() const { return true; }
+
   // Velocity watchdog. A velocity command not renewed within `seconds` stops the stage, decelerating at its
   // maximum accelerations; moveStatus() then reports kStopped. Moves and referencing are not affected.
   // seconds > 0 (infinity: no watchdog), else kInvalidArgument; it applies to the command in progress too

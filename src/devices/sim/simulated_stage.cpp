@@ -632,6 +632,8 @@ Status SimulatedStage::move(const StagePose& target, const MoveOptions& options)
 Status SimulatedStage::setVelocity(const vpColVector& twist, TwistFrame frame, vpColVector* applied) {
   if (twist.size() != 6 || !allFinite(twist))
     return Status(StatusCode::kInvalidArgument, "setVelocity: twist must have 6 finite entries (v, w)");
+  if (state_->opt.pose_targets_only)
+    return Status(StatusCode::kNotSupported, "setVelocity: this stage takes only pose targets (move)");
   Lock lock(state_->mutex);
   if (Status pre = state_->preamble(lock, *clock_, true); !pre) return pre;
   State& s = *state_;
@@ -672,6 +674,10 @@ Status SimulatedStage::setVelocity(const vpColVector& twist, TwistFrame frame, v
     }
   }
   return Status::ok();
+}
+
+bool SimulatedStage::supportsVelocity() const {
+  return !state_->opt.pose_targets_only;
 }
 
 Status SimulatedStage::stop() {

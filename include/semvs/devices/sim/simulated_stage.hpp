@@ -52,6 +52,9 @@ struct SimulatedStageOptions {
   // 3 (0.38 s). Positive; infinity disables it.
   double command_timeout = 0.5;
   double velocity_substep = 1e-3;  // seconds: integration step of velocity control
+  // A stage that takes only pose targets, as the SmarPod C API: setVelocity() answers kNotSupported and
+  // supportsVelocity() is false; move() (also without waiting, replacing the move in progress) works.
+  bool pose_targets_only = false;
   double history_duration = 20.0;  // seconds of past motion kept for platformPoseAt(t < last update)
   void validate() const;           // throws semvs::Error naming the bad field
 };
@@ -67,6 +70,7 @@ class SimulatedStage : public Stage {
   Status move(const StagePose& target, const MoveOptions& options = {}) override;
   Status setVelocity(const vpColVector& twist, TwistFrame frame, vpColVector* applied = nullptr) override;
   Status stop() override;
+  bool supportsVelocity() const override;
   Status setCommandTimeout(double seconds) override;
   double commandTimeout() const override;
   Eigen::Vector3d pivot() const override;
