@@ -4,9 +4,6 @@
 #include "semvs/features/frame_check.hpp"
 #include "semvs/features/sharpness.hpp"
 
-#include <Eigen/Eigenvalues>
-#include <opencv2/imgproc.hpp>
-
 #include <algorithm>
 #include <cmath>
 #include <cstdio>

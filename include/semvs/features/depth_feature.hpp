@@ -35,7 +35,8 @@ class DepthFeature {
   // Measures a frame scanned at parity +1 (W + wobble) or -1; with the previous frame of the other parity
   // it updates the error. Returns true if this frame completed a pair with a finite estimate.
   bool update(const cv::Mat& frame, int parity);
-  // The depth error of a pair measured apart from the running state (the registration's look-and-move).
+  // One frame's sharpness measures, apart from the running state (the registration's look-and-move pairs
+  // its two frames itself with pairError()).
   WobbleSample measure(const cv::Mat& frame) { return meter_.measure(frame); }
   // e = f^ - f^* of a pair; *focus_error gets the precise f^ (NaN if the pair has no texture).
   double pairError(const WobbleSample& plus, const WobbleSample& minus, double* focus_error) const;
