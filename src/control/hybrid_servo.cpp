@@ -4,6 +4,8 @@
 #include "semvs/features/frame_check.hpp"
 #include "semvs/features/sharpness.hpp"
 
+#include <opencv2/core.hpp>
+
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
