@@ -2,7 +2,8 @@
 // perspective model, or picks the model (auto). docs/calibration.md describes the method and the files.
 //   semvs-calibrate --pattern P.yaml --model parallel|perspective|auto [--distortion none|radial|full]
 //                   [--magnification M] --output calib.yaml [--report report.json] [--plots DIR]
-//                   [--approximate-poses poses.json] [--robust-loss none|huber|cauchy] IMAGES...
+//                   [--approximate-poses poses.json] [--robust-loss none|huber|cauchy] [--max-rms PX]
+//                   [--reject-outliers] IMAGES...
 // Progress goes to stderr, a short summary to stdout. The outputs are checked before the run (none may be an
 // input or an existing non-regular file: exit 2) and written together at its end (docs/outputs.md); on a
 // failure nothing is written, the previous outputs stay as they were, and the exit code is 1 with a one-line
@@ -14,6 +15,7 @@
 #include "semvs/calibration/calibrator.hpp"
 #include "semvs/calibration/model_selection.hpp"
 #include "semvs/calibration/pattern_detection.hpp"
+#include "semvs/calibration/view_outliers.hpp"
 #include "semvs/core/pose.hpp"
 #include "semvs/core/status.hpp"
 #include "semvs/devices/sim/sample_texture.hpp"
@@ -69,7 +71,8 @@ int main(int argc, char** argv) {
   std::string approx_file;
   std::string pattern_file, model_text = "auto", distortion_text = "none", output, report, plots,
                             loss_text = "none";
-  double magnification = 0, loss_scale = 1.0;
+  double magnification = 0, loss_scale = 1.0, max_rms = 1.0;
+  bool reject_outliers = false;
   std::vector<std::string> images;
   app.add_option("--pattern", pattern_file, "pattern file {type: chessboard|circles, cols, rows, spacing}")
       ->required()
@@ -85,6 +88,11 @@ int main(int argc, char** argv) {
       ->check(CLI::IsMember({"none", "huber", "cauchy"}));
   app.add_option("--robust-scale", loss_scale, "residual (px) where the robust loss bends (1e-6 to 1e6)")
       ->check(semvs::cli::finiteIn(1e-6, 1e6));
+  app.add_option("--max-rms", max_rms,
+                 "a solution whose rms residual (px) is above this is not written: exit 1 (1e-6 to 1e6)")
+      ->check(semvs::cli::finiteIn(1e-6, 1e6));
+  app.add_flag("--reject-outliers", reject_outliers,
+               "drop the views whose rms is above 3 x the median of the views' rms, and solve again");
   app.add_option("--output", output,
                  "calibration file (YAML); with the perspective model also a ViSP XML beside it")
       ->required()
@@ -189,10 +197,18 @@ int main(int argc, char** argv) {
       if (!view.used) std::cerr << kProgram << ": " << images[i] << " not used: " << view.reason << "\n";
       problem.views.push_back(view);
     }
-    if (problem.usedViewCount() == 0)
+    if (problem.usedViewCount() == 0) {
+      // A grid found but refused by the sanity checks says more than "not found": name the first.
+      std::string rejected;
+      for (const semvs::PatternDetection& d : detections)
+        if (d.reason.rfind("grid rejected", 0) == 0) {
+          rejected = "; " + d.reason;
+          break;
+        }
       throw Error("pattern not found in any of the " + std::to_string(images.size()) +
                   " images (expected a " + std::to_string(spec.cols) + "x" + std::to_string(spec.rows) + " " +
-                  kind + "; check cols and rows in " + pattern_file + ")");
+                  kind + "; check cols and rows in " + pattern_file + ")" + rejected);
+    }
 
     if (!approx_file.empty()) {
       const std::string text =
@@ -223,12 +239,44 @@ int main(int argc, char** argv) {
     // ---- calibration ----
     std::optional<semvs::ModelComparison> comparison;
     semvs::CalibrationResult result;
-    if (auto_model) {
-      comparison = semvs::compareModels(problem, options);
-      result = comparison->chosenResult();
-      std::cerr << kProgram << ": model selection: " << comparison->reason << "\n";
-    } else {
-      result = semvs::calibrate(problem, options);
+    auto solve = [&]() {
+      if (auto_model) {
+        comparison = semvs::compareModels(problem, options);
+        result = comparison->chosenResult();
+        std::cerr << kProgram << ": model selection: " << comparison->reason << "\n";
+      } else {
+        result = semvs::calibrate(problem, options);
+      }
+    };
+    solve();
+    semvs::ViewOutliers outliers = semvs::findOutlierViews(result);
+    std::vector<std::string> dropped;  // names of the views --reject-outliers left out
+    std::vector<std::string> dropped_reasons(problem.views.size());
+    if (reject_outliers && !outliers.views.empty()) {
+      for (size_t i : outliers.views) {
+        dropped_reasons[i] = semvs::outlierReason(result, outliers, i) + " (dropped by --reject-outliers)";
+        problem.views[i].used = false;
+        problem.views[i].reason = dropped_reasons[i];
+        dropped.push_back(problem.views[i].name);
+        std::cerr << kProgram << ": " << problem.views[i].name << " dropped: " << dropped_reasons[i] << "\n";
+      }
+      solve();
+      outliers = semvs::findOutlierViews(result);
+    }
+    for (size_t i : outliers.views)
+      std::cerr << kProgram << ": " << result.views[i].name << " "
+                << semvs::outlierReason(result, outliers, i) << "\n";
+    if (!(result.rms_px <= max_rms)) {
+      char line[160];
+      std::snprintf(line, sizeof line, "rms %.4g px of the %s solution is above --max-rms %g px", result.rms_px,
+                    semvs::toString(result.model), max_rms);
+      std::string why = line;
+      if (auto_model) why += " (the model --model auto chose)";
+      why += "; nothing written";
+      if (!outliers.views.empty())
+        why += " (" + std::to_string(outliers.views.size()) + " outlier view(s), first " +
+               result.views[outliers.views.front()].name + ": --reject-outliers drops them)";
+      throw Error(why);
     }
 
     // ---- outputs: every file is staged first, then all are published together ----
@@ -238,9 +286,16 @@ int main(int argc, char** argv) {
     if (perspective) file.visp_xml = fs::path(xml).filename().string();
     std::vector<std::string> plot_files;
     if (!plots.empty()) plot_files = semvs::saveCalibrationPlots(result, plots, outputs);
-    if (!report.empty())
-      outputs.stage(report,
-                    semvs::calibrationReportJson(result, comparison ? &*comparison : nullptr, magnification));
+    if (!report.empty()) {
+      nlohmann::json j = nlohmann::json::parse(
+          semvs::calibrationReportJson(result, comparison ? &*comparison : nullptr, magnification));
+      for (size_t i = 0; i < dropped_reasons.size(); ++i)
+        if (!dropped_reasons[i].empty()) j["views"][i]["outlier"] = true;
+      j["outlier_rejection"] = {{"enabled", reject_outliers},
+                                {"factor", outliers.factor},
+                                {"dropped", dropped}};
+      outputs.stage(report, j.dump(2) + "\n");
+    }
     if (perspective)
       outputs.stageWith(xml, [&](const std::string& tmp) { semvs::saveVispCameraXml(result, tmp); });
     outputs.stageWith(output, [&](const std::string& tmp) { semvs::saveCalibrationYaml(file, tmp); });
@@ -249,7 +304,8 @@ int main(int argc, char** argv) {
     // ---- summary ----
     std::cout << "model: " << semvs::toString(result.model)
               << (auto_model ? " (auto: " + comparison->reason + ")" : "") << "\n";
-    std::cout << "views used: " << problem.usedViewCount() << " of " << problem.views.size() << "\n";
+    std::cout << "views used: " << problem.usedViewCount() << " of " << problem.views.size()
+              << (dropped.empty() ? "" : " (" + std::to_string(dropped.size()) + " outliers dropped)") << "\n";
     for (const auto& p : result.intrinsics) std::cout << "  " << withStd(p) << "\n";
     if (!perspective)
       std::cout << "  u0, v0 fixed at the image centre (" << result.u0 << ", " << result.v0 << ")\n";

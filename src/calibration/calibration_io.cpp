@@ -1,4 +1,5 @@
 #include "semvs/calibration/calibration_io.hpp"
+#include "semvs/calibration/view_outliers.hpp"
 #include "semvs/io/yaml_document.hpp"
 
 #include "semvs/core/pose.hpp"
@@ -217,10 +218,13 @@ std::string calibrationReportJson(const CalibrationResult& r, const ModelCompari
   for (const auto& p : r.distortion_terms) std_j[p.name] = number(p.std);
   j["std"] = std_j;
   nlohmann::json views = nlohmann::json::array();
-  for (const auto& v : r.views) {
+  const ViewOutliers outliers = findOutlierViews(r);
+  for (size_t i = 0; i < r.views.size(); ++i) {
+    const ViewResult& v = r.views[i];
     nlohmann::json jv;
     jv["image"] = v.name;
     jv["used"] = v.used;
+    jv["outlier"] = outliers.contains(i);  // rms above 3 x the median of the used views' (view_outliers.hpp)
     if (!v.used) {
       jv["reason"] = v.reason;
       jv["rms_px"] = nullptr;

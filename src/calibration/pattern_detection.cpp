@@ -1,5 +1,6 @@
 #include "semvs/calibration/pattern_detection.hpp"
 
+#include "semvs/calibration/grid_sanity.hpp"
 #include "semvs/core/status.hpp"
 #include "semvs/io/input_file.hpp"
 
@@ -148,6 +149,14 @@ PatternDetection detectPattern(const cv::Mat& image, const PatternSpec& spec,
     }
   }
   d.points = canonicalPatternOrder(toEigen(pts), spec.cols, spec.rows);
+  if (options.check_grid) {
+    const GridSanity sanity = checkGridSanity(grey, d.points, spec.cols, spec.rows,
+                                              spec.type == PatternSpec::Type::kChessboard);
+    if (!sanity.ok) {
+      d.reason = sanity.reason;
+      return d;
+    }
+  }
   d.found = true;
   return d;
 }

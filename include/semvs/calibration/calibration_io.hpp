@@ -38,7 +38,7 @@ void saveVispCameraXml(const CalibrationResult& r, const std::string& path,
 
 // The report of a run as JSON text: model, px, py, u0, v0 (null for the parallel model, whose principal
 // point is fixed; see distortion_centre), distortion {k, skew, s1, s2}, rms_px, views [{image, used, reason,
-// rms_px, pose [x, y, z, rx_deg, ry_deg, rz_deg], pose_std, points_px}], std (one entry per estimated
+// rms_px, outlier (view_outliers.hpp), pose [x, y, z, rx_deg, ry_deg, rz_deg], pose_std, points_px}], std (one entry per estimated
 // parameter; per view in pose_std), px_over_M, py_over_M when the magnification is given, and
 // model_comparison when `comparison` is given. Non-finite numbers are written as null.
 std::string calibrationReportJson(const CalibrationResult& r, const ModelComparison* comparison = nullptr,

@@ -23,6 +23,9 @@ struct DetectionOptions {
   int subpixel_half_window = 0;
   // Circles: also try the inverted image (light circles on a dark background).
   bool try_inverted = true;
+  // Refuse a grid that does not fit the board (calibration/grid_sanity.hpp): found stays false, the reason
+  // says why.
+  bool check_grid = true;
   void validate() const;  // throws semvs::Error
 };
 
