@@ -122,18 +122,79 @@ void PlaneRenderer::varianceKernel(double variance, std::vector<float>* kernel) 
   for (double x : w) kernel->push_back(static_cast<float>(x / sum));
 }
 
+void PlaneRenderer::gaussianTransferKernel(double variance, std::vector<float>* kernel) {
+  // k_n = integral over |f| <= 1/2 of exp(-2 pi^2 v f^2) cos(2 pi f n): the Gaussian's transfer function
+  // inside the band the pixel grid carries, truncated at +-kRadius taps (the L2-closest kernel of that
+  // size), by the midpoint rule.
+  constexpr int kRadius = 4, kSteps = 256;
+  variance = std::clamp(variance, 0.0, 0.4);
+  std::vector<double> k(kRadius + 1, 0.0);
+  for (int s = 0; s < kSteps; ++s) {
+    const double f = (s + 0.5) / kSteps * 0.5;
+    const double h = std::exp(-2 * M_PI * M_PI * variance * f * f) / kSteps;  // df = 1 / (2 kSteps), x2
+    for (int n = 0; n <= kRadius; ++n) k[n] += h * std::cos(2 * M_PI * f * n);
+  }
+  double sum = k[0];
+  for (int n = 1; n <= kRadius; ++n) sum += 2 * k[n];
+  kernel->assign(2 * kRadius + 1, 0.0f);
+  for (int n = -kRadius; n <= kRadius; ++n) (*kernel)[n + kRadius] = static_cast<float>(k[std::abs(n)] / sum);
+}
+
+namespace {
+// The discrete box weights `k` (texel spacing, box `w` texels wide) are the texel's square convolved with
+// the pixel's box, sampled: they blur more than the box (by about a texel's square, 1/12 texel^2), or less
+// when the box is narrower than a texel. The difference as a Gaussian variance (pixels^2, negative when
+// they blur less), fitted to the ratio of their transfer function to the box's, ln(D / sinc) =
+// -2 pi^2 e f^2, by least squares over 0.02 to 0.4 cycles per pixel (the band the frames carry).
+double boxExcessVariance(const std::vector<float>& k, double w) {
+  const int r = static_cast<int>(k.size() / 2);
+  double sf4 = 0, sf2l = 0;
+  for (double f = 0.02; f <= 0.4; f += 0.02) {
+    double d = 0;
+    for (int i = -r; i <= r; ++i) d += k[i + r] * std::cos(2 * M_PI * f / w * i);
+    const double box = std::sin(M_PI * f) / (M_PI * f);
+    if (!(d > 0) || f / w > 0.5) break;
+    sf4 += f * f * f * f;
+    sf2l += f * f * std::log(d / box);
+  }
+  return sf4 > 0 ? -sf2l / sf4 / (2 * M_PI * M_PI) : 0.0;
+}
+
+// Weights of texels under a box of width w texels centred on a texel: the overlap of [i - 1/2, i + 1/2]
+// with [-w/2, w/2].
+std::vector<float> overlapWeights(double w) {
+  const int r = static_cast<int>(std::ceil(w / 2 - 0.5));
+  std::vector<float> k(2 * r + 1);
+  for (int i = -r; i <= r; ++i)
+    k[i + r] = static_cast<float>(std::max(0.0, std::min(i + 0.5, w / 2) - std::max(i - 0.5, -w / 2)) / w);
+  return k;
+}
+
+// Texel weights for the pixel's box of w texels. The overlap of each texel's square with the box blurs by
+// about a texel's square more than the box (0.05 px^2 for texels of half a pixel, more than the beam's own
+// 0.045 px^2 in focus): the overlap weights of a narrower box w' are used instead, w' solved (bisection) so
+// that their transfer function matches the box's (boxExcessVariance 0). When even the full box blurs less
+// than the model (texels wider than about a pixel), it is kept and the beam's kernel makes up the rest.
+std::vector<float> boxWeights(double w) {
+  std::vector<float> k = overlapWeights(w);
+  if (boxExcessVariance(k, w) <= 0) return k;
+  double lo = 1e-3, hi = w;
+  for (int it = 0; it < 40; ++it) {
+    const double mid = 0.5 * (lo + hi);
+    (boxExcessVariance(overlapWeights(mid), w) > 0 ? hi : lo) = mid;
+  }
+  return overlapWeights(lo);
+}
+}  // namespace
+
 const cv::Mat& PlaneRenderer::boxLevel(const TexturePyramid& tex, double pixel, int* level) {
   if (box_texture_ != &tex || std::abs(box_pixel_ - pixel) > 1e-9 * pixel) {
     // The finest level on which the box spans at most 32 texels.
     int b = 0;
     while (b + 1 < tex.numLevels() && pixel / tex.texel(b) > 32) ++b;
-    // Weights of texels under a box of width w texels centred on a texel: the overlap of [i - 1/2, i + 1/2]
-    // with [-w/2, w/2].
     const double w = pixel / tex.texel(b);
-    const int r = static_cast<int>(std::ceil(w / 2 - 0.5));
-    std::vector<float> k(2 * r + 1);
-    for (int i = -r; i <= r; ++i)
-      k[i + r] = static_cast<float>(std::max(0.0, std::min(i + 0.5, w / 2) - std::max(i - 0.5, -w / 2)) / w);
+    std::vector<float> k = boxWeights(w);
+    box_excess_variance_ = boxExcessVariance(k, w);
     const cv::Mat kern(1, static_cast<int>(k.size()), CV_32F, k.data());
     // Kept as 8 bits (rounded): a frame in focus renders in about half the time (measured 2.7-4.5 ms
     // against 7.3 ms in float), and 1/255 steps are below the 8-bit output's own (an edge moves by at most
@@ -166,12 +227,17 @@ void PlaneRenderer::renderUniform(const TexturePyramid& tex, const RenderGeometr
     if (tex.variance(kk) <= budget && tex.texel(kk) <= 1.5 * F * p) k = kk;
   const cv::Mat* source = j == 0 ? &tex.levels8[k] : &tex.levels[k];
   double residual = std::max(0.0, budget - tex.variance(k)) / (F * p * F * p);
+  bool near_focus = false;
   if (j == 0 && k == 0) {
-    // Near focus: the exact box, then the beam.
+    // Near focus: the exact box, then the beam, less what the box's discrete weights add beyond the box.
     source = &boxLevel(tex, p, &k);
-    residual = std::max(0.0, sigma * sigma * p * p - tex.variance(k)) / (p * p);
+    residual = std::max(0.0, sigma * sigma - tex.variance(k) / (p * p) - box_excess_variance_);
+    near_focus = residual < 0.4;
   }
-  varianceKernel(residual, &kernel_);
+  if (near_focus)
+    gaussianTransferKernel(residual, &kernel_);
+  else
+    varianceKernel(residual, &kernel_);
   const int R = static_cast<int>(kernel_.size() / 2);
 
   // Low-resolution grid: low pixel (i, l) is centred on full-resolution pixel

@@ -62,6 +62,11 @@ class PlaneRenderer {
   // Gaussian whose sigma is solved so that the discrete variance is exact. The variance is taken within
   // [0, kMaxSigmaPixels^2] (NaN as 0).
   static void varianceKernel(double variance, std::vector<float>* kernel);
+  // Symmetric 9-tap kernel whose transfer function is the Gaussian's of variance `variance` (pixels^2,
+  // taken within [0, 0.4]) up to the Nyquist frequency (its truncated Fourier series). Near focus, where
+  // the 3-tap kernel of varianceKernel has the right variance but a transfer function 25 % short of the
+  // Gaussian's attenuation at 0.3 cycles per pixel.
+  static void gaussianTransferKernel(double variance, std::vector<float>* kernel);
 
  private:
   struct Map;  // pixel -> sample coordinates and depth for one pose
@@ -76,6 +81,7 @@ class PlaneRenderer {
   cv::Mat box_level_;
   const TexturePyramid* box_texture_ = nullptr;
   double box_pixel_ = 0;
+  double box_excess_variance_ = 0;  // pixels^2: the box level's weights' variance less the box's
   int box_level_index_ = 0;
   std::vector<cv::Mat> ladder_;
   std::vector<float> kernel_, kernel_x_;
