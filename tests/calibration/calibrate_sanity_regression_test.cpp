@@ -124,7 +124,11 @@ TEST_P(WrongPatternFile, EveryGridIsRejectedAndTheRunFailsWithOneLine) {
 
 INSTANTIATE_TEST_SUITE_P(NineBySixBoard, WrongPatternFile,
                          ::testing::Values(WrongCase{9, 7, 1200, {4, 17, 18, 19}},
-                                           WrongCase{7, 5, 1500, {1, 3, 5}}));
+                                           WrongCase{7, 5, 1500, {1, 3, 5}}),
+                         [](const ::testing::TestParamInfo<WrongCase>& info) {
+                           return "Asked" + std::to_string(info.param.cols) + "x" +
+                                  std::to_string(info.param.rows);
+                         });
 
 class MixedSet : public ::testing::Test {
  protected:
