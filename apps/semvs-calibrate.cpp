@@ -268,8 +268,8 @@ int main(int argc, char** argv) {
                 << semvs::outlierReason(result, outliers, i) << "\n";
     if (!(result.rms_px <= max_rms)) {
       char line[160];
-      std::snprintf(line, sizeof line, "rms %.4g px of the %s solution is above --max-rms %g px", result.rms_px,
-                    semvs::toString(result.model), max_rms);
+      std::snprintf(line, sizeof line, "rms %.4g px of the %s solution is above --max-rms %g px",
+                    result.rms_px, semvs::toString(result.model), max_rms);
       std::string why = line;
       if (auto_model) why += " (the model --model auto chose)";
       why += "; nothing written";
@@ -305,7 +305,8 @@ int main(int argc, char** argv) {
     std::cout << "model: " << semvs::toString(result.model)
               << (auto_model ? " (auto: " + comparison->reason + ")" : "") << "\n";
     std::cout << "views used: " << problem.usedViewCount() << " of " << problem.views.size()
-              << (dropped.empty() ? "" : " (" + std::to_string(dropped.size()) + " outliers dropped)") << "\n";
+              << (dropped.empty() ? "" : " (" + std::to_string(dropped.size()) + " outliers dropped)")
+              << "\n";
     for (const auto& p : result.intrinsics) std::cout << "  " << withStd(p) << "\n";
     if (!perspective)
       std::cout << "  u0, v0 fixed at the image centre (" << result.u0 << ", " << result.v0 << ")\n";
