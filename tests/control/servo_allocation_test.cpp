@@ -3,6 +3,7 @@
 // over glibc's as bench/servo_bench does), and one iteration of each rung after the warm-up must add none.
 // SEMVS_TRACE_ALLOCATIONS=1 prints a backtrace of every counted allocation (to find a new one).
 #include "semvs/control/hybrid_servo.hpp"
+#include "semvs/devices/sim/beam_from_settings.hpp"
 #include "semvs/devices/sim/simulation.hpp"
 #include "semvs/devices/stage_prediction.hpp"
 #include "semvs/features/sharpness.hpp"
@@ -129,7 +130,7 @@ struct ServoAllocation : ::testing::Test {
     const PhotometricCamera camera{scene.sem.pxPerMetre(), scene.sem.pyPerMetre(), sim.sem->u0(),
                                    sim.sem->v0()};
     servo = std::make_unique<HybridServo>(*sim.sem, *sim.stage, sim.cMf, camera,
-                                          BeamModel::fromSettings(scene.sem), o);
+                                          beamModelFromSettings(scene.sem), o);
     servo->setDesired(d);
     StagePose p = scene.stage.desired_pose;
     p.x += 0.5e-6, p.y -= 0.3e-6, p.z += 3e-6, p.rz_deg += 0.2;

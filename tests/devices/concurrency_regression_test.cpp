@@ -321,7 +321,7 @@ TEST(ConcurrencyRegression, StopFromAnotherThreadDuringAServoRegistrationMoveEnd
   CommandLog log(*sim.stage);
   sim.stage_clock->arm([&log] { log.stopNow(); });  // the registration move's wait
   const PhotometricCamera cam{scene.sem.pxPerMetre(), scene.sem.pyPerMetre(), sim.sem->u0(), sim.sem->v0()};
-  HybridServo servo(*sim.sem, log, sim.cMf, cam, BeamModel::fromSettings(scene.sem), options);
+  HybridServo servo(*sim.sem, log, sim.cMf, cam, beamModelFromSettings(scene.sem), options);
   servo.setDesired(desired);
   const ServoSummary summary = servo.run();
   ASSERT_TRUE(log.stopped()) << "no blocking stage call during the run: " << summary.toString();
@@ -348,7 +348,7 @@ TEST(ConcurrencyRegression, StopFromAnotherThreadDuringServoVelocityControlEndsT
   ASSERT_TRUE(sim.stage->move(start));
   CommandLog log(*sim.stage);
   const PhotometricCamera cam{scene.sem.pxPerMetre(), scene.sem.pyPerMetre(), sim.sem->u0(), sim.sem->v0()};
-  HybridServo servo(*sim.sem, log, sim.cMf, cam, BeamModel::fromSettings(scene.sem), options);
+  HybridServo servo(*sim.sem, log, sim.cMf, cam, beamModelFromSettings(scene.sem), options);
   servo.setDesired(desired);
   // After the 6th command the stage moves under velocity control; the operator stops it.
   const ServoSummary summary = servo.run([&log](const ServoIteration& it) {

@@ -10,7 +10,7 @@
 #include "semvs/devices/sim/simulated_sem.hpp"
 
 #include "semvs/core/pose.hpp"
-#include "semvs/devices/sim/render_plane.hpp"
+#include "devices/sim/render_plane.hpp"
 
 #include "test_support.hpp"
 

@@ -167,7 +167,7 @@ TEST(Defocus, WobbleMeterFarEstimateIsMonotonic) {
 // e between pairs.
 TEST(DepthFeature, ErrorDerivativeIsTheUnitDepthRowAndTheEquationsCarryIt) {
   SemSettings sem;
-  const BeamModel b = BeamModel::fromSettings(sem);
+  const BeamModel b = beamModelFromSettings(sem);
   const cv::Mat sharp = sharpTexture(512, 384, 6);
   const double d = 8e-6;
   // A common 0.5 px smoothing on top of the beam keeps every frame's blur above the texture's own (it does

@@ -4,6 +4,7 @@
 // command stream with a communication failure within one frame time.
 #include "semvs/control/hybrid_servo.hpp"
 #include "semvs/devices/plugin.hpp"
+#include "semvs/devices/sim/beam_from_settings.hpp"
 #include "semvs/devices/sim/simulation.hpp"
 #include "semvs/io/scene.hpp"
 
@@ -283,7 +284,7 @@ TEST_F(GrpcDevices, KillingTheServerStopsTheCommandStreamWithinOneFrameTime) {
   HybridServo servo(
       sem, stage, cMf,
       {scene.sem.pxPerMetre(), scene.sem.pyPerMetre(), (sem.width() - 1) / 2.0, (sem.height() - 1) / 2.0},
-      BeamModel::fromSettings(scene.sem), options);
+      beamModelFromSettings(scene.sem), options);
   servo.setDesired(desired);
 
   // Killed once the loop has sent 10 velocity commands, 30 ms after the 10th (the next call is then in

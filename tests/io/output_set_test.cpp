@@ -275,7 +275,7 @@ TEST(OutputSet, ImageOutputWithAnExtensionOpenCVCannotWriteIsRefusedByCheck) {
 
 TEST(OutputSet, FileAndDirectoryAtOnePathAreRefusedByCheck) {
   const std::string dir = test::scratchDirectory("OutputSetFileAndDirectory");
-  for (const std::string plots : {dir + "/out", dir + "/out/plots"}) {
+  for (const std::string& plots : {dir + "/out", dir + "/out/plots"}) {
     OutputSet outputs;
     outputs.addOutput(dir + "/out", "--json");
     outputs.addOutputDirectory(plots, "--plots");
