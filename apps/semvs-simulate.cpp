@@ -176,8 +176,8 @@ int calibrationSet(const semvs::Scene& scene, int n, const std::string& pattern_
   for (int i = 0; i < n; ++i) outputs.addOutput((fs::path(dir) / viewFile(i)).string(), "--out");
   outputs.addOutput(truth_file, "--out");
   outputs.check();
-  // Seed 000 turns the rig 0..40 deg about z, past the SmarPod's +-15 deg: as on a rotation stage under the
-  // sample, widen the simulated stage's rz travel for these views.
+  // Cui & Marchand's calibration turns the rig 0..40 deg about z, past the SmarPod's +-15 deg: as on a
+  // rotation stage under the sample, widen the simulated stage's rz travel for these views.
   semvs::SimulatedStageOptions stage_options;
   stage_options.limits.min.rz_deg = -45;
   stage_options.limits.max.rz_deg = 45;
@@ -190,9 +190,9 @@ int calibrationSet(const semvs::Scene& scene, int n, const std::string& pattern_
   nlohmann::json views = nlohmann::json::array();
   for (int i = 0; i < n; ++i) {
     semvs::cli::checkInterrupted("at frame " + std::to_string(i + 1) + " of " + std::to_string(n));
-    // Rotations about z from 0 to 40 deg and tilts up to 8 deg, as in seed 000. The tilt directions stay
-    // within +-50 deg of the y axis: a parallel projection cannot tell a tilt from its mirror image, and a
-    // real tilt stage also tilts one way (docs/calibration.md).
+    // Rotations about z from 0 to 40 deg and tilts up to 8 deg, as in Cui & Marchand's calibration. The tilt
+    // directions stay within +-50 deg of the y axis: a parallel projection cannot tell a tilt from its mirror
+    // image, and a real tilt stage also tilts one way (docs/calibration.md).
     const double t = n > 1 ? static_cast<double>(i) / (n - 1) : 0.0;
     const double rz = 40.0 * t;
     const double tilt = 8.0 * ((i % 4) / 3.0);

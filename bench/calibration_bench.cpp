@@ -1,4 +1,4 @@
-// Calibration speed (issue 3): 20 views of 63 points with the full distortion model must solve in <= 0.5 s
+// Calibration speed: 20 views of 63 points with the full distortion model must solve in <= 0.5 s
 // (linear start, Levenberg-Marquardt refinement and covariance together).
 #include "semvs/calibration/calibrator.hpp"
 #include "semvs/core/pose.hpp"

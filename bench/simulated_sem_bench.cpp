@@ -88,8 +88,8 @@ void BM_SimulatedSem_AcquireTilted8deg(benchmark::State& state) {
 }
 BENCHMARK(BM_SimulatedSem_AcquireTilted8deg)->Unit(benchmark::kMillisecond);
 
-// A sample moving during the scan (10 um/s in x and in z, as in seed 002's dynamic autofocus): every band
-// of lines has its own pose, so 16 renders of 48 lines (plus margins) per frame.
+// A sample moving during the scan (10 um/s in x and in z, as in Kudryavtsev et al.'s dynamic autofocus):
+// every band of lines has its own pose, so 16 renders of 48 lines (plus margins) per frame.
 void BM_SimulatedSem_AcquireMoving(benchmark::State& state) {
   SemSettings s;
   auto clock = std::make_shared<SimulatedClock>();

@@ -1,5 +1,6 @@
 // Dynamic autofocus on the simulated SEM (1000x, scan speed 2: 4.55 Hz, Table 1 noise) with the sample moved
-// by the simulated SmarPod during the run (seed 002's experiments), issue 5's targets:
+// by the simulated SmarPod during the run (the experiments of Kudryavtsev et al., "Autofocus on moving object
+// in SEM"), against the targets of README.md's dynamic autofocus table:
 //   sine z motion, 10 um/s peak: error std <= 2 um; 20 um/s: <= 4 um; 40 um/s: inside the DOF in >= 95 % of
 //   frames; a tilted sample rotating 0.2 deg/s about x (about a pivot 2 mm away, so the on-axis point moves
 //   along the beam at 7 um/s): inside the DOF in every frame.
@@ -59,7 +60,7 @@ constexpr const char* kSine10 = "sine:axis=z,max_speed=10e-6,period=20";
 constexpr const char* kSine20 = "sine:axis=z,max_speed=20e-6,period=20";
 constexpr const char* kSine40 = "sine:axis=z,max_speed=40e-6,period=20";
 
-// Issue 5 asks for a scanned-error std of at most 2 um at 10 um/s. Not reached: 2.92 um on this seed (2.8 to
+// The target is a scanned-error std of at most 2 um at 10 um/s. Not reached: 2.92 um on this seed (2.8 to
 // 3.5 um over seeds 2..6; docs/autofocus.md says why). The target itself is the DISABLED_ test below, which
 // fails today (run it with --gtest_also_run_disabled_tests); this one holds what is reached, so that a change
 // that makes it worse is caught, and the tracked estimate to the 2 um.
@@ -72,7 +73,7 @@ TEST(DynamicOnSim, Sine10umPerSecondTrackedWithin2umScannedWithin3p2um) {
 
 TEST(DynamicOnSim, DISABLED_Sine10umPerSecondScannedErrorStdWithin2um) {
   const TrackRun r = track(improvedOptions(), "improved", kSine10, kFrames);
-  EXPECT_LE(r.scanned.stddev(), 2e-6);  // issue 5's target; not reached (2.92 um)
+  EXPECT_LE(r.scanned.stddev(), 2e-6);  // the target; not reached (2.92 um)
 }
 
 TEST(DynamicOnSim, Sine20umPerSecondErrorStdWithin4um) {

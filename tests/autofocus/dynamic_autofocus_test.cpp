@@ -1,5 +1,6 @@
-// Algorithm 1 (seed 002) step by step, the improved variant on a fake SEM (fake_sem.hpp), the run loop's
-// faults, the normalized variance, the motion profiles and the error statistics.
+// Algorithm 1 of Kudryavtsev et al. (Autofocus on moving object in SEM) step by step, the improved variant on
+// a fake SEM (fake_sem.hpp), the run loop's faults, the normalized variance, the motion profiles and the
+// error statistics.
 #include "semvs/autofocus/dynamic_autofocus.hpp"
 #include "semvs/autofocus/focus_error_stats.hpp"
 #include "semvs/core/pose.hpp"

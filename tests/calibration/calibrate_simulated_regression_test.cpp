@@ -1,6 +1,7 @@
-// semvs-calibrate on images rendered by `semvs-simulate --calibration-set` (issue 3, first item of "what it
-// must show"): parallel SEM at 500x, 2000x and 5000x, 12 views of a 9x7 chessboard. Compared with the
-// simulator's ground_truth.json (px, py, and each view's cMo and true corner positions points_px):
+// semvs-calibrate on images rendered by `semvs-simulate --calibration-set` (the first check of
+// README.md's calibration list): parallel SEM at 500x, 2000x and 5000x, 12 views of a 9x7 chessboard.
+// Compared with the simulator's ground_truth.json (px, py, and each view's cMo and true corner positions
+// points_px):
 //   px, py within 0.05 %; rms within 10 % of the detection noise actually present (detected minus true
 //   corners); the rotation about the optical axis within 0.05 deg for every view; the out-of-plane part
 //   within 4 standard deviations (it is seen only through foreshortening, docs/calibration.md), compared
@@ -182,6 +183,8 @@ TEST_P(SimulatedParallel, CalibratesRenderedViews) {
       M, worst_z, worst_tilted, worst_frontal);
 }
 
+// Seed000: the magnifications of Cui & Marchand's calibration (docs/references.md), not a random seed;
+// the name is kept so that the ctest names stay the same.
 INSTANTIATE_TEST_SUITE_P(Seed000, SimulatedParallel, ::testing::Values(500.0, 2000.0, 5000.0));
 
 }  // namespace

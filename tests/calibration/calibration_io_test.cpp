@@ -97,6 +97,7 @@ TEST(VispXml, RefusesTheParallelModel) {
   EXPECT_THROW(saveVispCameraXml(r, test::scratchDirectory("calibration_xml_par") + "/c.xml"), Error);
 }
 
+// The keys report.json must have (docs/calibration.md); the name is kept so that the ctest name stays.
 TEST(Report, HasTheIssueKeys) {
   test::SyntheticOptions so;
   test::SyntheticSet set = test::makeSyntheticSet(so);

@@ -1,5 +1,6 @@
-// Distortion recovery (issue 3): with ten times the seed's measured distortion, the full model recovers each
-// term within 10 % and brings the rms down to the noise; without distortion, no term is reported significant.
+// Distortion recovery: with ten times the distortion Cui & Marchand measured (docs/references.md), the full
+// model recovers each term within 10 % and brings the rms down to the noise; without distortion, no term is
+// reported significant.
 #include "semvs/calibration/calibrator.hpp"
 #include "semvs/calibration/model_selection.hpp"
 #include "synthetic_views.hpp"
@@ -21,7 +22,7 @@ test::SyntheticOptions seedLike(double M) {
 
 struct Case {
   double M;
-  Distortion d;  // ten times seed 000's table at that magnification (k, gamma, s1, s2)
+  Distortion d;  // ten times Cui & Marchand's table at that magnification (k, gamma, s1, s2)
 };
 
 class TenTimesSeedDistortion : public ::testing::TestWithParam<Case> {};
@@ -56,8 +57,9 @@ TEST_P(TenTimesSeedDistortion, FullModelRecoversEachTerm) {
   EXPECT_NEAR(r.py / so.py, 1.0, 5e-4);
 }
 
-// Seed 000 at 500x: k = -5.65e-9, gamma = 0.0024, s1 = 8.64e-7, s2 = 7.19e-7; at 2000x: -3.67e-10, 0.0033,
-// -1.28e-7, 2.79e-7; at 5000x: -1.15e-10, 0.0061, -2.87e-7, 9.68e-7. Ten times those:
+// Cui & Marchand's measured distortion at 500x: k = -5.65e-9, gamma = 0.0024, s1 = 8.64e-7, s2 = 7.19e-7; at
+// 2000x: -3.67e-10, 0.0033, -1.28e-7, 2.79e-7; at 5000x: -1.15e-10, 0.0061, -2.87e-7, 9.68e-7. Ten times
+// those. (The test names keep Seed000 and TenTimesSeed: that paper's distortion, not a random seed.)
 INSTANTIATE_TEST_SUITE_P(Seed000, TenTimesSeedDistortion,
                          ::testing::Values(Case{500, Distortion{-5.65e-8, 0.024, 8.64e-6, 7.19e-6}},
                                            Case{2000, Distortion{-3.67e-9, 0.033, -1.28e-6, 2.79e-6}},

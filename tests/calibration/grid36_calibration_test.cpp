@@ -1,4 +1,4 @@
-// Real images (issue 3): the four grid36 images of ViSP's data set (circles 6x6, spacing 0.03 m, 640x480).
+// Real images: the four grid36 images of ViSP's data set (circles 6x6, spacing 0.03 m, 640x480).
 // The perspective model without distortion must give px, py, u0, v0 within 1 % of OpenCV's calibrateCamera on
 // the same detections, and an rms no worse than OpenCV's by more than 0.01 px.
 #include "semvs/calibration/calibrator.hpp"

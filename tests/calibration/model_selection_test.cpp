@@ -1,4 +1,4 @@
-// Model selection (issue 3): perspective data at low magnification -> perspective; parallel data at 1000x
+// Model selection: perspective data at low magnification -> perspective; parallel data at 1000x
 // and above -> parallel. Also the perspective calibration on synthetic data and its degenerate case.
 #include "semvs/calibration/model_selection.hpp"
 #include "semvs/calibration/calibrator.hpp"

@@ -1,4 +1,4 @@
-// Parallel-model calibration on synthetic point sets (issue 3, "what it must show", first item).
+// Parallel-model calibration on synthetic point sets (the first check of README.md's calibration list).
 #include "semvs/calibration/calibrator.hpp"
 #include "semvs/core/status.hpp"
 #include "synthetic_views.hpp"
@@ -15,7 +15,7 @@ class ParallelAtMagnification : public ::testing::TestWithParam<double> {};
 TEST_P(ParallelAtMagnification, RecoversIntrinsicsPosesAndNoiseLevel) {
   const double M = GetParam();
   test::SyntheticOptions so;
-  so.px = 0.00895e6 * M;  // seed 000: px/M = 0.00895 px/um
+  so.px = 0.00895e6 * M;  // Cui & Marchand: px/M = 0.00895 px/um
   so.py = 0.00904e6 * M;
   const test::SyntheticSet set = test::makeSyntheticSet(so);
   CalibrationOptions opt;
@@ -27,7 +27,7 @@ TEST_P(ParallelAtMagnification, RecoversIntrinsicsPosesAndNoiseLevel) {
   // The rotation about the optical axis is seen at first order: within 0.05 deg for every view. The
   // out-of-plane part is seen only through foreshortening, cos(tilt): its precision is about
   // noise / (size * sin(tilt)), 0.04 deg at 8 deg and 0.4 deg for a frontal view here, which the
-  // covariance reports; the test holds the error to that reported std (the issue's 0.05 deg for the whole
+  // covariance reports; the test holds the error to that reported std (the 0.05 deg target for the whole
   // rotation cannot be reached at 0.1 px noise, see docs/calibration.md).
   double worst = 0, worst_z = 0;
   for (size_t i = 0; i < set.cMo.size(); ++i) {
@@ -51,6 +51,8 @@ TEST_P(ParallelAtMagnification, RecoversIntrinsicsPosesAndNoiseLevel) {
   for (const auto& p : r.intrinsics) std::printf("  %s = %.6g +- %.3g\n", p.name.c_str(), p.value, p.std);
 }
 
+// Seed000: the magnifications of Cui & Marchand's calibration (docs/references.md), not a random seed;
+// the name is kept so that the ctest names stay the same.
 INSTANTIATE_TEST_SUITE_P(Seed000, ParallelAtMagnification, ::testing::Values(500.0, 2000.0, 5000.0));
 
 // Noise-free data: the solution must be the truth (to solver precision), which it reaches only with

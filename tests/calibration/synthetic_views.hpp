@@ -1,7 +1,7 @@
 #pragma once
 // Synthetic calibration sets for the calibration tests: pattern points projected with known poses, as the
-// seed's experiments took them (rotations about z from 0 to 40 deg, tilts from 0 to 8 deg), plus Gaussian
-// noise with a fixed seed.
+// experiments of Cui & Marchand took them (rotations about z from 0 to 40 deg, tilts from 0 to 8 deg), plus
+// Gaussian noise with a fixed seed.
 
 #include "semvs/calibration/calibration_types.hpp"
 #include "semvs/camera/distortion.hpp"

@@ -13,7 +13,7 @@
 namespace semvs {
 namespace {
 
-// Distortion at ten times the seed's magnitudes so every term matters numerically.
+// Distortion at ten times the magnitudes Cui & Marchand measured so every term matters numerically.
 const Distortion kStrong{-5e-9, 0.03, 8e-6, -6e-6};
 
 template <class Model>

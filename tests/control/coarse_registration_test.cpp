@@ -1,5 +1,6 @@
 // Coarse registration on simulated SEM images of the default scene's sample: known in-plane rotations and
-// shifts of the sample, as far as the starts go (+-30 um, +-10 deg, with tilt and defocus changes).
+// shifts of the sample, as far as the servo's test starts go (+-30 um, +-10 deg, with tilt and defocus
+// changes).
 #include "semvs/control/coarse_registration.hpp"
 #include "semvs/devices/sim/simulation.hpp"
 #include "semvs/io/scene.hpp"

@@ -1,6 +1,7 @@
-// The hybrid 6-DoF law on the simulated SEM (issue 4): 1000x, 1024x768, scan speed 2 noise, desired pose
-// tilted 5 deg. The 50 seeded starts of the issue, the photometric-only law against depth, desired poses out
-// of focus on either side (including a start at the mirror depth), and faults that must stop the stage.
+// The hybrid 6-DoF law on the simulated SEM: 1000x, 1024x768, scan speed 2 noise, desired pose
+// tilted 5 deg. 50 seeded starts in the servo's test box, the photometric-only law against depth, desired
+// poses out of focus on either side (including a start at the mirror depth), and faults that must stop the
+// stage.
 #include "forwarding_microscope.hpp"
 #include "servo_scenario.hpp"
 #include "test_support.hpp"

@@ -79,7 +79,7 @@ inline ScenarioResult runScenario(const Scene& scene, const HybridServoOptions& 
   return r;
 }
 
-// The issue's start distribution around the desired pose: +-30 um (x, y), +-60 um (z), +-10 deg (rz),
+// The servo's test box of starts around the desired pose: +-30 um (x, y), +-60 um (z), +-10 deg (rz),
 // +-3 deg (rx, ry).
 inline StagePose randomStart(const StagePose& desired, std::mt19937& gen) {
   std::uniform_real_distribution<double> u(-1, 1);
@@ -89,6 +89,7 @@ inline StagePose randomStart(const StagePose& desired, std::mt19937& gen) {
   return p;
 }
 
+// The servo's tolerances: |x|, |y| <= 20 nm, |z| <= 1 um, |rz| <= 0.005 deg, |rx|, |ry| <= 0.1 deg.
 inline bool withinIssueTolerances(const StagePose& e) {
   return std::abs(e.x) <= 20e-9 && std::abs(e.y) <= 20e-9 && std::abs(e.z) <= 1e-6 &&
          std::abs(e.rz_deg) <= 0.005 && std::abs(e.rx_deg) <= 0.1 && std::abs(e.ry_deg) <= 0.1;

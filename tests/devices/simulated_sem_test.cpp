@@ -1,5 +1,6 @@
-// The simulated SEM against the numbers of issue 2: projection (chessboard corners), Table 1 noise and frame
-// time, sharpness against focus, a tilted sample's sharp band, motion during the scan, limits and faults.
+// The simulated SEM against its specified numbers (docs/simulated-sem.md): projection (chessboard corners),
+// Table 1 noise and frame time, sharpness against focus, a tilted sample's sharp band, motion during the
+// scan, limits and faults.
 
 #include "semvs/devices/sim/simulated_sem.hpp"
 

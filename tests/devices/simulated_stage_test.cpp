@@ -1,5 +1,6 @@
-// The simulated SmarPod against the numbers of issue 2: limits and reachability, saturation, the boundary
-// stop, faults, the trapezoidal profile, pivot kinematics, resolution, referencing and determinism.
+// The simulated SmarPod against its specified numbers (docs/stage.md): limits and reachability, saturation,
+// the boundary stop, faults, the trapezoidal profile, pivot kinematics, resolution, referencing and
+// determinism.
 
 #include "semvs/devices/sim/simulated_stage.hpp"
 #include "semvs/devices/sim/simulation.hpp"

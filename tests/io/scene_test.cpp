@@ -38,6 +38,8 @@ class SceneFile : public ::testing::Test {
   std::string dir_;
 };
 
+// The example of docs/scene-file.md ("Issue" in these names: the specification the scene file was written to;
+// kept so that the ctest names stay the same).
 const char* const kIssueExample = test::kExampleScene;
 
 TEST_F(SceneFile, LoadsTheIssueExample) {

@@ -1,5 +1,6 @@
 #pragma once
-// Dynamic autofocus on a moving sample: seed 002's Algorithm 1 (Kudryavtsev, Dembele, Piat). The focus
+// Dynamic autofocus on a moving sample: Algorithm 1 of Kudryavtsev, Dembele, Piat, "Autofocus on moving
+// object in scanning electron microscope" (docs/references.md). The focus
 // estimate theta is updated every two frames by Adam on a centred difference of the normalized variance,
 // the two frames scanned at theta + d dtheta then theta - d dtheta with d = +-1 drawn at random for each
 // pair (so that the sample's motion between the two frames does not bias the sign of the derivative). The
@@ -49,7 +50,7 @@
 namespace semvs {
 
 struct DynamicAutofocusOptions {
-  // Algorithm 1 (seed 002).
+  // Algorithm 1 of Kudryavtsev et al.
   double alpha = 0.004;  // Adam step in theta units per update
   double beta1 = 0.6;
   double beta2 = 0.6;

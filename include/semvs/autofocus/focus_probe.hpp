@@ -15,7 +15,7 @@
 namespace semvs {
 
 struct FocusProbeOptions {
-  SharpnessMeasure measure = SharpnessMeasure::kNormalizedVariance;  // seed 002's choice for SEM noise
+  SharpnessMeasure measure = SharpnessMeasure::kNormalizedVariance;  // Kudryavtsev et al.'s, for SEM noise
   cv::Rect roi;         // region measured; empty: the whole frame
   int max_frames = 40;  // frame budget of one run (a run that needs more stops with kFrameBudget)
   // A blank or saturated frame is no measurement: it is scanned again, at most this many times in a row,

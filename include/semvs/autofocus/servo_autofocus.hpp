@@ -1,5 +1,5 @@
 #pragma once
-// The closed-loop focus law of seed 000 (Cui, Marturi et al., ISOT 2015), discretised per frame:
+// The closed-loop focus law of Cui, Marturi et al. (ISOT 2015; docs/references.md), discretised per frame:
 //   eps(W) = alpha exp(-beta G(W)) - gamma,   dW/dt = -lambda J_eps^-1 eps,   J_eps = -(eps + gamma) beta J_G
 // so each frame moves the working distance by  dW = lambda (1 - exp(beta (G - G*))) / (beta J_G),  with
 // G* = ln(alpha / gamma) / beta the level eps vanishes at (alpha cancels). J_G = dG/dW is estimated by the
@@ -29,8 +29,8 @@ struct ServoOptions {
   double tolerance_dof = 0.2;   // converged when the trust length is below this
   bool polish = true;  // final estimate: log-quadratic vertex of the frames near the best (no extra frame)
   double polish_window_dof = 2.5;  // ... those within this many DOF of the sharpest frame
-  // G: normalized variance by default, not the gradient energy of seed 000: at scan speed 2 the gradient
-  // energy of the noise (about sigma_n^2) buries the texture's beyond a few DOF of defocus.
+  // G: normalized variance by default, not the gradient energy of Cui, Marturi et al.: at scan speed 2 the
+  // gradient energy of the noise (about sigma_n^2) buries the texture's beyond a few DOF of defocus.
   FocusProbeOptions probe{SharpnessMeasure::kNormalizedVariance, {}, 12, focusSearchFrameCheck(), 2};
   void validate() const;
 };

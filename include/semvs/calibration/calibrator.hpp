@@ -1,8 +1,9 @@
 #pragma once
-// Multi-image calibration of an SEM (seed 000; Cui & Marchand, ICRA 2014): a linear start (Zhang's method for
-// the perspective model, the plane-to-image affine maps for the parallel one), then a Levenberg-Marquardt
-// refinement of the intrinsics, the distortion and every view's pose at once with Ceres, using the analytic
-// Jacobians of semvs/camera. Parameter standard deviations come from the covariance of the solution.
+// Multi-image calibration of an SEM (Cui & Marchand, ICRA 2014; docs/references.md): a linear start (Zhang's
+// method for the perspective model, the plane-to-image affine maps for the parallel one), then a
+// Levenberg-Marquardt refinement of the intrinsics, the distortion and every view's pose at once with Ceres,
+// using the analytic Jacobians of semvs/camera. Parameter standard deviations come from the covariance of the
+// solution.
 //
 // Conventions (docs/calibration.md):
 //   - cMo is the pose of the pattern frame o in the SEM frame c; poses are refined as cMo <- exp(dt, dtheta)

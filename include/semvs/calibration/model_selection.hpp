@@ -1,8 +1,8 @@
 #pragma once
 // Choosing between the parallel and the perspective model (`--model auto`, docs/calibration.md): fit both
-// and keep the perspective model only when the data need it and determine it. Seed 000 found that at 500x
-// and above a perspective fit gives depths from 2 to 22 mm and focal terms that are not constant: there the
-// perspective terms are ill-determined, and the parallel model is the one to use.
+// and keep the perspective model only when the data need it and determine it. Cui & Marchand found that at
+// 500x and above a perspective fit gives depths from 2 to 22 mm and focal terms that are not constant: there
+// the perspective terms are ill-determined, and the parallel model is the one to use.
 //
 // Rule: perspective is chosen iff
 //   (1) its focal terms px, py and every view's depth have relative standard deviations below

@@ -1,10 +1,10 @@
 #pragma once
-// SEM image distortion (seed 000, Cui & Marchand 2014): radial k, skew gamma, spiral s1, s2.
+// SEM image distortion (Cui & Marchand 2014, docs/references.md): radial k, skew gamma, spiral s1, s2.
 //
 // It acts on the ideal pixel offsets from the principal point, a = px x and b = py y, with r2 = a^2 + b^2:
 //   u = u0 + a + k a r2 + gamma b + s1 r2
 //   v = v0 + b + k b r2          + s2 r2
-// so k is in 1/px^2, gamma has no unit and s1, s2 are in 1/px. The seed's measured values (k ~ 1e-9 ..
+// so k is in 1/px^2, gamma has no unit and s1, s2 are in 1/px. Cui & Marchand's measured values (k ~ 1e-9 ..
 // 1e-10, gamma ~ 0.002 .. 0.006, s ~ 1e-7 at 500x .. 5000x on 1024x768 images) are on this scale.
 
 #include <Eigen/Core>

@@ -1,5 +1,5 @@
 #pragma once
-// Parallel (orthographic) projection of an SEM at about 500x and above (seed 000):
+// Parallel (orthographic) projection of an SEM at about 500x and above (Cui & Marchand):
 //   u = u0 + px cX,  v = v0 + py cY  (then the distortion of distortion.hpp)
 // px, py in pixels per metre; depth cZ does not move a point in the image. u0, v0 cannot be told apart
 // from a translation of the sample under this model; they fix the centre of the distortion.

@@ -1,8 +1,8 @@
 #pragma once
-// Depth from sharpness (seed 000). Under parallel projection the photometric feature does not see vz, so
-// the hybrid law takes depth from defocus.
+// Depth from sharpness (Cui & Marchand, docs/references.md). Under parallel projection the photometric
+// feature does not see vz, so the hybrid law takes depth from defocus.
 //
-// sharpnessDepthRate: the seed's law on the gradient energy,
+// sharpnessDepthRate: Cui & Marchand's law on the gradient energy,
 //   d(cZ)/dt = -lambda L_G^-1 (G - G*),  L_G = dG/dsigma * dsigma/dcZ = -dG/dsigma * dsigma/df  (f = W - cZ).
 // It is only usable where L_G is well away from 0 and its sign is known: G is even in f, so near focus
 // L_G vanishes and on the wrong side of focus the law runs to the mirror depth. Its sign comes from f.

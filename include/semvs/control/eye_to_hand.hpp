@@ -1,6 +1,6 @@
 #pragma once
-// Eye-to-hand kinematics (PHYSICS.md, seed 000): the SEM is fixed, the sample rides on the stage. A stage
-// command is the twist xi = (v, w) of the pivot point in the base frame F (Stage::setVelocity with
+// Eye-to-hand kinematics (PHYSICS.md, Cui & Marchand): the SEM is fixed, the sample rides on the stage. A
+// stage command is the twist xi = (v, w) of the pivot point in the base frame F (Stage::setVelocity with
 // TwistFrame::kBase). The sample's twist at the SEM frame's origin, expressed in c, is
 //   u = cV_F FJ(q) xi,   FJ = [I, [q]x; 0, I]  (q the pivot point in F),  cV_F = [R, [t]x R; 0, R] of cMf,
 // and a feature s with camera-velocity interaction L changes as ds/dt = -L u (the camera moving by -u

@@ -1,6 +1,7 @@
 #pragma once
-// The hybrid 6-DoF positioning loop of seed 000 on the device interfaces: the SEM is fixed, the sample rides
-// on the stage, and the image alone brings the sample to the pose where the desired image was taken.
+// The hybrid 6-DoF positioning loop of Cui & Marchand (docs/references.md) on the device interfaces: the SEM
+// is fixed, the sample rides on the stage, and the image alone brings the sample to the pose where the
+// desired image was taken.
 //
 //   photometric feature (5 DoF: vx, vy, wx, wy, wz of the sample in the SEM frame)
 //   + depth from sharpness with a focus wobble (vz; the wobble resolves the side of focus)

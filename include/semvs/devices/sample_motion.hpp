@@ -1,6 +1,6 @@
 #pragma once
-// Moving the sample during an autofocus run, for the dynamic-autofocus experiments of seed 002: a sine
-// velocity along a stage axis (Fig. 8, 9b) or a constant rotation about a stage axis, optionally about a
+// Moving the sample during an autofocus run, for the dynamic-autofocus experiments of Kudryavtsev et al.: a
+// sine velocity along a stage axis (Fig. 8, 9b) or a constant rotation about a stage axis, optionally about a
 // pivot away from the sample centre so that the rotation also moves the sample along the beam (Fig. 10).
 //
 // MovingSampleMicroscope wraps a Microscope and a Stage: before each scan it commands the stage velocity for

@@ -1,6 +1,6 @@
 #pragma once
-// The Gaussian defocus model of the SEM (PHYSICS.md, seed 000) and the derivatives of the gradient energy
-// it gives, for the depth part of the hybrid law.
+// The Gaussian defocus model of the SEM (PHYSICS.md, Cui & Marchand) and the derivatives of the gradient
+// energy it gives, for the depth part of the hybrid law.
 //
 // Beam: d(f) = sqrt(d0^2 + (2 alpha f)^2), alpha = A / (2 WD), f = W - cZ the focus error of a point;
 // PSF sigma(f) = d(f) / 2.3548 / pixel size (pixels), the same model as the simulator.

@@ -1,13 +1,14 @@
 #pragma once
 // Image sharpness measures, over the whole image or a region. Each takes an 8-bit or 32-bit float
 // single-channel cv::Mat (a vpImage<unsigned char> converts without copy with asMat()).
-//   gradient energy   G = sum (Ix^2 + Iy^2)              (seed 000; central differences, per pixel mean)
-//   normalized var.   S = 1/(M N mu) sum (I - mu)^2     (seed 002)
+//   gradient energy   G = sum (Ix^2 + Iy^2)        (Cui & Marchand; central differences, per pixel mean)
+//   normalized var.   S = 1/(M N mu) sum (I - mu)^2     (Kudryavtsev et al.)
 //   Tenengrad         mean of Sobel magnitude^2
 //   Laplacian energy  mean of (Laplacian)^2
 //   Brenner           mean of (I(x+2) - I(x))^2
 // Sums over pixels are divided by the pixel count (except S, which is defined as a mean already) so that a
-// region and the whole image are on the same scale; the ratios between images are those of the seeds'.
+// region and the whole image are on the same scale; the ratios between images are those of the
+// papers' (docs/references.md).
 // Filtered measures (Tenengrad, Laplacian) use the region's interior only, so that no border is invented.
 
 #include <visp3/core/vpImage.h>

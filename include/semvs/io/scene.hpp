@@ -1,5 +1,5 @@
 #pragma once
-// The scene file: a contract between the simulator, the tools and their checks (issue 2). Keys as
+// The scene file: a contract between the simulator, the tools and their checks. Keys as
 // written in docs/scene-file.md; unknown keys are refused so that a typo does not pass silently.
 //
 //   sem:    image_size [w, h], magnification, px_per_m_per_mag (or px, py), working_distance, aperture,
@@ -25,7 +25,7 @@ struct SemSettings {
   double working_distance = 5.0e-3;  // metres: the focus plane, and where stage pose zero puts the sample
   double aperture = 30.0e-6;         // metres (A in DOF = 2 delta WD / (A M))
   double screen_pixel = 1.0e-4;      // metres (delta)
-  int scan_speed = 2;                // 1 .. 8, Table 1 of seed 002
+  int scan_speed = 2;                // 1 .. 8, Table 1 of Kudryavtsev et al.
   ProjectionKind projection = ProjectionKind::kParallel;
   uint64_t seed = 1;
 

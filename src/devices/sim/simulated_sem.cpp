@@ -16,7 +16,7 @@
 namespace semvs {
 namespace {
 
-// Table 1 of seed 002.
+// Table 1 of Kudryavtsev et al., "Autofocus on moving object in SEM" (docs/references.md).
 constexpr std::array<int, 5> kSpeeds = {1, 2, 3, 5, 8};
 constexpr std::array<double, 5> kCycle = {0.057, 0.220, 0.380, 1.400, 10.600};
 constexpr std::array<double, 5> kStd = {41.90, 34.67, 26.78, 13.81, 5.08};

@@ -2,11 +2,11 @@
 // A simulated SEM: renders the textured planar sample carried by the stage under parallel (or, at low
 // magnification, perspective) projection, with per-pixel Gaussian defocus from each point's own distance to
 // the focus plane (beam diameter d(dz) = sqrt(d0^2 + (2 alpha dz)^2), alpha = A / (2 WD)), scan-speed noise
-// and frame time from Table 1 of seed 002, brightness/contrast that vary with working distance, slow drift,
-// and a sample that keeps moving during the scan (its pose is sampled per band of scan lines).
-// Deterministic for a given seed. No algorithm depends on this class: it is just another Microscope.
-// Threads: every method may be called from any thread (one mutex; a query waits while acquire() renders),
-// except settings(), whose reference only the thread that changes the settings may read.
+// and frame time from Table 1 of Kudryavtsev et al. (docs/references.md), brightness/contrast that vary with
+// working distance, slow drift, and a sample that keeps moving during the scan (its pose is sampled per band
+// of scan lines). Deterministic for a given seed. No algorithm depends on this class: it is just another
+// Microscope. Threads: every method may be called from any thread (one mutex; a query waits while acquire()
+// renders), except settings(), whose reference only the thread that changes the settings may read.
 
 #include "semvs/core/clock.hpp"
 #include "semvs/devices/microscope.hpp"
@@ -31,13 +31,13 @@ enum class SemFault {
   kSaturatedFrame,  // the next `count` frames are uniformly white (detector saturated)
 };
 
-// Table 1 of seed 002 (Zeiss Auriga 60, 1024x768, 8-bit), interpolated between the listed speeds:
+// Table 1 of Kudryavtsev et al. (Zeiss Auriga 60, 1024x768, 8-bit), interpolated between the listed speeds:
 // cycle time log-linearly, noise std linearly. Throw semvs::Error outside 1..8.
 double scanCycleTime(int scan_speed);  // seconds, for 1024 x 768 pixels
 double scanNoiseStd(int scan_speed);   // grey levels (of 255)
 // Share of the noise std that grows with the signal (Poisson-like, short dwell times): the std at grey g is
 // Table 1's times (1 - f) + f g / 127.5, f = 0.4 at speed 1 down to 0 at speed 5 and slower. A modelling
-// choice: seed 002 gives only the total std.
+// choice: the paper gives only the total std.
 double scanSignalNoiseFraction(int scan_speed);
 
 class SimulatedSem : public Microscope {

@@ -32,7 +32,7 @@ vpHomogeneousMatrix semFromStageBase(double working_distance);
 Simulation makeSimulation(const Scene& scene, std::shared_ptr<const SampleTexture> texture = nullptr);
 // The same with the stage's options (limits, pivot, referencing, timings); their initial_pose is replaced by
 // the scene's stage.initial_pose. For set-ups the SmarPod cannot reach, e.g. the calibration views of
-// seed 000 that turn 0..40 deg about z (a rotation stage under the sample): widen limits.max.rz_deg.
+// Cui & Marchand that turn 0..40 deg about z (a rotation stage under the sample): widen limits.max.rz_deg.
 Simulation makeSimulation(const Scene& scene, std::shared_ptr<const SampleTexture> texture,
                           SimulatedStageOptions stage_options);
 

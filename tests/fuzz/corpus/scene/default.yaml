@@ -1,4 +1,5 @@
-# The default scene: a gold-on-carbon sample at 1000x under the simulated Zeiss Auriga 60 (seed 000 / 002).
+# The default scene: a gold-on-carbon sample at 1000x under the simulated Zeiss Auriga 60 (Cui & Marchand;
+# Kudryavtsev et al.: docs/references.md).
 # Keys: docs/scene-file.md. Stage poses: x, y, z in metres; rx, ry, rz in degrees (SmarPod convention).
 sem:
   image_size: [1024, 768]
