@@ -1,6 +1,6 @@
 #pragma once
 // A small stand-in Microscope for the autofocus unit tests, independent of the project's simulator: a fixed
-// random texture blurred by a Gaussian whose sigma follows the beam model of PHYSICS.md (beam diameter
+// random texture blurred by a Gaussian whose sigma follows the beam model of docs/physics.md (beam diameter
 // sqrt(d0^2 + (2 alpha dz)^2), alpha = A / (2 WD), d0 half a pixel, the diameter taken as the
 // Gaussian's FWHM), plus Table 1's
 // noise at the scan speed, on a SimulatedClock. The sample's focus distance is a function of time; faults

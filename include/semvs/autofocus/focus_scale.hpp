@@ -1,6 +1,6 @@
 #pragma once
 // The length scale every autofocus step is measured in: the depth of field DOF = 2 delta WD / (A M)
-// (PHYSICS.md). With the pixel size on the sample p = delta / M this is 2 p WD / A, which a Microscope can
+// (docs/physics.md). With the pixel size on the sample p = delta / M this is 2 p WD / A, which a Microscope can
 // tell apart from the aperture A, so methods take the DOF given or estimate it from the device.
 
 #include "semvs/devices/microscope.hpp"

@@ -1,7 +1,7 @@
 #pragma once
 // Golden-section search of the sharpness peak over a bracket scaled by the depth of field. Each frame
 // shrinks the bracket by 0.618; it stops when the bracket is narrower than `tolerance_dof` DOF. It assumes
-// a unimodal sharpness curve over the bracket, which holds for a planar sample (PHYSICS.md), and reuses one
+// a unimodal sharpness curve over the bracket, which holds for a planar sample (docs/physics.md), and reuses one
 // interior point per step so that it needs one frame per reduction (Kiefer).
 
 #include "semvs/autofocus/focus_probe.hpp"

@@ -1,5 +1,5 @@
 #pragma once
-// The baseline: the sweep common SEM tools do (PHYSICS.md, static anchors). Each pass scans a span of
+// The baseline: the sweep common SEM tools do (docs/physics.md, static anchors). Each pass scans a span of
 // working distances centred on the previous pass's sharpest one at a fixed step; the default two passes,
 // 50 um at 5 um then 10 um at 1 um, take 11 + 11 = 22 frames. Its span does not scale with the DOF: a
 // sample further than half the first span away is not found (converged = false, peak at the span's edge).

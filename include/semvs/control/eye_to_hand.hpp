@@ -1,5 +1,5 @@
 #pragma once
-// Eye-to-hand kinematics (PHYSICS.md, Cui & Marchand): the SEM is fixed, the sample rides on the stage. A
+// Eye-to-hand kinematics (docs/physics.md, Cui & Marchand): the SEM is fixed, the sample rides on the stage. A
 // stage command is the twist xi = (v, w) of the pivot point in the base frame F (Stage::setVelocity with
 // TwistFrame::kBase). The sample's twist at the SEM frame's origin, expressed in c, is
 //   u = cV_F FJ(q) xi,   FJ = [I, [q]x; 0, I]  (q the pivot point in F),  cV_F = [R, [t]x R; 0, R] of cMf,

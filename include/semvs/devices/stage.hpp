@@ -58,7 +58,7 @@ Eigen::Vector3d pivotInBase(const StagePose& pose, const Eigen::Vector3d& pivot,
 
 // Stage Jacobian FJ: maps a velocity command (v, w) about the pivot, expressed in `frame`, to the twist of
 // the platform at F's origin expressed in F (the twist that cV_F carries to the SEM frame, so the
-// eye-to-hand Jacobian is J = -L cV_F FJ, PHYSICS.md). With q the pivot point in F and R = FRp:
+// eye-to-hand Jacobian is J = -L cV_F FJ, docs/physics.md). With q the pivot point in F and R = FRp:
 //   FJ = [I [q]x; 0 I] * (kBase ? I : diag(R, R)).
 // FJ is always invertible: command = FJ^-1 * desired twist.
 Eigen::Matrix<double, 6, 6> stageJacobian(const Eigen::Vector3d& pivot_in_base, const Eigen::Matrix3d& FRp,

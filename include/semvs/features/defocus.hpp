@@ -1,5 +1,5 @@
 #pragma once
-// The Gaussian defocus model of the SEM (PHYSICS.md, Cui & Marchand) and the derivatives of the gradient
+// The Gaussian defocus model of the SEM (docs/physics.md, Cui & Marchand) and the derivatives of the gradient
 // energy it gives, for the depth part of the hybrid law.
 //
 // Beam: d(f) = sqrt(d0^2 + (2 alpha f)^2), alpha = A / (2 WD), f = W - cZ the focus error of a point;

@@ -1,6 +1,6 @@
 #pragma once
 // The photometric feature (Collewet and Marchand): the image itself, s = I, with the interaction of each
-// pixel from brightness constancy, dI/dt = -grad(I) . dx/dt (PHYSICS.md):
+// pixel from brightness constancy, dI/dt = -grad(I) . dx/dt (docs/physics.md):
 //   parallel    L = [Ix, Iy, 0, -Iy Z, Ix Z, Iy x - Ix y]          x = cX, y = cY (metres)
 //   perspective L = ViSP's vpFeatureLuminance rows                  x = cX/cZ, y = cY/cZ
 // Ix, Iy are the gradient per unit of x, y (grey levels per metre for the parallel model), measured with
