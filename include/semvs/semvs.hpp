@@ -4,6 +4,7 @@
 // (docs/ARCHITECTURE.md); tests/layers/umbrella_header_test.cpp checks that this list is complete.
 
 #include "semvs/core/clock.hpp"
+#include "semvs/core/echo.hpp"
 #include "semvs/core/pose.hpp"
 #include "semvs/core/status.hpp"
 
@@ -22,8 +23,10 @@
 
 #include "semvs/devices/frame.hpp"
 #include "semvs/devices/microscope.hpp"
+#include "semvs/devices/plugin.hpp"
 #include "semvs/devices/sample_motion.hpp"
 #include "semvs/devices/stage.hpp"
+#include "semvs/devices/stage_prediction.hpp"
 
 #include "semvs/devices/sim/beam_from_settings.hpp"
 #include "semvs/devices/sim/render_pyramid.hpp"
@@ -33,13 +36,16 @@
 #include "semvs/devices/sim/simulation.hpp"
 
 #include "semvs/features/defocus.hpp"
+#include "semvs/features/depth_feature.hpp"
 #include "semvs/features/frame_check.hpp"
 #include "semvs/features/photometric.hpp"
+#include "semvs/features/photometric_feature.hpp"
 #include "semvs/features/sharpness.hpp"
 
 #include "semvs/control/coarse_registration.hpp"
 #include "semvs/control/depth_law.hpp"
 #include "semvs/control/eye_to_hand.hpp"
+#include "semvs/control/hybrid_law.hpp"
 #include "semvs/control/hybrid_servo.hpp"
 #include "semvs/control/levenberg_marquardt_law.hpp"
 
@@ -57,6 +63,8 @@
 #include "semvs/calibration/calibration_plots.hpp"
 #include "semvs/calibration/calibration_types.hpp"
 #include "semvs/calibration/calibrator.hpp"
+#include "semvs/calibration/grid_sanity.hpp"
 #include "semvs/calibration/linear_initialization.hpp"
 #include "semvs/calibration/model_selection.hpp"
 #include "semvs/calibration/pattern_detection.hpp"
+#include "semvs/calibration/view_outliers.hpp"
