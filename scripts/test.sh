@@ -71,8 +71,9 @@ concurrency_targets() {
   grep -rlE '^TEST(_F|_P)?\(Concurrency' tests --include='*_test.cpp' | xargs -r -n1 basename | sed 's/\.cpp$//'
 }
 
-# Every pass compiles with precompiled headers (SEMVS_PCH, on by default: cmake/SemvsTargetDefaults.cmake),
-# which roughly halves a from-scratch build (docs/fuzzing.md, "Build time").
+# The gcc passes compile with precompiled headers (SEMVS_PCH, on by default: cmake/SemvsTargetDefaults.cmake),
+# which cut a from-scratch build by about a quarter (docs/fuzzing.md, "Build time"); the clang fuzz pass,
+# which builds four modules only, without them (clang's header checks were not tried).
 # configure DIR COMPILER SANITIZER_FLAGS EXTRA_CMAKE_ARGS...
 configure() {
   local dir=$1 cxx=$2 flags=$3
@@ -142,7 +143,7 @@ fi
 if [ $run_fuzz = 1 ]; then
   pass_header fuzz "build-fuzz/, label fuzz, libFuzzer + AddressSanitizer + UndefinedBehaviorSanitizer"
   configure build-fuzz clang++ "-fsanitize=fuzzer-no-link,address,undefined -fno-sanitize-recover=all" \
-    -DSEMVS_BUILD_TESTS=OFF -DSEMVS_BUILD_APPS=OFF -DSEMVS_BUILD_FUZZ=ON
+    -DSEMVS_BUILD_TESTS=OFF -DSEMVS_BUILD_APPS=OFF -DSEMVS_BUILD_FUZZ=ON -DSEMVS_PCH=OFF
   # shellcheck disable=SC2046
   cmake --build build-fuzz -j "$jobs" --target $(fuzz_targets)
   ctest --test-dir build-fuzz --output-on-failure -j "$jobs" --no-tests=error -L fuzz
