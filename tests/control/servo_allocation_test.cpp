@@ -43,6 +43,12 @@ void counted() {
 }
 }  // namespace
 
+// A sanitizer replaces the allocator itself: interposing malloc on top of it crashes the program, so the
+// allocations are counted in the normal build only and these tests skip under a sanitizer.
+#if defined(__SANITIZE_ADDRESS__) || defined(__SANITIZE_THREAD__)
+#define SEMVS_COUNTING_ALLOCATIONS 0
+#else
+#define SEMVS_COUNTING_ALLOCATIONS 1
 extern "C" {
 void* __libc_malloc(std::size_t);
 void* __libc_calloc(std::size_t, std::size_t);
@@ -99,6 +105,7 @@ void operator delete(void* p, std::size_t) noexcept {
 void operator delete[](void* p, std::size_t) noexcept {
   std::free(p);
 }
+#endif  // SEMVS_COUNTING_ALLOCATIONS
 
 namespace semvs {
 namespace {
@@ -145,6 +152,8 @@ struct ServoAllocation : ::testing::Test {
 
 // The finest rung is where a run spends most of its iterations and what bench/servo_bench times.
 TEST_F(ServoAllocation, FinestRungIterationAllocatesNothing) {
+  if (!SEMVS_COUNTING_ALLOCATIONS)
+    GTEST_SKIP() << "a sanitizer replaces the allocator: counted in the normal build";
   const cv::Mat p = asMat(plus.image), m = asMat(minus.image);
   const int finest = static_cast<int>(servo->options().pyramid.size()) - 1;
   ServoIteration it;
@@ -161,6 +170,8 @@ TEST_F(ServoAllocation, FinestRungIterationAllocatesNothing) {
 }
 
 TEST_F(ServoAllocation, StageLimitPredictionAllocatesNothing) {
+  if (!SEMVS_COUNTING_ALLOCATIONS)
+    GTEST_SKIP() << "a sanitizer replaces the allocator: counted in the normal build";
   Vector6d xi;
   xi << 1e-6, -2e-6, 0.5e-6, 1e-4, -2e-4, 3e-4;
   const StageLimits limits = sim.stage->limits();
