@@ -334,10 +334,15 @@ ServoSummary HybridServo::run(const std::function<void(const ServoIteration&)>& 
   auto finish = [&](StopReason reason, const std::string& message) {
     const Status st = stage_.stop();
     const Status wd = restoreWorkingDistance(sem_, W);
-    summary.stop_reason = reason;
-    summary.converged = reason == StopReason::kConverged;
+    // A stage that did not acknowledge stop() may still be moving: that is what the user must hear first,
+    // whatever ended the loop (a dead link also makes every reachability query answer "no", which would
+    // otherwise read as a workspace limit).
+    summary.stop_reason = st ? reason : StopReason::kStageFault;
+    summary.converged = st && reason == StopReason::kConverged;
     summary.message = message;
-    if (!st && reason != StopReason::kStageFault) summary.message += "; stop() answered: " + st.toString();
+    if (!st && reason != StopReason::kStageFault)
+      summary.message = "stop() failed: " + st.toString() + "; the loop had ended with " +
+                        semvs::toString(reason) + ": " + message;
     summary.working_distance_restored = wd.isOk();
     if (!wd) {
       char buf[96];

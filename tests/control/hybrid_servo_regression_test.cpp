@@ -3,12 +3,14 @@
 // poses out of focus on either side (including a start at the mirror depth), and faults that must stop the
 // stage.
 #include "forwarding_microscope.hpp"
+#include "forwarding_stage.hpp"
 #include "servo_scenario.hpp"
 #include "test_support.hpp"
 
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <cstdio>
 #include <memory>
@@ -301,6 +303,50 @@ TEST(HybridServoRegression, ConvergedRunWithFailedRestoreIsNotOk) {
   EXPECT_NE(f.result.working_distance_after_run, f.result.desired_working_distance);
   expectStageStopped(f.result);
   std::printf("restore refused -> %s\n", s.toString().c_str());
+}
+
+// A stage whose link dies in the middle of an iteration, after the pose was read: from the first
+// reachability query on, every call fails as a dead link does (a remote stage answers "not reachable" when
+// it cannot be asked). The loop must report a stage fault with the link's words, not a workspace limit.
+class LinkDiesMidIteration : public test::ForwardingStage {
+ public:
+  using ForwardingStage::ForwardingStage;
+  std::atomic<bool> armed{false};
+  bool isPoseReachable(const StagePose& pose) const override {
+    if (armed) dead_ = true;
+    return !dead_ && inner_.isPoseReachable(pose);
+  }
+  Status getPose(StagePose* p) override { return dead_ ? lost() : inner_.getPose(p); }
+  Status setVelocity(const vpColVector& t, TwistFrame f, vpColVector* a = nullptr) override {
+    return dead_ ? lost() : inner_.setVelocity(t, f, a);
+  }
+  Status stop() override { return dead_ ? lost() : inner_.stop(); }
+
+ private:
+  static Status lost() { return Status(StatusCode::kCommunicationFailed, "stage link lost (test)"); }
+  mutable std::atomic<bool> dead_{false};
+};
+
+TEST(HybridServoRegression, LinkLostMidIterationIsAStageFaultNotAWorkspaceLimit) {
+  LinkDiesMidIteration* link = nullptr;
+  const test::ScenarioResult r = test::runScenario(
+      defaultScene(), HybridServoOptions(),
+      [&](Simulation&, const ServoIteration& it) {
+        if (it.iteration == 12) link->armed = true;
+      },
+      nullptr, {}, {},
+      [&](SimulatedStage& stage) {
+        auto s = std::make_unique<LinkDiesMidIteration>(stage);
+        link = s.get();
+        return std::unique_ptr<Stage>(std::move(s));
+      });
+  const ServoSummary& s = r.summary;
+  EXPECT_FALSE(s.converged);
+  EXPECT_EQ(s.stop_reason, StopReason::kStageFault) << s.toString();
+  EXPECT_NE(s.message.find("stop() failed"), std::string::npos) << s.message;
+  EXPECT_NE(s.message.find("stage link lost"), std::string::npos) << s.message;
+  EXPECT_LE(s.iterations, 13) << s.toString();
+  std::printf("link lost -> %s\n", s.toString().c_str());
 }
 
 }  // namespace

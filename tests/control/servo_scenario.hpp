@@ -32,13 +32,16 @@ struct ScenarioResult {
 
 // Wraps the simulated SEM for the servo (fault injection); empty: the servo talks to the SEM directly.
 using MicroscopeWrapper = std::function<std::unique_ptr<Microscope>(SimulatedSem&)>;
+// The same for the stage: empty, the servo drives the simulated stage directly.
+using StageWrapper = std::function<std::unique_ptr<Stage>(SimulatedStage&)>;
 
 // Desired frames: 8 per side at the scene's scan speed, averaged (noise / sqrt(8)).
 inline ScenarioResult runScenario(const Scene& scene, const HybridServoOptions& options,
                                   const std::function<void(Simulation&, const ServoIteration&)>& hook = {},
                                   std::shared_ptr<const SampleTexture> texture = nullptr,
                                   const MicroscopeWrapper& wrap = {},
-                                  const SimulatedStageOptions& stage_options = {}) {
+                                  const SimulatedStageOptions& stage_options = {},
+                                  const StageWrapper& wrap_stage = {}) {
   Scene s = scene;
   const StagePose start = s.stage.initial_pose;
   s.stage.initial_pose = s.stage.desired_pose;  // acquire the desired images first
@@ -55,7 +58,9 @@ inline ScenarioResult runScenario(const Scene& scene, const HybridServoOptions& 
   const PhotometricCamera cam{s.sem.pxPerMetre(), s.sem.pyPerMetre(), sim.sem->u0(), sim.sem->v0()};
   std::unique_ptr<Microscope> wrapped = wrap ? wrap(*sim.sem) : nullptr;
   Microscope& sem = wrapped ? *wrapped : *sim.sem;
-  HybridServo servo(sem, *sim.stage, sim.cMf, cam, beamModelFromSettings(s.sem), options);
+  std::unique_ptr<Stage> wrapped_stage = wrap_stage ? wrap_stage(*sim.stage) : nullptr;
+  Stage& stage = wrapped_stage ? *wrapped_stage : *sim.stage;
+  HybridServo servo(sem, stage, sim.cMf, cam, beamModelFromSettings(s.sem), options);
   servo.setDesired(desired);
   r.summary = servo.run([&](const ServoIteration& it) {
     if (hook) hook(sim, it);

@@ -8,6 +8,7 @@
 #include "semvs/devices/sim/simulation.hpp"
 #include "semvs/io/scene.hpp"
 
+#include "forwarding_stage.hpp"
 #include "test_support.hpp"
 
 #include <nlohmann/json.hpp>
@@ -223,9 +224,9 @@ TEST_F(GrpcDevices, AutofocusConvergesWith20msAddedToEveryCall) {
 }
 
 // Records when each velocity command was sent and whether the stage took it.
-class RecordingStage : public Stage {
+class RecordingStage : public test::ForwardingStage {
  public:
-  explicit RecordingStage(Stage& inner) : inner_(inner) {}
+  explicit RecordingStage(Stage& inner) : ForwardingStage(inner) {}
   struct Command {
     WallClock::time_point sent;
     bool accepted;
@@ -241,24 +242,8 @@ class RecordingStage : public Stage {
     commands_.push_back({sent, st.isOk()});
     return st;
   }
-  bool isReferenced() const override { return inner_.isReferenced(); }
-  Status reference() override { return inner_.reference(); }
-  Status getPose(StagePose* pose) override { return inner_.getPose(pose); }
-  Status move(const StagePose& target, const MoveOptions& options = {}) override {
-    return inner_.move(target, options);
-  }
-  Status stop() override { return inner_.stop(); }
-  Status setCommandTimeout(double s) override { return inner_.setCommandTimeout(s); }
-  double commandTimeout() const override { return inner_.commandTimeout(); }
-  Eigen::Vector3d pivot() const override { return inner_.pivot(); }
-  PivotMode pivotMode() const override { return inner_.pivotMode(); }
-  Status setPivot(const Eigen::Vector3d& c, PivotMode mode) override { return inner_.setPivot(c, mode); }
-  bool isPoseReachable(const StagePose& pose) const override { return inner_.isPoseReachable(pose); }
-  MoveStatus moveStatus() override { return inner_.moveStatus(); }
-  const StageLimits& limits() const override { return inner_.limits(); }
 
  private:
-  Stage& inner_;
   mutable std::mutex mutex_;
   std::vector<Command> commands_;
 };
