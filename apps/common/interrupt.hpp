@@ -7,7 +7,7 @@
 // one line and returns 128 + the signal (130 for SIGINT, 143 for SIGTERM). A second signal ends the process
 // at once, with the same exit code, after unlinking the temporaries (OutputSet::unlinkTemporariesNow()).
 
-#include "semvs/devices/microscope.hpp"
+#include "semvs/devices/forwarding_microscope.hpp"
 
 #include <functional>
 #include <stdexcept>
@@ -48,25 +48,10 @@ class OnInterrupt {
 // answers StatusCode::kStopped ("interrupted by SIGINT") without scanning, so the loop ends with "stopped by
 // request" at its next frame. Everything else is forwarded (a run that ends still sets its working distance
 // back).
-class InterruptibleMicroscope : public Microscope {
+class InterruptibleMicroscope : public ForwardingMicroscope {
  public:
-  explicit InterruptibleMicroscope(Microscope& inner) : inner_(inner) {}
+  using ForwardingMicroscope::ForwardingMicroscope;
   Status acquire(Frame* frame) override;
-  Status setWorkingDistance(double m) override { return inner_.setWorkingDistance(m); }
-  double workingDistance() const override { return inner_.workingDistance(); }
-  double magnification() const override { return inner_.magnification(); }
-  Status setMagnification(double m) override { return inner_.setMagnification(m); }
-  int scanSpeed() const override { return inner_.scanSpeed(); }
-  Status setScanSpeed(int s) override { return inner_.setScanSpeed(s); }
-  double frameTime() const override { return inner_.frameTime(); }
-  double pixelSizeX() const override { return inner_.pixelSizeX(); }
-  double pixelSizeY() const override { return inner_.pixelSizeY(); }
-  unsigned width() const override { return inner_.width(); }
-  unsigned height() const override { return inner_.height(); }
-  const MicroscopeLimits& limits() const override { return inner_.limits(); }
-
- private:
-  Microscope& inner_;
 };
 
 // "SIGINT", "SIGTERM" (else "signal N").

@@ -21,6 +21,8 @@
 #include "semvs/io/usage_error.hpp"
 #include "semvs/io/yaml_document.hpp"
 
+#include "semvs/devices/forwarding_microscope.hpp"
+#include "semvs/devices/forwarding_stage.hpp"
 #include "semvs/devices/frame.hpp"
 #include "semvs/devices/microscope.hpp"
 #include "semvs/devices/plugin.hpp"

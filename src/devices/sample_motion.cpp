@@ -147,7 +147,7 @@ Status SampleMotion::check(const StageLimits& limits, double frame_time) const {
 
 MovingSampleMicroscope::MovingSampleMicroscope(Microscope& inner, Stage& stage, const SampleMotion& motion,
                                                std::shared_ptr<Clock> clock)
-    : inner_(inner), stage_(stage), motion_(motion), clock_(std::move(clock)) {
+    : ForwardingMicroscope(inner), stage_(stage), motion_(motion), clock_(std::move(clock)) {
   if (!clock_) throw Error("MovingSampleMicroscope: a clock is needed");
   if (motion_.has_pivot) {
     const Status s = stage_.setPivot(motion_.pivot, PivotMode::kFixed);

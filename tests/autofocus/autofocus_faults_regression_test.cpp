@@ -10,7 +10,7 @@
 
 #include "semvs/devices/sample_motion.hpp"
 
-#include "forwarding_microscope.hpp"
+#include "semvs/devices/forwarding_microscope.hpp"
 #include "sim_fixture.hpp"
 
 #include <gtest/gtest.h>
@@ -27,7 +27,7 @@ namespace {
 // Forwards to a microscope and calls `arm` once `after` frames have been scanned (a fault injected on the
 // simulated SEM or stage); records the working distance of the last frame scanned and the timestamp of the
 // frame scanned right after arming.
-class FaultAfter : public test::ForwardingMicroscope {
+class FaultAfter : public ForwardingMicroscope {
  public:
   FaultAfter(Microscope& inner, std::function<void()> arm, int after)
       : ForwardingMicroscope(inner), arm_(std::move(arm)), after_(after) {}

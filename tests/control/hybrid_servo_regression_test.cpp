@@ -2,8 +2,8 @@
 // tilted 5 deg. 50 seeded starts in the servo's test box, the photometric-only law against depth, desired
 // poses out of focus on either side (including a start at the mirror depth), and faults that must stop the
 // stage.
-#include "forwarding_microscope.hpp"
-#include "forwarding_stage.hpp"
+#include "semvs/devices/forwarding_microscope.hpp"
+#include "semvs/devices/forwarding_stage.hpp"
 #include "servo_scenario.hpp"
 #include "test_support.hpp"
 
@@ -269,7 +269,7 @@ TEST(HybridServoRegression, FailedRestoreAfterAFaultIsReported) {
 
 // Refuses every setting of exactly `refused` metres (the desired working distance: only the restore asks for
 // it).
-class RefusesOneSetting : public test::ForwardingMicroscope {
+class RefusesOneSetting : public ForwardingMicroscope {
  public:
   RefusesOneSetting(Microscope& inner, double refused) : ForwardingMicroscope(inner), refused_(refused) {}
   Status setWorkingDistance(double m) override {
@@ -308,7 +308,7 @@ TEST(HybridServoRegression, ConvergedRunWithFailedRestoreIsNotOk) {
 // A stage whose link dies in the middle of an iteration, after the pose was read: from the first
 // reachability query on, every call fails as a dead link does (a remote stage answers "not reachable" when
 // it cannot be asked). The loop must report a stage fault with the link's words, not a workspace limit.
-class LinkDiesMidIteration : public test::ForwardingStage {
+class LinkDiesMidIteration : public ForwardingStage {
  public:
   using ForwardingStage::ForwardingStage;
   std::atomic<bool> armed{false};

@@ -8,7 +8,7 @@
 #include "semvs/devices/sim/simulation.hpp"
 #include "semvs/io/scene.hpp"
 
-#include "forwarding_stage.hpp"
+#include "semvs/devices/forwarding_stage.hpp"
 #include "test_support.hpp"
 
 #include <nlohmann/json.hpp>
@@ -224,7 +224,7 @@ TEST_F(GrpcDevices, AutofocusConvergesWith20msAddedToEveryCall) {
 }
 
 // Records when each velocity command was sent and whether the stage took it.
-class RecordingStage : public test::ForwardingStage {
+class RecordingStage : public ForwardingStage {
  public:
   explicit RecordingStage(Stage& inner) : ForwardingStage(inner) {}
   struct Command {

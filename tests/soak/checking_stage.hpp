@@ -6,7 +6,7 @@
 // method added to Stage costs one line here.
 
 #include "semvs/core/pose.hpp"
-#include "semvs/devices/stage.hpp"
+#include "semvs/devices/forwarding_stage.hpp"
 
 #include <cmath>
 #include <functional>
@@ -23,14 +23,13 @@ struct StageCheckCounts {
   std::vector<std::string> notes;  // the first few violations, for the report
 };
 
-class CheckingStage : public Stage {
+class CheckingStage : public ForwardingStage {
  public:
   // `true_pose` gives the stage's pose now, without going through the Stage interface (ground truth: the
   // simulator's, so that checking injects no command and consumes no fault).
   CheckingStage(Stage& inner, std::function<StagePose()> true_pose)
-      : inner_(inner), true_pose_(std::move(true_pose)) {}
+      : ForwardingStage(inner), true_pose_(std::move(true_pose)) {}
 
-  bool isReferenced() const override { return inner_.isReferenced(); }
   Status reference() override { return watch(inner_.reference()); }
   Status getPose(StagePose* pose) override { return watch(inner_.getPose(pose)); }
   Status move(const StagePose& target, const MoveOptions& options = {}) override {
@@ -40,16 +39,11 @@ class CheckingStage : public Stage {
     return watch((checkTwist(twist), inner_.setVelocity(twist, frame, applied)));
   }
   Status stop() override { return watch(inner_.stop()); }
-  Eigen::Vector3d pivot() const override { return inner_.pivot(); }
-  PivotMode pivotMode() const override { return inner_.pivotMode(); }
   Status setPivot(const Eigen::Vector3d& p, PivotMode mode) override {
     return watch(inner_.setPivot(p, mode));
   }
-  bool isPoseReachable(const StagePose& pose) const override { return inner_.isPoseReachable(pose); }
   MoveStatus moveStatus() override { return watch(inner_.moveStatus()); }
-  const StageLimits& limits() const override { return inner_.limits(); }
   Status setCommandTimeout(double seconds) override { return watch(inner_.setCommandTimeout(seconds)); }
-  double commandTimeout() const override { return inner_.commandTimeout(); }
 
   // Checks the true pose now (the harness calls it after every frame too).
   void checkPose() {
@@ -95,7 +89,6 @@ class CheckingStage : public Stage {
       note(&counts.command_violations, "twist above the speed limits");
   }
 
-  Stage& inner_;
   std::function<StagePose()> true_pose_;
 };
 

@@ -20,7 +20,7 @@
 #include "semvs/io/scene.hpp"
 
 #include "checking_stage.hpp"
-#include "forwarding_microscope.hpp"
+#include "semvs/devices/forwarding_microscope.hpp"
 #include "test_support.hpp"
 
 #include <gtest/gtest.h>
@@ -90,7 +90,7 @@ std::vector<Fault> randomFaults(std::mt19937_64& rng, int horizon) {
 
 // The SEM as the algorithms see it: arms the scheduled faults, checks every setting for NaN, and has the
 // stage's pose checked after every frame.
-class FaultyMicroscope : public test::ForwardingMicroscope {
+class FaultyMicroscope : public ForwardingMicroscope {
  public:
   FaultyMicroscope(Simulation& sim, test::CheckingStage& checked, std::vector<Fault> faults)
       : ForwardingMicroscope(*sim.sem), sim_(sim), checked_(checked), faults_(std::move(faults)) {}

@@ -9,7 +9,7 @@
 // frame and a half, so a frame that does not come (a frame timeout) stops the stage.
 
 #include "semvs/core/clock.hpp"
-#include "semvs/devices/microscope.hpp"
+#include "semvs/devices/forwarding_microscope.hpp"
 #include "semvs/devices/stage.hpp"
 
 #include <visp3/core/vpColVector.h>
@@ -54,7 +54,7 @@ constexpr double kMaxMotionPivot = 1.0;       // m, each coordinate
 // to 60 characters) and the bad key.
 SampleMotion parseSampleMotion(const std::string& spec);
 
-class MovingSampleMicroscope : public Microscope {
+class MovingSampleMicroscope : public ForwardingMicroscope {
  public:
   // Sets the pivot (if the motion has one) now; the motion's time starts at the first acquire().
   MovingSampleMicroscope(Microscope& inner, Stage& stage, const SampleMotion& motion,
@@ -68,24 +68,11 @@ class MovingSampleMicroscope : public Microscope {
   Status acquire(Frame* frame) override;
   // The failed stage command's status from the last acquire(); ok if its stage command succeeded.
   const Status& stageStatus() const { return stage_status_; }
-  double workingDistance() const override { return inner_.workingDistance(); }
-  Status setWorkingDistance(double metres) override { return inner_.setWorkingDistance(metres); }
-  double magnification() const override { return inner_.magnification(); }
-  Status setMagnification(double m) override { return inner_.setMagnification(m); }
-  int scanSpeed() const override { return inner_.scanSpeed(); }
-  Status setScanSpeed(int s) override { return inner_.setScanSpeed(s); }
-  double frameTime() const override { return inner_.frameTime(); }
-  double pixelSizeX() const override { return inner_.pixelSizeX(); }
-  double pixelSizeY() const override { return inner_.pixelSizeY(); }
-  unsigned width() const override { return inner_.width(); }
-  unsigned height() const override { return inner_.height(); }
-  const MicroscopeLimits& limits() const override { return inner_.limits(); }
 
   // Time since the motion started (0 before the first scan).
   double motionTime() const;
 
  private:
-  Microscope& inner_;
   Stage& stage_;
   SampleMotion motion_;
   std::shared_ptr<Clock> clock_;

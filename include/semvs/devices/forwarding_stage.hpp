@@ -1,14 +1,17 @@
 #pragma once
-// A Stage that forwards every call to another one: tests derive from it and override only the calls they
-// watch or break (a recorder of commands, a link that dies mid-run).
+// A Stage that forwards every call to another one: decorators derive from it and override only the calls
+// they change (a checker of every command, a recorder, a link that dies in a test), so that a call added to
+// Stage, such as supportsVelocity(), is forwarded in one place.
 
 #include "semvs/devices/stage.hpp"
 
-namespace semvs::test {
+namespace semvs {
 
 class ForwardingStage : public Stage {
  public:
   explicit ForwardingStage(Stage& inner) : inner_(inner) {}
+  ForwardingStage(const ForwardingStage&) = delete;
+  ForwardingStage& operator=(const ForwardingStage&) = delete;
   bool isReferenced() const override { return inner_.isReferenced(); }
   Status reference() override { return inner_.reference(); }
   Status getPose(StagePose* pose) override { return inner_.getPose(pose); }
@@ -33,4 +36,4 @@ class ForwardingStage : public Stage {
   Stage& inner_;
 };
 
-}  // namespace semvs::test
+}  // namespace semvs

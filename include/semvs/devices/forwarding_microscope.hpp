@@ -1,14 +1,17 @@
 #pragma once
-// A Microscope that forwards every call to another one: tests derive from it and override only the calls
-// they watch or break (a refused setting, a fault armed after some frames).
+// A Microscope that forwards every call to another one: decorators derive from it and override only the
+// calls they change (a moving sample commanded before each scan, a scan refused after an interrupt, a fault
+// armed in a test), so that a call added to Microscope is forwarded in one place.
 
 #include "semvs/devices/microscope.hpp"
 
-namespace semvs::test {
+namespace semvs {
 
 class ForwardingMicroscope : public Microscope {
  public:
   explicit ForwardingMicroscope(Microscope& inner) : inner_(inner) {}
+  ForwardingMicroscope(const ForwardingMicroscope&) = delete;
+  ForwardingMicroscope& operator=(const ForwardingMicroscope&) = delete;
   Status acquire(Frame* frame) override { return inner_.acquire(frame); }
   double workingDistance() const override { return inner_.workingDistance(); }
   Status setWorkingDistance(double m) override { return inner_.setWorkingDistance(m); }
@@ -27,4 +30,4 @@ class ForwardingMicroscope : public Microscope {
   Microscope& inner_;
 };
 
-}  // namespace semvs::test
+}  // namespace semvs
