@@ -7,10 +7,6 @@
 
 namespace semvs {
 
-const char* toString(CameraModelKind kind) {
-  return kind == CameraModelKind::kParallel ? "parallel" : "perspective";
-}
-
 const char* toString(DistortionModel model) {
   switch (model) {
     case DistortionModel::kNone:
@@ -21,12 +17,6 @@ const char* toString(DistortionModel model) {
       return "full";
   }
   return "?";
-}
-
-CameraModelKind parseCameraModelKind(const std::string& text) {
-  if (text == "parallel") return CameraModelKind::kParallel;
-  if (text == "perspective") return CameraModelKind::kPerspective;
-  throw Error("unknown camera model '" + text + "': expected parallel or perspective");
 }
 
 DistortionModel parseDistortionModel(const std::string& text) {

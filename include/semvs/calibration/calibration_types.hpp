@@ -3,6 +3,8 @@
 // frame o) and, per view, the detected image points in the same order (pixels). Independent of how the
 // points were found, so that synthetic point sets and detections go through the same solver.
 
+#include "semvs/camera/camera_model.hpp"  // CameraModelKind, toString, parseCameraModelKind
+
 #include <Eigen/Core>
 
 #include <string>
@@ -10,13 +12,10 @@
 
 namespace semvs {
 
-enum class CameraModelKind { kParallel, kPerspective };
 enum class DistortionModel { kNone, kRadial, kFull };  // full = radial k, skew, spiral s1 and s2
 
-const char* toString(CameraModelKind kind);   // "parallel" | "perspective"
 const char* toString(DistortionModel model);  // "none" | "radial" | "full"
 // Throws semvs::Error naming the accepted words.
-CameraModelKind parseCameraModelKind(const std::string& text);
 DistortionModel parseDistortionModel(const std::string& text);
 
 struct CalibrationView {
