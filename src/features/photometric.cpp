@@ -135,9 +135,15 @@ double derivativeY(const cv::Mat& image, int row, int col) {
   return derivativeAlongColumn(image.ptr<float>(row) + col, static_cast<std::ptrdiff_t>(image.step1()));
 }
 
+PhotometricCamera PhotometricCamera::from(const CameraModel& model) {
+  model.validate();
+  return {model.px, model.py, model.u0, model.v0};
+}
+
 PhotometricCamera PhotometricCamera::atLevel(int level) const {
+  // cv::pyrDown keeps the even samples of its blur: level-L column j is level-0 column 2^L j.
   const double s = std::ldexp(1.0, -level);
-  return {px * s, py * s, (u0 + 0.5) * s - 0.5, (v0 + 0.5) * s - 0.5};
+  return {px * s, py * s, u0 * s, v0 * s};
 }
 
 DepthPlane DepthPlane::constant(double Z, PhotometricModel model) {

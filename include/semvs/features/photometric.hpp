@@ -11,6 +11,8 @@
 // without the N x 6 matrix (the servo's hot path), and photometricInteraction() builds the explicit
 // N x 6 matrix for tests and for comparison with ViSP.
 
+#include "semvs/camera/camera_model.hpp"
+
 #include <visp3/core/vpColVector.h>
 #include <visp3/core/vpHomogeneousMatrix.h>
 #include <visp3/core/vpMatrix.h>
@@ -34,8 +36,12 @@ enum class GradientSource { kDesired, kCurrent, kMean };
 // pixels per unit normalized coordinate.
 struct PhotometricCamera {
   double px = 1, py = 1, u0 = 0, v0 = 0;
+  // The intrinsics of the library's camera model (camera/camera_model.hpp). The feature has no distortion
+  // term: the servo compares images taken through the same distortion, so it moves the error's zero only
+  // through the interaction, which distortion bends by the k r^2, skew and spiral terms (docs/camera.md).
+  static PhotometricCamera from(const CameraModel& model);
   // The same camera on the image of pyramid level `level` (cv::pyrDown halves the size each level; a
-  // level-L pixel centre j sits at 2^L (j + 0.5) - 0.5 on level 0).
+  // level-L pixel centre j sits at 2^L j on level 0, as CameraModel::atLevel).
   PhotometricCamera atLevel(int level) const;
 };
 
