@@ -2,11 +2,13 @@
 // stage.desired_pose (as a lab would: the stage is moved there and frames are scanned at the run's scan
 // speed), moves the stage to stage.initial_pose, and servos back; reports the true final pose error.
 // With --devices the stage and the SEM come from a device plugin; the scene then gives the servo's model
-// (camera, cMf, beam) and the two poses, and the pose error is the stage's reported one.
+// (camera, cMf, beam) and the two poses, and the pose error is the stage's reported one. --camera FILE takes
+// the servo's model of the SEM camera from a calibration file instead of the scene's pixel size.
 #include "cli.hpp"
 #include "devices.hpp"
 #include "interrupt.hpp"
 
+#include "semvs/calibration/camera_file.hpp"
 #include "semvs/control/hybrid_servo.hpp"
 #include "semvs/core/pose.hpp"
 #include "semvs/core/status.hpp"
@@ -15,6 +17,7 @@
 #include "semvs/io/output_set.hpp"
 #include "semvs/io/plot.hpp"
 #include "semvs/io/scene.hpp"
+#include "semvs/io/usage_error.hpp"
 
 #include <nlohmann/json.hpp>
 #include <opencv2/imgproc.hpp>
@@ -23,6 +26,7 @@
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
+#include <optional>
 #include <sstream>
 
 namespace fs = std::filesystem;
@@ -108,11 +112,40 @@ void writePlots(semvs::OutputSet& outputs, const std::string& dir, const std::ve
                   o);
 }
 
+// --camera FILE: the camera model in it, which must be the parallel one of the servo's photometric law.
+std::optional<semvs::CameraModel> loadServoCamera(const std::string& camera_file) {
+  if (camera_file.empty()) return std::nullopt;
+  const semvs::CameraModel m = semvs::loadCameraModel(camera_file);
+  if (m.kind != semvs::CameraModelKind::kParallel)
+    throw semvs::UsageError(camera_file +
+                            ": a perspective camera; the servo's photometric law needs the parallel model "
+                            "(an SEM at about 500x and above)");
+  return m;
+}
+
+// The servo's model of the SEM camera: the file's, which must be for the microscope's frames (exit 2), or
+// the scene's pixel size with the image centre as (u0, v0), as the simulated SEM's.
+semvs::CameraModel servoCamera(const std::string& camera_file, const std::optional<semvs::CameraModel>& file,
+                               const semvs::SemSettings& scene, const semvs::Microscope& sem) {
+  const unsigned w = sem.width(), h = sem.height();
+  if (!file) {
+    semvs::CameraModel m;  // parallel, no distortion
+    m.px = scene.pxPerMetre(), m.py = scene.pyPerMetre(), m.u0 = (w - 1) / 2.0, m.v0 = (h - 1) / 2.0;
+    m.width = w, m.height = h;
+    return m;
+  }
+  if (file->width != w || file->height != h)
+    throw semvs::UsageError(camera_file + ": the camera is for " + std::to_string(file->width) + "x" +
+                            std::to_string(file->height) + " images, the microscope's frames are " +
+                            std::to_string(w) + "x" + std::to_string(h));
+  return *file;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
   CLI::App app{"Hybrid 6-DoF visual servoing on the simulated SEM for a scene file.", kProgram};
-  std::string scene_file, json_out, log_out, plots_dir;
+  std::string scene_file, json_out, log_out, plots_dir, camera_file;
   int max_iterations = 300;
   app.add_option("--scene", scene_file, "scene file (YAML, see docs/scene-file.md)")
       ->required()
@@ -123,6 +156,10 @@ int main(int argc, char** argv) {
       ->check(semvs::cli::nonEmptyPath());
   app.add_option("--plots", plots_dir, "write error and velocity plots and I - I* images to this directory")
       ->check(semvs::cli::nonEmptyPath());
+  app.add_option("--camera", camera_file,
+                 "the SEM camera model: a calib.yaml of semvs-calibrate (parallel) or a ViSP camera XML "
+                 "(docs/camera.md); default: the scene's pixel size and image centre")
+      ->check(semvs::cli::inputFile("camera"));
   app.add_option("--max-iterations", max_iterations, "iteration budget (frames)")
       ->check(CLI::Range(1, 100000));
   semvs::cli::DeviceOptions devices;
@@ -146,6 +183,7 @@ int main(int argc, char** argv) {
     // Checked before the run, written together after it (docs/outputs.md).
     semvs::OutputSet outputs;
     semvs::cli::declareSceneInputs(outputs, scene_file, scene);
+    if (!camera_file.empty()) outputs.addInput(camera_file, "--camera");
     semvs::cli::declareRunOutputs(outputs, {json_out, log_out, plots_dir},
                                   {std::begin(kPlotFiles), std::end(kPlotFiles)});
     if (devices.fromPlugin()) {
@@ -153,6 +191,7 @@ int main(int argc, char** argv) {
       outputs.addInput(devices.config, "--device-config");
     }
     outputs.check();
+    const std::optional<semvs::CameraModel> file_camera = loadServoCamera(camera_file);
     semvs::HybridServoOptions options;
     options.max_iterations = max_iterations;
     options.validate();
@@ -166,10 +205,12 @@ int main(int argc, char** argv) {
     semvs::Stage* stage = nullptr;
     semvs::Microscope* microscope = nullptr;
     vpHomogeneousMatrix cMs_desired;
+    semvs::CameraModel camera_model;
     semvs::Status st;
     if (devices.fromPlugin()) {
       lab = semvs::cli::openDevices(devices);
       stage = lab.stage.get(), microscope = lab.microscope.get();
+      camera_model = servoCamera(camera_file, file_camera, scene.sem, *microscope);
       sim.cMf = semvs::semFromStageBase(scene.sem.working_distance);
       st = stage->move(desired_pose);
       if (!st) throw Error("stage.desired_pose " + desired_pose.toString() + ": " + st.toString());
@@ -177,6 +218,7 @@ int main(int argc, char** argv) {
     } else {
       sim = semvs::makeSimulation(at_desired);
       stage = sim.stage.get(), microscope = sim.sem.get();
+      camera_model = servoCamera(camera_file, file_camera, scene.sem, *microscope);
       cMs_desired = sim.sampleInSem(sim.clock->now());
     }
     // The pose error's pose: the simulator's truth, or what the lab's stage reports (NaN if it cannot).
@@ -199,9 +241,7 @@ int main(int argc, char** argv) {
     if (sim.sem) sim.sem->renderNoiseFree(sim.sampleInSem(sim.clock->now()), &start_clean);
     const double sim_t0 = sim.clock ? sim.clock->now() : 0.0;
 
-    // The image centre, as the simulated SEM's (u0, v0).
-    const semvs::PhotometricCamera camera{scene.sem.pxPerMetre(), scene.sem.pyPerMetre(),
-                                          (microscope->width() - 1) / 2.0, (microscope->height() - 1) / 2.0};
+    const semvs::PhotometricCamera camera = semvs::PhotometricCamera::from(camera_model);
     // A signal also ends the scans (interrupt.hpp): the servo stops at its next frame or stage command.
     semvs::cli::InterruptibleMicroscope sem(*microscope);
     semvs::HybridServo servo(sem, *stage, sim.cMf, camera, semvs::beamModelFromSettings(scene.sem), options);
@@ -259,6 +299,8 @@ int main(int argc, char** argv) {
       j["converged"] = summary.converged;
       j["iterations"] = summary.iterations;
       j["registration_moves"] = summary.registration_moves;
+      j["camera_source"] = camera_file.empty() ? std::string("scene") : camera_file;
+      j["camera"] = camera_model.toString();
       if (sim.clock) j["sim_time_s"] = sim.clock->now() - sim_t0;
       j["wall_time_s"] = wall;
       j["final_pose_error"] = {{"x_m", final_error.x},         {"y_m", final_error.y},

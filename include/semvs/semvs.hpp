@@ -8,6 +8,7 @@
 #include "semvs/core/pose.hpp"
 #include "semvs/core/status.hpp"
 
+#include "semvs/camera/camera_model.hpp"
 #include "semvs/camera/distortion.hpp"
 #include "semvs/camera/parallel_projection.hpp"
 #include "semvs/camera/perspective_projection.hpp"
@@ -63,6 +64,7 @@
 #include "semvs/calibration/calibration_plots.hpp"
 #include "semvs/calibration/calibration_types.hpp"
 #include "semvs/calibration/calibrator.hpp"
+#include "semvs/calibration/camera_file.hpp"
 #include "semvs/calibration/grid_sanity.hpp"
 #include "semvs/calibration/linear_initialization.hpp"
 #include "semvs/calibration/model_selection.hpp"

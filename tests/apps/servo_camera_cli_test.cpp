@@ -1,0 +1,117 @@
+// semvs-servo --camera FILE: the servo's model of the SEM camera from a calibration file. A calib.yaml with
+// the scene's own intrinsics gives the run the scene gives; a camera for other frames, or a perspective one,
+// is one line on stderr and exit 2; a bad file is one line naming it and exit 1.
+#include "semvs/calibration/calibration_io.hpp"
+#include "semvs/io/scene.hpp"
+#include "test_support.hpp"
+
+#include <nlohmann/json.hpp>
+
+#include <gtest/gtest.h>
+
+#include <fstream>
+
+namespace semvs {
+namespace {
+
+int lineCount(const std::string& s) {
+  int n = 0;
+  for (char c : s) n += c == '\n';
+  return n;
+}
+
+class ServoCameraCli : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = test::scratchDirectory("ServoCameraCli");
+    scene_ = loadScene(test::dataPath("scenes/default.yaml"));
+  }
+  // calib.yaml with the scene's own intrinsics (what the servo takes from the scene), at `width` x `height`.
+  std::string sceneCalibration(unsigned width, unsigned height,
+                               CameraModelKind kind = CameraModelKind::kParallel, double px_scale = 1) {
+    CalibrationFile f;
+    f.model = kind;
+    f.width = width, f.height = height;
+    f.px = px_scale * scene_.sem.pxPerMetre(), f.py = scene_.sem.pyPerMetre();
+    f.u0 = (width - 1) / 2.0, f.v0 = (height - 1) / 2.0;
+    f.rms_px = 0.1;
+    const std::string path = dir_ + "/calib" + std::to_string(files_++) + ".yaml";
+    saveCalibrationYaml(f, path);
+    return path;
+  }
+  test::CommandResult servo(const std::string& args) {
+    return test::runCommand("timeout 300 " + test::app("semvs-servo") + " --scene " +
+                            test::dataPath("scenes/default.yaml") + " " + args);
+  }
+  void expectOneLine(const test::CommandResult& r, int code, const std::string& must_contain) {
+    EXPECT_EQ(r.exit_code, code) << r.err;
+    EXPECT_EQ(lineCount(r.err), 1) << r.err;
+    EXPECT_NE(r.err.find(must_contain), std::string::npos) << "expected: " << must_contain << "\n" << r.err;
+  }
+  std::string dir_;
+  Scene scene_;
+  int files_ = 0;
+};
+
+// Five iterations (through the first coarse rungs) of the deterministic simulation: every number of the
+// summary equal, only the camera's source differs.
+TEST_F(ServoCameraCli, SceneIntrinsicsFromAFileGiveTheSameRun) {
+  const std::string calib = sceneCalibration(scene_.sem.width, scene_.sem.height);
+  const std::string a = dir_ + "/scene.json", b = dir_ + "/file.json";
+  const test::CommandResult ra = servo("--max-iterations 5 --json " + a);
+  const test::CommandResult rb = servo("--max-iterations 5 --json " + b + " --camera " + calib);
+  EXPECT_EQ(ra.exit_code, rb.exit_code) << ra.err << rb.err;
+  nlohmann::json ja = nlohmann::json::parse(test::readFile(a), nullptr, false);
+  nlohmann::json jb = nlohmann::json::parse(test::readFile(b), nullptr, false);
+  ASSERT_TRUE(ja.is_object() && jb.is_object()) << ra.err << rb.err;
+  EXPECT_EQ(ja["camera_source"], "scene");
+  EXPECT_EQ(jb["camera_source"], calib);
+  EXPECT_EQ(ja["camera"], jb["camera"]);
+  EXPECT_EQ(ja["iterations"].get<int>(), 5);
+  for (nlohmann::json* j : {&ja, &jb}) {
+    j->erase("camera_source");
+    j->erase("wall_time_s");
+  }
+  EXPECT_EQ(ja, jb) << ja.dump(1) << "\n" << jb.dump(1);
+  // The printed iterations too.
+  EXPECT_EQ(ra.out, rb.out);
+}
+
+// The file is what the servo uses: other intrinsics (px 20 % larger) give another run.
+TEST_F(ServoCameraCli, OtherIntrinsicsInTheFileChangeTheRun) {
+  const std::string same = sceneCalibration(scene_.sem.width, scene_.sem.height);
+  const std::string other =
+      sceneCalibration(scene_.sem.width, scene_.sem.height, CameraModelKind::kParallel, 1.2);
+  const std::string a = dir_ + "/same.json", b = dir_ + "/other.json";
+  const test::CommandResult ra = servo("--max-iterations 2 --json " + a + " --camera " + same);
+  const test::CommandResult rb = servo("--max-iterations 2 --json " + b + " --camera " + other);
+  const nlohmann::json ja = nlohmann::json::parse(test::readFile(a), nullptr, false);
+  const nlohmann::json jb = nlohmann::json::parse(test::readFile(b), nullptr, false);
+  ASSERT_TRUE(ja.is_object() && jb.is_object()) << ra.err << rb.err;
+  EXPECT_NE(jb["camera"].get<std::string>().find("px 10764000 px/m"), std::string::npos) << jb["camera"];
+  EXPECT_NE(ra.out, rb.out);
+}
+
+TEST_F(ServoCameraCli, CameraForOtherFramesIsUsage) {
+  const std::string calib = sceneCalibration(640, 480);
+  expectOneLine(servo("--camera " + calib), 2,
+                calib + ": the camera is for 640x480 images, the microscope's frames are 1024x768");
+}
+
+TEST_F(ServoCameraCli, PerspectiveCameraIsUsage) {
+  const std::string calib = sceneCalibration(1024, 768, CameraModelKind::kPerspective);
+  expectOneLine(servo("--camera " + calib), 2, calib + ": a perspective camera");
+}
+
+TEST_F(ServoCameraCli, BadCameraFileIsOneLineNamingIt) {
+  const std::string path = dir_ + "/bad.yaml";
+  test::writeFile(path, "model: parallel\n");
+  expectOneLine(servo("--camera " + path), 1, path + ": ");
+}
+
+TEST_F(ServoCameraCli, MissingCameraFileIsUsage) {
+  expectOneLine(servo("--camera " + dir_ + "/none.yaml"), 2, dir_ + "/none.yaml");
+}
+
+}  // namespace
+}  // namespace semvs
