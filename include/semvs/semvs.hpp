@@ -68,3 +68,6 @@
 #include "semvs/calibration/model_selection.hpp"
 #include "semvs/calibration/pattern_detection.hpp"
 #include "semvs/calibration/view_outliers.hpp"
+
+#include "semvs/tracking/focus_curve_fit.hpp"
+#include "semvs/tracking/particle_filter_depth.hpp"
