@@ -74,15 +74,15 @@ ParticleFilterDepth::ParticleFilterDepth(const DepthObservationModel& model,
 }
 
 void ParticleFilterDepth::reset() {
-  rng_.seed(options_.seed);
-  normal_.reset();
-  std::uniform_real_distribution<double> uniform(options_.initial_depth - options_.initial_range,
-                                                 options_.initial_depth + options_.initial_range);
+  rng_ = cv::RNG(options_.seed);
+  const double lo = options_.initial_depth - options_.initial_range;
+  const double hi = options_.initial_depth + options_.initial_range;
   const double w = 1.0 / static_cast<double>(z_.size());
   for (size_t i = 0; i < z_.size(); ++i) {
-    z_[i] = uniform(rng_);
-    v_[i] = options_.initial_velocity_std * normal_(rng_);
+    z_[i] = rng_.uniform(lo, hi);
+    v_[i] = rng_.gaussian(options_.initial_velocity_std);
     w_[i] = w;
+    log_w_[i] = std::log(w);
   }
   computeEstimate();
   estimate_.effective_sample_size = static_cast<double>(z_.size());
@@ -94,27 +94,38 @@ void ParticleFilterDepth::predict(double dt) {
   const double beta = options_.velocity_noise * std::sqrt(dt);
   for (size_t i = 0; i < z_.size(); ++i) {
     z_[i] += dt * v_[i];
-    v_[i] = alpha * v_[i] + beta * normal_(rng_);
+    v_[i] = alpha * v_[i] + rng_.gaussian(beta);
   }
 }
 
 void ParticleFilterDepth::weigh(double sharpness, double working_distance) {
-  // In logs, shifted by the largest, so that a frame far from every particle's prediction does not
-  // underflow every weight to zero.
+  // The log-weights are kept (log_w_), so that no log is taken per particle; shifted by the largest each
+  // frame, so that a frame far from every particle's prediction does not underflow every weight to zero.
+  // The curve is evaluated inline in its normalised coordinate u = u_w - z / scale.
+  const FocusCurve& c = model_.curve;
+  const double inv_scale = 1.0 / c.scale;
+  const double u_w = (working_distance + model_.focus_coordinate - c.centre) * inv_scale;
   const double inv2s2 = 0.5 / (model_.sigma * model_.sigma);
+  const size_t n = z_.size();
   double max_log = -std::numeric_limits<double>::infinity();
-  for (size_t i = 0; i < z_.size(); ++i) {
-    const double r = sharpness - model_.predict(working_distance - z_[i]);
-    log_w_[i] = std::log(w_[i]) - inv2s2 * r * r;
+  for (size_t i = 0; i < n; ++i) {
+    const double u = u_w - z_[i] * inv_scale;
+    const double g = c.g_scale * (c.a[0] + u * (c.a[1] + u * c.a[2])) / (c.b[0] + u * (c.b[1] + u));
+    const double r = sharpness - g;
+    log_w_[i] -= inv2s2 * r * r;
     max_log = std::max(max_log, log_w_[i]);
   }
   double sum = 0;
-  for (size_t i = 0; i < z_.size(); ++i) {
-    w_[i] = std::exp(log_w_[i] - max_log);
+  for (size_t i = 0; i < n; ++i) {
+    log_w_[i] -= max_log;
+    w_[i] = std::exp(log_w_[i]);
     sum += w_[i];
   }
-  const double inv = 1.0 / sum;
-  for (double& w : w_) w *= inv;
+  const double inv = 1.0 / sum, log_sum = std::log(sum);
+  for (size_t i = 0; i < n; ++i) {
+    w_[i] *= inv;
+    log_w_[i] -= log_sum;
+  }
 }
 
 void ParticleFilterDepth::computeEstimate() {
@@ -141,7 +152,7 @@ void ParticleFilterDepth::computeEstimate() {
 void ParticleFilterDepth::resampleSystematic() {
   const size_t n = z_.size();
   const double step = 1.0 / static_cast<double>(n);
-  const double u0 = std::uniform_real_distribution<double>(0.0, step)(rng_);
+  const double u0 = rng_.uniform(0.0, step);
   double cumulative = w_[0];
   size_t j = 0;
   for (size_t k = 0; k < n; ++k) {
@@ -153,6 +164,7 @@ void ParticleFilterDepth::resampleSystematic() {
   z_.swap(z_spare_);
   v_.swap(v_spare_);
   std::fill(w_.begin(), w_.end(), step);
+  std::fill(log_w_.begin(), log_w_.end(), std::log(step));
 }
 
 DepthEstimate ParticleFilterDepth::update(double sharpness, double working_distance, double dt) {

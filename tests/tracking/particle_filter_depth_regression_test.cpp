@@ -10,6 +10,7 @@
 #include "semvs/devices/sample_motion.hpp"
 #include "semvs/devices/sim/simulation.hpp"
 #include "semvs/features/sharpness.hpp"
+#include "semvs/io/plot.hpp"
 #include "semvs/io/scene.hpp"
 #include "test_support.hpp"
 
@@ -18,6 +19,9 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
+#include <string>
+#include <vector>
 
 namespace semvs {
 namespace {
@@ -36,7 +40,7 @@ double sharpnessOf(const Frame& frame) {
 
 // The sweep: the sample at rest in the focus plane (stage pose zero), working distance +-4 DOF in DOF/4
 // steps, one frame each.
-FocusCurveFit sweepAndFit(uint64_t seed) {
+FocusCurveFit sweepAndFit(uint64_t seed, std::vector<double>* w_out, std::vector<double>* g_out) {
   Simulation sim = makeSimulation(trackingScene(0, seed));
   const double dof = sim.scene.sem.depthOfField(), w0 = sim.scene.sem.working_distance;
   std::vector<double> w, g;
@@ -47,6 +51,8 @@ FocusCurveFit sweepAndFit(uint64_t seed) {
     w.push_back(frame.working_distance);
     g.push_back(sharpnessOf(frame));
   }
+  *w_out = w;
+  *g_out = g;
   return fitFocusCurve(w, g);
 }
 
@@ -59,8 +65,67 @@ struct TrackResult {
   double ms_per_update = 0;
 };
 
-TrackResult track(double wobble, int frames, uint64_t seed) {
-  const FocusCurveFit fit = sweepAndFit(seed);
+// The sweep with its fit, and the tracked depth against the truth, as PNG in the test's scratch folder.
+void writePlots(const FocusCurveFit& fit, const std::vector<double>& w, const std::vector<double>& g,
+                const std::vector<PlotSeries>& tracking, double dof) {
+  const std::string dir = test::scratchDirectory("tracking");
+  PlotSeries samples{"gradient energy of the frames", {}, g};
+  samples.markers = true;
+  samples.line = false;
+  PlotSeries curve{"fitted G(W)", {}, {}};
+  for (double x : w) samples.x.push_back((x - fit.peak) * 1e6);
+  for (int i = 0; i <= 400; ++i) {
+    const double x = w.front() + (w.back() - w.front()) * i / 400;
+    curve.x.push_back((x - fit.peak) * 1e6);
+    curve.y.push_back(fit.curve.evaluate(x));
+  }
+  PlotOptions sweep_options;
+  sweep_options.title = "focus sweep, 1000x, scan speed 2: fit rms " + std::to_string(fit.rms).substr(0, 4);
+  sweep_options.x_label = "working distance - peak (um)";
+  sweep_options.y_label = "G";
+  savePlot(dir + "/sweep_fit.png", {samples, curve}, sweep_options);
+  PlotOptions track_options;
+  track_options.title = "depth by particle filter, sine +-60 um at 10 um/s";
+  track_options.x_label = "time (s)";
+  track_options.y_label = "focus distance - W0 (um)";
+  track_options.h_lines = {-dof / 2 * 1e6, dof / 2 * 1e6};
+  savePlot(dir + "/tracking.png", tracking, track_options);
+  std::printf("  plots: %s/sweep_fit.png, tracking.png\n", dir.c_str());
+}
+
+// The side of focus of each frame (the sample nearer or farther than W0) against the truth's: a frame within
+// 5 frames of a crossing of the focus plane counts for that crossing's lag, any other after the 10th must
+// be right.
+void scoreSides(const std::vector<bool>& truth_below, const std::vector<bool>& estimate_below,
+                TrackResult* r) {
+  const int n = static_cast<int>(truth_below.size());
+  std::vector<int> crossings;
+  for (int k = 1; k < n; ++k)
+    if (truth_below[k] != truth_below[k - 1]) crossings.push_back(k);
+  r->crossings = static_cast<int>(crossings.size());
+  for (int k = 10; k < n; ++k) {
+    bool near_crossing = false;
+    for (int c : crossings) near_crossing = near_crossing || std::abs(k - c) <= 5;
+    if (!near_crossing && truth_below[k] != estimate_below[k]) ++r->wrong_side;
+  }
+  for (int c : crossings) {
+    int wrong = 0;
+    for (int k = std::max(0, c - 5); k <= std::min(n - 1, c + 5); ++k)
+      wrong += truth_below[k] != estimate_below[k];
+    r->worst_side_lag = std::max(r->worst_side_lag, wrong);
+  }
+}
+
+// Knobs for the figures of docs/depth-particle-filter.md: SEMVS_TRACKING_SEED (scene seed), _WOBBLE (um),
+// _PARTICLES; the defaults are the test's case.
+double knob(const char* name, double fallback) {
+  const char* v = std::getenv(name);
+  return v ? std::atof(v) : fallback;
+}
+
+TrackResult track(double wobble, int frames, uint64_t seed, int particles) {
+  std::vector<double> sweep_w, sweep_g;
+  const FocusCurveFit fit = sweepAndFit(seed, &sweep_w, &sweep_g);
   std::printf("  sweep fit: %s\n", fit.summary().c_str());
   // Centred on the focus plane: the sine starts at the lower end (stage z = -60 um).
   constexpr double kAmplitude = 60e-6, kSpeed = 10e-6;
@@ -73,13 +138,16 @@ TrackResult track(double wobble, int frames, uint64_t seed) {
   DepthFilterOptions options;
   options.initial_depth = w0;
   options.initial_range = 100e-6;
+  options.particles = particles;
   ParticleFilterDepth pf(DepthObservationModel::fromFit(fit), options);
 
   TrackResult r;
   r.dof = sim.scene.sem.depthOfField();
   double sum2 = 0, t_prev = 0, update_seconds = 0;
-  int counted = 0, last_crossing = -1000, right_since = 0;
-  bool previous_truth_below = false;
+  int counted = 0;
+  std::vector<bool> truth_below(frames), estimate_below(frames);
+  PlotSeries truth_series{"true focus distance - W0 (um)", {}, {}}, estimate_series{"estimate (um)", {}, {}};
+  PlotSeries low{"estimate - 2 std", {}, {}}, high{"estimate + 2 std", {}, {}};
   Frame frame;
   for (int k = 0; k < frames; ++k) {
     const double w = w0 + (k % 2 ? -wobble : wobble);
@@ -92,21 +160,13 @@ TrackResult track(double wobble, int frames, uint64_t seed) {
     update_seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
     t_prev = t;
     const double truth = sim.sem->sampleFocusDistance(t);
-    const bool truth_below = truth < w0, estimate_below = e.depth < w0;
-    if (k > 0 && truth_below != previous_truth_below) {
-      ++r.crossings;
-      last_crossing = k;
-      right_since = -1;
-    }
-    previous_truth_below = truth_below;
-    if (truth_below != estimate_below) {
-      right_since = -1;
-      if (k >= 10 && k > last_crossing + 5) ++r.wrong_side;
-    } else if (right_since < 0) {
-      right_since = k;
-    }
-    if (last_crossing >= 0 && right_since >= 0)
-      r.worst_side_lag = std::max(r.worst_side_lag, right_since - last_crossing);
+    truth_below[k] = truth < w0;
+    estimate_below[k] = e.depth < w0;
+    for (PlotSeries* series : {&truth_series, &estimate_series, &low, &high}) series->x.push_back(t);
+    truth_series.y.push_back((truth - w0) * 1e6);
+    estimate_series.y.push_back((e.depth - w0) * 1e6);
+    low.y.push_back((e.depth - 2 * e.depth_std - w0) * 1e6);
+    high.y.push_back((e.depth + 2 * e.depth_std - w0) * 1e6);
     if (k >= 10) {
       const double err = e.depth - truth;
       sum2 += err * err;
@@ -119,11 +179,14 @@ TrackResult track(double wobble, int frames, uint64_t seed) {
                   e.resampled ? " R" : "");
   }
   r.frames = frames;
+  writePlots(fit, sweep_w, sweep_g, {truth_series, estimate_series, low, high}, r.dof);
+  scoreSides(truth_below, estimate_below, &r);
   r.rms = std::sqrt(sum2 / counted);
   r.ms_per_update = 1e3 * update_seconds / frames;
   std::printf(
-      "  wobble %.1f um, %d frames: depth rms %.2f um (DOF/8 = %.2f um), max %.2f um; %d crossings, worst "
-      "side lag %d frames, %d counted frames on the wrong side; %.3f ms per update\n",
+      "  wobble %.1f um, %d frames: depth rms %.2f um (DOF/8 = %.2f um), max %.2f um; %d crossings, side "
+      "wrong in at most %d of the 11 frames around a crossing, %d other frames on the wrong side; %.3f ms "
+      "per update\n",
       wobble * 1e6, frames, r.rms * 1e6, r.dof / 8 * 1e6, r.max_abs * 1e6, r.crossings, r.worst_side_lag,
       r.wrong_side, r.ms_per_update);
   return r;
@@ -133,7 +196,9 @@ TrackResult track(double wobble, int frames, uint64_t seed) {
 constexpr int kFrames = 230;
 
 TEST(DepthParticleFilterOnSim, SineThroughFocusDepthRmsWithinDofOver8AndSideRightWithin5Frames) {
-  const TrackResult r = track(8e-6, kFrames, 1);
+  const TrackResult r = track(1e-6 * knob("SEMVS_TRACKING_WOBBLE", 8), kFrames,
+                              static_cast<uint64_t>(knob("SEMVS_TRACKING_SEED", 1)),
+                              static_cast<int>(knob("SEMVS_TRACKING_PARTICLES", 1000)));
   EXPECT_GE(r.crossings, 3);
   EXPECT_LE(r.rms, r.dof / 8);
   EXPECT_EQ(r.wrong_side, 0);

@@ -87,17 +87,29 @@ TEST(ParticleFilterDepth, ConvergesOnASampleAtRestWithTheWobble) {
   EXPECT_GT(pf.probabilityBelow(kW), 0.99);  // the right side: the sample is nearer than the focus plane
 }
 
-// Without the wobble the two sides explain the frames equally: the mirror mode keeps its weight, the
-// estimate (the mean of both) sits near the focus plane.
-TEST(ParticleFilterDepth, WithoutTheWobbleBothSidesOfFocusStayLikely) {
-  ParticleFilterDepth pf(model(), options());
-  Synthetic s;
-  const double z = kW - 40e-6;
-  for (int k = 0; k < 40; ++k) pf.update(s.sharpness(z, kW), kW, 0.22);
-  const double below = pf.probabilityBelow(kW);
-  std::printf("  at rest without wobble: P(true side) %.2f\n", below);
-  EXPECT_GT(below, 0.2);
-  EXPECT_LT(below, 0.8);
+// Without the wobble the two sides explain the frames equally: which mode survives the resampling is
+// chance, so over 20 seeds the side is right about half the time; with the wobble it is right every time.
+TEST(ParticleFilterDepth, WithoutTheWobbleTheSideIsChanceWithItAlwaysRight) {
+  auto right_sides = [](double delta) {
+    int right = 0;
+    for (uint64_t seed = 1; seed <= 20; ++seed) {
+      ParticleFilterDepth pf(model(), options(seed));
+      Synthetic s;
+      s.rng.seed(1000 + seed);
+      const double z = kW - 40e-6;
+      for (int k = 0; k < 40; ++k) {
+        const double w = kW + (k % 2 ? -delta : delta);
+        pf.update(s.sharpness(z, w), w, 0.22);
+      }
+      right += pf.probabilityBelow(kW) > 0.5;
+    }
+    return right;
+  };
+  const int without = right_sides(0), with = right_sides(10e-6);
+  std::printf("  side right in %d of 20 runs without the wobble, %d of 20 with it\n", without, with);
+  EXPECT_GE(without, 4);  // binomial(20, 1/2): outside 4 .. 16 with probability 0.003
+  EXPECT_LE(without, 16);
+  EXPECT_EQ(with, 20);
 }
 
 // A sample moving at 10 um/s through focus (the prior knows neither side nor speed): with the wobble the

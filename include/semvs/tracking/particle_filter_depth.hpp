@@ -31,8 +31,9 @@
 
 #include "semvs/tracking/focus_curve_fit.hpp"
 
+#include <opencv2/core.hpp>
+
 #include <cstdint>
-#include <random>
 #include <string>
 #include <vector>
 
@@ -96,9 +97,8 @@ class ParticleFilterDepth {
 
   DepthObservationModel model_;
   DepthFilterOptions options_;
-  std::mt19937_64 rng_;
-  std::normal_distribution<double> normal_{0.0, 1.0};
-  std::vector<double> z_, v_, w_, log_w_;  // particles, normalised weights, log-likelihood scratch
+  cv::RNG rng_;  // its ziggurat normals cost a third of std::normal_distribution's (the bench's hot spot)
+  std::vector<double> z_, v_, w_, log_w_;  // particles, normalised weights and their logs
   std::vector<double> z_spare_, v_spare_;  // resampling targets, swapped with z_, v_
   DepthEstimate estimate_;
 };
