@@ -188,6 +188,16 @@ Mat5 coefficientJacobian(const FocusCurve& c) {
   return m;
 }
 
+// The median of the non-zero gaps between the sorted positions (repeated positions are one).
+double medianSpacing(std::vector<double> x) {
+  std::sort(x.begin(), x.end());
+  std::vector<double> gaps;
+  for (size_t i = 1; i < x.size(); ++i)
+    if (x[i] > x[i - 1]) gaps.push_back(x[i] - x[i - 1]);
+  std::nth_element(gaps.begin(), gaps.begin() + gaps.size() / 2, gaps.end());
+  return gaps[gaps.size() / 2];
+}
+
 std::string fmt(const char* format, double v) {
   char buf[64];
   std::snprintf(buf, sizeof buf, format, v);
@@ -231,6 +241,8 @@ void FocusCurveFitOptions::validate() const {
   if (!(relative_tolerance > 0 && relative_tolerance < 1))
     throw Error("FocusCurveFitOptions.relative_tolerance: expected in (0, 1)");
   if (min_samples < 6) throw Error("FocusCurveFitOptions.min_samples: expected at least 6 (five unknowns)");
+  if (!(std::isfinite(min_prominence_sigma) && min_prominence_sigma >= 0))
+    throw Error("FocusCurveFitOptions.min_prominence_sigma: expected finite and >= 0");
 }
 
 std::string FocusCurveFit::summary() const {
@@ -289,8 +301,22 @@ FocusCurveFit fitFocusCurve(const std::vector<double>& x, const std::vector<doub
                 ", " + fmt("%.6g", xmax) + "], expected a sweep across focus");
   fit.peak = c.centre + c.scale * u_peak;
   fit.peak_value = c.evaluate(fit.peak);
+  const double rise = fit.peak_value - std::max(c.evaluate(xmin), c.evaluate(xmax));
+  if (!(rise >= options.min_prominence_sigma * fit.sigma))
+    throw Error("fitFocusCurve: the maximum at x = " + fmt("%.6g", fit.peak) + " rises " +
+                fmt("%.3g", fit.sigma > 0 ? rise / fit.sigma : 0.0) +
+                " residual stds above the ends of the range, expected at least " +
+                fmt("%g", options.min_prominence_sigma) + " (a sweep across focus)");
   const double d = denominatorU(c, u_peak);
   fit.curvature = gmax * (2 * c.a[2] * d - 2 * numeratorU(c, u_peak)) / (d * d) / (c.scale * c.scale);
+  // The width of the top (where a parabola of that curvature has fallen by the rise): a top narrower than
+  // the samples' spacing is a near pole between two samples, which the curve fits to noise.
+  const double width = std::sqrt(2 * rise / std::abs(fit.curvature));
+  const double spacing = medianSpacing(x);
+  if (!(width >= spacing))
+    throw Error("fitFocusCurve: the maximum at x = " + fmt("%.6g", fit.peak) + " is " + fmt("%.3g", width) +
+                " wide, narrower than the samples' spacing " + fmt("%.3g", spacing) +
+                ", expected a bell the sweep resolves");
 
   // Covariance of the normalised parameters, then of the coefficients in x and of the peak.
   Mat5 jtj;

@@ -151,10 +151,39 @@ TEST(FocusCurveFit, RefusesMismatchedSizesNonFiniteValuesAndASinglePosition) {
 }
 
 // A valley (a curve that opens upwards) has no maximum: refused, not reported as a peak.
+// A bell that barely rises above its floor (2 sigma of noise) is refused for its height.
+TEST(FocusCurveFit, RefusesAPeakThatDoesNotRiseAboveTheNoise) {
+  const FocusCurve faint = bell(5.0e-3, 30e-6, 2, 500, 0);
+  Sweep s = sample(faint, 4.85e-3, 5.15e-3, 41);
+  std::mt19937_64 rng(8);
+  std::normal_distribution<double> normal(0, 1);
+  for (double& g : s.g) g += normal(rng);
+  const std::string e = test::errorOf([&] { fitFocusCurve(s.x, s.g); });
+  std::printf("  faint: %s\n", e.c_str());
+  EXPECT_NE(e.find("residual stds above the ends of the range, expected at least 5"), std::string::npos) << e;
+}
+
 TEST(FocusCurveFit, RefusesAnInvertedCurve) {
   Sweep s = sample(kTruth, 4.9e-3, 5.1e-3, 25);
   for (double& g : s.g) g = 1000 - g;
-  EXPECT_FALSE(test::errorOf([&] { fitFocusCurve(s.x, s.g); }).empty());
+  const std::string e = test::errorOf([&] { fitFocusCurve(s.x, s.g); });
+  std::printf("  inverted: %s\n", e.c_str());
+  EXPECT_NE(e.find("no maximum of the fitted curve strictly inside"), std::string::npos) << e;
+}
+
+// Noise alone (no bell): the curve finds a spike between two samples (a near pole) there; refused for its
+// width, not reported as a focus.
+TEST(FocusCurveFit, RefusesPureNoise) {
+  std::mt19937_64 rng(3);
+  std::normal_distribution<double> normal(500, 5);
+  std::vector<double> x, g;
+  for (int i = 0; i < 30; ++i) {
+    x.push_back(5e-3 + i * 1e-6);
+    g.push_back(normal(rng));
+  }
+  const std::string e = test::errorOf([&] { fitFocusCurve(x, g); });
+  std::printf("  noise: %s\n", e.c_str());
+  EXPECT_NE(e.find("narrower than the samples' spacing"), std::string::npos) << e;
 }
 
 // A focus sweep of the simulated SEM (default scene at 1000x, scan speed 2, sample at rest in the focus

@@ -40,7 +40,10 @@ struct FocusCurveFitOptions {
   int max_iterations = 100;           // Levenberg-Marquardt iterations
   double relative_tolerance = 1e-12;  // stop when the residual sum of squares improves less than this
   int min_samples = 6;                // five unknowns and one degree of freedom for the rms
-  void validate() const;              // throws semvs::Error naming the bad field
+  // The peak must rise above the curve at both ends of the range by this many residual stds: a bump the
+  // rational curve finds in noise, or a peak at the edge of the sweep, is not a focus.
+  double min_prominence_sigma = 5;
+  void validate() const;  // throws semvs::Error naming the bad field
 };
 
 struct FocusCurveFit {
@@ -60,8 +63,9 @@ struct FocusCurveFit {
 
 // Fits G(x) to the samples (x need not be sorted). Throws semvs::Error, one line naming what is wrong, when
 // the data cannot give a curve: sizes differ, fewer than options.min_samples samples, a non-finite value,
-// all x equal, a fit whose denominator has a real root (a pole, not a bell), or a curve without a maximum
-// strictly inside the samples' range (a sweep that does not cross focus).
+// all x equal, a fit whose denominator has a real root (a pole, not a bell), a curve without a maximum
+// strictly inside the samples' range (a sweep that does not cross focus), or a maximum that does not rise
+// options.min_prominence_sigma residual stds above both ends of the range.
 FocusCurveFit fitFocusCurve(const std::vector<double>& x, const std::vector<double>& g,
                             const FocusCurveFitOptions& options = {});
 
