@@ -3,8 +3,9 @@
 // moves along the beam on a sine of +-60 um about the focus plane with a 10 um/s peak speed (the SmarPod
 // driven through MovingSampleMicroscope), and the filter tracks its depth from the gradient energy of each
 // frame, the frames scanned alternately at W0 + delta and W0 - delta (the focus wobble).
-// Targets: depth RMS after the first 10 frames <= DOF/8; the side of focus right from the 6th frame after
-// each crossing of the focus plane on (every frame after the 10th counted otherwise).
+// Targets: depth RMS after the first 10 frames <= DOF/8 (the scene's DOF); the side of focus (nearer or
+// farther than W0) right in every frame after the 10th that is more than 5 frames from a crossing of the
+// focus plane, and wrong in at most 5 of the 11 frames around each crossing.
 #include "semvs/tracking/particle_filter_depth.hpp"
 
 #include "semvs/devices/sample_motion.hpp"
