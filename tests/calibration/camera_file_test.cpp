@@ -4,6 +4,7 @@
 #include "semvs/core/status.hpp"
 #include "test_support.hpp"
 
+#include <visp3/core/vpMeterPixelConversion.h>
 #include <visp3/core/vpXmlParserCamera.h>
 #include <visp3/mbt/vpMbtXmlGenericParser.h>
 
@@ -130,6 +131,28 @@ TEST_F(CameraFile, VispXmlWrittenBySaveVispCameraXmlReadsBack) {
   CalibrationResult no_distortion = r;
   no_distortion.distortion = {};
   expectModel(loadCameraModel(path, without), no_distortion, 1e-14);
+}
+
+// What the loader reads from kud projects as ViSP projects with kud (vpMeterPixelConversion).
+TEST_F(CameraFile, VispKudModelProjectsAsVispMeterPixelConversion) {
+  const CalibrationResult r = result(CameraModelKind::kPerspective, Distortion{-2e-8, 0, 0, 0}, 2200, 2200);
+  const std::string path = dir_ + "/calib.xml";
+  saveVispCameraXml(r, path);
+  vpXmlParserCamera parser;
+  vpCameraParameters cam;
+  ASSERT_EQ(parser.parse(cam, path, "semvs", vpCameraParameters::perspectiveProjWithDistortion),
+            vpXmlParserCamera::SEQUENCE_OK);
+  ASSERT_NE(cam.get_kud(), 0);
+  const CameraModel m = loadCameraModel(path);
+  double worst = 0;
+  for (double x = -0.25; x <= 0.25; x += 0.05) {
+    for (double y = -0.18; y <= 0.18; y += 0.04) {
+      double u = 0, v = 0;
+      vpMeterPixelConversion::convertPoint(cam, x, y, u, v);
+      worst = std::max(worst, (m.project({x, y, 1.0}) - Eigen::Vector2d(u, v)).norm());
+    }
+  }
+  EXPECT_LT(worst, 1e-9);
 }
 
 TEST_F(CameraFile, VispXmlOfFullDistortionReadsTheModelWithoutDistortion) {
