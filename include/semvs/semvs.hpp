@@ -68,3 +68,7 @@
 #include "semvs/calibration/model_selection.hpp"
 #include "semvs/calibration/pattern_detection.hpp"
 #include "semvs/calibration/view_outliers.hpp"
+
+#include "semvs/tracking/cao_model.hpp"
+#include "semvs/tracking/model_render.hpp"
+#include "semvs/tracking/model_tracker.hpp"

@@ -1,0 +1,266 @@
+// ModelTracker: options, the projections' pose Jacobians, visibility (back faces, occlusion), failure
+// statuses, and the synthetic ground-truth checks: a box seen by two parallel (telecentric) cameras 71 deg
+// apart at 0.15 px/um is recovered from a perturbed start, and the predicted 1 sigma of the pose matches
+// the scatter over 100 noisy frames.
+#include "semvs/tracking/model_tracker.hpp"
+#include "semvs/tracking/model_render.hpp"
+
+#include "test_support.hpp"
+
+#include <visp3/core/vpExponentialMap.h>
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdio>
+
+namespace semvs {
+namespace {
+
+// A box of size (a, b, c) centred on the origin, faces counter-clockwise seen from outside.
+CaoModel box(double a, double b, double c) {
+  const double x = a / 2, y = b / 2, z = c / 2;
+  std::string text = "V1\n8\n";
+  for (int k = 0; k < 8; ++k) {
+    text += std::to_string((k & 1) ? x : -x) + " " + std::to_string((k & 2) ? y : -y) + " " +
+            std::to_string((k & 4) ? z : -z) + "\n";
+  }
+  text += "0\n0\n6\n4 0 2 3 1\n4 4 5 7 6\n4 0 1 5 4\n4 2 6 7 3\n4 0 4 6 2\n4 1 3 7 5\n0\n0\n";
+  return parseCaoModel(text, "box.cao");
+}
+
+// A parallel camera looking at the origin of w from polar angle theta and azimuth phi.
+TrackingCamera telecentric(double theta_deg, double phi_deg, double px_per_m) {
+  const double th = vpMath::rad(theta_deg), ph = vpMath::rad(phi_deg);
+  const Eigen::Vector3d z =
+      -Eigen::Vector3d(std::sin(th) * std::cos(ph), std::sin(th) * std::sin(ph), std::cos(th));
+  Eigen::Vector3d x = Eigen::Vector3d::UnitZ().cross(z);
+  if (x.norm() < 1e-9) x = Eigen::Vector3d::UnitX();
+  x.normalize();
+  const Eigen::Vector3d y = z.cross(x);
+  vpHomogeneousMatrix wMc;
+  for (int r = 0; r < 3; ++r) {
+    wMc[r][0] = x[r];
+    wMc[r][1] = y[r];
+    wMc[r][2] = z[r];
+    wMc[r][3] = -0.01 * z[r];  // 10 mm back along the axis: depth only orders the faces
+  }
+  return {ParallelProjection(px_per_m, px_per_m, 320, 240), wMc.inverse()};
+}
+
+constexpr double kPxPerM = 0.15e6;  // 0.15 px/um
+
+std::vector<TrackingCamera> twoTelecentricViews() {
+  // Optical axes 45 deg from the vertical at azimuths 0 and 110 deg: 70.8 deg apart.
+  return {telecentric(45, 0, kPxPerM), telecentric(45, 110, kPxPerM)};
+}
+
+vpHomogeneousMatrix truePose() {
+  return vpHomogeneousMatrix(20e-6, -10e-6, 5e-6, vpMath::rad(4), vpMath::rad(-3), vpMath::rad(20));
+}
+
+vpHomogeneousMatrix perturbed(const vpHomogeneousMatrix& M, double t, double r_deg) {
+  vpColVector xi(6);
+  xi[0] = t;
+  xi[1] = -0.75 * t;
+  xi[2] = 0.5 * t;
+  xi[3] = vpMath::rad(r_deg);
+  xi[4] = -0.8 * vpMath::rad(r_deg);
+  xi[5] = 1.2 * vpMath::rad(r_deg);
+  return vpExponentialMap::direct(xi) * M;
+}
+
+// (t, theta u) of a left perturbation: a = exp(e) b.
+Eigen::Matrix<double, 6, 1> poseError(const vpHomogeneousMatrix& a, const vpHomogeneousMatrix& b) {
+  const vpHomogeneousMatrix d = a * b.inverse();
+  const vpThetaUVector tu(d.getRotationMatrix());
+  Eigen::Matrix<double, 6, 1> e;
+  e << d[0][3], d[1][3], d[2][3], tu[0], tu[1], tu[2];
+  return e;
+}
+
+std::vector<cv::Mat> render(const CaoModel& m, const std::vector<TrackingCamera>& cams,
+                            const vpHomogeneousMatrix& wMo, double noise, std::uint64_t seed) {
+  std::vector<cv::Mat> images;
+  for (std::size_t v = 0; v < cams.size(); ++v) {
+    ModelRenderOptions o;
+    o.noise_sigma = noise;
+    o.seed = seed * 7919 + v;
+    images.push_back(renderModel(m, cams[v], wMo, o));
+  }
+  return images;
+}
+
+TEST(ModelTrackerOptions, DefaultsAreValidAndEachBadOptionIsNamedInOneLine) {
+  EXPECT_NO_THROW(ModelTrackerOptions().validate());
+  const auto message = [](auto set) {
+    ModelTrackerOptions o;
+    set(o);
+    return test::errorOf([&] { o.validate(); });
+  };
+  EXPECT_EQ(message([](auto& o) { o.sample_step_px = 0; }),
+            "model tracker option sample_step_px: expected a step in [1, 1000] px");
+  EXPECT_NE(message([](auto& o) { o.search_range_px = 65; }).find("search_range_px"), std::string::npos);
+  EXPECT_NE(message([](auto& o) { o.min_gradient = std::nan(""); }).find("min_gradient"), std::string::npos);
+  EXPECT_NE(message([](auto& o) { o.face_angle_deg = 91; }).find("face_angle_deg"), std::string::npos);
+  EXPECT_NE(message([](auto& o) { o.tukey_c = -1; }).find("tukey_c"), std::string::npos);
+  EXPECT_NE(message([](auto& o) { o.min_control_points = 5; }).find("min_control_points"), std::string::npos);
+  EXPECT_NE(test::errorOf([] { ModelTracker(box(1, 1, 1), {}); }).find("at least one camera"),
+            std::string::npos);
+}
+
+TEST(ModelTracker, ProjectionPoseJacobiansMatchNumericDifferences) {
+  const Eigen::Vector3d cX(0.01, -0.02, 0.3);
+  const std::vector<TrackingCameraModel> models{PerspectiveProjection(800, 790, 320, 240),
+                                                ParallelProjection(1.5e5, 1.4e5, 320, 240)};
+  for (const auto& m : models) {
+    Eigen::Matrix<double, 2, 6> J;
+    projectPoint(m, cX, &J);
+    const auto f = [&](const Eigen::VectorXd& xi) {
+      vpColVector v(6);
+      for (int k = 0; k < 6; ++k) v[k] = xi[k];
+      const vpColVector p = vpExponentialMap::direct(v) * vpColVector({cX.x(), cX.y(), cX.z(), 1.0});
+      return Eigen::VectorXd(projectPoint(m, Eigen::Vector3d(p[0], p[1], p[2])));
+    };
+    const Eigen::MatrixXd Jn =
+        test::numericJacobian(f, Eigen::VectorXd::Zero(6), Eigen::VectorXd::Constant(6, 1e-7));
+    EXPECT_LT(test::relativeError(J, Jn), 1e-5);
+  }
+}
+
+TEST(ModelTracker, FrontalParallelViewOfABoxSeesOnlyTheFourEdgesOfItsTopFace) {
+  const CaoModel m = box(1e-3, 1e-3, 1e-3);
+  const ModelTracker tracker(m, {telecentric(0, 0, kPxPerM)});
+  const auto points = tracker.visibleControlPoints(0, vpHomogeneousMatrix(), 640, 480);
+  std::vector<int> edges;
+  for (const auto& cp : points) {
+    if (std::find(edges.begin(), edges.end(), cp.edge) == edges.end()) edges.push_back(cp.edge);
+    // The top face (z = +c/2) faces a camera that looks down -z.
+    EXPECT_NEAR(cp.oX.z(), 0.5e-3, 1e-12);
+  }
+  EXPECT_EQ(edges.size(), 4u);
+  // 150 px edges, 4 px margins, 7 px steps: 21 points each.
+  EXPECT_EQ(points.size(), 4u * 21u);
+}
+
+// A small square plate floating 1 mm under a big one, both facing the camera: every point of the small
+// plate's edges lies behind the big plate and is dropped by the depth test; moved aside, it is kept.
+TEST(ModelTracker, EdgesBehindAnotherFaceAreHiddenByTheDepthTest) {
+  const std::string text =
+      "V1\n8\n-1e-3 -1e-3 0\n1e-3 -1e-3 0\n1e-3 1e-3 0\n-1e-3 1e-3 0\n"
+      "-3e-4 -3e-4 -1e-3\n3e-4 -3e-4 -1e-3\n3e-4 3e-4 -1e-3\n-3e-4 3e-4 -1e-3\n"
+      "0\n0\n2\n4 0 1 2 3\n4 4 5 6 7\n0\n0\n";
+  const std::string aside =
+      "V1\n8\n-1e-3 -1e-3 0\n1e-3 -1e-3 0\n1e-3 1e-3 0\n-1e-3 1e-3 0\n"
+      "1.2e-3 -3e-4 -1e-3\n1.8e-3 -3e-4 -1e-3\n1.8e-3 3e-4 -1e-3\n1.2e-3 3e-4 -1e-3\n"
+      "0\n0\n2\n4 0 1 2 3\n4 4 5 6 7\n0\n0\n";
+  const auto countSmall = [](const std::string& cao) {
+    const ModelTracker t(parseCaoModel(cao, "plates.cao"), {telecentric(0, 0, 1e5)});
+    int small = 0, big = 0;
+    for (const auto& cp : t.visibleControlPoints(0, vpHomogeneousMatrix(), 640, 480)) {
+      (cp.oX.z() < -0.5e-3 ? small : big)++;
+    }
+    return std::make_pair(small, big);
+  };
+  const auto hidden = countSmall(text);
+  EXPECT_EQ(hidden.first, 0);
+  EXPECT_GT(hidden.second, 0);
+  EXPECT_GT(countSmall(aside).first, 0);
+}
+
+TEST(ModelTracker, WrongNumberOrTypeOfImagesIsRefusedInOneLine) {
+  const ModelTracker tracker(box(1e-3, 1e-3, 1e-3), twoTelecentricViews());
+  EXPECT_EQ(test::errorOf([&] { tracker.track({cv::Mat(480, 640, CV_8UC1)}, vpHomogeneousMatrix()); }),
+            "model tracker: expected 2 images, got 1");
+  EXPECT_EQ(test::errorOf([&] {
+              tracker.track({cv::Mat(480, 640, CV_8UC1), cv::Mat(480, 640, CV_32FC1)}, vpHomogeneousMatrix());
+            }),
+            "model tracker: image 1: expected a non-empty 8-bit grey image");
+}
+
+TEST(ModelTracker, BlankImagesGiveTooFewPointsAndKeepThePrior) {
+  const ModelTracker tracker(box(1e-3, 1e-3, 1e-3), twoTelecentricViews());
+  const cv::Mat blank(480, 640, CV_8UC1, cv::Scalar(100));
+  const ModelTrackResult r = tracker.track({blank, blank}, truePose());
+  EXPECT_EQ(r.status, ModelTrackStatus::kTooFewPoints);
+  EXPECT_EQ(r.matched, 0);
+  EXPECT_LT(poseError(r.wMo, truePose()).norm(), 1e-15);
+}
+
+// One parallel view of a box cannot see depth along its axis: the cycle says so instead of inventing it.
+TEST(ModelTracker, OneParallelViewIsDegenerate) {
+  const CaoModel m = box(1.2e-3, 1.0e-3, 0.8e-3);
+  const std::vector<TrackingCamera> cams{telecentric(45, 0, kPxPerM)};
+  const ModelTracker tracker(m, cams);
+  const ModelTrackResult r = tracker.track(render(m, cams, truePose(), 0, 1), truePose());
+  EXPECT_EQ(r.status, ModelTrackStatus::kDegenerate) << r.summary();
+}
+
+TEST(ModelTracker, TwoTelecentricViewsRecoverThePoseFromAPerturbedStart) {
+  const CaoModel m = box(1.2e-3, 1.0e-3, 0.8e-3);
+  const auto cams = twoTelecentricViews();
+  const ModelTracker tracker(m, cams);
+  const vpHomogeneousMatrix truth = truePose();
+  const auto images = render(m, cams, truth, 3, 1);
+  vpHomogeneousMatrix wMo = perturbed(truth, 20e-6, 1.0);  // 3 px and ~1.5 px at the corners
+  std::printf("start error: %s\n",
+              [&] {
+                const auto e = poseError(wMo, truth);
+                return std::to_string(e.head<3>().norm() * 1e6) + " um, " +
+                       std::to_string(vpMath::deg(e.tail<3>().norm())) + " deg";
+              }()
+                  .c_str());
+  ModelTrackResult r;
+  for (int cycle = 0; cycle < 3; ++cycle) {
+    r = tracker.track(images, wMo);
+    ASSERT_TRUE(r.ok()) << "cycle " << cycle << ": " << r.summary();
+    wMo = r.wMo;
+  }
+  const auto e = poseError(wMo, truth);
+  std::printf("after 3 cycles: %d points (%d + %d), |dt| %.3f um, |dr| %.4f deg; %s\n", r.matched,
+              r.views[0].matched, r.views[1].matched, e.head<3>().norm() * 1e6,
+              vpMath::deg(e.tail<3>().norm()), r.summary().c_str());
+  EXPECT_LT(e.head<3>().norm(), 0.5e-6);
+  EXPECT_LT(vpMath::deg(e.tail<3>().norm()), 0.02);
+  EXPECT_GT(r.matched, 180);
+}
+
+// Over 100 frames of independent noise, the observed std of each pose coordinate against the predicted
+// 1 sigma (sqrt of the covariance's diagonal, averaged over the frames): the ratio is within [0.67, 1.5].
+TEST(ModelTracker, PredictedOneSigmaMatchesTheScatterOver100NoisyFrames) {
+  const CaoModel m = box(1.2e-3, 1.0e-3, 0.8e-3);
+  const auto cams = twoTelecentricViews();
+  const ModelTracker tracker(m, cams);
+  const vpHomogeneousMatrix truth = truePose();
+  constexpr int kFrames = 100;
+  Eigen::Matrix<double, 6, 1> sum = Eigen::Matrix<double, 6, 1>::Zero(), sum2 = sum, predicted = sum;
+  for (int i = 0; i < kFrames; ++i) {
+    const auto images = render(m, cams, truth, 12, 100 + i);
+    vpHomogeneousMatrix wMo = perturbed(truth, 3e-6, 0.1);
+    ModelTrackResult r;
+    for (int cycle = 0; cycle < 2; ++cycle) {
+      r = tracker.track(images, wMo);
+      ASSERT_TRUE(r.ok()) << "frame " << i << ": " << r.summary();
+      wMo = r.wMo;
+    }
+    const auto e = poseError(wMo, truth);
+    sum += e;
+    sum2 += e.cwiseProduct(e);
+    predicted += r.covariance.diagonal().cwiseSqrt();
+  }
+  const Eigen::Matrix<double, 6, 1> mean = sum / kFrames;
+  const Eigen::Matrix<double, 6, 1> observed =
+      (sum2 / kFrames - mean.cwiseProduct(mean)).cwiseSqrt() * std::sqrt(kFrames / (kFrames - 1.0));
+  predicted /= kFrames;
+  const char* axis[6] = {"tx", "ty", "tz", "rx", "ry", "rz"};
+  for (int k = 0; k < 6; ++k) {
+    const double unit = k < 3 ? 1e6 : vpMath::deg(1.0);
+    std::printf("%s: observed %.4g, predicted %.4g %s, ratio %.2f, bias %.3g\n", axis[k], observed[k] * unit,
+                predicted[k] * unit, k < 3 ? "um" : "deg", observed[k] / predicted[k], mean[k] * unit);
+    EXPECT_GT(observed[k] / predicted[k], 0.67) << axis[k];
+    EXPECT_LT(observed[k] / predicted[k], 1.5) << axis[k];
+  }
+}
+
+}  // namespace
+}  // namespace semvs
