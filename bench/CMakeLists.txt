@@ -8,3 +8,5 @@ foreach(bench_source ${SEMVS_BENCH_SOURCES})
   target_compile_options(${bench} PRIVATE -Wall -Wextra)
   target_compile_definitions(${bench} PRIVATE SEMVS_DATA_DIR="${PROJECT_SOURCE_DIR}/data")
 endforeach()
+# The CAD-model tracker's baseline is ViSP's edge tracker.
+target_link_libraries(model_tracker_bench PRIVATE visp_mbt)

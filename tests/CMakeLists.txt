@@ -40,6 +40,8 @@ foreach(test_file ${SEMVS_TEST_FILES})
     PROPERTIES LABELS ${label}
     DISCOVERY_TIMEOUT 60)
 endforeach()
+# The CAD-model tracker is compared with ViSP's own edge tracker on ViSP's cube sequence.
+target_link_libraries(model_tracker_cube_regression_test PRIVATE visp_mbt)
 
 add_subdirectory(devices/plugins)
 add_subdirectory(grpc)

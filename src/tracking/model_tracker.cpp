@@ -78,9 +78,11 @@ double bilinear(const cv::Mat& image, double u, double v) {
   return (1 - fy) * ((1 - fx) * r0[0] + fx * r0[1]) + fy * ((1 - fx) * r1[0] + fx * r1[1]);
 }
 
-// The image edge nearest in strength along the normal: the local maximum of |dI/dn| (either sign) above
-// the threshold, scored by its strength with a mild preference for small displacements, located to a
-// fraction of a pixel by a parabola through its neighbours.
+// The image edge along the normal: the local maximum of |dI/dn| above the threshold, scored by its strength
+// with a mild preference for small displacements, located to a fraction of a pixel by a parabola through
+// its neighbours. Either polarity is taken, unless the previous cycle saw this part of the edge: then only
+// the same polarity and a contrast within the tolerance of the one seen (ViSP's moving-edge likelihood
+// test), so a strong texture edge next to the model edge does not capture it.
 bool searchEdge(const cv::Mat& image, const ModelTrackerOptions& o, ModelControlPoint& cp) {
   const int R = o.search_range_px;
   const int H = o.mask_half_width_px;
@@ -102,6 +104,10 @@ bool searchEdge(const cv::Mat& image, const ModelTrackerOptions& o, ModelControl
   for (int i = 1; i + 1 < 2 * R + 1; ++i) {
     const double g = std::abs(grad[i]);
     if (g < o.min_gradient || g < std::abs(grad[i - 1]) || g < std::abs(grad[i + 1])) continue;
+    if (cp.reference_gradient != 0) {
+      const double ratio = grad[i] / cp.reference_gradient;
+      if (ratio < 1 - o.contrast_tolerance || ratio > 1 + o.contrast_tolerance) continue;
+    }
     const double k = (i - R) / static_cast<double>(R);
     const double score = g * (1 - 0.25 * k * k);
     if (score > best_score) {
@@ -185,6 +191,8 @@ void ModelTrackerOptions::validate() const {
   check(search_range_px >= 1 && search_range_px <= 64, "search_range_px", "an integer in [1, 64]");
   check(mask_half_width_px >= 0 && mask_half_width_px <= 16, "mask_half_width_px", "an integer in [0, 16]");
   check(std::isfinite(min_gradient) && min_gradient > 0, "min_gradient", "a positive gradient");
+  check(std::isfinite(contrast_tolerance) && contrast_tolerance > 0, "contrast_tolerance",
+        "a positive fraction");
   check(std::isfinite(corner_margin_px) && corner_margin_px >= 0, "corner_margin_px", "a margin >= 0");
   check(std::isfinite(face_angle_deg) && face_angle_deg > 0 && face_angle_deg <= 90, "face_angle_deg",
         "an angle in (0, 90] deg");
@@ -311,8 +319,30 @@ std::vector<ModelControlPoint> ModelTracker::visibleControlPoints(int view, cons
   return points;
 }
 
-ModelTrackResult ModelTracker::track(const std::vector<cv::Mat>& images,
-                                     const vpHomogeneousMatrix& wMo_prior) const {
+namespace {
+
+// The signed gradient the previous cycle found nearest to each new control point on the same edge (within
+// a tenth of the edge), from its points that were kept by the robust fit.
+void setReferenceGradients(const CaoModel& model, const ModelViewTrack& previous,
+                           std::vector<ModelControlPoint>& points) {
+  for (auto& cp : points) {
+    const auto& e = model.edges[cp.edge];
+    double best = 0.1 * (model.points[e.b] - model.points[e.a]).norm();
+    for (const auto& q : previous.points) {
+      if (q.edge != cp.edge || !q.matched || q.weight <= 0) continue;
+      const double d = (q.oX - cp.oX).norm();
+      if (d < best) {
+        best = d;
+        cp.reference_gradient = q.gradient;
+      }
+    }
+  }
+}
+
+}  // namespace
+
+ModelTrackResult ModelTracker::track(const std::vector<cv::Mat>& images, const vpHomogeneousMatrix& wMo_prior,
+                                     const ModelTrackResult* previous) const {
   if (images.size() != cameras_.size()) {
     throw Error("model tracker: expected " + std::to_string(cameras_.size()) + " images, got " +
                 std::to_string(images.size()));
@@ -336,6 +366,9 @@ ModelTrackResult ModelTracker::track(const std::vector<cv::Mat>& images,
     view.points = visibleControlPoints(static_cast<int>(v), wMo_prior, images[v].cols, images[v].rows);
     cVw[v] = twistTransform(cameras_[v].cMw);
     step_m[v] = 0.01 * radius;
+    if (previous != nullptr && previous->views.size() == cameras_.size()) {
+      setReferenceGradients(model_, previous->views[v], view.points);
+    }
     std::vector<bool> edge_seen(model_.edges.size(), false);
     for (auto& cp : view.points) {
       edge_seen[cp.edge] = true;

@@ -34,10 +34,13 @@ struct TrackingCamera {
 };
 
 struct ModelTrackerOptions {
-  double sample_step_px = 7;       // spacing of the control points along a projected edge
-  int search_range_px = 10;        // the search runs from -range to +range pixels along the normal
-  int mask_half_width_px = 2;      // the profile is averaged over 2 h + 1 lines parallel to the search
-  double min_gradient = 8;         // grey levels per pixel along the normal for an edge to count
+  double sample_step_px = 7;   // spacing of the control points along a projected edge
+  int search_range_px = 10;    // the search runs from -range to +range pixels along the normal
+  int mask_half_width_px = 2;  // the profile is averaged over 2 h + 1 lines parallel to the search
+  double min_gradient = 8;     // grey levels per pixel along the normal for an edge to count
+  // With the previous cycle's result, an edge must keep its polarity and its contrast within this fraction
+  // of the one found there (ViSP's mu1 = mu2 = 0.5 of the moving edges).
+  double contrast_tolerance = 0.5;
   double corner_margin_px = 4;     // no control point this close to an edge's ends (corners are ambiguous)
   double face_angle_deg = 75;      // a face is visible when its normal is within this of the line of sight
   double near_clipping_m = 1e-6;   // perspective views: points nearer than this are not used
@@ -59,6 +62,7 @@ struct ModelControlPoint {
   bool matched = false;                 // an image edge was found along the normal
   double offset_px = 0;                 // where, along the normal from uv (sub-pixel)
   double gradient = 0;                  // signed gradient there, grey levels per pixel
+  double reference_gradient = 0;        // the previous cycle's, nearest on this edge (0: none)
   double residual_px = 0;               // distance of the found edge to the projected model edge, final pose
   double weight = 0;                    // final robust weight (0: rejected)
 };
@@ -110,9 +114,11 @@ class ModelTracker {
   const std::vector<TrackingCamera>& cameras() const { return cameras_; }
   const ModelTrackerOptions& options() const { return options_; }
 
-  // One tracking cycle: images[i] is camera i's 8-bit grey frame. Throws semvs::Error for a wrong number
-  // or type of images.
-  ModelTrackResult track(const std::vector<cv::Mat>& images, const vpHomogeneousMatrix& wMo_prior) const;
+  // One tracking cycle: images[i] is camera i's 8-bit grey frame. With the previous cycle's result, each
+  // edge point must keep the polarity and contrast seen there (options().contrast_tolerance). Throws
+  // semvs::Error for a wrong number or type of images.
+  ModelTrackResult track(const std::vector<cv::Mat>& images, const vpHomogeneousMatrix& wMo_prior,
+                         const ModelTrackResult* previous = nullptr) const;
 
   // The control points camera `view` sees at pose wMo (visibility and sampling only, no image needed).
   std::vector<ModelControlPoint> visibleControlPoints(int view, const vpHomogeneousMatrix& wMo, int width,

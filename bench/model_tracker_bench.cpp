@@ -1,0 +1,156 @@
+// CAD-model edge tracking: tracking cycles per second with about 500 control points over two telecentric
+// views (0.15 px/um, a 2 x 1.6 x 1.2 mm box), and per-frame time on ViSP's mbt/cube sequence against ViSP
+// 3.5's vpMbEdgeTracker configured from the sequence's cube.xml, in the same run.
+//   taskset -c 1 build/bench/model_tracker_bench
+#include "semvs/tracking/model_render.hpp"
+#include "semvs/tracking/model_tracker.hpp"
+
+#include <visp3/core/vpExponentialMap.h>
+#include <visp3/core/vpImageConvert.h>
+#include <visp3/io/vpImageIo.h>
+#include <visp3/mbt/vpMbEdgeTracker.h>
+
+#include <benchmark/benchmark.h>
+
+#include <cstdio>
+#include <fstream>
+
+namespace semvs {
+namespace {
+
+CaoModel box(double a, double b, double c) {
+  const double x = a / 2, y = b / 2, z = c / 2;
+  std::string text = "V1\n8\n";
+  for (int k = 0; k < 8; ++k) {
+    text += std::to_string((k & 1) ? x : -x) + " " + std::to_string((k & 2) ? y : -y) + " " +
+            std::to_string((k & 4) ? z : -z) + "\n";
+  }
+  text += "0\n0\n6\n4 0 2 3 1\n4 4 5 7 6\n4 0 1 5 4\n4 2 6 7 3\n4 0 4 6 2\n4 1 3 7 5\n0\n0\n";
+  return parseCaoModel(text, "box.cao");
+}
+
+TrackingCamera telecentric(double theta_deg, double phi_deg, double px_per_m) {
+  const double th = vpMath::rad(theta_deg), ph = vpMath::rad(phi_deg);
+  const Eigen::Vector3d z =
+      -Eigen::Vector3d(std::sin(th) * std::cos(ph), std::sin(th) * std::sin(ph), std::cos(th));
+  const Eigen::Vector3d x = Eigen::Vector3d::UnitZ().cross(z).normalized();
+  const Eigen::Vector3d y = z.cross(x);
+  vpHomogeneousMatrix wMc;
+  for (int r = 0; r < 3; ++r) {
+    wMc[r][0] = x[r];
+    wMc[r][1] = y[r];
+    wMc[r][2] = z[r];
+    wMc[r][3] = -0.01 * z[r];
+  }
+  return {ParallelProjection(px_per_m, px_per_m, 320, 240), wMc.inverse()};
+}
+
+void BM_TrackCycleTwoTelecentricViews(benchmark::State& state) {
+  const CaoModel m = box(2.0e-3, 1.6e-3, 1.2e-3);
+  const std::vector<TrackingCamera> cams{telecentric(45, 0, 0.15e6), telecentric(45, 110, 0.15e6)};
+  const vpHomogeneousMatrix truth(20e-6, -10e-6, 5e-6, vpMath::rad(4), vpMath::rad(-3), vpMath::rad(20));
+  std::vector<cv::Mat> images;
+  for (std::size_t v = 0; v < cams.size(); ++v) {
+    ModelRenderOptions o;
+    o.noise_sigma = 8;
+    o.seed = 1 + v;
+    images.push_back(renderModel(m, cams[v], truth, o));
+  }
+  vpColVector xi(6);
+  xi[0] = 3e-6;
+  xi[4] = vpMath::rad(0.1);
+  const vpHomogeneousMatrix start = vpExponentialMap::direct(xi) * truth;
+  const ModelTracker tracker(m, cams);
+  ModelTrackResult r;
+  for (auto _ : state) {
+    r = tracker.track(images, start);
+    benchmark::DoNotOptimize(r.wMo);
+  }
+  int points = 0;
+  for (const auto& v : r.views) points += static_cast<int>(v.points.size());
+  state.counters["control_points"] = points;
+  state.counters["matched"] = r.matched;
+  state.counters["iterations"] = r.iterations;
+  state.counters["cycles_per_s"] =
+      benchmark::Counter(static_cast<double>(state.iterations()), benchmark::Counter::kIsRate);
+}
+BENCHMARK(BM_TrackCycleTwoTelecentricViews)->Unit(benchmark::kMicrosecond);
+
+const std::string kDir = "/usr/share/visp-images-data/ViSP-images/mbt/";
+
+struct CubeSequence {
+  std::vector<vpImage<unsigned char>> visp;
+  std::vector<cv::Mat> frames;
+  vpHomogeneousMatrix cMo0;
+};
+
+const CubeSequence& cubeSequence() {
+  static const CubeSequence seq = [] {
+    CubeSequence s;
+    for (int i = 0;; ++i) {
+      char name[64];
+      std::snprintf(name, sizeof name, "cube/image%04d.pgm", i);
+      if (!std::ifstream(kDir + name).good()) break;
+      s.visp.emplace_back();
+      vpImageIo::read(s.visp.back(), kDir + name);
+      cv::Mat m;
+      vpImageConvert::convert(s.visp.back(), m);
+      s.frames.push_back(m);
+    }
+    std::ifstream in(kDir + "cube.0.pos");
+    vpPoseVector p;
+    for (int k = 0; k < 6; ++k) in >> p[k];
+    s.cMo0 = vpHomogeneousMatrix(p);
+    return s;
+  }();
+  return seq;
+}
+
+// One benchmark iteration is one frame; the sequence restarts from its first frame and pose at the end.
+void BM_CubeSequenceModelTracker(benchmark::State& state) {
+  const CubeSequence& seq = cubeSequence();
+  vpMbEdgeTracker config;
+  config.loadConfigFile(kDir + "cube.xml", false);
+  vpCameraParameters cam;
+  config.getCameraParameters(cam);
+  const ModelTracker tracker(loadCaoModel(kDir + "cube.cao"),
+                             {TrackingCamera{PerspectiveProjection::fromVisp(cam), vpHomogeneousMatrix()}});
+  std::size_t i = 0;
+  vpHomogeneousMatrix cMo = seq.cMo0;
+  for (auto _ : state) {
+    if (i == seq.frames.size()) {
+      i = 0;
+      cMo = seq.cMo0;
+    }
+    cMo = tracker.track({seq.frames[i++]}, cMo).wMo;
+  }
+  state.counters["frames_per_s"] =
+      benchmark::Counter(static_cast<double>(state.iterations()), benchmark::Counter::kIsRate);
+}
+BENCHMARK(BM_CubeSequenceModelTracker)->Unit(benchmark::kMicrosecond);
+
+void BM_CubeSequenceVispMbEdgeTracker(benchmark::State& state) {
+  const CubeSequence& seq = cubeSequence();
+  vpMbEdgeTracker tracker;
+  tracker.loadConfigFile(kDir + "cube.xml", false);
+  tracker.loadModel(kDir + "cube.cao");
+  tracker.setDisplayFeatures(false);
+  std::size_t i = 0;
+  for (auto _ : state) {
+    if (i == seq.frames.size()) i = 0;
+    if (i == 0) {
+      state.PauseTiming();
+      tracker.initFromPose(seq.visp[0], seq.cMo0);
+      state.ResumeTiming();
+    }
+    tracker.track(seq.visp[i++]);
+  }
+  state.counters["frames_per_s"] =
+      benchmark::Counter(static_cast<double>(state.iterations()), benchmark::Counter::kIsRate);
+}
+BENCHMARK(BM_CubeSequenceVispMbEdgeTracker)->Unit(benchmark::kMicrosecond);
+
+}  // namespace
+}  // namespace semvs
+
+BENCHMARK_MAIN();
