@@ -1,5 +1,5 @@
 // CAD-model edge tracking: tracking cycles per second with about 500 control points over two telecentric
-// views (0.15 px/um, a 2 x 1.6 x 1.2 mm box), and per-frame time on ViSP's mbt/cube sequence against ViSP
+// views (0.15 px/um, a 2.2 x 1.8 x 1.4 mm box), and per-frame time on ViSP's mbt/cube sequence against ViSP
 // 3.5's vpMbEdgeTracker configured from the sequence's cube.xml, in the same run.
 //   taskset -c 1 build/bench/model_tracker_bench
 #include "semvs/tracking/model_render.hpp"
@@ -10,6 +10,7 @@
 #include <visp3/io/vpImageIo.h>
 #include <visp3/mbt/vpMbEdgeTracker.h>
 
+#include <Eigen/Geometry>
 #include <benchmark/benchmark.h>
 
 #include <cstdio>
@@ -46,7 +47,7 @@ TrackingCamera telecentric(double theta_deg, double phi_deg, double px_per_m) {
 }
 
 void BM_TrackCycleTwoTelecentricViews(benchmark::State& state) {
-  const CaoModel m = box(2.0e-3, 1.6e-3, 1.2e-3);
+  const CaoModel m = box(2.2e-3, 1.8e-3, 1.4e-3);
   const std::vector<TrackingCamera> cams{telecentric(45, 0, 0.15e6), telecentric(45, 110, 0.15e6)};
   const vpHomogeneousMatrix truth(20e-6, -10e-6, 5e-6, vpMath::rad(4), vpMath::rad(-3), vpMath::rad(20));
   std::vector<cv::Mat> images;

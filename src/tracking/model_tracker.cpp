@@ -69,36 +69,38 @@ bool insidePolygon(const std::vector<Eigen::Vector2d>& poly, const Eigen::Vector
   return inside;
 }
 
-double bilinear(const cv::Mat& image, double u, double v) {
-  const int x = static_cast<int>(std::floor(u));
-  const int y = static_cast<int>(std::floor(v));
-  const double fx = u - x, fy = v - y;
-  const unsigned char* r0 = image.ptr<unsigned char>(y) + x;
-  const unsigned char* r1 = image.ptr<unsigned char>(y + 1) + x;
-  return (1 - fy) * ((1 - fx) * r0[0] + fx * r0[1]) + fy * ((1 - fx) * r1[0] + fx * r1[1]);
-}
-
-// The image edge along the normal: the local maximum of |dI/dn| above the threshold, scored by its strength
-// with a mild preference for small displacements, located to a fraction of a pixel by a parabola through
-// its neighbours. Either polarity is taken, unless the previous cycle saw this part of the edge: then only
-// the same polarity and a contrast within the tolerance of the one seen (ViSP's moving-edge likelihood
-// test), so a strong texture edge next to the model edge does not capture it.
+// The image edge along the normal, searched as Yesin and Nelson do along the quasi-normal: the nearest of
+// the eight pixel directions, so every sample is a pixel (no interpolation) and the search costs a few
+// hundred byte reads. The profile is the mean of 2 h + 1 parallel pixel lines; the edge is the local
+// maximum of |dI/dq| above the threshold, scored by its strength with a mild preference for small
+// displacements and located to a fraction of a step by a parabola through its neighbours. The point found,
+// on the search line, lies on the image edge whatever the angle between q and the true normal. Either
+// polarity is taken, unless the previous cycle saw this part of the edge: then only the same polarity and
+// a contrast within the tolerance of the one seen (ViSP's moving-edge likelihood test), so that a strong
+// texture edge next to the model edge does not capture it.
 bool searchEdge(const cv::Mat& image, const ModelTrackerOptions& o, ModelControlPoint& cp) {
   const int R = o.search_range_px;
   const int H = o.mask_half_width_px;
-  const Eigen::Vector2d n = cp.normal;
-  const Eigen::Vector2d t(-n.y(), n.x());
-  double profile[2 * 64 + 3];
+  const double angle = std::atan2(cp.normal.y(), cp.normal.x());
+  const int octant = static_cast<int>(std::lround(angle / (0.25 * 3.14159265358979323846))) & 7;
+  static constexpr int kDx[8] = {1, 1, 0, -1, -1, -1, 0, 1};
+  static constexpr int kDy[8] = {0, 1, 1, 1, 0, -1, -1, -1};
+  const int qx = kDx[octant], qy = kDy[octant];
+  const int tx = -qy, ty = qx;
+  const int u0 = static_cast<int>(std::lround(cp.uv.x())), v0 = static_cast<int>(std::lround(cp.uv.y()));
+  const std::ptrdiff_t step = image.step[0];
+  const std::ptrdiff_t q = qy * step + qx, t = ty * step + tx;
+  const unsigned char* centre = image.ptr<unsigned char>(v0) + u0;
+  int profile[2 * 64 + 3];
   for (int k = -R - 1; k <= R + 1; ++k) {
-    double sum = 0;
-    for (int j = -H; j <= H; ++j) {
-      const Eigen::Vector2d p = cp.uv + k * n + j * t;
-      sum += bilinear(image, p.x(), p.y());
-    }
-    profile[k + R + 1] = sum / (2 * H + 1);
+    const unsigned char* p = centre + k * q - H * t;
+    int sum = 0;
+    for (int j = -H; j <= H; ++j, p += t) sum += *p;
+    profile[k + R + 1] = sum;
   }
+  const double scale = 0.5 / ((2 * H + 1) * std::hypot(qx, qy));  // grey levels per pixel
   double grad[2 * 64 + 1];
-  for (int k = -R; k <= R; ++k) grad[k + R] = 0.5 * (profile[k + R + 2] - profile[k + R]);
+  for (int k = -R; k <= R; ++k) grad[k + R] = scale * (profile[k + R + 2] - profile[k + R]);
   int best = -1;
   double best_score = 0;
   for (int i = 1; i + 1 < 2 * R + 1; ++i) {
@@ -119,7 +121,9 @@ bool searchEdge(const cv::Mat& image, const ModelTrackerOptions& o, ModelControl
   const double gm = std::abs(grad[best - 1]), g0 = std::abs(grad[best]), gp = std::abs(grad[best + 1]);
   const double den = gm - 2 * g0 + gp;
   const double shift = den < 0 ? std::clamp(0.5 * (gm - gp) / den, -0.5, 0.5) : 0.0;
-  cp.offset_px = best - R + shift;
+  const double along = best - R + shift;
+  cp.measured = Eigen::Vector2d(u0 + along * qx, v0 + along * qy);
+  cp.offset_px = (cp.measured - cp.uv).dot(cp.normal);
   cp.gradient = grad[best];
   return true;
 }
@@ -150,7 +154,7 @@ Row residualRow(const TrackingCamera& cam, const Matrix66& cVw, const Eigen::Mat
   Matrix26 Ja, Jb;
   const Eigen::Vector2d a = projectPoint(cam.model, cA, &Ja);
   const Eigen::Vector2d b = projectPoint(cam.model, cB, &Jb);
-  const Eigen::Vector2d m = cp.uv + cp.offset_px * cp.normal;
+  const Eigen::Vector2d& m = cp.measured;
   const Eigen::Vector2d d = b - a;
   const double L = d.norm();
   Row row;
@@ -266,7 +270,7 @@ std::vector<ModelControlPoint> ModelTracker::visibleControlPoints(int view, cons
     }
   }
 
-  const double border = o.search_range_px + o.mask_half_width_px + 2;
+  const double border = 1.5 * (o.search_range_px + o.mask_half_width_px) + 3;
   const double tolerance = 1e-6 * std::max(model_.radius(), 1e-12);
   std::vector<ModelControlPoint> points;
   for (int e = 0; e < static_cast<int>(model_.edges.size()); ++e) {

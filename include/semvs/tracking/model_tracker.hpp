@@ -60,7 +60,8 @@ struct ModelControlPoint {
   Eigen::Vector2d uv{0, 0};             // its projection at the prior pose, pixels
   Eigen::Vector2d normal{0, 0};         // unit normal of the projected edge there
   bool matched = false;                 // an image edge was found along the normal
-  double offset_px = 0;                 // where, along the normal from uv (sub-pixel)
+  Eigen::Vector2d measured{0, 0};       // the image edge point found (sub-pixel), pixels
+  double offset_px = 0;                 // its distance from uv along the normal
   double gradient = 0;                  // signed gradient there, grey levels per pixel
   double reference_gradient = 0;        // the previous cycle's, nearest on this edge (0: none)
   double residual_px = 0;               // distance of the found edge to the projected model edge, final pose
