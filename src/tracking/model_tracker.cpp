@@ -408,10 +408,9 @@ ModelTrackResult ModelTracker::track(const std::vector<cv::Mat>& images, const v
     Vector6 g = Vector6::Zero();
     for (const auto& row : rows) {
       const double w = tukeyWeight(row.r, o.tukey_c * scale);
-      H.selfadjointView<Eigen::Lower>().rankUpdate(row.J, w);
+      H.noalias() += (w * row.J) * row.J.transpose();
       g += w * row.r * row.J;
     }
-    H = H.selfadjointView<Eigen::Lower>();
     // Columns scaled so that translation and rotation are conditioned alike.
     Vector6 s;
     s << Eigen::Vector3d::Constant(1 / radius), Eigen::Vector3d::Ones();
