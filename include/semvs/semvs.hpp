@@ -73,5 +73,8 @@
 #include "semvs/calibration/pattern_detection.hpp"
 #include "semvs/calibration/view_outliers.hpp"
 
+#include "semvs/tracking/cao_model.hpp"
 #include "semvs/tracking/focus_curve_fit.hpp"
+#include "semvs/tracking/model_render.hpp"
+#include "semvs/tracking/model_tracker.hpp"
 #include "semvs/tracking/particle_filter_depth.hpp"
