@@ -78,6 +78,11 @@ void HybridServoOptions::validate() const {
   registration.validate();
   lm.validate();
   if (max_registration_moves < 0) bad("max_registration_moves: must be >= 0");
+  if (!(min_registration_psr >= 0)) bad("min_registration_psr: must be >= 0");
+  if (!(max_registration_second_peak > 0 && max_registration_second_peak <= 1))
+    bad("max_registration_second_peak: must be in (0, 1]");
+  if (!(registration_agreement >= 0 && registration_agreement_px >= 0 && registration_agreement_deg >= 0))
+    bad("registration_agreement, registration_agreement_px, registration_agreement_deg: must be >= 0");
   if (pyramid.empty()) bad("pyramid: needs at least one rung");
   for (std::size_t i = 0; i < pyramid.size(); ++i) {
     const PyramidStage& p = pyramid[i];
@@ -303,6 +308,42 @@ Status HybridServo::streamTarget(const Vector6d& xi, const StagePose& pose) {
   return stage_.move(predictPose(pose, xi, frame_time_, stage_.pivotMode()), mo);
 }
 
+namespace {
+// Why a registration is not to be trusted ("" if it is): a weak or ambiguous correlation peak, or, after a
+// move made on `previous`, an estimate that does not agree with that move having brought the view home (a
+// false match moves the view somewhere unrelated and the next estimate points anywhere).
+std::string registrationDistrust(const CoarseRegistration& reg, const CoarseRegistration* previous,
+                                 const HybridServoOptions& o) {
+  char buf[200];
+  if (reg.response < o.min_registration_response) {
+    std::snprintf(buf, sizeof buf, "correlation peak %.3f < %.3f", reg.response, o.min_registration_response);
+    return buf;
+  }
+  if (reg.peak_to_sidelobe < o.min_registration_psr) {
+    std::snprintf(buf, sizeof buf, "peak-to-sidelobe ratio %.1f < %.1f", reg.peak_to_sidelobe,
+                  o.min_registration_psr);
+    return buf;
+  }
+  if (reg.second_peak_ratio > o.max_registration_second_peak) {
+    std::snprintf(buf, sizeof buf, "ambiguous match: second peak %.2f of the first > %.2f",
+                  reg.second_peak_ratio, o.max_registration_second_peak);
+    return buf;
+  }
+  if (!previous) return "";
+  const double moved_px = std::hypot(previous->du, previous->dv), left_px = std::hypot(reg.du, reg.dv);
+  const double moved_deg = std::abs(rad2deg(previous->angle_rad)),
+               left_deg = std::abs(rad2deg(reg.angle_rad));
+  if (left_px > o.registration_agreement * moved_px + o.registration_agreement_px ||
+      left_deg > o.registration_agreement * moved_deg + o.registration_agreement_deg) {
+    std::snprintf(buf, sizeof buf,
+                  "successive estimates disagree: %.1f px, %.2f deg left after a move of %.1f px, %.2f deg",
+                  left_px, left_deg, moved_px, moved_deg);
+    return buf;
+  }
+  return "";
+}
+}  // namespace
+
 ServoSummary HybridServo::run(const std::function<void(const ServoIteration&)>& on_iteration) {
   if (photometric_.empty()) throw Error("HybridServo::run: setDesired() first");
   ServoSummary summary;
@@ -399,6 +440,7 @@ ServoSummary HybridServo::run(const std::function<void(const ServoIteration&)>& 
 
   // --- Look-and-move coarse registration ----------------------------------------------------------------
   if (options_.coarse_registration) {
+    CoarseRegistration previous_reg;
     for (int move = 0; move <= options_.max_registration_moves; ++move) {
       StagePose pose;
       if (iteration + 2 > options_.max_iterations)
@@ -425,14 +467,15 @@ ServoSummary HybridServo::run(const std::function<void(const ServoIteration&)>& 
       it.pose = pose;
       const double dz = options_.law == ServoLaw::kHybrid && std::isfinite(e_depth) ? e_depth : 0.0;
       it.step << reg.du / camera_.px, reg.dv / camera_.py, dz, 0, 0, reg.angle_rad;
-      if (reg.response < options_.min_registration_response) {
-        char buf[160];
-        std::snprintf(buf, sizeof buf, "correlation peak %.3f < %.3f: the desired view is not in sight",
-                      reg.response, options_.min_registration_response);
+      it.registration_response = reg.response;
+      it.registration_psr = reg.peak_to_sidelobe, it.registration_second_peak = reg.second_peak_ratio;
+      const std::string distrust = registrationDistrust(reg, move > 0 ? &previous_reg : nullptr, options_);
+      if (!distrust.empty()) {
         summary.history.push_back(it);
         if (on_iteration) on_iteration(it);
-        return finish(StopReason::kRegistrationFailed, buf);
+        return finish(StopReason::kRegistrationFailed, distrust + ": the desired view is not in sight");
       }
+      previous_reg = reg;
       const bool done = std::hypot(reg.du, reg.dv) < options_.registration_done_px &&
                         std::abs(rad2deg(reg.angle_rad)) < options_.registration_done_deg &&
                         std::abs(dz) < 4 * options_.wobble;

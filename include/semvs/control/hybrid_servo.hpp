@@ -86,6 +86,19 @@ struct HybridServoOptions {
   double registration_done_px = 2.0;  // stop moving when the estimated shift is below this (level 0)
   double registration_done_deg = 0.2;
   double min_registration_response = 0.15;  // a weaker correlation peak means "no match": stop
+  // Registration confidence (docs/servo.md, "Registration confidence"): a match is trusted only with a
+  // peak-to-sidelobe ratio of at least min_registration_psr, a second peak below max_registration_second_peak
+  // times the first, and, after a move, an estimate that agrees with it (the residual below
+  // registration_agreement times the move plus registration_agreement_px, registration_agreement_deg).
+  // Otherwise the run stops as kRegistrationFailed before any further move. The thresholds come from the
+  // measured distributions (tests/control/registration_confidence_slow_test.cpp): true matches at 1000x on
+  // the bank's textures 21 .. 67, views 25 .. 40 um outside the 5000x field 4.8 .. 7.1; 14 is twice the false
+  // ones' largest and two thirds of the true ones' smallest. Second peak: true at most 0.54, a grating 0.997.
+  double min_registration_psr = 14;
+  double max_registration_second_peak = 0.9;
+  double registration_agreement = 0.25;
+  double registration_agreement_px = 6.0;
+  double registration_agreement_deg = 0.5;
 
   // Coarse to fine (defaultPyramid(): 3 DoF on the smoothed quarter image, then all 5 at half and full size).
   std::vector<PyramidStage> pyramid = defaultPyramid();
@@ -160,6 +173,9 @@ struct ServoIteration {
   Vector6d command = Vector6d::Zero();  // stage twist sent (pivot, F)
   double mu = 0;
   StagePose pose;  // the stage's reported pose at the frame
+  // Registration phase only: the match's confidence (CoarseRegistration::peak_to_sidelobe,
+  // second_peak_ratio).
+  double registration_response = 0, registration_psr = 0, registration_second_peak = 0;
 };
 
 struct ServoSummary {
