@@ -1,0 +1,122 @@
+// The servo on every texture of the bank (data/textures/README.md): 1000x, 1024x768, scan speed 2, the
+// 5-deg tilted desired pose, 20 seeded starts in the servo's test box (+-30 um x, y; +-60 um z; +-10 deg
+// rz; +-3 deg rx, ry). It prints per texture what the runs reached and asserts what must hold on any
+// sample: no stage-limit violation and no false convergence (a run that says converged must be within 10x
+// the tolerances). The target of 19 of 20 within the tolerances per texture is DISABLED_ (see there).
+// SEMVS_BANK_TEXTURES=solvay,klimt runs only the textures named.
+#include "servo_scenario.hpp"
+#include "test_support.hpp"
+#include "texture_bank.hpp"
+
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <map>
+#include <random>
+#include <string>
+#include <vector>
+
+namespace semvs {
+namespace {
+
+constexpr int kStarts = 20;
+
+bool withinTenTimesTheTolerances(const StagePose& e) {
+  return std::abs(e.x) <= 200e-9 && std::abs(e.y) <= 200e-9 && std::abs(e.z) <= 10e-6 &&
+         std::abs(e.rz_deg) <= 0.05 && std::abs(e.rx_deg) <= 1.0 && std::abs(e.ry_deg) <= 1.0;
+}
+
+struct BankFigures {
+  int converged = 0, within = 0, false_convergence = 0, violations = 0;
+  double median_iterations = 0;
+  std::map<std::string, int> stops;
+};
+
+BankFigures runBankTexture(const test::BankTexture& t) {
+  Scene scene = test::withBankTexture(loadScene(test::dataPath("scenes/default.yaml")), t.name);
+  const auto texture = loadRasterTexture(t.path, t.pixel_size);  // once, not per run
+  std::mt19937 gen(2024);
+  BankFigures f;
+  std::vector<int> iterations;
+  for (int k = 0; k < kStarts; ++k) {
+    scene.stage.initial_pose = test::randomStart(scene.stage.desired_pose, gen);
+    scene.sem.seed = 100 + k;
+    const test::ScenarioResult r = test::runScenario(scene, HybridServoOptions(), {}, texture);
+    const StagePose& e = r.error;
+    const bool within = r.summary.converged && test::withinIssueTolerances(e);
+    f.converged += r.summary.converged;
+    f.within += within;
+    f.false_convergence += r.summary.converged && !withinTenTimesTheTolerances(e);
+    f.violations += r.summary.stage_limit_violations + r.stage_interventions;
+    ++f.stops[toString(r.summary.stop_reason)];
+    iterations.push_back(r.summary.iterations);
+    std::printf(
+        "%-14s start %2d %s %3d it  x %7.1f nm  y %7.1f nm  z %6.2f um  rx %7.3f  ry %7.3f  rz %7.4f deg  "
+        "%s\n",
+        t.name.c_str(), k, within ? "ok " : "BAD", r.summary.iterations, e.x * 1e9, e.y * 1e9, e.z * 1e6,
+        e.rx_deg, e.ry_deg, e.rz_deg, r.summary.brief().c_str());
+    std::fflush(stdout);
+  }
+  std::sort(iterations.begin(), iterations.end());
+  f.median_iterations = 0.5 * (iterations[kStarts / 2 - 1] + iterations[kStarts / 2]);
+  return f;
+}
+
+// SEMVS_BANK_TEXTURES=a,b runs only those bank textures (all if unset).
+bool selected(const std::string& name) {
+  const char* e = std::getenv("SEMVS_BANK_TEXTURES");
+  if (!e || !*e) return true;
+  return ("," + std::string(e) + ",").find("," + name + ",") != std::string::npos;
+}
+
+// Each texture's figures, computed once for both tests of this file.
+const std::map<std::string, BankFigures>& bankFigures() {
+  static const std::map<std::string, BankFigures> figures = [] {
+    std::map<std::string, BankFigures> m;
+    for (const test::BankTexture& t : test::textureBank()) {
+      if (!selected(t.name)) continue;
+      if (t.external && !std::filesystem::exists(t.path)) {
+        std::printf("%s: %s missing (package visp-images-data), skipped\n", t.name.c_str(), t.path.c_str());
+        continue;
+      }
+      m[t.name] = runBankTexture(t);
+    }
+    std::printf(
+        "\ntexture          converged  within tolerances  median it  limit violations  false conv.  stops\n");
+    for (const test::BankTexture& t : test::textureBank()) {
+      const auto it = m.find(t.name);
+      if (it == m.end()) continue;
+      const BankFigures& f = it->second;
+      std::string stops;
+      for (const auto& [reason, n] : f.stops) stops += reason + " " + std::to_string(n) + "; ";
+      std::printf("%-16s %5d/%d   %8d/%d        %7.1f   %10d   %12d      %s\n", t.name.c_str(), f.converged,
+                  kStarts, f.within, kStarts, f.median_iterations, f.violations, f.false_convergence,
+                  stops.c_str());
+    }
+    std::fflush(stdout);
+    return m;
+  }();
+  return figures;
+}
+
+TEST(TextureBankSlow, NoStageLimitViolationAndNoFalseConvergenceOnAnyTexture) {
+  const auto& figures = bankFigures();
+  EXPECT_FALSE(figures.empty());
+  for (const auto& [name, f] : figures) {
+    EXPECT_EQ(f.violations, 0) << name;
+    EXPECT_EQ(f.false_convergence, 0) << name;
+  }
+}
+
+// The target: 19 of 20 starts within the tolerances on every texture of the bank. Not met yet; measured
+// counts are in data/textures/README.md and docs/servo.md ("The texture bank").
+TEST(TextureBankSlow, DISABLED_NineteenOfTwentyWithinTheTolerancesOnEveryTexture) {
+  for (const auto& [name, f] : bankFigures()) EXPECT_GE(f.within, 19) << name;
+}
+
+}  // namespace
+}  // namespace semvs
