@@ -1,6 +1,7 @@
 // The servo on every texture of the bank (data/textures/README.md): 1000x, 1024x768, scan speed 2, the
 // 5-deg tilted desired pose, 20 seeded starts in the servo's test box (+-30 um x, y; +-60 um z; +-10 deg
-// rz; +-3 deg rx, ry). It prints per texture what the runs reached and asserts what must hold on any
+// rz; +-3 deg rx, ry). It prints per texture what the runs reached (converged; ended within the tolerances,
+// converged or not; both; median iterations; limit violations) and asserts what must hold on any
 // sample: no stage-limit violation and no false convergence (a run that says converged must be within 10x
 // the tolerances). The target of 19 of 20 within the tolerances per texture is DISABLED_ (see there).
 // SEMVS_BANK_TEXTURES=solvay,klimt runs only the textures named.
@@ -31,7 +32,7 @@ bool withinTenTimesTheTolerances(const StagePose& e) {
 }
 
 struct BankFigures {
-  int converged = 0, within = 0, false_convergence = 0, violations = 0;
+  int converged = 0, within = 0, converged_within = 0, false_convergence = 0, violations = 0;
   double median_iterations = 0;
   std::map<std::string, int> stops;
 };
@@ -47,9 +48,10 @@ BankFigures runBankTexture(const test::BankTexture& t) {
     scene.sem.seed = 100 + k;
     const test::ScenarioResult r = test::runScenario(scene, HybridServoOptions(), {}, texture);
     const StagePose& e = r.error;
-    const bool within = r.summary.converged && test::withinIssueTolerances(e);
+    const bool within = test::withinIssueTolerances(e);  // where the run ended, converged or not
     f.converged += r.summary.converged;
     f.within += within;
+    f.converged_within += r.summary.converged && within;
     f.false_convergence += r.summary.converged && !withinTenTimesTheTolerances(e);
     f.violations += r.summary.stage_limit_violations + r.stage_interventions;
     ++f.stops[toString(r.summary.stop_reason)];
@@ -86,16 +88,17 @@ const std::map<std::string, BankFigures>& bankFigures() {
       m[t.name] = runBankTexture(t);
     }
     std::printf(
-        "\ntexture          converged  within tolerances  median it  limit violations  false conv.  stops\n");
+        "\ntexture          converged  within tolerances  both  median it  limit violations  false conv.  "
+        "stops\n");
     for (const test::BankTexture& t : test::textureBank()) {
       const auto it = m.find(t.name);
       if (it == m.end()) continue;
       const BankFigures& f = it->second;
       std::string stops;
       for (const auto& [reason, n] : f.stops) stops += reason + " " + std::to_string(n) + "; ";
-      std::printf("%-16s %5d/%d   %8d/%d        %7.1f   %10d   %12d      %s\n", t.name.c_str(), f.converged,
-                  kStarts, f.within, kStarts, f.median_iterations, f.violations, f.false_convergence,
-                  stops.c_str());
+      std::printf("%-16s %5d/%d   %8d/%d      %4d   %7.1f   %10d   %12d      %s\n", t.name.c_str(),
+                  f.converged, kStarts, f.within, kStarts, f.converged_within, f.median_iterations,
+                  f.violations, f.false_convergence, stops.c_str());
     }
     std::fflush(stdout);
     return m;
@@ -115,7 +118,7 @@ TEST(TextureBankSlow, NoStageLimitViolationAndNoFalseConvergenceOnAnyTexture) {
 // The target: 19 of 20 starts within the tolerances on every texture of the bank. Not met yet; measured
 // counts are in data/textures/README.md and docs/servo.md ("The texture bank").
 TEST(TextureBankSlow, DISABLED_NineteenOfTwentyWithinTheTolerancesOnEveryTexture) {
-  for (const auto& [name, f] : bankFigures()) EXPECT_GE(f.within, 19) << name;
+  for (const auto& [name, f] : bankFigures()) EXPECT_GE(f.converged_within, 19) << name;
 }
 
 }  // namespace
