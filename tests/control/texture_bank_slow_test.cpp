@@ -115,8 +115,11 @@ TEST(TextureBankSlow, NoStageLimitViolationAndNoFalseConvergenceOnAnyTexture) {
   }
 }
 
-// The target: 19 of 20 starts within the tolerances on every texture of the bank. Not met yet; measured
-// counts are in data/textures/README.md and docs/servo.md ("The texture bank").
+// The target: 19 of 20 starts converged within the tolerances on every texture of the bank. Not met.
+// Measured (converged within the tolerances / starts run): gold 20/20, Solvay 2/20, Klimt 0/16, low contrast
+// 0/17, sparse 0/15 (most of these end within ~15 nm but do not meet the convergence test in 300
+// iterations), grating 0/20 and smooth regions 0/20 (all stop as registration failed, unmoved);
+// docs/servo.md, "The texture bank".
 TEST(TextureBankSlow, DISABLED_NineteenOfTwentyWithinTheTolerancesOnEveryTexture) {
   for (const auto& [name, f] : bankFigures()) EXPECT_GE(f.converged_within, 19) << name;
 }

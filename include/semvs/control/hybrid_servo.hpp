@@ -173,8 +173,8 @@ struct ServoIteration {
   Vector6d command = Vector6d::Zero();  // stage twist sent (pivot, F)
   double mu = 0;
   StagePose pose;  // the stage's reported pose at the frame
-  // Registration phase only: the match's confidence (CoarseRegistration::peak_to_sidelobe,
-  // second_peak_ratio).
+  // Registration phase only: the match's peak and confidence (CoarseRegistration::response,
+  // peak_to_sidelobe, second_peak_ratio).
   double registration_response = 0, registration_psr = 0, registration_second_peak = 0;
 };
 
