@@ -4,7 +4,9 @@
 // converged or not; both; median iterations; limit violations) and asserts what must hold on any
 // sample: no stage-limit violation and no false convergence (a run that says converged must be within 10x
 // the tolerances). The target of 19 of 20 within the tolerances per texture is DISABLED_ (see there).
-// SEMVS_BANK_TEXTURES=solvay,klimt runs only the textures named.
+// SEMVS_BANK_TEXTURES=solvay,klimt runs only the textures named; SEMVS_BANK_STARTS=20 runs the 20 starts of
+// the target (the suite runs the first 4 of the same seeded sequence: a start that does not converge costs
+// the whole 300-iteration budget, ~14 s, and most of the bank's do not yet).
 #include "servo_scenario.hpp"
 #include "test_support.hpp"
 #include "texture_bank.hpp"
@@ -24,7 +26,15 @@
 namespace semvs {
 namespace {
 
-constexpr int kStarts = 20;
+// SEMVS_BANK_STARTS (2..200; default 4).
+int bankStarts() {
+  const char* e = std::getenv("SEMVS_BANK_STARTS");
+  if (!e || !*e) return 4;
+  const int n = std::atoi(e);
+  if (n < 2 || n > 200) throw Error(std::string("SEMVS_BANK_STARTS: expected 2..200, got ") + e);
+  return n;
+}
+const int kStarts = bankStarts();
 
 bool withinTenTimesTheTolerances(const StagePose& e) {
   return std::abs(e.x) <= 200e-9 && std::abs(e.y) <= 200e-9 && std::abs(e.z) <= 10e-6 &&
@@ -120,7 +130,9 @@ TEST(TextureBankSlow, NoStageLimitViolationAndNoFalseConvergenceOnAnyTexture) {
 // 0/17, sparse 0/15 (most of these end within ~15 nm but do not meet the convergence test in 300
 // iterations), grating 0/20 and smooth regions 0/20 (all stop as registration failed, unmoved);
 // docs/servo.md, "The texture bank".
+// Run with SEMVS_BANK_STARTS=20 --gtest_also_run_disabled_tests.
 TEST(TextureBankSlow, DISABLED_NineteenOfTwentyWithinTheTolerancesOnEveryTexture) {
+  ASSERT_EQ(kStarts, 20) << "the target is over 20 starts: SEMVS_BANK_STARTS=20";
   for (const auto& [name, f] : bankFigures()) EXPECT_GE(f.converged_within, 19) << name;
 }
 
