@@ -38,6 +38,7 @@ semvs_add_module(features DEPENDS core camera)
 semvs_add_module(control DEPENDS core camera devices features)
 semvs_add_module(autofocus DEPENDS core devices features)
 semvs_add_module(calibration DEPENDS core camera io)
+semvs_add_module(tracking DEPENDS core camera io features)
 # The simulator is one more device implementation: no algorithm links it. It states its beam in the
 # algorithms' defocus model (features) and reads its settings from the scene file (io).
 semvs_add_module(sim FOLDER devices/sim DEPENDS core camera devices io features)

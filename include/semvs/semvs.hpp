@@ -68,3 +68,6 @@
 #include "semvs/calibration/model_selection.hpp"
 #include "semvs/calibration/pattern_detection.hpp"
 #include "semvs/calibration/view_outliers.hpp"
+
+#include "semvs/tracking/partial_pose.hpp"
+#include "semvs/tracking/template_tracker.hpp"

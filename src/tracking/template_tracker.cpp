@@ -1,0 +1,661 @@
+#include "semvs/tracking/template_tracker.hpp"
+
+#include "semvs/core/status.hpp"
+#include "semvs/features/defocus.hpp"
+
+#include <Eigen/Cholesky>
+#include <Eigen/Eigenvalues>
+#include <opencv2/core.hpp>
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <sstream>
+
+namespace semvs {
+
+namespace {
+
+constexpr int kNumParams = 5;  // theta, tx, ty, log scale, variance
+using Mat5 = Eigen::Matrix<double, kNumParams, kNumParams>;
+using Vec5 = Eigen::Matrix<double, kNumParams, 1>;
+constexpr double kSmallVariance = 0.5;  // px^2: below, the 3-tap kernel of exact variance
+constexpr int kMaxMadSamples = 4096;
+constexpr double kMadToStd = 1.4826;
+
+int reflect(int i, int n) {
+  while (i < 0 || i >= n) i = i < 0 ? -i - 1 : 2 * n - i - 1;
+  return i;
+}
+
+// [v/2, 1 - v, v/2] along rows then columns: variance v exactly, the heat equation's first step.
+void blur3(const cv::Mat& in, double v, cv::Mat* tmp, cv::Mat* out) {
+  const float side = static_cast<float>(v / 2), centre = static_cast<float>(1 - v);
+  const int W = in.cols, H = in.rows;
+  tmp->create(H, W, CV_32F);
+  out->create(H, W, CV_32F);
+  for (int y = 0; y < H; ++y) {
+    const float* p = in.ptr<float>(y);
+    float* o = tmp->ptr<float>(y);
+    for (int x = 0; x < W; ++x) o[x] = centre * p[x] + side * (p[reflect(x - 1, W)] + p[reflect(x + 1, W)]);
+  }
+  for (int y = 0; y < H; ++y) {
+    const float* a = tmp->ptr<float>(reflect(y - 1, H));
+    const float* b = tmp->ptr<float>(y);
+    const float* c = tmp->ptr<float>(reflect(y + 1, H));
+    float* o = out->ptr<float>(y);
+    for (int x = 0; x < W; ++x) o[x] = centre * b[x] + side * (a[x] + c[x]);
+  }
+}
+
+// Std factor of white noise through the 2D blur of variance v: the sum of the squared 1D taps.
+double noiseGain(double v) {
+  if (v <= 0) return 1;
+  if (v < kSmallVariance) return 2 * (v / 2) * (v / 2) + (1 - v) * (1 - v);
+  const double s = std::sqrt(v);
+  const int r = static_cast<int>(std::ceil(3 * s));
+  double sum = 0, sum2 = 0;
+  for (int i = -r; i <= r; ++i) {
+    const double k = std::exp(-0.5 * i * i / v);
+    sum += k;
+    sum2 += k * k;
+  }
+  return sum2 / (sum * sum);
+}
+
+// Bilinear sample of a CV_32F image at (x, y) in its own pixel coordinates; false outside.
+inline bool sample(const cv::Mat& m, double x, double y, float* value) {
+  if (!(x >= 0 && y >= 0 && x < m.cols - 1 && y < m.rows - 1)) return false;
+  const int ix = static_cast<int>(x), iy = static_cast<int>(y);
+  const float fx = static_cast<float>(x - ix), fy = static_cast<float>(y - iy);
+  const float* p = m.ptr<float>(iy) + ix;
+  const float* q = p + m.step1();
+  const float top = p[0] + fx * (p[1] - p[0]);
+  const float bottom = q[0] + fx * (q[1] - q[0]);
+  *value = top + fy * (bottom - top);
+  return true;
+}
+
+// Immerkaer's fast noise estimate ("Fast noise variance estimation") over `r` of a CV_32F image, every
+// `stride`-th row and column: the Laplacian-difference mask cancels smooth structure.
+double noiseStd(const cv::Mat& m, cv::Rect r, int stride) {
+  r &= cv::Rect(1, 1, m.cols - 2, m.rows - 2);
+  if (r.width <= 0 || r.height <= 0) return 0;
+  double sum = 0;
+  long n = 0;
+  for (int y = r.y; y < r.y + r.height; y += stride) {
+    const float* a = m.ptr<float>(y - 1);
+    const float* b = m.ptr<float>(y);
+    const float* c = m.ptr<float>(y + 1);
+    for (int x = r.x; x < r.x + r.width; x += stride) {
+      const float v = a[x - 1] - 2 * a[x] + a[x + 1] - 2 * (b[x - 1] - 2 * b[x] + b[x + 1]) + c[x - 1] -
+                      2 * c[x] + c[x + 1];
+      sum += std::fabs(v);
+      ++n;
+    }
+  }
+  return n ? std::sqrt(M_PI / 2) * sum / (6.0 * n) : 0;
+}
+
+// Robust std of the values: 1.4826 median |e - median e|, on a strided subset (the buffer is reused).
+double madStd(const std::vector<float>& e, const std::vector<unsigned char>& in, std::vector<float>* buf) {
+  const int n = static_cast<int>(e.size());
+  const int stride = std::max(1, n / kMaxMadSamples);
+  buf->clear();
+  for (int i = 0; i < n; i += stride)
+    if (in[i]) buf->push_back(e[i]);
+  if (buf->empty()) return 0;
+  auto mid = buf->begin() + buf->size() / 2;
+  std::nth_element(buf->begin(), mid, buf->end());
+  const float median = *mid;
+  for (float& v : *buf) v = std::fabs(v - median);
+  std::nth_element(buf->begin(), mid, buf->end());
+  return kMadToStd * *mid;
+}
+
+double robustWeight(RobustLoss loss, double e, double scale, const TemplateTrackerOptions& o) {
+  const double a = std::fabs(e) / scale;
+  switch (loss) {
+    case RobustLoss::kHuber:
+      return a <= o.huber_k ? 1.0 : o.huber_k / a;
+    case RobustLoss::kTukey: {
+      if (a >= o.tukey_c) return 0.0;
+      const double q = 1 - (a / o.tukey_c) * (a / o.tukey_c);
+      return q * q;
+    }
+    case RobustLoss::kNone:
+      break;
+  }
+  return 1.0;
+}
+
+cv::Mat asFloat(const cv::Mat& image) {
+  cv::Mat f;
+  image.convertTo(f, CV_32F);
+  return f;
+}
+
+void checkImage(const cv::Mat& image, const char* what) {
+  if (image.empty() || image.channels() != 1 || (image.depth() != CV_8U && image.depth() != CV_32F))
+    throw Error(std::string(what) + ": expected a CV_8U or CV_32F single-channel image");
+}
+
+cv::Mat wrap(const vpImage<unsigned char>& image) {
+  return cv::Mat(static_cast<int>(image.getHeight()), static_cast<int>(image.getWidth()), CV_8UC1,
+                 const_cast<unsigned char*>(image.bitmap));
+}
+
+int floorTo(int x, int k) {
+  return (x >= 0 ? x / k : -((-x + k - 1) / k)) * k;
+}
+int ceilTo(int x, int k) {
+  return floorTo(x + k - 1, k);
+}
+
+}  // namespace
+
+void blurVariance(const cv::Mat& image, double variance, cv::Mat* tmp, cv::Mat* out) {
+  if (!tmp || !out || image.empty() || image.type() != CV_32FC1)
+    throw Error("blurVariance: expected a CV_32FC1 image and two buffers");
+  if (variance <= 0)
+    image.copyTo(*out);
+  else if (variance < kSmallVariance)
+    blur3(image, variance, tmp, out);
+  else
+    gaussianSmooth(image, std::sqrt(variance), tmp, out);
+}
+
+void TemplateTrackerOptions::validate() const {
+  auto bad = [](const std::string& field, const std::string& expected) {
+    throw Error("TemplateTrackerOptions." + field + ": " + expected);
+  };
+  if (pyramid_levels < 1 || pyramid_levels > 6) bad("pyramid_levels", "must be in [1, 6]");
+  if (max_iterations < 1 || max_iterations > 1000) bad("max_iterations", "must be in [1, 1000]");
+  if (!(convergence_px > 0 && convergence_px < 1)) bad("convergence_px", "must be in (0, 1)");
+  if (!(max_blur_sigma > 0 && max_blur_sigma <= 10)) bad("max_blur_sigma", "must be in (0, 10] px");
+  if (!(relinearize_variance > 0 && relinearize_variance <= 4))
+    bad("relinearize_variance", "must be in (0, 4] px^2");
+  if (!(huber_k > 0 && std::isfinite(huber_k))) bad("huber_k", "must be positive");
+  if (!(tukey_c > 0 && std::isfinite(tukey_c))) bad("tukey_c", "must be positive");
+  if (!(search_margin_px >= 0 && search_margin_px <= 1000)) bad("search_margin_px", "must be in [0, 1000]");
+  if (!(max_residual_ratio > 1 && std::isfinite(max_residual_ratio)))
+    bad("max_residual_ratio", "must be above 1");
+  if (!(min_visible_fraction > 0 && min_visible_fraction <= 1))
+    bad("min_visible_fraction", "must be in (0, 1]");
+  if (!(min_information >= 0 && min_information < 1)) bad("min_information", "must be in [0, 1)");
+}
+
+const char* toString(TrackStatus status) {
+  switch (status) {
+    case TrackStatus::kTracked:
+      return "tracked";
+    case TrackStatus::kNotConverged:
+      return "not converged";
+    case TrackStatus::kLost:
+      return "lost (residual above the noise)";
+    case TrackStatus::kDegenerate:
+      return "degenerate (no texture along some parameter)";
+    case TrackStatus::kLeftImage:
+      return "template left the image";
+  }
+  return "?";
+}
+
+Eigen::Vector2d TemplateWarp::map(const Eigen::Vector2d& c0, const Eigen::Vector2d& x) const {
+  const double c = std::cos(theta), s = std::sin(theta);
+  return {c0.x() + tx + scale * (c * x.x() - s * x.y()), c0.y() + ty + scale * (s * x.x() + c * x.y())};
+}
+
+std::string TrackResult::summary() const {
+  std::ostringstream out;
+  out << toString(status) << ": theta " << warp.theta * 180 / M_PI << " deg, t (" << warp.tx << ", "
+      << warp.ty << ") px";
+  if (warp.scale != 1) out << ", scale " << warp.scale;
+  out << ", sigma " << sigma_px << " px, residual " << residual_std << " for noise " << noise_std << ", "
+      << iterations << " iterations, confidence " << confidence;
+  return out.str();
+}
+
+// One pyramid level: the template's points and their linearisation, and the frame's region.
+struct TrackerLevel {
+  int index = 0;
+  double step = 1;  // 2^index full-resolution pixels per level pixel
+  // Template (first frame).
+  cv::Mat raw;                // CV_32F region of the first frame around the template
+  cv::Point raw_origin;       // its top-left, level pixels
+  Eigen::Vector2d c0;         // template centre, level pixels
+  std::vector<float> xs, ys;  // points relative to c0
+  std::vector<int> offsets;   // into raw
+  double radius = 0;          // largest |x|
+  double lin_b = -1;          // template blur (level px^2) of the linearisation; -1: none yet
+  cv::Mat blurred, tmp;
+  std::vector<float> T, L, sd;  // template value, Laplacian, steepest-descent rows (kNumParams per point)
+  // Frame.
+  cv::Mat frame, frame_blurred, frame_tmp;
+  cv::Point frame_origin;
+  double frame_a = -1;  // frame blur (level px^2) of frame_blurred; -1: not blurred for this frame
+  std::vector<float> e;
+  std::vector<unsigned char> in;
+};
+
+struct TemplateTracker::Impl {
+  TemplateTrackerOptions options;
+  bool initialized = false;
+  cv::Rect rect;
+  Eigen::Vector2d c0 = Eigen::Vector2d::Zero();
+  cv::Size image_size;
+  int image_type = -1;
+  int levels = 1;
+  int align = 1;  // 2^(levels - 1): frame regions start on multiples of this
+  std::vector<TrackerLevel> pyramid;
+  cv::Size roi_size;
+  double template_noise = 0;
+  cv::Mat frame_float;  // CV_8U frames are converted in their region only
+  std::vector<float> mad_buf;
+  // State, full-resolution units: current estimate and the previous frame's (for the prediction).
+  Vec5 state = Vec5::Zero(), previous = Vec5::Zero();  // theta, tx, ty, log scale, v
+  bool has_previous = false;
+
+  void setupLevels(const cv::Mat& image);
+  void linearise(TrackerLevel& lv, double b);
+  void prepareFrame(const cv::Mat& image, const Vec5& predicted);
+  const cv::Mat& frameFor(TrackerLevel& lv, double a);
+  double threshold(double v_level, double step) const {
+    return std::max(options.relinearize_variance / (step * step), 0.25 * std::fabs(v_level));
+  }
+  int runLevel(TrackerLevel& lv, Vec5* p, bool fine, TrackResult* result, Mat5* hessian, double* sigma2);
+};
+
+void TemplateTracker::Impl::setupLevels(const cv::Mat& image) {
+  const int min_side = std::min(rect.width, rect.height);
+  levels = 1;
+  while (levels < options.pyramid_levels && (min_side >> levels) >= 16) ++levels;
+  align = 1 << (levels - 1);
+  const int blur_margin = static_cast<int>(std::ceil(3 * options.max_blur_sigma)) + 2;
+  const int W = floorTo(image.cols, align), H = floorTo(image.rows, align);
+  const int m = blur_margin + align;
+  const int x0 = std::max(0, floorTo(rect.x - m, align)), y0 = std::max(0, floorTo(rect.y - m, align));
+  const int x1 = std::min(W, ceilTo(rect.x + rect.width + m, align));
+  const int y1 = std::min(H, ceilTo(rect.y + rect.height + m, align));
+  const cv::Rect region(x0, y0, x1 - x0, y1 - y0);
+  pyramid.assign(levels, TrackerLevel());
+  image(region).convertTo(pyramid[0].raw, CV_32F);
+  for (int l = 0; l < levels; ++l) {
+    TrackerLevel& lv = pyramid[l];
+    lv.index = l;
+    lv.step = 1 << l;
+    if (l > 0) binImage(pyramid[l - 1].raw, 1, &lv.raw);
+    lv.raw_origin = cv::Point(x0 >> l, y0 >> l);
+    lv.c0 = (c0 + Eigen::Vector2d::Constant(0.5)) / lv.step - Eigen::Vector2d::Constant(0.5);
+    const int j0 = ceilTo(rect.x, 1 << l) >> l, j1 = floorTo(rect.x + rect.width, 1 << l) >> l;
+    const int i0 = ceilTo(rect.y, 1 << l) >> l, i1 = floorTo(rect.y + rect.height, 1 << l) >> l;
+    for (int i = i0; i < i1; ++i)
+      for (int j = j0; j < j1; ++j) {
+        const int col = j - lv.raw_origin.x, row = i - lv.raw_origin.y;
+        if (col < 1 || row < 1 || col > lv.raw.cols - 2 || row > lv.raw.rows - 2) continue;
+        lv.xs.push_back(static_cast<float>(j - lv.c0.x()));
+        lv.ys.push_back(static_cast<float>(i - lv.c0.y()));
+        lv.offsets.push_back(row * lv.raw.cols + col);
+        lv.radius = std::max(lv.radius, std::hypot(double(lv.xs.back()), double(lv.ys.back())));
+      }
+    const size_t n = lv.xs.size();
+    lv.T.resize(n);
+    lv.L.resize(n);
+    lv.sd.resize(n * kNumParams);
+    lv.e.resize(n);
+    lv.in.resize(n);
+  }
+  template_noise = noiseStd(pyramid[0].raw, cv::Rect(rect.x - x0, rect.y - y0, rect.width, rect.height), 1);
+  // The frame region: the template turned any way (scale up to 1.25), the search margin and the blur's.
+  const double max_scale = options.estimate_scale ? 1.25 : 1.0;
+  const double half = max_scale * 0.5 * std::hypot(rect.width, rect.height) + options.search_margin_px + m;
+  const int side = ceilTo(static_cast<int>(std::ceil(2 * half)), align);
+  roi_size = cv::Size(std::min(side, W), std::min(side, H));
+}
+
+void TemplateTracker::Impl::linearise(TrackerLevel& lv, double b) {
+  const cv::Mat* src = &lv.raw;
+  if (b > 0) {
+    blurVariance(lv.raw, b, &lv.tmp, &lv.blurred);
+    src = &lv.blurred;
+  }
+  const float* p = src->ptr<float>(0);
+  const int cols = src->cols;
+  const size_t n = lv.xs.size();
+  for (size_t i = 0; i < n; ++i) {
+    const int o = lv.offsets[i];
+    const float gx = 0.5f * (p[o + 1] - p[o - 1]), gy = 0.5f * (p[o + cols] - p[o - cols]);
+    const float x = lv.xs[i], y = lv.ys[i];
+    lv.T[i] = p[o];
+    lv.L[i] = p[o + 1] + p[o - 1] + p[o + cols] + p[o - cols] - 4 * p[o];
+    float* s = &lv.sd[i * kNumParams];
+    s[0] = gy * x - gx * y;  // d w / d theta at identity: (-y, x)
+    s[1] = gx;
+    s[2] = gy;
+    s[3] = gx * x + gy * y;  // d w / d log s: (x, y)
+    s[4] = 0.5f * lv.L[i];   // d B_v T / d v = 1/2 lap
+  }
+  lv.lin_b = b;
+}
+
+void TemplateTracker::Impl::prepareFrame(const cv::Mat& image, const Vec5& predicted) {
+  const Eigen::Vector2d centre = c0 + predicted.segment<2>(1);
+  const int W = floorTo(image.cols, align), H = floorTo(image.rows, align);
+  int x0 = floorTo(static_cast<int>(std::lround(centre.x())) - roi_size.width / 2, align);
+  int y0 = floorTo(static_cast<int>(std::lround(centre.y())) - roi_size.height / 2, align);
+  x0 = std::clamp(x0, 0, W - roi_size.width);
+  y0 = std::clamp(y0, 0, H - roi_size.height);
+  image(cv::Rect(cv::Point(x0, y0), roi_size)).convertTo(pyramid[0].frame, CV_32F);
+  for (int l = 0; l < levels; ++l) {
+    TrackerLevel& lv = pyramid[l];
+    if (l > 0) binImage(pyramid[l - 1].frame, 1, &lv.frame);
+    lv.frame_origin = cv::Point(x0 >> l, y0 >> l);
+    lv.frame_a = -1;
+  }
+}
+
+const cv::Mat& TemplateTracker::Impl::frameFor(TrackerLevel& lv, double a) {
+  if (a <= 0) return lv.frame;
+  if (lv.frame_a < 0 || std::fabs(lv.frame_a - a) > threshold(a, lv.step)) {
+    blurVariance(lv.frame, a, &lv.frame_tmp, &lv.frame_blurred);
+    lv.frame_a = a;
+  }
+  return lv.frame_blurred;
+}
+
+// Gauss-Newton at one level from *p (full-resolution units); returns the number of steps. At the finest
+// level it also fills the residual statistics and the weighted Hessian.
+int TemplateTracker::Impl::runLevel(TrackerLevel& lv, Vec5* p, bool fine, TrackResult* result, Mat5* hessian,
+                                    double* sigma2) {
+  const double step = lv.step, step2 = step * step;
+  const bool blur = options.estimate_blur;
+  const bool active[kNumParams] = {true, true, true, options.estimate_scale, blur};
+  const size_t n = lv.xs.size();
+  const double vmax = options.max_blur_sigma * options.max_blur_sigma;
+  int it = 0;
+  for (; it < options.max_iterations; ++it) {
+    // The linearisation point: blur the template (v > 0) or the frame (v < 0) by |v|.
+    const double v = (*p)(4) / step2;
+    // Within the threshold of the blur in use the linear term carries the difference (no re-blur).
+    const double b = std::max(v, 0.0), a = std::max(-v, 0.0);
+    if (lv.lin_b < 0 || std::fabs(lv.lin_b - b) > threshold(b, step)) linearise(lv, b);
+    const bool blur_frame = a > options.relinearize_variance / step2;
+    const cv::Mat& frame = frameFor(lv, blur_frame ? a : 0);
+    const double v_lin = lv.lin_b - (blur_frame ? lv.frame_a : 0);
+    const float dv = static_cast<float>(v - v_lin);
+
+    const double s = std::exp((*p)(3)), c = s * std::cos((*p)(0)), sn = s * std::sin((*p)(0));
+    const double ox = lv.c0.x() + (*p)(1) / step - lv.frame_origin.x;
+    const double oy = lv.c0.y() + (*p)(2) / step - lv.frame_origin.y;
+    long inside = 0;
+    for (size_t i = 0; i < n; ++i) {
+      const double x = lv.xs[i], y = lv.ys[i];
+      float value = 0;
+      lv.in[i] = sample(frame, ox + c * x - sn * y, oy + sn * x + c * y, &value);
+      if (lv.in[i]) {
+        lv.e[i] = value - lv.T[i] - 0.5f * dv * lv.L[i];
+        ++inside;
+      }
+    }
+    if (inside < kNumParams * 4) break;
+    const double scale = std::max(madStd(lv.e, lv.in, &mad_buf), 1e-3);
+    Mat5 H = Mat5::Zero();
+    Vec5 g = Vec5::Zero();
+    double sw = 0, swe2 = 0;
+    for (size_t i = 0; i < n; ++i) {
+      if (!lv.in[i]) continue;
+      const double w = robustWeight(options.robust, lv.e[i], scale, options);
+      if (w <= 0) continue;
+      const float* sd = &lv.sd[i * kNumParams];
+      const double we = w * lv.e[i];
+      for (int r = 0; r < kNumParams; ++r) {
+        const double wr = w * sd[r];
+        g(r) += sd[r] * we;
+        for (int k = r; k < kNumParams; ++k) H(r, k) += wr * sd[k];
+      }
+      sw += w;
+      swe2 += we * lv.e[i];
+    }
+    for (int r = 0; r < kNumParams; ++r) {
+      for (int k = 0; k < r; ++k) H(r, k) = H(k, r);
+      if (!active[r]) {
+        H.row(r).setZero();
+        H.col(r).setZero();
+        H(r, r) = 1;
+        g(r) = 0;
+      }
+    }
+    if (fine) {
+      int np = 0;
+      for (bool on : active) np += on;
+      *hessian = H;
+      *sigma2 = sw > np ? swe2 / (sw - np) : 0;
+      result->residual_std = scale;
+      result->residual_rms = sw > 0 ? std::sqrt(swe2 / sw) : 0;
+      result->visible_fraction = static_cast<double>(inside) / static_cast<double>(n);
+    }
+    const Vec5 d = H.ldlt().solve(g);
+    if (!d.allFinite()) break;
+    // p <- p o dp^-1 (inverse compositional), in level units for t, then back to full resolution.
+    const double ds = std::exp(d(3));
+    (*p)(3) -= d(3);
+    (*p)(0) -= d(0);
+    const double s_new = s / ds, cn = s_new * std::cos((*p)(0)), sn_new = s_new * std::sin((*p)(0));
+    (*p)(1) -= step * (cn * d(1) - sn_new * d(2));
+    (*p)(2) -= step * (sn_new * d(1) + cn * d(2));
+    (*p)(4) = std::clamp((*p)(4) + step2 * d(4), -vmax, vmax);
+    const double motion = std::fabs(d(0)) * lv.radius + std::hypot(d(1), d(2)) + std::fabs(d(3)) * lv.radius;
+    if (motion < options.convergence_px && std::fabs(d(4)) < options.convergence_px) {
+      ++it;
+      break;
+    }
+  }
+  return it;
+}
+
+TemplateTracker::TemplateTracker(const TemplateTrackerOptions& options) : impl_(new Impl) {
+  options.validate();
+  impl_->options = options;
+}
+TemplateTracker::~TemplateTracker() {
+  delete impl_;
+}
+TemplateTracker::TemplateTracker(TemplateTracker&& other) noexcept : impl_(other.impl_) {
+  other.impl_ = nullptr;
+}
+TemplateTracker& TemplateTracker::operator=(TemplateTracker&& other) noexcept {
+  std::swap(impl_, other.impl_);
+  return *this;
+}
+
+void TemplateTracker::initialize(const cv::Mat& image, const cv::Rect& rect) {
+  checkImage(image, "TemplateTracker::initialize");
+  if (rect.width < 8 || rect.height < 8)
+    throw Error("TemplateTracker::initialize: the template needs 8x8 px");
+  if (rect.x < 2 || rect.y < 2 || rect.x + rect.width > image.cols - 2 ||
+      rect.y + rect.height > image.rows - 2)
+    throw Error("TemplateTracker::initialize: the template must lie 2 px inside the image");
+  Impl& m = *impl_;
+  m.rect = rect;
+  m.c0 = Eigen::Vector2d(rect.x + 0.5 * (rect.width - 1), rect.y + 0.5 * (rect.height - 1));
+  m.image_size = image.size();
+  m.image_type = image.type();
+  m.setupLevels(image);
+  m.state.setZero();
+  m.previous.setZero();
+  m.has_previous = false;
+  m.initialized = true;
+}
+
+void TemplateTracker::initialize(const vpImage<unsigned char>& image, const cv::Rect& rect) {
+  initialize(wrap(image), rect);
+}
+
+bool TemplateTracker::initialized() const {
+  return impl_->initialized;
+}
+
+TrackResult TemplateTracker::track(const vpImage<unsigned char>& image) {
+  return track(wrap(image));
+}
+
+TrackResult TemplateTracker::track(const cv::Mat& image) {
+  Impl& m = *impl_;
+  if (!m.initialized) throw Error("TemplateTracker::track: initialize() first");
+  checkImage(image, "TemplateTracker::track");
+  if (image.size() != m.image_size || image.type() != m.image_type)
+    throw Error("TemplateTracker::track: the frame's size or type differs from the first frame's");
+  const TemplateTrackerOptions& o = m.options;
+  Vec5 p = m.state;
+  if (o.predict_motion && m.has_previous) p.head<3>() += m.state.head<3>() - m.previous.head<3>();
+  m.prepareFrame(image, p);
+
+  TrackResult result;
+  Mat5 H = Mat5::Identity();
+  double sigma2 = 0;
+  for (int l = m.levels - 1; l >= 0; --l) {
+    const int steps = m.runLevel(m.pyramid[l], &p, l == 0, &result, &H, &sigma2);
+    result.iterations += steps;
+    if (l == 0) result.fine_iterations = steps;
+  }
+  const double v = p(4);
+  result.warp = {p(0), p(1), p(2), std::exp(p(3))};
+  result.variance_px2 = v;
+  result.sigma_px = v >= 0 ? std::sqrt(v) : -std::sqrt(-v);
+
+  // Covariance of the composed parameters: the IC step d maps to p through diag(-1, -sR, -1, 1).
+  const bool active[kNumParams] = {true, true, true, o.estimate_scale, o.estimate_blur};
+  Mat5 Hinv = H.ldlt().solve(Mat5::Identity());
+  Mat5 M = Mat5::Zero();
+  const double s = result.warp.scale, c = std::cos(p(0)), sn = std::sin(p(0));
+  M(0, 0) = -1;
+  M.block<2, 2>(1, 1) << -s * c, s * sn, -s * sn, -s * c;
+  M(3, 3) = -1;
+  M(4, 4) = 1;
+  result.covariance = sigma2 * M * Hinv * M.transpose();
+  for (int r = 0; r < kNumParams; ++r)
+    if (!active[r]) {
+      result.covariance.row(r).setZero();
+      result.covariance.col(r).setZero();
+    }
+  const double std_v = std::sqrt(std::max(result.covariance(4, 4), 0.0));
+  result.sigma_std_px = std_v / (2 * std::sqrt(std::max(std::fabs(v), std_v) + 1e-300));
+
+  // The information: the normalised Hessian's smallest eigenvalue over the estimated parameters.
+  Vec5 dscale;
+  for (int r = 0; r < kNumParams; ++r) dscale(r) = H(r, r) > 0 ? 1 / std::sqrt(H(r, r)) : 0;
+  const Mat5 N = dscale.asDiagonal() * H * dscale.asDiagonal();
+  Eigen::SelfAdjointEigenSolver<Mat5> eig(N, Eigen::EigenvaluesOnly);
+  result.information = eig.eigenvalues()(0);
+
+  // The noise a perfect match leaves: the frame's (measured where the template is) and the template's,
+  // each through the blur applied to it.
+  const TrackerLevel& fine = m.pyramid[0];
+  const Eigen::Vector2d centre = m.c0 + p.segment<2>(1);
+  const cv::Rect around(static_cast<int>(centre.x()) - m.rect.width / 2 - fine.frame_origin.x,
+                        static_cast<int>(centre.y()) - m.rect.height / 2 - fine.frame_origin.y, m.rect.width,
+                        m.rect.height);
+  const double frame_noise = noiseStd(fine.frame, around, 2) * noiseGain(std::max(-v, 0.0));
+  const double template_noise = m.template_noise * noiseGain(std::max(v, 0.0));
+  result.noise_std = std::hypot(frame_noise, template_noise);
+  const double ratio = result.residual_std / std::max(result.noise_std, 1e-6);
+  result.confidence = std::clamp((o.max_residual_ratio - ratio) / (o.max_residual_ratio - 1), 0.0, 1.0) *
+                      result.visible_fraction;
+
+  if (result.visible_fraction < o.min_visible_fraction)
+    result.status = TrackStatus::kLeftImage;
+  else if (!(result.information >= o.min_information) || !p.allFinite())
+    result.status = TrackStatus::kDegenerate;
+  else if (ratio > o.max_residual_ratio)
+    result.status = TrackStatus::kLost;
+  else if (result.fine_iterations >= o.max_iterations)
+    result.status = TrackStatus::kNotConverged;
+  else
+    result.status = TrackStatus::kTracked;
+
+  if (result.ok()) {
+    m.previous = m.state;
+    m.state = p;
+    m.has_previous = true;
+  } else {
+    m.previous = m.state;  // keep the last good estimate, forget the velocity
+  }
+  return result;
+}
+
+void TemplateTracker::reset(const TemplateWarp& warp, double sigma_px) {
+  if (!(warp.scale > 0)) throw Error("TemplateTracker::reset: the scale must be positive");
+  Impl& m = *impl_;
+  m.state << warp.theta, warp.tx, warp.ty, std::log(warp.scale), sigma_px * std::fabs(sigma_px);
+  m.previous = m.state;
+  m.has_previous = false;
+}
+
+const TemplateTrackerOptions& TemplateTracker::options() const {
+  return impl_->options;
+}
+const cv::Rect& TemplateTracker::templateRect() const {
+  return impl_->rect;
+}
+Eigen::Vector2d TemplateTracker::templateCentre() const {
+  return impl_->c0;
+}
+int TemplateTracker::pyramidLevels() const {
+  return impl_->levels;
+}
+int TemplateTracker::templatePointCount() const {
+  return impl_->pyramid.empty() ? 0 : static_cast<int>(impl_->pyramid[0].xs.size());
+}
+
+void templateResidual(const cv::Mat& first, const cv::Rect& rect, const cv::Mat& frame,
+                      const TemplateWarp& warp, double sigma_px, Eigen::VectorXd* residual,
+                      Eigen::MatrixXd* jacobian) {
+  checkImage(first, "templateResidual");
+  checkImage(frame, "templateResidual");
+  if (!residual) throw Error("templateResidual: no residual output");
+  const double b = sigma_px > 0 ? sigma_px * sigma_px : 0, a = sigma_px < 0 ? sigma_px * sigma_px : 0;
+  const int m = static_cast<int>(std::ceil(3 * std::fabs(sigma_px))) + 2;
+  const cv::Rect region = cv::Rect(rect.x - m, rect.y - m, rect.width + 2 * m, rect.height + 2 * m) &
+                          cv::Rect(0, 0, first.cols, first.rows);
+  cv::Mat tmp, Tb, Ia;
+  blurVariance(asFloat(first(region)), b, &tmp, &Tb);
+  blurVariance(asFloat(frame), a, &tmp, &Ia);
+  cv::Mat gx(Ia.size(), CV_32F, 0.f), gy(Ia.size(), CV_32F, 0.f), lap(Ia.size(), CV_32F, 0.f);
+  for (int y = 1; y < Ia.rows - 1; ++y)
+    for (int x = 1; x < Ia.cols - 1; ++x) {
+      const float c = Ia.at<float>(y, x), l = Ia.at<float>(y, x - 1), r = Ia.at<float>(y, x + 1);
+      const float u = Ia.at<float>(y - 1, x), d = Ia.at<float>(y + 1, x);
+      gx.at<float>(y, x) = 0.5f * (r - l);
+      gy.at<float>(y, x) = 0.5f * (d - u);
+      lap.at<float>(y, x) = l + r + u + d - 4 * c;
+    }
+  const Eigen::Vector2d c0(rect.x + 0.5 * (rect.width - 1), rect.y + 0.5 * (rect.height - 1));
+  const long n = static_cast<long>(rect.width) * rect.height;
+  residual->setZero(n);
+  if (jacobian) jacobian->setZero(n, 4);
+  const double c = std::cos(warp.theta), s = std::sin(warp.theta);
+  long k = 0;
+  for (int i = rect.y; i < rect.y + rect.height; ++i)
+    for (int j = rect.x; j < rect.x + rect.width; ++j, ++k) {
+      const Eigen::Vector2d x(j - c0.x(), i - c0.y());
+      const Eigen::Vector2d u = warp.map(c0, x);
+      float value = 0, ix = 0, iy = 0, il = 0;
+      if (!sample(Ia, u.x(), u.y(), &value)) continue;
+      const int col = j - region.x, row = i - region.y;
+      const float* tp = Tb.ptr<float>(row) + col;
+      (*residual)(k) = value - tp[0];
+      if (!jacobian) continue;
+      sample(gx, u.x(), u.y(), &ix);
+      sample(gy, u.x(), u.y(), &iy);
+      sample(lap, u.x(), u.y(), &il);
+      const double dux = warp.scale * (-s * x.x() - c * x.y()), duy = warp.scale * (c * x.x() - s * x.y());
+      (*jacobian)(k, 0) = ix * dux + iy * duy;
+      (*jacobian)(k, 1) = ix;
+      (*jacobian)(k, 2) = iy;
+      const int cols = static_cast<int>(Tb.step1());
+      const double lap_t = tp[1] + tp[-1] + tp[cols] + tp[-cols] - 4 * tp[0];
+      (*jacobian)(k, 3) = sigma_px > 0 ? -sigma_px * lap_t : sigma_px < 0 ? sigma_px * il : 0.0;
+    }
+}
+
+}  // namespace semvs
