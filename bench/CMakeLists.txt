@@ -8,3 +8,5 @@ foreach(bench_source ${SEMVS_BENCH_SOURCES})
   target_compile_options(${bench} PRIVATE -Wall -Wextra)
   target_compile_definitions(${bench} PRIVATE SEMVS_DATA_DIR="${PROJECT_SOURCE_DIR}/data")
 endforeach()
+# The tracker's benchmark runs ViSP's template tracker beside it (visp_tt: no dependency of the library).
+target_link_libraries(template_tracker_bench PRIVATE visp_tt)

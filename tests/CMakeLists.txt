@@ -45,3 +45,6 @@ add_subdirectory(devices/plugins)
 add_subdirectory(grpc)
 add_subdirectory(package)
 add_subdirectory(layers)
+
+# The tracker's regression test compares with ViSP's template tracker (visp_tt: no dependency of the library).
+target_link_libraries(template_tracker_regression_test PRIVATE visp_tt)

@@ -63,6 +63,44 @@ double noiseGain(double v) {
   return sum2 / (sum * sum);
 }
 
+// The 1D taps of blurVariance's kernel of variance v (one tap of 1 for v <= 0).
+int blurTaps(double v, double* k, int max_taps) {
+  if (v <= 0) {
+    k[0] = 1;
+    return 0;
+  }
+  if (v < kSmallVariance) {
+    k[0] = k[2] = v / 2;
+    k[1] = 1 - v;
+    return 1;
+  }
+  const int r = std::min(static_cast<int>(std::ceil(3 * std::sqrt(v))), (max_taps - 1) / 2);
+  double sum = 0;
+  for (int i = -r; i <= r; ++i) sum += k[i + r] = std::exp(-0.5 * i * i / v);
+  for (int i = 0; i <= 2 * r; ++i) k[i] /= sum;
+  return r;
+}
+
+// For the 2D kernel g of variance v and its 5-point Laplacian: A = sum g lap(g), B = sum lap(g)^2. The
+// template's noise variance through g + c lap(g) is sigma^2 (sum g^2 + 2 c A + c^2 B).
+void kernelMoments(double v, double* A, double* B) {
+  double k[96] = {0};
+  const int r = blurTaps(v, k, 95);
+  const int n = 2 * r + 3;  // one ring of zeros for the Laplacian
+  auto g = [&](int y, int x) {
+    return (y < 1 || x < 1 || y > n - 2 || x > n - 2) ? 0.0 : k[y - 1] * k[x - 1];
+  };
+  double a = 0, b = 0;
+  for (int y = 0; y < n; ++y)
+    for (int x = 0; x < n; ++x) {
+      const double lap = g(y, x - 1) + g(y, x + 1) + g(y - 1, x) + g(y + 1, x) - 4 * g(y, x);
+      a += g(y, x) * lap;
+      b += lap * lap;
+    }
+  *A = a;
+  *B = b;
+}
+
 // Bilinear sample of a CV_32F image at (x, y) in its own pixel coordinates; false outside.
 inline bool sample(const cv::Mat& m, double x, double y, float* value) {
   if (!(x >= 0 && y >= 0 && x < m.cols - 1 && y < m.rows - 1)) return false;
@@ -76,7 +114,7 @@ inline bool sample(const cv::Mat& m, double x, double y, float* value) {
   return true;
 }
 
-// Immerkaer's fast noise estimate ("Fast noise variance estimation") over `r` of a CV_32F image, every
+// Immerkaer's noise estimate ("Fast noise variance estimation") over `r` of a CV_32F image, every
 // `stride`-th row and column: the Laplacian-difference mask cancels smooth structure.
 double noiseStd(const cv::Mat& m, cv::Rect r, int stride) {
   r &= cv::Rect(1, 1, m.cols - 2, m.rows - 2);
@@ -90,11 +128,13 @@ double noiseStd(const cv::Mat& m, cv::Rect r, int stride) {
     for (int x = r.x; x < r.x + r.width; x += stride) {
       const float v = a[x - 1] - 2 * a[x] + a[x + 1] - 2 * (b[x - 1] - 2 * b[x] + b[x + 1]) + c[x - 1] -
                       2 * c[x] + c[x + 1];
-      sum += std::fabs(v);
+      sum += v * v;
       ++n;
     }
   }
-  return n ? std::sqrt(M_PI / 2) * sum / (6.0 * n) : 0;
+  // The mask's squared taps sum to 36: the variance form, which does not assume Gaussian noise (the
+  // SEM's is clipped at 0 and 255 and grows with the signal).
+  return n ? std::sqrt(sum / (36.0 * n)) : 0;
 }
 
 // Robust std of the values: 1.4826 median |e - median e|, on a strided subset (the buffer is reused).
@@ -180,9 +220,12 @@ void TemplateTrackerOptions::validate() const {
   if (!(search_margin_px >= 0 && search_margin_px <= 1000)) bad("search_margin_px", "must be in [0, 1000]");
   if (!(max_residual_ratio > 1 && std::isfinite(max_residual_ratio)))
     bad("max_residual_ratio", "must be above 1");
+  if (!(max_residual_contrast >= 0 && max_residual_contrast <= 2))
+    bad("max_residual_contrast", "must be in [0, 2]");
   if (!(min_visible_fraction > 0 && min_visible_fraction <= 1))
     bad("min_visible_fraction", "must be in (0, 1]");
   if (!(min_information >= 0 && min_information < 1)) bad("min_information", "must be in [0, 1)");
+  if (blur_level < 0 || blur_level > 5) bad("blur_level", "must be in [0, 5]");
 }
 
 const char* toString(TrackStatus status) {
@@ -221,13 +264,14 @@ struct TrackerLevel {
   int index = 0;
   double step = 1;  // 2^index full-resolution pixels per level pixel
   // Template (first frame).
-  cv::Mat raw;                // CV_32F region of the first frame around the template
-  cv::Point raw_origin;       // its top-left, level pixels
-  Eigen::Vector2d c0;         // template centre, level pixels
-  std::vector<float> xs, ys;  // points relative to c0
-  std::vector<int> offsets;   // into raw
-  double radius = 0;          // largest |x|
-  double lin_b = -1;          // template blur (level px^2) of the linearisation; -1: none yet
+  cv::Mat raw;                      // CV_32F region of the first frame around the template
+  cv::Point raw_origin;             // its top-left, level pixels
+  Eigen::Vector2d c0;               // template centre, level pixels
+  std::vector<float> xs, ys;        // points relative to c0
+  std::vector<int> offsets;         // into raw
+  double radius = 0;                // largest |x|
+  double lin_b = -1;                // template blur (level px^2) of the linearisation; -1: none yet
+  double noise_A = 0, noise_B = 0;  // kernelMoments(lin_b): the template noise the blur term removes
   cv::Mat blurred, tmp;
   std::vector<float> T, L, sd;  // template value, Laplacian, steepest-descent rows (kNumParams per point)
   // Frame.
@@ -250,13 +294,15 @@ struct TemplateTracker::Impl {
   std::vector<TrackerLevel> pyramid;
   cv::Size roi_size;
   double template_noise = 0;
-  cv::Mat frame_float;  // CV_8U frames are converted in their region only
+  double template_contrast = 0;  // std of the template's grey levels
+  cv::Mat frame_float;           // CV_8U frames are converted in their region only
   std::vector<float> mad_buf;
   // State, full-resolution units: current estimate and the previous frame's (for the prediction).
   Vec5 state = Vec5::Zero(), previous = Vec5::Zero();  // theta, tx, ty, log scale, v
   bool has_previous = false;
 
   void setupLevels(const cv::Mat& image);
+  int blurLevel() const { return std::min(options.blur_level, levels - 1); }
   void linearise(TrackerLevel& lv, double b);
   void prepareFrame(const cv::Mat& image, const Vec5& predicted);
   const cv::Mat& frameFor(TrackerLevel& lv, double a);
@@ -305,7 +351,11 @@ void TemplateTracker::Impl::setupLevels(const cv::Mat& image) {
     lv.e.resize(n);
     lv.in.resize(n);
   }
-  template_noise = noiseStd(pyramid[0].raw, cv::Rect(rect.x - x0, rect.y - y0, rect.width, rect.height), 1);
+  const cv::Rect inner(rect.x - x0, rect.y - y0, rect.width, rect.height);
+  template_noise = noiseStd(pyramid[0].raw, inner, 1);
+  cv::Scalar mean, stddev;
+  cv::meanStdDev(pyramid[0].raw(inner), mean, stddev);
+  template_contrast = stddev[0];
   // The frame region: the template turned any way (scale up to 1.25), the search margin and the blur's.
   const double max_scale = options.estimate_scale ? 1.25 : 1.0;
   const double half = max_scale * 0.5 * std::hypot(rect.width, rect.height) + options.search_margin_px + m;
@@ -336,6 +386,7 @@ void TemplateTracker::Impl::linearise(TrackerLevel& lv, double b) {
     s[4] = 0.5f * lv.L[i];   // d B_v T / d v = 1/2 lap
   }
   lv.lin_b = b;
+  kernelMoments(b, &lv.noise_A, &lv.noise_B);
 }
 
 void TemplateTracker::Impl::prepareFrame(const cv::Mat& image, const Vec5& predicted) {
@@ -368,7 +419,9 @@ const cv::Mat& TemplateTracker::Impl::frameFor(TrackerLevel& lv, double a) {
 int TemplateTracker::Impl::runLevel(TrackerLevel& lv, Vec5* p, bool fine, TrackResult* result, Mat5* hessian,
                                     double* sigma2) {
   const double step = lv.step, step2 = step * step;
-  const bool blur = options.estimate_blur;
+  // The blur is solved for from blur_level up (held at finer levels): binning halves the noise per level,
+  // whose Laplacian otherwise swamps the texture's in a fast scan's frame.
+  const bool blur = options.estimate_blur && (lv.index >= std::min(options.blur_level, levels - 1));
   const bool active[kNumParams] = {true, true, true, options.estimate_scale, blur};
   const size_t n = lv.xs.size();
   const double vmax = options.max_blur_sigma * options.max_blur_sigma;
@@ -415,6 +468,13 @@ int TemplateTracker::Impl::runLevel(TrackerLevel& lv, Vec5* p, bool fine, TrackR
       }
       sw += w;
       swe2 += we * lv.e[i];
+    }
+    if (blur) {
+      // Blurring the template also removes its noise, which lowers the SSD by sigma_T^2 sum (K^2) for the
+      // template-side kernel K = g + c lap(g): a pull towards blurring the template that is no defocus.
+      // The gradient of that expected term is taken out (the Hessian is kept: it stays positive).
+      const double c = 0.5 * dv, sT = template_noise / step;
+      g(4) += 0.5 * sw * sT * sT * (lv.noise_A + c * lv.noise_B);
     }
     for (int r = 0; r < kNumParams; ++r) {
       for (int k = 0; k < r; ++k) H(r, k) = H(k, r);
@@ -524,7 +584,7 @@ TrackResult TemplateTracker::track(const cv::Mat& image) {
   result.sigma_px = v >= 0 ? std::sqrt(v) : -std::sqrt(-v);
 
   // Covariance of the composed parameters: the IC step d maps to p through diag(-1, -sR, -1, 1).
-  const bool active[kNumParams] = {true, true, true, o.estimate_scale, o.estimate_blur};
+  const bool active[kNumParams] = {true, true, true, o.estimate_scale, o.estimate_blur && m.blurLevel() == 0};
   Mat5 Hinv = H.ldlt().solve(Mat5::Identity());
   Mat5 M = Mat5::Zero();
   const double s = result.warp.scale, c = std::cos(p(0)), sn = std::sin(p(0));
@@ -566,7 +626,8 @@ TrackResult TemplateTracker::track(const cv::Mat& image) {
     result.status = TrackStatus::kLeftImage;
   else if (!(result.information >= o.min_information) || !p.allFinite())
     result.status = TrackStatus::kDegenerate;
-  else if (ratio > o.max_residual_ratio)
+  else if (ratio > o.max_residual_ratio &&
+           result.residual_std > o.max_residual_contrast * m.template_contrast)
     result.status = TrackStatus::kLost;
   else if (result.fine_iterations >= o.max_iterations)
     result.status = TrackStatus::kNotConverged;

@@ -32,14 +32,22 @@ struct TemplateTrackerOptions {
   double convergence_px = 0.01;  // a step moving every template corner less than this (level pixels) ends it
   bool estimate_scale = false;   // isotropic scale s (off: s = 1)
   bool estimate_blur = true;     // the signed relative variance v (off: v = 0, plain SSD)
-  double max_blur_sigma = 8;     // px, bound on |sigma_px|
+  // The finest pyramid level v is solved at (held below it; the coarsest level if there are fewer): at
+  // full resolution the noise of a fast scan swamps the texture's Laplacian, which carries v. With v
+  // solved above level 0, sigma_std_px and the covariance's v row come from no full-resolution fit: 0.
+  int blur_level = 0;
+  double max_blur_sigma = 8;          // px, bound on |sigma_px|
   double relinearize_variance = 0.5;  // px^2: re-blur when v moved this far (or 25 %) from the blur in use
   RobustLoss robust = RobustLoss::kHuber;
   double huber_k = 1.345;  // in units of the residuals' robust std (MAD)
   double tukey_c = 4.685;
-  double search_margin_px = 48;       // how far beyond the prediction the frame region reaches, full-res px
-  bool predict_motion = true;         // constant-velocity prediction of (theta, t) from the last two frames
-  double max_residual_ratio = 3;      // lost when the residuals' robust std exceeds this x the expected noise
+  double search_margin_px = 48;  // how far beyond the prediction the frame region reaches, full-res px
+  bool predict_motion = true;    // constant-velocity prediction of (theta, t) from the last two frames
+  // Lost when the residuals' robust std exceeds both max_residual_ratio x the noise expected at a perfect
+  // match and max_residual_contrast x the template's grey-level std (a rigid warp of a real scene leaves
+  // residual that is no loss: perspective, lighting).
+  double max_residual_ratio = 3;
+  double max_residual_contrast = 0.35;
   double min_visible_fraction = 0.8;  // lost when less of the template than this lies inside the frame
   double min_information =
       1e-6;               // degenerate when the smallest eigenvalue of the normalised Hessian is below
