@@ -63,12 +63,18 @@ void BM_SemvsTemplateTracker(benchmark::State& state) {
   tracker.initialize(seq.frames[0], kRect);
   long i = 1;
   int lost = 0;
+  long steps = 0, fine = 0, frames = 0;
   for (auto _ : state) {
     const semvs::TrackResult r = tracker.track(seq.frames[pingPong(i++)]);
     lost += !r.ok();
+    steps += r.iterations;
+    fine += r.fine_iterations;
+    ++frames;
     benchmark::DoNotOptimize(r.warp.tx);
   }
   state.counters["lost"] = lost;
+  state.counters["steps"] = static_cast<double>(steps) / frames;
+  state.counters["fine_steps"] = static_cast<double>(fine) / frames;
 }
 BENCHMARK(BM_SemvsTemplateTracker)->Unit(benchmark::kMillisecond);
 

@@ -102,16 +102,20 @@ void kernelMoments(double v, double* A, double* B) {
 }
 
 // Bilinear sample of a CV_32F image at (x, y) in its own pixel coordinates; false outside.
-inline bool sample(const cv::Mat& m, double x, double y, float* value) {
-  if (!(x >= 0 && y >= 0 && x < m.cols - 1 && y < m.rows - 1)) return false;
+inline bool sample(const float* data, size_t stride, int cols, int rows, double x, double y, float* value) {
+  if (!(x >= 0 && y >= 0 && x < cols - 1 && y < rows - 1)) return false;
   const int ix = static_cast<int>(x), iy = static_cast<int>(y);
   const float fx = static_cast<float>(x - ix), fy = static_cast<float>(y - iy);
-  const float* p = m.ptr<float>(iy) + ix;
-  const float* q = p + m.step1();
+  const float* p = data + iy * stride + ix;
+  const float* q = p + stride;
   const float top = p[0] + fx * (p[1] - p[0]);
   const float bottom = q[0] + fx * (q[1] - q[0]);
   *value = top + fy * (bottom - top);
   return true;
+}
+
+inline bool sample(const cv::Mat& m, double x, double y, float* value) {
+  return sample(m.ptr<float>(0), m.step1(), m.cols, m.rows, x, y, value);
 }
 
 // Immerkaer's noise estimate ("Fast noise variance estimation") over `r` of a CV_32F image, every
@@ -153,17 +157,17 @@ double madStd(const std::vector<float>& e, const std::vector<unsigned char>& in,
   return kMadToStd * *mid;
 }
 
-double robustWeight(RobustLoss loss, double e, double scale, const TemplateTrackerOptions& o) {
+double robustWeight(TrackerLoss loss, double e, double scale, const TemplateTrackerOptions& o) {
   const double a = std::fabs(e) / scale;
   switch (loss) {
-    case RobustLoss::kHuber:
+    case TrackerLoss::kHuber:
       return a <= o.huber_k ? 1.0 : o.huber_k / a;
-    case RobustLoss::kTukey: {
+    case TrackerLoss::kTukey: {
       if (a >= o.tukey_c) return 0.0;
       const double q = 1 - (a / o.tukey_c) * (a / o.tukey_c);
       return q * q;
     }
-    case RobustLoss::kNone:
+    case TrackerLoss::kNone:
       break;
   }
   return 1.0;
@@ -441,10 +445,13 @@ int TemplateTracker::Impl::runLevel(TrackerLevel& lv, Vec5* p, bool fine, TrackR
     const double ox = lv.c0.x() + (*p)(1) / step - lv.frame_origin.x;
     const double oy = lv.c0.y() + (*p)(2) / step - lv.frame_origin.y;
     long inside = 0;
+    const float* data = frame.ptr<float>(0);
+    const size_t stride = frame.step1();
     for (size_t i = 0; i < n; ++i) {
       const double x = lv.xs[i], y = lv.ys[i];
       float value = 0;
-      lv.in[i] = sample(frame, ox + c * x - sn * y, oy + sn * x + c * y, &value);
+      lv.in[i] =
+          sample(data, stride, frame.cols, frame.rows, ox + c * x - sn * y, oy + sn * x + c * y, &value);
       if (lv.in[i]) {
         lv.e[i] = value - lv.T[i] - 0.5f * dv * lv.L[i];
         ++inside;

@@ -315,7 +315,7 @@ void compareWithVisp(bool target) {
   // ViSP's tracker minimises the plain SSD: so does semvs without its blur parameter and robust weights.
   TemplateTrackerOptions ssd;
   ssd.estimate_blur = false;
-  ssd.robust = RobustLoss::kNone;
+  ssd.robust = TrackerLoss::kNone;
   const Track semvs = trackSemvs(images, ssd), visp = trackVisp(images);
   const Track full = trackSemvs(images);
   double se_full = 0;

@@ -198,7 +198,7 @@ TEST(TemplateTracker, CovarianceMatchesTheScatterOverNoiseRealisations) {
     return out;
   };
   TemplateTrackerOptions o;
-  o.robust = RobustLoss::kNone;
+  o.robust = TrackerLoss::kNone;
   o.estimate_blur = false;
   TemplateTracker tracker(o);
   tracker.initialize(first, kRect);

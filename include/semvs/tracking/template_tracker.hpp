@@ -9,10 +9,11 @@
 // equation dI/d(sigma^2) = 1/2 lap(I), i.e. dI/dsigma = sigma lap(I): the variance is the parameter solved
 // for (its derivative does not vanish at zero blur), and sigma_px = sign(v) sqrt(|v|) is reported:
 //   sigma_px > 0 frame blurrier than the template, < 0 sharper, |sigma_px| = sqrt(|sigma_f^2 - sigma_t^2|).
-// Inverse compositional Gauss-Newton on a coarse-to-fine pyramid (2x2 binning), Huber or Tukey weights
-// scaled by the MAD of the residuals, covariance from the noise estimated on the residuals, and loss
-// detection (residual against the frames' noise, degenerate Hessian, template leaving the image).
-// Allocation-free per frame after the first.
+// Inverse compositional Gauss-Newton (Baker & Matthews, "Lucas-Kanade 20 years on") on a coarse-to-fine
+// pyramid (2x2 binning), Huber or Tukey weights scaled by the MAD of the residuals, covariance from the noise
+// estimated on the residuals, and loss detection (residual against the frames' noise, degenerate Hessian,
+// template leaving the image). Buffers are kept and reused between frames (that no frame after the first
+// allocates is intended, not yet checked by a test).
 
 #include <visp3/core/vpImage.h>
 
@@ -24,7 +25,7 @@
 
 namespace semvs {
 
-enum class RobustLoss { kNone, kHuber, kTukey };
+enum class TrackerLoss { kNone, kHuber, kTukey };
 
 struct TemplateTrackerOptions {
   int pyramid_levels = 3;        // 1 = full resolution only; reduced so the coarsest template keeps 16 px
@@ -38,7 +39,7 @@ struct TemplateTrackerOptions {
   int blur_level = 0;
   double max_blur_sigma = 8;          // px, bound on |sigma_px|
   double relinearize_variance = 0.5;  // px^2: re-blur when v moved this far (or 25 %) from the blur in use
-  RobustLoss robust = RobustLoss::kHuber;
+  TrackerLoss robust = TrackerLoss::kHuber;
   double huber_k = 1.345;  // in units of the residuals' robust std (MAD)
   double tukey_c = 4.685;
   double search_margin_px = 48;  // how far beyond the prediction the frame region reaches, full-res px
