@@ -10,3 +10,5 @@ foreach(bench_source ${SEMVS_BENCH_SOURCES})
 endforeach()
 # The CAD-model tracker's baseline is ViSP's edge tracker.
 target_link_libraries(model_tracker_bench PRIVATE visp_mbt)
+# The tracker's benchmark runs ViSP's template tracker beside it (visp_tt: no dependency of the library).
+target_link_libraries(template_tracker_bench PRIVATE visp_tt)

@@ -77,4 +77,6 @@
 #include "semvs/tracking/focus_curve_fit.hpp"
 #include "semvs/tracking/model_render.hpp"
 #include "semvs/tracking/model_tracker.hpp"
+#include "semvs/tracking/partial_pose.hpp"
 #include "semvs/tracking/particle_filter_depth.hpp"
+#include "semvs/tracking/template_tracker.hpp"
