@@ -520,20 +520,13 @@ int TemplateTracker::Impl::runLevel(TrackerLevel& lv, Vec5* p, bool fine, TrackR
   return it;
 }
 
-TemplateTracker::TemplateTracker(const TemplateTrackerOptions& options) : impl_(new Impl) {
+TemplateTracker::TemplateTracker(const TemplateTrackerOptions& options) : impl_(std::make_unique<Impl>()) {
   options.validate();
   impl_->options = options;
 }
-TemplateTracker::~TemplateTracker() {
-  delete impl_;
-}
-TemplateTracker::TemplateTracker(TemplateTracker&& other) noexcept : impl_(other.impl_) {
-  other.impl_ = nullptr;
-}
-TemplateTracker& TemplateTracker::operator=(TemplateTracker&& other) noexcept {
-  std::swap(impl_, other.impl_);
-  return *this;
-}
+TemplateTracker::~TemplateTracker() = default;
+TemplateTracker::TemplateTracker(TemplateTracker&&) noexcept = default;
+TemplateTracker& TemplateTracker::operator=(TemplateTracker&&) noexcept = default;
 
 void TemplateTracker::initialize(const cv::Mat& image, const cv::Rect& rect) {
   checkImage(image, "TemplateTracker::initialize");

@@ -20,6 +20,7 @@
 #include <Eigen/Core>
 #include <opencv2/core/mat.hpp>
 
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -123,7 +124,7 @@ class TemplateTracker {
 
  private:
   struct Impl;
-  Impl* impl_ = nullptr;
+  std::unique_ptr<Impl> impl_;  // freed also when the constructor throws (validate())
 };
 
 // The exact model residual at full resolution (no linearisation, no pyramid), for tests and diagnostics:
