@@ -425,6 +425,31 @@ TEST(SimulatedSem, TiltedSampleIsSharpInTheBandAtTheFocusPlane) {
 }
 
 // ---------------------------------------------------------------------------------------------------
+// A tilted plane is blended from a ladder of uniform renders, each rendered over the rectangle of pixels
+// whose blur is near its rung. A pixel of the extreme blur that falls outside its rung's rectangle (a
+// rounding at the rectangle's edge) would be blended from memory the renderer did not write this frame: what
+// it drew before would then show. So a renderer that first drew something else must give the same frame as a
+// fresh one.
+TEST(SimulatedSem, TiltedRenderDoesNotDependOnWhatTheRendererDrewBefore) {
+  SemSettings s = quietSettings();
+  s.aperture = 120e-6;  // DOF 8.3 um: small tilts already need a ladder of several rungs
+  int compared = 0;
+  for (const double ry : {0.3, 0.5, 1.5, 8.0})
+    for (const double rx : {0.0, 4.0}) {
+      const vpHomogeneousMatrix cMs = cMsFor({0, 0, 5e-6, rx, ry, 0});
+      SimulatedSem fresh(s, goldTexture(), std::make_shared<SimulatedClock>(), fixed(cMs));
+      SimulatedSem used(s, goldTexture(), std::make_shared<SimulatedClock>(), fixed(cMs));
+      cv::Mat before, expected, got;
+      // Another tilt, about the other axis and out of focus: its rungs cover other pixels with other values.
+      used.renderNoiseFree(cMsFor({0, 0, -10e-6, ry + 2, rx + 2, 0}), &before);
+      fresh.renderNoiseFree(cMs, &expected);
+      used.renderNoiseFree(cMs, &got);
+      EXPECT_EQ(cv::norm(expected, got, cv::NORM_INF), 0.0) << "rx " << rx << " deg, ry " << ry << " deg";
+      ++compared;
+    }
+  EXPECT_EQ(compared, 8);
+}
+
 TEST(SimulatedSem, AMovingSampleShearsTheImageBandByBand) {
   SemSettings s = quietSettings();
   s.scan_speed = 1;  // 57 ms

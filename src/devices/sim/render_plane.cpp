@@ -325,18 +325,20 @@ void PlaneRenderer::render(const TexturePyramid& tex, const RenderGeometry& g, c
     return;
   }
 
-  // A tilted plane: exact sigma per pixel, a ladder of uniform renders, a blend linear in variance.
-  sigma_map_.create(g.height, g.width, CV_32F);
-  smin = 1e300;
-  smax = 0;
+  // A tilted plane: the exact blur per pixel, a ladder of uniform renders, a blend linear in variance. The
+  // map holds each pixel's variance (px^2), which is all the blend needs: no square root per pixel.
+  variance_map_.create(g.height, g.width, CV_32F);
+  double vmin = 1e300, vmax = 0;
   std::vector<float> row_min(row1 - row0), row_max(row1 - row0);
   std::vector<float> col_min(g.width, 1e30f), col_max(g.width, 0.0f);
   // Homogeneous sample coordinates are affine in u along a row: step them instead of a matrix product
   // per pixel.
   const double c0 = map.S(0, 0), c1 = map.S(1, 0), c2 = map.S(2, 0);
-  const double d0sq = g.d0 * g.d0, k2a = 2 * g.alpha, scale = std::sqrt(g.px * g.py) / 2.3548200450309493;
+  const double k2a = 2 * g.alpha, fwhm = 2.3548200450309493;
+  const double scale2 = g.px * g.py / (fwhm * fwhm), d0sq = g.d0 * g.d0 * scale2;
+  const float focus_variance = static_cast<float>(g.sigmaPixels(0) * g.sigmaPixels(0));
   for (int v = row0; v < row1; ++v) {
-    float* s = sigma_map_.ptr<float>(v);
+    float* s = variance_map_.ptr<float>(v);
     float lo = 1e30f, hi = 0;
     double ha = map.S(0, 1) * v + map.S(0, 2), hb = map.S(1, 1) * v + map.S(1, 2),
            hw = map.S(2, 1) * v + map.S(2, 2);
@@ -346,35 +348,39 @@ void PlaneRenderer::render(const TexturePyramid& tex, const RenderGeometry& g, c
         continue;
       }
       const double dz = (map.z0 + (map.za * ha + map.zb * hb) / hw - g.focus_z) * k2a;
-      s[u] = static_cast<float>(std::sqrt(d0sq + dz * dz) * scale);
+      s[u] = static_cast<float>(d0sq + dz * dz * scale2);
       lo = std::min(lo, s[u]);
       hi = std::max(hi, s[u]);
       col_min[u] = std::min(col_min[u], s[u]);
       col_max[u] = std::max(col_max[u], s[u]);
     }
-    if (hi == 0) lo = hi = static_cast<float>(g.sigmaPixels(0));
+    if (hi == 0) lo = hi = focus_variance;
     row_min[v - row0] = lo;
     row_max[v - row0] = hi;
-    smin = std::min<double>(smin, lo);
-    smax = std::max<double>(smax, hi);
+    vmin = std::min<double>(vmin, lo);
+    vmax = std::max<double>(vmax, hi);
   }
-  smin = std::max(boundedSigma(smin), 1e-3);  // the ladder's ratio smax / smin must be finite
-  smax = std::max(boundedSigma(smax), smin);
+  smin = std::max(boundedSigma(std::sqrt(vmin)), 1e-3);  // the ladder's ratio smax / smin must be finite
+  smax = std::max(boundedSigma(std::sqrt(vmax)), smin);
   const int n = std::max(1, static_cast<int>(std::ceil(std::log(smax / smin) / std::log(std::sqrt(2.0)))));
   std::vector<double> levels(n + 1);
   for (int i = 0; i <= n; ++i) levels[i] = smin * std::pow(smax / smin, static_cast<double>(i) / n);
+  levels[n] = smax;
   if (static_cast<int>(ladder_.size()) < n + 1) ladder_.resize(n + 1);
   for (int i = 0; i <= n; ++i) {
     const double lo = levels[std::max(0, i - 1)], hi = levels[std::min(n, i + 1)];
+    // Widened by a few float steps: the pixels of the extreme variances (stored as float) must fall inside
+    // the first and last rungs' rectangles, or the blend reads a rung where it was not rendered.
+    const double lo2 = lo * lo * (1 - 1e-5), hi2 = hi * hi * (1 + 1e-5);
     // Render level i over the rectangle of rows and columns whose sigma ranges reach (l_{i-1}, l_{i+1}).
     int first = -1, last = -1, cfirst = -1, clast = -1;
     for (int r = 0; r < row1 - row0; ++r)
-      if (row_max[r] >= lo && row_min[r] <= hi) {
+      if (row_max[r] >= lo2 && row_min[r] <= hi2) {
         if (first < 0) first = r;
         last = r;
       }
     for (int u = 0; u < g.width; ++u)
-      if (col_max[u] >= lo && col_min[u] <= hi) {
+      if (col_max[u] >= lo2 && col_min[u] <= hi2) {
         if (cfirst < 0) cfirst = u;
         clast = u;
       }
@@ -385,21 +391,23 @@ void PlaneRenderer::render(const TexturePyramid& tex, const RenderGeometry& g, c
   }
   std::vector<double> var(n + 1);
   for (int i = 0; i <= n; ++i) var[i] = levels[i] * levels[i];
+  std::vector<const float*> rung(n + 1);
   for (int v = row0; v < row1; ++v) {
-    const float* s = sigma_map_.ptr<float>(v);
+    const float* s = variance_map_.ptr<float>(v);
     float* o = out->ptr<float>(v);
+    // Rungs skipped for this region (no pixel's variance near them) are never read below.
+    for (int r = 0; r <= n; ++r) rung[r] = ladder_[r].empty() ? nullptr : ladder_[r].ptr<float>(v);
     int i = 0;
     for (int u = 0; u < g.width; ++u) {
       if (s[u] < 0) {
         o[u] = static_cast<float>(gain * tex.background + offset);
         continue;
       }
-      const double s2 = static_cast<double>(s[u]) * s[u];
+      const double s2 = s[u];
       while (i > 0 && s2 < var[i]) --i;
       while (i < n - 1 && s2 > var[i + 1]) ++i;
       const double w = std::clamp((s2 - var[i]) / (var[i + 1] - var[i]), 0.0, 1.0);
-      o[u] = static_cast<float>(
-          gain * ((1 - w) * ladder_[i].ptr<float>(v)[u] + w * ladder_[i + 1].ptr<float>(v)[u]) + offset);
+      o[u] = static_cast<float>(gain * ((1 - w) * rung[i][u] + w * rung[i + 1][u]) + offset);
     }
   }
 }

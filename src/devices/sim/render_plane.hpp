@@ -77,7 +77,7 @@ class PlaneRenderer {
   // as 8 bits.
   const cv::Mat& boxLevel(const TexturePyramid& texture, double pixel, int* level);
 
-  cv::Mat low_, blurred_, up_, sigma_map_;
+  cv::Mat low_, blurred_, up_, variance_map_;
   cv::Mat box_level_;
   const TexturePyramid* box_texture_ = nullptr;
   double box_pixel_ = 0;
