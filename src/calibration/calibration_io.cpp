@@ -98,7 +98,7 @@ CalibrationFile loadCalibrationYaml(const std::string& path) {
   try {
     root = loadSingleYamlDocument(content, path);
   } catch (const YAML::Exception& ex) {
-    throw Error(path + ": not valid YAML (line " + std::to_string(ex.mark.line + 1) + ": " + ex.msg + ")");
+    throw Error(path + ": not valid YAML (" + yamlErrorText(ex) + ")");
   }
   if (!root.IsMap()) throw Error(path + ": expected a map of calibration keys");
   auto num = [&](const YAML::Node& parent, const std::string& key, const std::string& where) {

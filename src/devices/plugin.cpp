@@ -51,17 +51,21 @@ const DevicePluginV1& entryPoint(void* handle, const std::string& path) {
   return *plugin;
 }
 
-YAML::Node readConfig(const std::string& path) {
+}  // namespace
+
+YAML::Node readDeviceConfig(const std::string& path) {
   try {
     return loadSingleYamlDocument(readInputFile(path, kMaxTextFileBytes, "device config"), path);
   } catch (const YAML::Exception& e) {
-    throw UsageError(path + ": " + e.what());
+    throw UsageError(path + ": not valid YAML (" + yamlErrorText(e) + ")");
   } catch (const UsageError&) {
     throw;
   } catch (const Error& e) {
     throw UsageError(e.what());
   }
 }
+
+namespace {
 
 // A shared_ptr to the device that also owns the library: the device goes first, then the library.
 template <class Device>
@@ -80,7 +84,7 @@ std::shared_ptr<Device> holdingLibrary(std::shared_ptr<Device> device, std::shar
 LoadedDevices loadDevicePlugin(const std::string& plugin_path, const std::string& config_path) {
   std::shared_ptr<void> library = openLibrary(plugin_path);
   const DevicePluginV1& plugin = entryPoint(library.get(), plugin_path);
-  const YAML::Node config = readConfig(config_path);
+  const YAML::Node config = readDeviceConfig(config_path);
   const std::string refused = config_path + ": refused by " + plugin_path + ": ";
   DevicePair pair;
   Status st;

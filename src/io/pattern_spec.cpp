@@ -53,7 +53,7 @@ PatternSpec loadPatternSpec(const std::string& path) {
   try {
     root = loadSingleYamlDocument(text, who);
   } catch (const YAML::Exception& e) {
-    throw Error(who + ": not valid YAML at line " + std::to_string(e.mark.line + 1) + ": " + e.msg);
+    throw Error(who + ": not valid YAML (" + yamlErrorText(e) + ")");
   }
   if (!root.IsMap()) throw Error(who + ": expected a map with keys type, cols, rows, spacing");
   for (const auto& kv : root) {

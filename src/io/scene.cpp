@@ -291,10 +291,7 @@ Scene loadScene(const std::string& path) {
     return parseScene(loadSingleYamlDocument(text, path), path);
   } catch (const YAML::Exception& e) {
     // yaml-cpp's own words name neither the file nor the key: say where in the file.
-    const std::string where = e.mark.is_null() ? ""
-                                               : "line " + std::to_string(e.mark.line + 1) + ", column " +
-                                                     std::to_string(e.mark.column + 1) + ": ";
-    throw Error(path + ": not valid YAML (" + where + e.msg + ")");
+    throw Error(path + ": not valid YAML (" + yamlErrorText(e) + ")");
   }
 }
 

@@ -63,4 +63,11 @@ YAML::Node loadSingleYamlDocument(const std::string& text, const std::string& wh
   return root;
 }
 
+std::string yamlErrorText(const YAML::Exception& e) {
+  const std::string where = e.mark.is_null() ? ""
+                                             : "line " + std::to_string(e.mark.line + 1) + ", column " +
+                                                   std::to_string(e.mark.column + 1) + ": ";
+  return where + echoed(e.msg, 2 * kMaxEchoedChars);
+}
+
 }  // namespace semvs

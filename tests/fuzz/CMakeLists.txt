@@ -15,9 +15,10 @@ foreach(fuzz_file ${SEMVS_FUZZ_FILES})
   add_executable(${fuzz_name} ${fuzz_file} ${CMAKE_CURRENT_SOURCE_DIR}/fuzz_support.hpp)
   target_compile_options(${fuzz_name} PRIVATE -Wall -Wextra -fsanitize=fuzzer)
   target_link_options(${fuzz_name} PRIVATE -fsanitize=fuzzer)
-  # The loaders live in io and calibration (which links io, camera and core): the fuzz pass compiles those
-  # modules only, not the devices, the simulator or the algorithms.
-  target_link_libraries(${fuzz_name} PRIVATE semvs::calibration)
+  # The loaders live in io, calibration (camera files), devices (the device config) and tracking (.cao
+  # models): the fuzz pass compiles those modules and what they link (core, camera, features), not the
+  # simulator, the servo or the autofocus.
+  target_link_libraries(${fuzz_name} PRIVATE semvs::calibration semvs::devices semvs::tracking)
   # New inputs go to a work folder in the build tree; the committed seeds are only read.
   set(work ${CMAKE_CURRENT_BINARY_DIR}/corpus/${corpus_name})
   file(MAKE_DIRECTORY ${work})

@@ -11,7 +11,8 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   semvs::CalibrationFile file;
   try {
     file = semvs::loadCalibrationYaml(path);
-  } catch (const semvs::Error&) {
+  } catch (const semvs::Error& e) {
+    semvs::fuzz::checkRefusal(e.what(), path);
     return 0;
   }
   const std::string again = (semvs::fuzz::scratchDirectory() / "calib_again.yaml").string();

@@ -5,6 +5,7 @@
 
 #include <cstddef>
 #include <cstdint>
+#include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <string>
@@ -42,6 +43,15 @@ inline std::string writeInput(const std::uint8_t* data, std::size_t size, const 
   std::ofstream out(path, std::ios::binary | std::ios::trunc);
   out.write(reinterpret_cast<const char*>(data), static_cast<std::streamsize>(size));
   return path.string();
+}
+
+// A loader's refusal is one line that names the file (core/status.hpp): anything else is a finding, reported
+// with the message before the trap.
+inline void checkRefusal(const std::string& message, const std::string& path) {
+  if (message.find(path) != std::string::npos && message.find_first_of("\n\r") == std::string::npos) return;
+  std::fprintf(stderr, "fuzz: a refusal that is not one line naming %s: \"%s\"\n", path.c_str(),
+               message.c_str());
+  __builtin_trap();
 }
 
 }  // namespace semvs::fuzz

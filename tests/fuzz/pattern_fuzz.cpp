@@ -12,7 +12,8 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     spec.validate();
     if (semvs::patternPoints(spec).size() != static_cast<std::size_t>(spec.cols) * spec.rows)
       __builtin_trap();
-  } catch (const semvs::Error&) {
+  } catch (const semvs::Error& e) {
+    semvs::fuzz::checkRefusal(e.what(), path);
   }
   return 0;
 }

@@ -15,7 +15,8 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   try {
     const semvs::Scene scene = semvs::loadScene(path);
     (void)scene;
-  } catch (const semvs::Error&) {
+  } catch (const semvs::Error& e) {
+    semvs::fuzz::checkRefusal(e.what(), path);
   }
   return 0;
 }

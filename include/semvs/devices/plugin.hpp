@@ -59,11 +59,16 @@ struct LoadedDevices {
   std::shared_ptr<Microscope> microscope;
 };
 
+// Reads CONFIG.yaml as loadDevicePlugin does before the plugin sees it: a regular file within the text-file
+// size limit (io/input_file.hpp), one YAML document, no key twice. Throws semvs::UsageError, one line naming
+// the file.
+YAML::Node readDeviceConfig(const std::string& config_path);
+
 // Loads PLUGIN, checks it (entry point, ABI versions), parses CONFIG and opens the devices. Throws
 // semvs::UsageError, one line naming the file: "PLUGIN: device plugin file not found", "PLUGIN: cannot load
 // the device plugin: ...", "PLUGIN: not a semvs device plugin (no semvs_devices_plugin)", "PLUGIN: device
-// plugin ABI version 2, this semvs loads version 1", "CONFIG: ...: YAML error", "CONFIG: refused by PLUGIN:
-// REASON".
+// plugin ABI version 2, this semvs loads version 1", "CONFIG: not valid YAML (line L, column C: ...)",
+// "CONFIG: refused by PLUGIN: REASON".
 LoadedDevices loadDevicePlugin(const std::string& plugin_path, const std::string& config_path);
 
 }  // namespace semvs

@@ -13,4 +13,9 @@ namespace semvs {
 // twice (in any map, at any depth). YAML syntax errors come out as YAML::Exception, as from YAML::Load.
 YAML::Node loadSingleYamlDocument(const std::string& text, const std::string& who);
 
+// yaml-cpp's words for a parse error as part of one message line: "line L, column C: WHAT". yaml-cpp puts the
+// offending character in its message as it is (e.g. "unknown escape character: " and a newline), so control
+// characters are shown as spaces and a long message is cut (core/echo.hpp).
+std::string yamlErrorText(const YAML::Exception& e);
+
 }  // namespace semvs

@@ -1,0 +1,1 @@
+scene: ../data/scenes/default.yaml
