@@ -17,6 +17,23 @@ set(SEMVS_PCH_LIBRARY_HEADERS
   <opencv2/core.hpp> <opencv2/imgproc.hpp>
   <visp3/core/vpColVector.h> <visp3/core/vpHomogeneousMatrix.h> <visp3/core/vpImage.h> <visp3/core/vpMatrix.h>)
 
+# SEMVS_LINKER (gold): the linker of every program and shared library. A build links about a hundred
+# programs against ViSP, OpenCV and Ceres; GNU gold links one of the test programs in 0.4 s against 1.8 s for
+# the default ld.bfd (docs/fuzzing.md, "Build time"), and it comes with binutils, so it is on every machine
+# that has the compiler. Empty: the compiler's default linker.
+set(SEMVS_LINKER gold CACHE STRING "Linker for -fuse-ld= (gold, lld, mold, bfd; empty: the compiler's default)")
+if(SEMVS_LINKER)
+  include(CheckCXXSourceCompiles)
+  set(CMAKE_REQUIRED_LINK_OPTIONS -fuse-ld=${SEMVS_LINKER})
+  check_cxx_source_compiles("int main() { return 0; }" SEMVS_HAVE_LINKER_${SEMVS_LINKER})
+  unset(CMAKE_REQUIRED_LINK_OPTIONS)
+  if(SEMVS_HAVE_LINKER_${SEMVS_LINKER})
+    add_link_options(-fuse-ld=${SEMVS_LINKER})
+  else()
+    message(STATUS "semvs: -fuse-ld=${SEMVS_LINKER} does not link here; the compiler's default linker is used")
+  endif()
+endif()
+
 function(semvs_target_defaults target)
   cmake_parse_arguments(PARSE_ARGV 1 arg "" "PCH_FROM" "HEADERS")
   target_compile_options(${target} PRIVATE -Wall -Wextra)

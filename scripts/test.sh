@@ -49,12 +49,29 @@ fi
 
 pass_header() {  # NAME WHAT
   pass_start=$(date +%s)
+  pass_name=$1
   echo
   echo "==== test.sh pass: $1 ($2) ===="
 }
 pass_footer() {  # NAME
   echo "==== test.sh pass: $1 passed in $(($(date +%s) - pass_start)) s ===="
 }
+# timed STEP COMMAND...: runs COMMAND and keeps "pass step: seconds" for the summary at the end, so that a
+# run's time can be read per build and per test step (docs/fuzzing.md, "Build time").
+summary=()
+timed() {
+  local step=$1 start
+  shift
+  start=$(date +%s)
+  "$@"
+  summary+=("${pass_name:-setup} $step: $(($(date +%s) - start)) s")
+}
+print_summary() {
+  echo
+  echo "==== test.sh summary (seconds per step; total $(($(date +%s) - script_start)) s) ===="
+  printf '  %s\n' "${summary[@]}"
+}
+script_start=$(date +%s)
 
 # Unit test programs (tests/MODULE/NAME_test.cpp, not _regression or _slow) and the tools the CLI tests run.
 unit_targets() {
@@ -87,33 +104,105 @@ configure() {
     -DSEMVS_BUILD_BENCH=OFF "$@" > "$dir/configure.log" || { cat "$dir/configure.log"; exit 1; }
 }
 
-bash scripts/install-deps.sh
+# The builds of the sanitizer and fuzz passes. They run one after the other in the background, at the lowest
+# CPU priority, from the moment the normal build is done: the normal pass's tests leave CPU idle (waits on
+# sockets, timeouts and frame times, the last long test alone on one core), and the builds take it without
+# slowing the tests (nice 19 against 0). Each pass waits for its own build before its tests.
+build_asan() {
+  configure build-asan-ubsan c++ "-fsanitize=address,undefined -fno-sanitize-recover=all"
+  # shellcheck disable=SC2046
+  cmake --build build-asan-ubsan -j "$jobs" --target semvs $(unit_targets)
+}
+build_tsan() {
+  configure build-tsan c++ "-fsanitize=thread" -DSEMVS_BUILD_APPS=OFF
+  # shellcheck disable=SC2046
+  cmake --build build-tsan -j "$jobs" --target semvs $(concurrency_targets)
+}
+build_fuzz() {
+  configure build-fuzz clang++ "-fsanitize=fuzzer-no-link,address,undefined -fno-sanitize-recover=all" \
+    -DSEMVS_BUILD_TESTS=OFF -DSEMVS_BUILD_APPS=OFF -DSEMVS_BUILD_FUZZ=ON -DSEMVS_PCH=OFF
+  # shellcheck disable=SC2046
+  cmake --build build-fuzz -j "$jobs" --target $(fuzz_targets)
+}
+build_dir_of() {  # asan | tsan | fuzz
+  case $1 in asan) echo build-asan-ubsan ;; tsan) echo build-tsan ;; fuzz) echo build-fuzz ;; esac
+}
+kill_tree() {  # PID: the process and its descendants
+  local child
+  for child in $(pgrep -P "$1" || true); do kill_tree "$child"; done
+  kill "$1" 2> /dev/null || true
+}
+background_pid=
+trap '[ -z "$background_pid" ] || kill_tree "$background_pid"' EXIT
+start_background_builds() {  # asan tsan fuzz (those to build, in order)
+  [ $# -gt 0 ] || return 0
+  local b
+  for b in "$@"; do
+    mkdir -p "$(build_dir_of "$b")"
+    rm -f "$(build_dir_of "$b")/test-sh-build.status"
+  done
+  (
+    renice -n 19 -p "$BASHPID" > /dev/null
+    for b in "$@"; do
+      dir=$(build_dir_of "$b")
+      start=$(date +%s)
+      # A subshell: configure's `exit 1` ends this build only, and its status is still written.
+      if ("build_$b") > "$dir/test-sh-build.log" 2>&1; then rc=0; else rc=$?; fi
+      echo "$rc $(($(date +%s) - start))" > "$dir/test-sh-build.status.tmp"
+      mv "$dir/test-sh-build.status.tmp" "$dir/test-sh-build.status"
+    done
+  ) &
+  background_pid=$!
+  echo "test.sh: building $* in the background (nice 19; logs in build-*/test-sh-build.log)"
+}
+wait_background_build() {  # asan | tsan | fuzz
+  local dir rc seconds start
+  dir=$(build_dir_of "$1")
+  start=$(date +%s)
+  while [ ! -f "$dir/test-sh-build.status" ]; do
+    kill -0 "$background_pid" 2> /dev/null || { echo "test.sh: the background builds stopped before $dir" >&2; exit 1; }
+    sleep 2
+  done
+  read -r rc seconds < "$dir/test-sh-build.status"
+  summary+=("$pass_name build (background): $seconds s, waited for $(($(date +%s) - start)) s")
+  if [ "$rc" != 0 ]; then
+    echo "test.sh: the $pass_name build failed (exit $rc); the end of $dir/test-sh-build.log:" >&2
+    tail -n 60 "$dir/test-sh-build.log" >&2
+    exit 1
+  fi
+}
+
+timed install-deps bash scripts/install-deps.sh
+
+background=()
+[ $run_asan = 0 ] || background+=(asan)
+[ $run_tsan = 0 ] || background+=(tsan)
+[ $run_fuzz = 0 ] || background+=(fuzz)
 
 if [ $run_normal = 1 ]; then
   pass_header normal "build/, every test"
-  bash scripts/build.sh
+  timed build bash scripts/build.sh
+  start_background_builds "${background[@]}"
   build_dir=${SEMVS_BUILD_DIR:-build}
-  ctest --test-dir "$build_dir" --output-on-failure -j "$jobs" --timeout 1500 "${ctest_args[@]}"
+  timed ctest ctest --test-dir "$build_dir" --output-on-failure -j "$jobs" --timeout 1500 "${ctest_args[@]}"
   pass_footer normal
   ctest_args=()
+else
+  start_background_builds "${background[@]}"
 fi
 
 if [ $run_asan = 1 ]; then
   pass_header asan-ubsan "build-asan-ubsan/, label unit, AddressSanitizer + UndefinedBehaviorSanitizer"
-  configure build-asan-ubsan c++ "-fsanitize=address,undefined -fno-sanitize-recover=all"
-  # shellcheck disable=SC2046
-  cmake --build build-asan-ubsan -j "$jobs" --target semvs $(unit_targets)
-  ctest --test-dir build-asan-ubsan --output-on-failure -j "$jobs" --timeout 1500 --no-tests=error -L unit
+  wait_background_build asan
+  timed ctest ctest --test-dir build-asan-ubsan --output-on-failure -j "$jobs" --timeout 1500 --no-tests=error -L unit
   pass_footer asan-ubsan
 fi
 
 if [ $run_tsan = 1 ]; then
   pass_header tsan "build-tsan/, ctest -R Concurrency, ThreadSanitizer"
-  configure build-tsan c++ "-fsanitize=thread" -DSEMVS_BUILD_APPS=OFF
-  # shellcheck disable=SC2046
-  cmake --build build-tsan -j "$jobs" --target semvs $(concurrency_targets)
+  wait_background_build tsan
   # No concurrency test found is an error, not a pass.
-  ctest --test-dir build-tsan --output-on-failure -j "$jobs" --timeout 1500 --no-tests=error -R Concurrency
+  timed ctest ctest --test-dir build-tsan --output-on-failure -j "$jobs" --timeout 1500 --no-tests=error -R Concurrency
   pass_footer tsan
 fi
 
@@ -142,10 +231,9 @@ fi
 
 if [ $run_fuzz = 1 ]; then
   pass_header fuzz "build-fuzz/, label fuzz, libFuzzer + AddressSanitizer + UndefinedBehaviorSanitizer"
-  configure build-fuzz clang++ "-fsanitize=fuzzer-no-link,address,undefined -fno-sanitize-recover=all" \
-    -DSEMVS_BUILD_TESTS=OFF -DSEMVS_BUILD_APPS=OFF -DSEMVS_BUILD_FUZZ=ON -DSEMVS_PCH=OFF
-  # shellcheck disable=SC2046
-  cmake --build build-fuzz -j "$jobs" --target $(fuzz_targets)
-  ctest --test-dir build-fuzz --output-on-failure -j "$jobs" --no-tests=error -L fuzz
+  wait_background_build fuzz
+  timed ctest ctest --test-dir build-fuzz --output-on-failure -j "$jobs" --no-tests=error -L fuzz
   pass_footer fuzz
 fi
+
+print_summary

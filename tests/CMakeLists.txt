@@ -13,6 +13,11 @@ target_compile_definitions(semvs_test_support PUBLIC
   SEMVS_BINARY_DIR="${PROJECT_BINARY_DIR}"
   SEMVS_TEST_DATA_DIR="${PROJECT_SOURCE_DIR}/data"
   SEMVS_APPS_DIR="${PROJECT_BINARY_DIR}/apps")
+# The test programs' own code at -O1 in a Release build (the library they test stays at -O3): their time is
+# spent in the library and the simulator, and -O1 takes a quarter off each program's compile (about 12 s ->
+# 9 s of CPU for scene_test, docs/fuzzing.md "Build time"). PUBLIC, so the programs that reuse the support's
+# precompiled header have the same flags.
+target_compile_options(semvs_test_support PUBLIC $<$<CONFIG:Release>:-O1>)
 
 # One executable per test file. The file name sets the ctest label:
 #   *_test.cpp            -> unit
@@ -23,11 +28,16 @@ foreach(test_file ${SEMVS_TEST_FILES})
   get_filename_component(test_name ${test_file} NAME_WE)
   file(RELATIVE_PATH rel ${CMAKE_CURRENT_SOURCE_DIR} ${test_file})
   get_filename_component(module ${rel} DIRECTORY)
+  # COST: on a clean clone ctest has no timings yet and starts tests in this order; the long ones first keep
+  # the last minutes of `ctest -j` from running one slow test on one core.
   set(label unit)
+  set(cost 1)
   if(test_name MATCHES "_regression_test$")
     set(label regression)
+    set(cost 100)
   elseif(test_name MATCHES "_slow_test$")
     set(label slow)
+    set(cost 1000)
   endif()
   add_executable(${test_name} ${test_file})
   semvs_target_defaults(${test_name} PCH_FROM semvs_test_support)
@@ -37,7 +47,7 @@ foreach(test_file ${SEMVS_TEST_FILES})
   gtest_discover_tests(${test_name}
     WORKING_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR}
     TEST_PREFIX "${module}."
-    PROPERTIES LABELS ${label}
+    PROPERTIES LABELS ${label} COST ${cost}
     DISCOVERY_TIMEOUT 60)
 endforeach()
 # The CAD-model tracker is compared with ViSP's own edge tracker on ViSP's cube sequence.
