@@ -14,6 +14,7 @@
 #include "semvs/core/status.hpp"
 #include "semvs/devices/sample_motion.hpp"
 #include "semvs/devices/sim/simulation.hpp"
+#include "semvs/features/frame_check.hpp"
 #include "semvs/features/sharpness.hpp"
 #include "semvs/io/input_file.hpp"
 #include "semvs/io/output_set.hpp"
@@ -167,6 +168,7 @@ struct Row {
   double t = 0;
   semvs::TrackResult r;
   bool lost = false, reacquired = false;
+  std::string blank;  // why the frame holds no texture (blank, saturated); "" when it was tracked
   semvs::PartialPose pose;
   double wd = NAN, z = NAN, z_std = NAN;
   semvs::TemplateWarp truth;
@@ -193,7 +195,10 @@ void writeCsv(semvs::OutputSet& outputs, const std::string& path, const std::vec
   for (const Row& w : rows) {
     const auto& C = w.r.covariance;
     const auto& P = w.pose.covariance;
-    out << w.frame << "," << fmt("%.6f", w.t) << "," << (w.frame == 0 ? "template" : toString(w.r.status))
+    out << w.frame << "," << fmt("%.6f", w.t) << ","
+        << (w.frame == 0       ? "template"
+            : !w.blank.empty() ? "no texture"
+                               : toString(w.r.status))
         << "," << w.lost << "," << w.reacquired << "," << fmt("%.6f", w.r.warp.theta / kDeg) << ","
         << fmt("%.5f", w.r.warp.tx) << "," << fmt("%.5f", w.r.warp.ty) << "," << fmt("%.4f", w.r.sigma_px)
         << "," << fmt("%.3e", std::sqrt(C(TrackResult::kTheta, TrackResult::kTheta)) / kDeg) << ","
@@ -533,6 +538,8 @@ int main(int argc, char** argv) {
       throw Error("the first frame: " + st.toString());
     }
     const cv::Mat first = semvs::asMat(frame.image).clone();
+    if (std::string why; semvs::frameLost(first, semvs::FrameCheckOptions{}, &why))
+      throw Error("the first frame: " + why + ": no template to take");
     if (!sem) rect = rectFor(first.cols, first.rows);
     semvs::TemplateTracker tracker;
     tracker.initialize(first, rect);
@@ -598,7 +605,24 @@ int main(int argc, char** argv) {
       finishRow(row, frame, first);
       rows.push_back(row);
     }
-    semvs::CoarseRegistrationOptions coarse;
+    // Re-acquisition of a lost frame: where the whole frame registers against the first, then the tracker
+    // from there. If that fails too, the tracker goes on from its last good warp.
+    semvs::TemplateWarp last_warp;
+    double last_sigma = 0;
+    auto reacquire = [&](const cv::Mat& image, semvs::TrackResult* result) {
+      try {
+        const semvs::CoarseRegistration reg = semvs::registerCoarse(image, first, centre.x(), centre.y());
+        tracker.reset(warpFromCoarse(reg, centre, c0));
+        const semvs::TrackResult again = tracker.track(image);
+        if (again.ok()) {
+          *result = again;
+          return true;
+        }
+      } catch (const Error&) {  // a frame the registration cannot use (blank): still lost
+      }
+      tracker.reset(last_warp, last_sigma);
+      return false;
+    };
     for (int k = 1; k <= total; ++k) {
       if (microscope && depth) {
         if (const semvs::Status st = microscope->setWorkingDistance(w0 + (k % 2 ? -wobble : wobble)); !st) {
@@ -621,21 +645,18 @@ int main(int argc, char** argv) {
                     std::to_string(first.rows));
       Row row;
       row.frame = k;
-      row.r = tracker.track(image);
-      if (!row.r.ok()) {
-        // Re-acquisition: where the whole frame registers against the first, then the tracker from there.
-        const semvs::CoarseRegistration reg =
-            semvs::registerCoarse(image, first, centre.x(), centre.y(), coarse);
-        tracker.reset(warpFromCoarse(reg, centre, c0));
-        const semvs::TrackResult again = tracker.track(image);
-        if (again.ok()) {
-          row.r = again;
-          row.reacquired = true;
-          ++reacquisitions;
-        }
+      // A blank or saturated frame is no measurement: the tracker would read it as an extreme blur.
+      if (semvs::frameLost(image, semvs::FrameCheckOptions{}, &row.blank)) {
+        row.r.warp = last_warp, row.r.sigma_px = last_sigma;
+        row.r.status = semvs::TrackStatus::kLost;
+      } else {
+        row.r = tracker.track(image);
+        if (!row.r.ok()) row.reacquired = reacquire(image, &row.r);
       }
+      reacquisitions += row.reacquired;
       row.lost = !row.r.ok();
       lost_frames += row.lost;
+      if (!row.lost) last_warp = row.r.warp, last_sigma = row.r.sigma_px;
       finishRow(row, frame, image);
       rows.push_back(row);
       semvs::cli::progress(kProgram, k, total, "frame");

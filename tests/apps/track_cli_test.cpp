@@ -1,0 +1,202 @@
+// semvs-track's command line: every bad argument is one line naming it and exit 2; an image sequence of
+// known warps is tracked within the tracker's synthetic targets, a jump beyond the tracker's search is
+// re-acquired by the coarse registration and a blank frame is reported lost, both said so in the CSV and
+// counted in the JSON; SIGINT ends the run with no output written.
+#include "test_support.hpp"
+
+#include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <map>
+#include <sstream>
+#include <vector>
+
+namespace semvs {
+namespace {
+
+namespace fs = std::filesystem;
+
+int lineCount(const std::string& s) {
+  int n = 0;
+  for (char c : s) n += c == '\n';
+  return n;
+}
+
+test::CommandResult track(const std::string& args, int timeout_s = 60) {
+  return test::runCommand("timeout " + std::to_string(timeout_s) + " " + test::app("semvs-track") + " " +
+                          args);
+}
+
+// The CSV as one map of column name to value per row.
+std::vector<std::map<std::string, std::string>> readCsv(const std::string& path) {
+  std::istringstream in(test::readFile(path));
+  std::string line;
+  std::vector<std::string> names;
+  std::vector<std::map<std::string, std::string>> rows;
+  auto split = [](const std::string& l) {
+    std::vector<std::string> cells;
+    std::stringstream s(l);
+    for (std::string c; std::getline(s, c, ',');) cells.push_back(c);
+    return cells;
+  };
+  if (std::getline(in, line)) names = split(line);
+  while (std::getline(in, line)) {
+    const std::vector<std::string> cells = split(line);
+    std::map<std::string, std::string> row;
+    for (size_t i = 0; i < names.size() && i < cells.size(); ++i) row[names[i]] = cells[i];
+    rows.push_back(row);
+  }
+  return rows;
+}
+
+double num(const std::map<std::string, std::string>& row, const std::string& name) {
+  const auto it = row.find(name);
+  return it == row.end() ? NAN : std::stod(it->second);
+}
+
+std::string sceneCopy(const std::string& dir) {
+  std::string text = test::readFile(test::dataPath("scenes/default.yaml"));
+  const std::string relative = "../textures/gold.png";
+  text.replace(text.find(relative), relative.size(), test::dataPath("textures/gold.png"));
+  test::writeFile(dir + "/scene.yaml", text);
+  return dir + "/scene.yaml";
+}
+
+TEST(TrackCli, EveryBadArgumentIsOneLineNamingItAndExit2) {
+  const std::string dir = test::scratchDirectory("TrackCliBad");
+  const std::string scene = sceneCopy(dir);
+  const std::string out = " --output " + dir + "/t.csv";
+  cv::imwrite(dir + "/one_0000.png", cv::Mat(64, 64, CV_8U, cv::Scalar(128)));
+  test::writeFile(dir + "/curve.csv", "working_distance_m,sharpness\n");
+  const std::vector<std::pair<std::string, std::string>> cases = {
+      {"--scene " + scene, "--output"},
+      {out, "--scene, --devices with --device-config, or --images"},
+      {"--scene " + scene + " --images '" + dir + "/f_%04d.png'" + out, "--images"},
+      {"--images '" + dir + "/f.png'" + out, "--images"},
+      {"--images '" + dir + "/f_%d_%d.png'" + out, "--images"},
+      {"--images '" + dir + "/one_%04d.png'" + out, "at least two frames"},
+      {"--images '" + dir + "/f_%04d.png' --motion none" + out, "--motion"},
+      {"--scene " + scene + " --template 1,2,3" + out, "--template"},
+      {"--scene " + scene + " --template 0,0,100,100" + out, "--template"},
+      {"--scene " + scene + " --template 100,100,4,4" + out, "--template"},
+      {"--scene " + scene + " --frames 0" + out, "--frames"},
+      {"--scene " + scene + " --frames 100001" + out, "--frames"},
+      {"--scene " + scene + " --focus-curve " + dir + "/curve.csv" + out, "--focus-curve"},
+      {"--images '" + dir + "/one_%04d.png' --depth" + out, "--focus-curve"},
+      {"--scene " + scene + " --motion bad" + out, "--motion"},
+      {"--scene " + scene + " --motion sine:axis=x,max_speed=0.5,period=1" + out, "--motion"},
+      {"--scene " + scene + " --plot " + dir + "/t.svg" + out, "--plot"},
+      {"--scene " + scene + " --output " + scene, "--output"},
+      {"--scene " + scene + " --output " + dir, "--output"},
+      {"--scene " + scene + " --json " + dir + "/t.csv" + out, "--json"},
+      {"--scene " + scene + " --camera " + dir + "/missing.yaml" + out, "--camera"},
+      {"--scene " + scene + " --frame-period 2" + out, "--frame-period"},
+      {"--scene " + scene + " --depth --dof nan" + out, "--dof"},
+      {"--scene " + dir + "/missing.yaml" + out, "--scene"},
+      {"--devices " + dir + "/missing.so --device-config " + scene + out, "--devices"},
+      {"--scene " + scene + " --bogus" + out, "--bogus"},
+  };
+  for (const auto& [args, named] : cases) {
+    const test::CommandResult r = track(args);
+    EXPECT_EQ(r.exit_code, 2) << args << "\n" << r.err;
+    EXPECT_EQ(lineCount(r.err), 1) << args << "\n" << r.err;
+    EXPECT_NE(r.err.find(named), std::string::npos) << args << "\n" << r.err;
+    EXPECT_FALSE(fs::exists(dir + "/t.csv")) << args;
+  }
+}
+
+// Frame k of the sequence: the base image with its template point x (relative to the template centre c0)
+// moved to R(theta) x + c0 + t, i.e. exactly the tracker's warp (theta, tx, ty).
+cv::Mat warped(const cv::Mat& base, const cv::Point2d& c0, double theta, double tx, double ty) {
+  const double c = std::cos(theta), s = std::sin(theta);
+  const cv::Matx23d M(c, -s, c0.x + tx - (c * c0.x - s * c0.y), s, c, c0.y + ty - (s * c0.x + c * c0.y));
+  cv::Mat out;
+  cv::warpAffine(base, out, M, base.size(), cv::INTER_CUBIC, cv::BORDER_REFLECT);
+  return out;
+}
+
+TEST(TrackCli, ImageSequenceOfKnownWarpsIsTrackedAJumpReacquiredAndABlankFrameLost) {
+  const std::string dir = test::scratchDirectory("TrackCliSequence");
+  const cv::Mat gold = cv::imread(test::dataPath("textures/gold.png"), cv::IMREAD_GRAYSCALE);
+  ASSERT_FALSE(gold.empty());
+  cv::Mat base;
+  cv::GaussianBlur(gold(cv::Rect(600, 700, 640, 480)), base, cv::Size(), 1.0);
+  const cv::Rect rect(192, 112, 256, 256);
+  const cv::Point2d c0(rect.x + 0.5 * (rect.width - 1), rect.y + 0.5 * (rect.height - 1));
+  struct Truth {
+    double theta_deg, tx, ty;
+  };
+  // Small steps, then a jump of 70 px and 6 deg (beyond the tracker's 48 px search margin), then a blank
+  // frame (beam blanked), then small steps again.
+  std::vector<Truth> truth = {{0, 0, 0},        {0.3, 0.6, -0.4},  {0.6, 1.3, -0.9},
+                              {0.9, 1.9, -1.2}, {6.9, 71.9, 20.8}, {7.1, 72.5, 21.1},
+                              {0, 0, 0},        {7.4, 73.0, 21.5}, {7.6, 73.4, 21.9}};
+  const int blank = 6;
+  for (size_t k = 0; k < truth.size(); ++k) {
+    char name[64];
+    std::snprintf(name, sizeof name, "/frame_%04zu.png", k);
+    const cv::Mat frame = static_cast<int>(k) == blank
+                              ? cv::Mat(base.size(), CV_8U, cv::Scalar(90))
+                              : warped(base, c0, truth[k].theta_deg * M_PI / 180, truth[k].tx, truth[k].ty);
+    ASSERT_TRUE(cv::imwrite(dir + name, frame));
+  }
+  const std::string args = "--images '" + dir + "/frame_%04d.png' --template 192,112,256,256 --output " +
+                           dir + "/t.csv --json " + dir + "/t.json --plot " + dir + "/t.png";
+  const test::CommandResult r = track(args);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto rows = readCsv(dir + "/t.csv");
+  ASSERT_EQ(rows.size(), truth.size());
+  for (size_t k = 1; k < rows.size(); ++k) {
+    const auto& row = rows[k];
+    std::printf("frame %zu: %s lost %s reacquired %s, theta %.4f tx %.4f ty %.4f\n", k,
+                row.at("status").c_str(), row.at("lost").c_str(), row.at("reacquired").c_str(),
+                num(row, "theta_deg"), num(row, "tx_px"), num(row, "ty_px"));
+    if (static_cast<int>(k) == blank) {
+      EXPECT_EQ(row.at("lost"), "1");
+      EXPECT_EQ(row.at("status"), "no texture");
+      EXPECT_EQ(row.at("reacquired"), "0");
+      continue;
+    }
+    EXPECT_EQ(row.at("lost"), "0") << "frame " << k;
+    EXPECT_EQ(row.at("reacquired"), k == 4 ? "1" : "0") << "frame " << k;
+    // The tracker's synthetic targets (docs/tracking.md): 0.01 deg, 0.05 px.
+    EXPECT_NEAR(num(row, "theta_deg"), truth[k].theta_deg, 0.01) << "frame " << k;
+    EXPECT_NEAR(num(row, "tx_px"), truth[k].tx, 0.05) << "frame " << k;
+    EXPECT_NEAR(num(row, "ty_px"), truth[k].ty, 0.05) << "frame " << k;
+    // No camera: no metric pose, the angle all the same.
+    EXPECT_TRUE(std::isnan(num(row, "X_m")));
+    EXPECT_NEAR(num(row, "theta_z_deg"), num(row, "theta_deg"), 1e-6);
+  }
+  const nlohmann::json j = nlohmann::json::parse(test::readFile(dir + "/t.json"));
+  EXPECT_EQ(j["frames"], 8);
+  EXPECT_EQ(j["lost_frames"], 1);
+  EXPECT_EQ(j["reacquisitions"], 1);
+  EXPECT_EQ(j["stop_reason"], "finished");
+  EXPECT_TRUE(fs::exists(dir + "/t.png"));
+}
+
+TEST(TrackCli, SigintStopsTheRunWithNoOutputWritten) {
+  const std::string dir = test::scratchDirectory("TrackCliSigint");
+  const std::string scene = sceneCopy(dir);
+  // timeout sends SIGINT after 3 s, well inside the 100000 frames asked for; --preserve-status keeps the
+  // tool's own exit code.
+  const test::CommandResult r =
+      test::runCommand("timeout --preserve-status -s INT 3 " + test::app("semvs-track") + " --scene " +
+                       scene + " --motion rotate:axis=z,speed_deg=1 --frames 100000 --output " + dir +
+                       "/t.csv --json " + dir + "/t.json");
+  EXPECT_EQ(r.exit_code, 130) << r.err;
+  EXPECT_NE(r.err.find("semvs-track: interrupted by SIGINT"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("no outputs written"), std::string::npos) << r.err;
+  EXPECT_FALSE(fs::exists(dir + "/t.csv"));
+  EXPECT_FALSE(fs::exists(dir + "/t.json"));
+  for (const auto& e : fs::directory_iterator(dir))
+    EXPECT_EQ(e.path().filename().string().find(".tmp"), std::string::npos) << e.path();
+}
+
+}  // namespace
+}  // namespace semvs
