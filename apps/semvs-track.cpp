@@ -320,7 +320,7 @@ int main(int argc, char** argv) {
   std::string scene_file, motion_text = "none", images, camera_file, template_text, focus_curve_file;
   std::string csv_out, json_out, plot_out;
   int frames = 0;
-  bool depth = false;
+  bool depth = false, no_blur = false;
   double dof_option = 0, frame_period = 1;
   CLI::Option* scene_opt = app.add_option("--scene", scene_file,
                                           "scene file: the simulated SEM and stage "
@@ -352,6 +352,10 @@ int main(int argc, char** argv) {
                "estimate the depth Z by the particle filter: the focus curve from a sweep on the template at "
                "start (with a microscope) or from --focus-curve; the frames are then scanned with a focus "
                "wobble of DOF/4");
+  app.add_flag(
+      "--no-blur", no_blur,
+      "register the warp alone (no relative blur parameter): for a focus that does not change, where "
+      "the blur estimate only absorbs noise and what a rigid warp cannot model");
   app.add_option("--focus-curve", focus_curve_file,
                  "with --depth: a sweep as CSV 'working_distance_m,sharpness' per line, instead of sweeping "
                  "(required with --images)")
@@ -541,7 +545,9 @@ int main(int argc, char** argv) {
     if (std::string why; semvs::frameLost(first, semvs::FrameCheckOptions{}, &why))
       throw Error("the first frame: " + why + ": no template to take");
     if (!sem) rect = rectFor(first.cols, first.rows);
-    semvs::TemplateTracker tracker;
+    semvs::TemplateTrackerOptions tracker_options;
+    tracker_options.estimate_blur = !no_blur;
+    semvs::TemplateTracker tracker(tracker_options);
     tracker.initialize(first, rect);
     const Eigen::Vector2d c0 = tracker.templateCentre();
     const Eigen::Vector2d centre(0.5 * (first.cols - 1), 0.5 * (first.rows - 1));
