@@ -152,14 +152,14 @@ TEST(TrackCliSim, GoldTrackOfATurningAndTranslatingStageAgreesWithTheTruthWithin
   agreesWithTheSimulator("gold");
 }
 
-// Not reached: on ViSP's Solvay photograph the relative blur drifts to about 3.4 px with nothing defocused
-// and the warp is 0.18 px off (13 to 22 predicted std; 0.11 px with --no-blur).
+// Not reached: on ViSP's Solvay photograph (its bank pixel size, 120 nm) the relative blur drifts to about
+// 3.4 px with nothing defocused; 1 frame of 40 lost, tx 0.20 px rms, 1.95 corrected std rms (max 3.18).
 TEST(TrackCliSim, DISABLED_SolvayTrackAgreesWithTheTruthWithinThePredictedStd) {
   agreesWithTheSimulator("solvay");
 }
 
-// Not reached: on the bank's low-contrast grain (std about 8 grey levels against the scan's noise) the
-// relative blur runs to its 8 px bound and the warp is 0.6 to 1.8 px off.
+// Not reached: on the bank's low-contrast grain (std about 8 grey levels, under the scan's noise) the
+// relative blur runs to its 8 px bound; ty 1.77 px rms, 8.8 corrected std rms (max 12.2).
 TEST(TrackCliSim, DISABLED_LowContrastTrackAgreesWithTheTruthWithinThePredictedStd) {
   agreesWithTheSimulator("low_contrast");
 }

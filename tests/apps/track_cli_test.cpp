@@ -180,6 +180,30 @@ TEST(TrackCli, ImageSequenceOfKnownWarpsIsTrackedAJumpReacquiredAndABlankFrameLo
   EXPECT_TRUE(fs::exists(dir + "/t.png"));
 }
 
+// A device plugin (the simulated pair behind the plugin interface): no ground truth columns, the pose from
+// the microscope's pixel size; the sample at rest stays where it was.
+TEST(TrackCli, DevicePluginRunHasThePoseFromTheMicroscopeAndNoTruth) {
+  const std::string dir = test::scratchDirectory("TrackCliDevices");
+  test::writeFile(dir + "/devices.yaml", "scene: " + sceneCopy(dir) + "\n");
+  const std::string plugin =
+      std::string(SEMVS_BINARY_DIR) + "/tests/devices/plugins/semvs_test_sim_devices.so";
+  const test::CommandResult r =
+      track("--devices " + plugin + " --device-config " + dir + "/devices.yaml --frames 4 --output " + dir +
+            "/t.csv --json " + dir + "/t.json");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto rows = readCsv(dir + "/t.csv");
+  ASSERT_EQ(rows.size(), 5u);
+  EXPECT_EQ(rows[0].count("true_X_m"), 0u);
+  for (size_t k = 1; k < rows.size(); ++k) {
+    EXPECT_EQ(rows[k].at("lost"), "0");
+    EXPECT_TRUE(std::isfinite(num(rows[k], "X_m")));
+    // At rest: within 5 of the tracker's predicted std of the zero motion.
+    EXPECT_LE(std::abs(num(rows[k], "tx_px")), 5 * num(rows[k], "tx_std_px")) << "frame " << k;
+    EXPECT_LE(std::abs(num(rows[k], "ty_px")), 5 * num(rows[k], "ty_std_px")) << "frame " << k;
+  }
+  EXPECT_EQ(nlohmann::json::parse(test::readFile(dir + "/t.json"))["source"], "devices");
+}
+
 TEST(TrackCli, SigintStopsTheRunWithNoOutputWritten) {
   const std::string dir = test::scratchDirectory("TrackCliSigint");
   const std::string scene = sceneCopy(dir);
