@@ -12,3 +12,5 @@ endforeach()
 target_link_libraries(model_tracker_bench PRIVATE visp_mbt)
 # The tracker's benchmark runs ViSP's template tracker beside it (visp_tt: no dependency of the library).
 target_link_libraries(template_tracker_bench PRIVATE visp_tt)
+# The synthetic scene it shares with the model tracker's tests (a header-only file of tests/support).
+target_include_directories(model_tracker_bench PRIVATE ${PROJECT_SOURCE_DIR}/tests/support)

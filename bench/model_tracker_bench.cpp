@@ -2,7 +2,7 @@
 // views (0.15 px/um, a 2.2 x 1.8 x 1.4 mm box), and per-frame time on ViSP's mbt/cube sequence against ViSP
 // 3.5's vpMbEdgeTracker configured from the sequence's cube.xml, in the same run.
 //   taskset -c 1 build/bench/model_tracker_bench
-#include "semvs/tracking/model_render.hpp"
+#include "model_scene.hpp"
 #include "semvs/tracking/model_tracker.hpp"
 
 #include <visp3/core/vpExponentialMap.h>
@@ -19,44 +19,12 @@
 namespace semvs {
 namespace {
 
-CaoModel box(double a, double b, double c) {
-  const double x = a / 2, y = b / 2, z = c / 2;
-  std::string text = "V1\n8\n";
-  for (int k = 0; k < 8; ++k) {
-    text += std::to_string((k & 1) ? x : -x) + " " + std::to_string((k & 2) ? y : -y) + " " +
-            std::to_string((k & 4) ? z : -z) + "\n";
-  }
-  text += "0\n0\n6\n4 0 2 3 1\n4 4 5 7 6\n4 0 1 5 4\n4 2 6 7 3\n4 0 4 6 2\n4 1 3 7 5\n0\n0\n";
-  return parseCaoModel(text, "box.cao");
-}
-
-TrackingCamera telecentric(double theta_deg, double phi_deg, double px_per_m) {
-  const double th = vpMath::rad(theta_deg), ph = vpMath::rad(phi_deg);
-  const Eigen::Vector3d z =
-      -Eigen::Vector3d(std::sin(th) * std::cos(ph), std::sin(th) * std::sin(ph), std::cos(th));
-  const Eigen::Vector3d x = Eigen::Vector3d::UnitZ().cross(z).normalized();
-  const Eigen::Vector3d y = z.cross(x);
-  vpHomogeneousMatrix wMc;
-  for (int r = 0; r < 3; ++r) {
-    wMc[r][0] = x[r];
-    wMc[r][1] = y[r];
-    wMc[r][2] = z[r];
-    wMc[r][3] = -0.01 * z[r];
-  }
-  return {ParallelProjection(px_per_m, px_per_m, 320, 240), wMc.inverse()};
-}
-
 void BM_TrackCycleTwoTelecentricViews(benchmark::State& state) {
-  const CaoModel m = box(2.2e-3, 1.8e-3, 1.4e-3);
-  const std::vector<TrackingCamera> cams{telecentric(45, 0, 0.15e6), telecentric(45, 110, 0.15e6)};
+  const CaoModel m = test::box(2.2e-3, 1.8e-3, 1.4e-3);
+  const std::vector<TrackingCamera> cams{test::telecentric(45, 0, 0.15e6),
+                                         test::telecentric(45, 110, 0.15e6)};
   const vpHomogeneousMatrix truth(20e-6, -10e-6, 5e-6, vpMath::rad(4), vpMath::rad(-3), vpMath::rad(20));
-  std::vector<cv::Mat> images;
-  for (std::size_t v = 0; v < cams.size(); ++v) {
-    ModelRenderOptions o;
-    o.noise_sigma = 8;
-    o.seed = 1 + v;
-    images.push_back(renderModel(m, cams[v], truth, o));
-  }
+  const std::vector<cv::Mat> images = test::renderViews(m, cams, truth, 8, 0);
   vpColVector xi(6);
   xi[0] = 3e-6;
   xi[4] = vpMath::rad(0.1);

@@ -170,6 +170,44 @@ Row residualRow(const TrackingCamera& cam, const Matrix66& cVw, const Eigen::Mat
   return row;
 }
 
+// The residual rows of every matched control point of every view at pose wMo, in view and point order.
+void matchedRows(const std::vector<TrackingCamera>& cameras, const std::vector<Matrix66>& cVw,
+                 const std::vector<double>& step_m, const std::vector<ModelViewTrack>& views,
+                 const vpHomogeneousMatrix& wMo, std::vector<Row>* rows) {
+  rows->clear();
+  for (std::size_t v = 0; v < cameras.size(); ++v) {
+    const Eigen::Matrix4d cMo = toEigen(cameras[v].cMw * wMo);
+    for (const auto& cp : views[v].points) {
+      if (cp.matched) rows->push_back(residualRow(cameras[v], cVw[v], cMo, cp, step_m[v]));
+    }
+  }
+}
+
+// The robust scale of the residuals: 1.4826 times their median absolute value, floored.
+double robustScale(const std::vector<Row>& rows, const ModelTrackerOptions& o) {
+  std::vector<double> abs_r;
+  abs_r.reserve(rows.size());
+  for (const auto& row : rows) abs_r.push_back(std::abs(row.r));
+  return std::max(1.4826 * median(abs_r), o.min_scale_px);
+}
+
+// The normal matrix with its columns scaled, D H D with D = diag(radius, 1), so that translation and
+// rotation are conditioned alike; the degeneracy test, the step, the covariance and the weakest direction
+// all read it.
+struct ScaledNormal {
+  ScaledNormal(const Matrix66& H, double radius) {
+    Vector6 d;
+    d << Eigen::Vector3d::Constant(radius), Eigen::Vector3d::Ones();
+    D = d.asDiagonal();
+    Hs = D * H * D;
+    eig.compute(Hs);
+  }
+  // The views leave a direction (nearly) unconstrained.
+  bool degenerate() const { return !(eig.eigenvalues()(0) > 1e-10 * eig.eigenvalues()(5)); }
+  Matrix66 D;
+  Matrix66 Hs;
+  Eigen::SelfAdjointEigenSolver<Matrix66> eig;
+};
 }  // namespace
 
 const char* toString(ModelTrackStatus status) {
@@ -390,43 +428,28 @@ ModelTrackResult ModelTracker::track(const std::vector<cv::Mat>& images, const v
   // Robust Gauss-Newton on a left perturbation of wMo, all views in one system.
   vpHomogeneousMatrix wMo = wMo_prior;
   std::vector<Row> rows;
-  std::vector<double> abs_r;
-  Matrix66 H = Matrix66::Zero();
   result.status = ModelTrackStatus::kNotConverged;
   for (int it = 0; it < o.max_iterations; ++it) {
-    rows.clear();
-    for (std::size_t v = 0; v < cameras_.size(); ++v) {
-      const Eigen::Matrix4d cMo = toEigen(cameras_[v].cMw * wMo);
-      for (const auto& cp : result.views[v].points) {
-        if (cp.matched) rows.push_back(residualRow(cameras_[v], cVw[v], cMo, cp, step_m[v]));
-      }
-    }
-    abs_r.clear();
-    for (const auto& row : rows) abs_r.push_back(std::abs(row.r));
-    const double scale = std::max(1.4826 * median(abs_r), o.min_scale_px);
-    H.setZero();
+    matchedRows(cameras_, cVw, step_m, result.views, wMo, &rows);
+    const double scale = robustScale(rows, o);
+    Matrix66 H = Matrix66::Zero();
     Vector6 g = Vector6::Zero();
     for (const auto& row : rows) {
       const double w = tukeyWeight(row.r, o.tukey_c * scale);
       H.noalias() += (w * row.J) * row.J.transpose();
       g += w * row.r * row.J;
     }
-    // Columns scaled so that translation and rotation are conditioned alike.
-    Vector6 s;
-    s << Eigen::Vector3d::Constant(1 / radius), Eigen::Vector3d::Ones();
-    const Matrix66 Hs = s.asDiagonal().inverse() * H * s.asDiagonal().inverse();
-    Eigen::SelfAdjointEigenSolver<Matrix66> eig(Hs);
-    if (!(eig.eigenvalues()(0) > 1e-10 * eig.eigenvalues()(5))) {
+    const ScaledNormal N(H, radius);
+    result.iterations = it + 1;
+    if (N.degenerate()) {
       result.status = ModelTrackStatus::kDegenerate;
-      result.iterations = it + 1;
       return result;
     }
-    const Vector6 step_s = -Hs.ldlt().solve(s.asDiagonal().inverse() * g);
-    const Vector6 delta = s.asDiagonal().inverse() * step_s;
+    const Vector6 step_s = -N.Hs.ldlt().solve(N.D * g);
+    const Vector6 delta = N.D * step_s;
     vpColVector xi(6);
     for (int k = 0; k < 6; ++k) xi[k] = delta[k];
     wMo = vpExponentialMap::direct(xi) * wMo;
-    result.iterations = it + 1;
     if (step_s.norm() < o.convergence_step) {
       result.status = ModelTrackStatus::kOk;
       break;
@@ -435,47 +458,35 @@ ModelTrackResult ModelTracker::track(const std::vector<cv::Mat>& images, const v
   result.wMo = wMo;
 
   // Final residuals and weights at the solution, the noise, the covariance and the resolvability.
-  rows.clear();
-  abs_r.clear();
-  for (std::size_t v = 0; v < cameras_.size(); ++v) {
-    const Eigen::Matrix4d cMo = toEigen(cameras_[v].cMw * wMo);
-    for (auto& cp : result.views[v].points) {
-      if (!cp.matched) continue;
-      rows.push_back(residualRow(cameras_[v], cVw[v], cMo, cp, step_m[v]));
-      cp.residual_px = rows.back().r;
-      abs_r.push_back(std::abs(rows.back().r));
-    }
-  }
-  const double scale = std::max(1.4826 * median(abs_r), o.min_scale_px);
-  H.setZero();
+  matchedRows(cameras_, cVw, step_m, result.views, wMo, &rows);
+  const double scale = robustScale(rows, o);
+  Matrix66 H = Matrix66::Zero();
   double sum_w = 0, sum_wr2 = 0;
   std::size_t k = 0;
-  for (std::size_t v = 0; v < cameras_.size(); ++v) {
+  for (auto& view : result.views) {
     double view_w = 0, view_wr2 = 0;
-    for (auto& cp : result.views[v].points) {
+    for (auto& cp : view.points) {
       if (!cp.matched) continue;
       const Row& row = rows[k++];
+      cp.residual_px = row.r;
       cp.weight = tukeyWeight(row.r, o.tukey_c * scale);
       H += cp.weight * row.J * row.J.transpose();
       view_w += cp.weight;
       view_wr2 += cp.weight * row.r * row.r;
     }
-    result.views[v].residual_rms_px = view_w > 0 ? std::sqrt(view_wr2 / view_w) : 0;
+    view.residual_rms_px = view_w > 0 ? std::sqrt(view_wr2 / view_w) : 0;
     sum_w += view_w;
     sum_wr2 += view_wr2;
   }
   result.residual_rms_px = sum_w > 0 ? std::sqrt(sum_wr2 / sum_w) : 0;
   result.noise_sigma_px = sum_w > 6 ? std::sqrt(sum_wr2 / (sum_w - 6)) : 0;
-  Vector6 s;
-  s << Eigen::Vector3d::Constant(1 / radius), Eigen::Vector3d::Ones();
-  const Matrix66 Hs = s.asDiagonal().inverse() * H * s.asDiagonal().inverse();
-  Eigen::SelfAdjointEigenSolver<Matrix66> eig(Hs);
-  if (!(eig.eigenvalues()(0) > 1e-10 * eig.eigenvalues()(5))) {
+  const ScaledNormal N(H, radius);
+  if (N.degenerate()) {
     result.status = ModelTrackStatus::kDegenerate;
     return result;
   }
   const double var = result.noise_sigma_px * result.noise_sigma_px;
-  result.covariance = var * s.asDiagonal().inverse() * Hs.inverse() * s.asDiagonal().inverse();
+  result.covariance = var * N.D * N.Hs.inverse() * N.D;
 
   Resolvability& res = result.resolvability;
   Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> et(H.topLeftCorner<3, 3>());
@@ -486,8 +497,8 @@ ModelTrackResult ModelTracker::track(const std::vector<cv::Mat>& images, const v
     res.rotation_singular_values[i] = std::sqrt(std::max(0.0, er.eigenvalues()(2 - i)));
     res.rotation_directions.col(i) = er.eigenvectors().col(2 - i);
   }
-  res.weakest_direction = eig.eigenvectors().col(0);
-  res.weakest_sigma = result.noise_sigma_px / std::sqrt(eig.eigenvalues()(0));
+  res.weakest_direction = N.eig.eigenvectors().col(0);
+  res.weakest_sigma = result.noise_sigma_px / std::sqrt(N.eig.eigenvalues()(0));
   return result;
 }
 

@@ -5,6 +5,7 @@
 #include "semvs/tracking/model_tracker.hpp"
 #include "semvs/tracking/model_render.hpp"
 
+#include "model_scene.hpp"
 #include "test_support.hpp"
 
 #include <visp3/core/vpExponentialMap.h>
@@ -17,36 +18,8 @@
 namespace semvs {
 namespace {
 
-// A box of size (a, b, c) centred on the origin, faces counter-clockwise seen from outside.
-CaoModel box(double a, double b, double c) {
-  const double x = a / 2, y = b / 2, z = c / 2;
-  std::string text = "V1\n8\n";
-  for (int k = 0; k < 8; ++k) {
-    text += std::to_string((k & 1) ? x : -x) + " " + std::to_string((k & 2) ? y : -y) + " " +
-            std::to_string((k & 4) ? z : -z) + "\n";
-  }
-  text += "0\n0\n6\n4 0 2 3 1\n4 4 5 7 6\n4 0 1 5 4\n4 2 6 7 3\n4 0 4 6 2\n4 1 3 7 5\n0\n0\n";
-  return parseCaoModel(text, "box.cao");
-}
-
-// A parallel camera looking at the origin of w from polar angle theta and azimuth phi.
-TrackingCamera telecentric(double theta_deg, double phi_deg, double px_per_m) {
-  const double th = vpMath::rad(theta_deg), ph = vpMath::rad(phi_deg);
-  const Eigen::Vector3d z =
-      -Eigen::Vector3d(std::sin(th) * std::cos(ph), std::sin(th) * std::sin(ph), std::cos(th));
-  Eigen::Vector3d x = Eigen::Vector3d::UnitZ().cross(z);
-  if (x.norm() < 1e-9) x = Eigen::Vector3d::UnitX();
-  x.normalize();
-  const Eigen::Vector3d y = z.cross(x);
-  vpHomogeneousMatrix wMc;
-  for (int r = 0; r < 3; ++r) {
-    wMc[r][0] = x[r];
-    wMc[r][1] = y[r];
-    wMc[r][2] = z[r];
-    wMc[r][3] = -0.01 * z[r];  // 10 mm back along the axis: depth only orders the faces
-  }
-  return {ParallelProjection(px_per_m, px_per_m, 320, 240), wMc.inverse()};
-}
+using test::box;
+using test::telecentric;
 
 constexpr double kPxPerM = 0.15e6;  // 0.15 px/um
 
@@ -77,18 +50,6 @@ Eigen::Matrix<double, 6, 1> poseError(const vpHomogeneousMatrix& a, const vpHomo
   Eigen::Matrix<double, 6, 1> e;
   e << d[0][3], d[1][3], d[2][3], tu[0], tu[1], tu[2];
   return e;
-}
-
-std::vector<cv::Mat> render(const CaoModel& m, const std::vector<TrackingCamera>& cams,
-                            const vpHomogeneousMatrix& wMo, double noise, std::uint64_t seed) {
-  std::vector<cv::Mat> images;
-  for (std::size_t v = 0; v < cams.size(); ++v) {
-    ModelRenderOptions o;
-    o.noise_sigma = noise;
-    o.seed = seed * 7919 + v;
-    images.push_back(renderModel(m, cams[v], wMo, o));
-  }
-  return images;
 }
 
 TEST(ModelTrackerOptions, DefaultsAreValidAndEachBadOptionIsNamedInOneLine) {
@@ -192,7 +153,7 @@ TEST(ModelTracker, OneParallelViewIsDegenerate) {
   const CaoModel m = box(1.2e-3, 1.0e-3, 0.8e-3);
   const std::vector<TrackingCamera> cams{telecentric(45, 0, kPxPerM)};
   const ModelTracker tracker(m, cams);
-  const ModelTrackResult r = tracker.track(render(m, cams, truePose(), 0, 1), truePose());
+  const ModelTrackResult r = tracker.track(test::renderViews(m, cams, truePose(), 0, 1), truePose());
   EXPECT_EQ(r.status, ModelTrackStatus::kDegenerate) << r.summary();
 }
 
@@ -201,7 +162,7 @@ TEST(ModelTracker, TwoTelecentricViewsRecoverThePoseFromAPerturbedStart) {
   const auto cams = twoTelecentricViews();
   const ModelTracker tracker(m, cams);
   const vpHomogeneousMatrix truth = truePose();
-  const auto images = render(m, cams, truth, 3, 1);
+  const auto images = test::renderViews(m, cams, truth, 3, 1);
   vpHomogeneousMatrix wMo = perturbed(truth, 20e-6, 1.0);  // 3 px and ~1.5 px at the corners
   std::printf("start error: %s\n",
               [&] {
@@ -237,7 +198,7 @@ TEST(ModelTracker, DISABLED_PredictedOneSigmaWithinAFactor1p5OfTheScatterOver100
   constexpr int kFrames = 100;
   Eigen::Matrix<double, 6, 1> sum = Eigen::Matrix<double, 6, 1>::Zero(), sum2 = sum, predicted = sum;
   for (int i = 0; i < kFrames; ++i) {
-    const auto images = render(m, cams, truth, 12, 100 + i);
+    const auto images = test::renderViews(m, cams, truth, 12, 100 + i);
     vpHomogeneousMatrix wMo = perturbed(truth, 3e-6, 0.1);
     ModelTrackResult r;
     for (int cycle = 0; cycle < 2; ++cycle) {
