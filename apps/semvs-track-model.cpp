@@ -120,15 +120,6 @@ class SimulatedViews {
   std::vector<semvs::SemScanNoise> noise_;
 };
 
-// (t, theta u) of a left perturbation: a = exp(e) b.
-Eigen::Matrix<double, 6, 1> poseError(const vpHomogeneousMatrix& a, const vpHomogeneousMatrix& b) {
-  const vpHomogeneousMatrix d = a * b.inverse();
-  const vpThetaUVector tu(d.getRotationMatrix());
-  Eigen::Matrix<double, 6, 1> e;
-  e << d[0][3], d[1][3], d[2][3], tu[0], tu[1], tu[2];
-  return e;
-}
-
 // The status as one CSV word.
 const char* statusWord(semvs::ModelTrackStatus status) {
   switch (status) {
@@ -403,7 +394,7 @@ int main(int argc, char** argv) {
       }
       Row row;
       row.r = tracker.track(images, have_last ? last.wMo : wMo0, have_last ? &last : nullptr);
-      if (sim) row.error = poseError(row.r.wMo, truth.back());
+      if (sim) row.error = semvs::poseDifference(row.r.wMo, truth.back());
       // A lost frame leaves the next one to start from the last good pose.
       if (row.r.ok()) {
         last = row.r;

@@ -255,6 +255,15 @@ std::string ModelTrackResult::summary() const {
   return buf;
 }
 
+Eigen::Matrix<double, 6, 1> poseDifference(const vpHomogeneousMatrix& wMo_a,
+                                           const vpHomogeneousMatrix& wMo_b) {
+  const vpHomogeneousMatrix d = wMo_a * wMo_b.inverse();
+  const vpThetaUVector tu(d.getRotationMatrix());
+  Vector6 e;
+  e << d[0][3], d[1][3], d[2][3], tu[0], tu[1], tu[2];
+  return e;
+}
+
 Eigen::Vector2d projectPoint(const TrackingCameraModel& model, const Eigen::Vector3d& cX, Matrix26* dPose) {
   return std::visit([&](const auto& m) { return m.project(cX, nullptr, dPose, nullptr, nullptr); }, model);
 }

@@ -24,15 +24,6 @@ using Vector6 = Eigen::Matrix<double, 6, 1>;
 constexpr double kPxPerM = 0.15e6;  // 0.15 px/um
 constexpr int kFrames = 40;
 
-// (t, theta u) of a left perturbation: a = exp(e) b.
-Vector6 poseError(const vpHomogeneousMatrix& a, const vpHomogeneousMatrix& b) {
-  const vpHomogeneousMatrix d = a * b.inverse();
-  const vpThetaUVector tu(d.getRotationMatrix());
-  Vector6 e;
-  e << d[0][3], d[1][3], d[2][3], tu[0], tu[1], tu[2];
-  return e;
-}
-
 // Frame i of the trajectory: 200 um along (2, 1, -1) / sqrt(6) and 10 deg about z, linear in time.
 vpHomogeneousMatrix truePose(int i) {
   const double t = static_cast<double>(i) / (kFrames - 1);
@@ -78,7 +69,7 @@ TrajectoryRun trackTrajectory() {
     ++run.tracked;
     last = r;
     wMo = r.wMo;
-    const Vector6 e = poseError(r.wMo, truePose(i));
+    const Vector6 e = poseDifference(r.wMo, truePose(i));
     run.max_translation_error = std::max(run.max_translation_error, e.head<3>().norm());
     run.max_rotation_error_deg = std::max(run.max_rotation_error_deg, vpMath::deg(e.tail<3>().norm()));
     errors.push_back(e);
@@ -124,27 +115,26 @@ TEST(ModelTrackerSem, TwoViews90DegApartFollowA200umTranslationAnd10DegRotation)
   EXPECT_LT(run.max_rotation_error_deg, 1.0);
 }
 
+// measured / predicted within [1 / 1.5, 1.5] on every DoF.
+void expectWithinAFactor1p5(const Vector6& measured, const Vector6& predicted) {
+  const char* axis[6] = {"tx", "ty", "tz", "rx", "ry", "rz"};
+  for (int k = 0; k < 6; ++k) {
+    EXPECT_GT(measured[k] / predicted[k], 1 / 1.5) << axis[k];
+    EXPECT_LT(measured[k] / predicted[k], 1.5) << axis[k];
+  }
+}
+
 // The frame-to-frame scatter of the error (the noise the covariance models; the slow pose-dependent bias of
 // the SEM edge contrast cancels in the differences) within a factor 1.5 of the predicted 1 sigma.
 TEST(ModelTrackerSem, FrameToFrameScatterWithinAFactor1p5OfThePredictedOneSigma) {
-  const TrajectoryRun& run = theRun();
-  const char* axis[6] = {"tx", "ty", "tz", "rx", "ry", "rz"};
-  for (int k = 0; k < 6; ++k) {
-    EXPECT_GT(run.differenced[k] / run.predicted[k], 1 / 1.5) << axis[k];
-    EXPECT_LT(run.differenced[k] / run.predicted[k], 1.5) << axis[k];
-  }
+  expectWithinAFactor1p5(theRun().differenced, theRun().predicted);
 }
 
 // The same bound on the std of the error about its mean over the trajectory, which also holds the bias that
 // changes with the pose. Not reached on ry (1.57; the other DoF 0.87 to 1.29, docs/model-tracking.md):
 // disabled, it holds the target (--gtest_also_run_disabled_tests).
 TEST(ModelTrackerSem, DISABLED_TrajectoryErrorStdWithinAFactor1p5OfThePredictedOneSigma) {
-  const TrajectoryRun& run = theRun();
-  const char* axis[6] = {"tx", "ty", "tz", "rx", "ry", "rz"};
-  for (int k = 0; k < 6; ++k) {
-    EXPECT_GT(run.measured[k] / run.predicted[k], 1 / 1.5) << axis[k];
-    EXPECT_LT(run.measured[k] / run.predicted[k], 1.5) << axis[k];
-  }
+  expectWithinAFactor1p5(theRun().measured, theRun().predicted);
 }
 
 }  // namespace

@@ -43,15 +43,6 @@ vpHomogeneousMatrix perturbed(const vpHomogeneousMatrix& M, double t, double r_d
   return vpExponentialMap::direct(xi) * M;
 }
 
-// (t, theta u) of a left perturbation: a = exp(e) b.
-Eigen::Matrix<double, 6, 1> poseError(const vpHomogeneousMatrix& a, const vpHomogeneousMatrix& b) {
-  const vpHomogeneousMatrix d = a * b.inverse();
-  const vpThetaUVector tu(d.getRotationMatrix());
-  Eigen::Matrix<double, 6, 1> e;
-  e << d[0][3], d[1][3], d[2][3], tu[0], tu[1], tu[2];
-  return e;
-}
-
 TEST(ModelTrackerOptions, DefaultsAreValidAndEachBadOptionIsNamedInOneLine) {
   EXPECT_NO_THROW(ModelTrackerOptions().validate());
   const auto message = [](auto set) {
@@ -87,6 +78,22 @@ TEST(ModelTracker, ProjectionPoseJacobiansMatchNumericDifferences) {
         test::numericJacobian(f, Eigen::VectorXd::Zero(6), Eigen::VectorXd::Constant(6, 1e-7));
     EXPECT_LT(test::relativeError(J, Jn), 1e-5);
   }
+}
+
+TEST(ModelTracker, PoseDifferenceIsTheLeftPerturbationBetweenTwoPoses) {
+  vpColVector xi(6);
+  xi[0] = 3e-6;
+  xi[1] = -2e-6;
+  xi[2] = 1e-6;
+  xi[3] = 0.01;
+  xi[4] = -0.02;
+  xi[5] = 0.03;
+  const vpHomogeneousMatrix b = truePose(), a = vpExponentialMap::direct(xi) * b;
+  const Eigen::Matrix<double, 6, 1> e = poseDifference(a, b);
+  // exp([v, w]) has rotation theta u = w and translation V(w) v: equal to first order in |w|.
+  for (int k = 3; k < 6; ++k) EXPECT_NEAR(e[k], xi[k], 1e-12) << k;
+  for (int k = 0; k < 3; ++k) EXPECT_NEAR(e[k], xi[k], 0.05 * 3e-6) << k;
+  EXPECT_LT(poseDifference(b, b).norm(), 1e-15);
 }
 
 TEST(ModelTracker, FrontalParallelViewOfABoxSeesOnlyTheFourEdgesOfItsTopFace) {
@@ -145,7 +152,7 @@ TEST(ModelTracker, BlankImagesGiveTooFewPointsAndKeepThePrior) {
   const ModelTrackResult r = tracker.track({blank, blank}, truePose());
   EXPECT_EQ(r.status, ModelTrackStatus::kTooFewPoints);
   EXPECT_EQ(r.matched, 0);
-  EXPECT_LT(poseError(r.wMo, truePose()).norm(), 1e-15);
+  EXPECT_LT(poseDifference(r.wMo, truePose()).norm(), 1e-15);
 }
 
 // One parallel view of a box cannot see depth along its axis: the cycle says so instead of inventing it.
@@ -166,7 +173,7 @@ TEST(ModelTracker, TwoTelecentricViewsRecoverThePoseFromAPerturbedStart) {
   vpHomogeneousMatrix wMo = perturbed(truth, 20e-6, 1.0);  // 3 px and ~1.5 px at the corners
   std::printf("start error: %s\n",
               [&] {
-                const auto e = poseError(wMo, truth);
+                const auto e = poseDifference(wMo, truth);
                 return std::to_string(e.head<3>().norm() * 1e6) + " um, " +
                        std::to_string(vpMath::deg(e.tail<3>().norm())) + " deg";
               }()
@@ -177,7 +184,7 @@ TEST(ModelTracker, TwoTelecentricViewsRecoverThePoseFromAPerturbedStart) {
     ASSERT_TRUE(r.ok()) << "cycle " << cycle << ": " << r.summary();
     wMo = r.wMo;
   }
-  const auto e = poseError(wMo, truth);
+  const auto e = poseDifference(wMo, truth);
   std::printf("after 3 cycles: %d points (%d + %d), |dt| %.3f um, |dr| %.4f deg; %s\n", r.matched,
               r.views[0].matched, r.views[1].matched, e.head<3>().norm() * 1e6,
               vpMath::deg(e.tail<3>().norm()), r.summary().c_str());
@@ -206,7 +213,7 @@ TEST(ModelTracker, DISABLED_PredictedOneSigmaWithinAFactor1p5OfTheScatterOver100
       ASSERT_TRUE(r.ok()) << "frame " << i << ": " << r.summary();
       wMo = r.wMo;
     }
-    const auto e = poseError(wMo, truth);
+    const auto e = poseDifference(wMo, truth);
     sum += e;
     sum2 += e.cwiseProduct(e);
     predicted += r.covariance.diagonal().cwiseSqrt();

@@ -136,4 +136,9 @@ class ModelTracker {
 Eigen::Vector2d projectPoint(const TrackingCameraModel& model, const Eigen::Vector3d& cX,
                              Eigen::Matrix<double, 2, 6>* dPose = nullptr);
 
+// The left perturbation (t, theta u) in w that takes wMo_b to wMo_a, wMo_a = exp([t, theta u]) wMo_b: the
+// coordinates of ModelTrackResult::covariance, for comparing a tracked pose with the truth.
+Eigen::Matrix<double, 6, 1> poseDifference(const vpHomogeneousMatrix& wMo_a,
+                                           const vpHomogeneousMatrix& wMo_b);
+
 }  // namespace semvs
