@@ -34,6 +34,7 @@
 #include "semvs/devices/sim/beam_from_settings.hpp"
 #include "semvs/devices/sim/render_pyramid.hpp"
 #include "semvs/devices/sim/sample_texture.hpp"
+#include "semvs/devices/sim/scan_noise.hpp"
 #include "semvs/devices/sim/simulated_sem.hpp"
 #include "semvs/devices/sim/simulated_stage.hpp"
 #include "semvs/devices/sim/simulation.hpp"
@@ -80,3 +81,4 @@
 #include "semvs/tracking/partial_pose.hpp"
 #include "semvs/tracking/particle_filter_depth.hpp"
 #include "semvs/tracking/template_tracker.hpp"
+#include "semvs/tracking/views_file.hpp"
