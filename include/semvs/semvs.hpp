@@ -71,6 +71,8 @@
 #include "semvs/calibration/linear_initialization.hpp"
 #include "semvs/calibration/model_selection.hpp"
 #include "semvs/calibration/pattern_detection.hpp"
+#include "semvs/calibration/stage_calibration.hpp"
+#include "semvs/calibration/stage_calibration_file.hpp"
 #include "semvs/calibration/view_outliers.hpp"
 
 #include "semvs/tracking/cao_model.hpp"

@@ -150,6 +150,22 @@ class SceneReader {
   std::string file_;
 };
 
+// stage.sem_from_stage_base within kSceneMaxCmfOffset, kSceneMaxCmfDepthOffset and kSceneMaxCmfRotationDeg
+// of the default cMf (a rotation of 180 deg about x, origin on the axis at the working distance).
+StagePose checkSemFromStageBase(const StagePose& p, double working_distance, const SceneReader& r) {
+  const std::string expected = "[x, y, z, rx, ry, rz] within " + show(kSceneMaxCmfOffset) + " m in x, y, " +
+                               show(kSceneMaxCmfDepthOffset) + " m of the working distance in z and " +
+                               show(kSceneMaxCmfRotationDeg) +
+                               " deg of the default rotation (rx 180 deg), got " + p.toString();
+  const Eigen::Matrix3d R = rotationFromXyzFixed(deg2rad(p.rx_deg), deg2rad(p.ry_deg), deg2rad(p.rz_deg));
+  const Eigen::Matrix3d R0 = rotationFromXyzFixed(kPi, 0, 0);
+  const double angle = rad2deg(Eigen::AngleAxisd(R0.transpose() * R).angle());
+  if (std::abs(p.x) > kSceneMaxCmfOffset || std::abs(p.y) > kSceneMaxCmfOffset ||
+      std::abs(p.z - working_distance) > kSceneMaxCmfDepthOffset || angle > kSceneMaxCmfRotationDeg)
+    r.fail("stage.sem_from_stage_base", expected);
+  return p;
+}
+
 // Bounds that tie the SEM settings to what the renderer can do in bounded time and memory
 // (docs/scene-file.md gives the reasons).
 void checkSceneBudget(const Scene& scene, const SceneReader& r, const YAML::Node& sem) {
@@ -175,6 +191,8 @@ void checkSceneBudget(const Scene& scene, const SceneReader& r, const YAML::Node
     const double tilt = std::min(0.5 * kPi, std::hypot(p.rx_deg, p.ry_deg) * kPi / 180);
     dz = std::max(dz, std::abs(p.z) + half_diagonal * std::sin(tilt));
   }
+  if (scene.stage.sem_from_stage_base)
+    dz += std::abs(scene.stage.sem_from_stage_base->z - s.working_distance);
   dz += kSceneBlurDepthOfFields * s.depthOfField();
   const double d0 = s.probe_size > 0 ? s.probe_size : 0.5 / std::sqrt(px * py);
   const double beam = 2 * alpha * dz;
@@ -276,9 +294,13 @@ Scene parseScene(const YAML::Node& root, const std::string& path) {
   scene.sample.texture_pixel_size =
       r.number(sample, "sample", "texture_pixel_size", 0, 1e-11, 1e-3, true, " m");
 
-  const YAML::Node stage = r.section(root, "stage", false, {"initial_pose", "desired_pose"});
+  const YAML::Node stage =
+      r.section(root, "stage", false, {"initial_pose", "desired_pose", "sem_from_stage_base"});
   scene.stage.initial_pose = r.pose(stage, "initial_pose");
   scene.stage.desired_pose = r.pose(stage, "desired_pose");
+  if (stage.IsDefined() && stage["sem_from_stage_base"].IsDefined())
+    scene.stage.sem_from_stage_base =
+        checkSemFromStageBase(r.pose(stage, "sem_from_stage_base"), scene.sem.working_distance, r);
   checkSceneBudget(scene, r, sem);
   return scene;
 }
@@ -335,6 +357,7 @@ void saveScene(const Scene& scene, const std::string& path) {
   e << YAML::Key << "stage" << YAML::Value << YAML::BeginMap;
   pose("initial_pose", scene.stage.initial_pose);
   pose("desired_pose", scene.stage.desired_pose);
+  if (scene.stage.sem_from_stage_base) pose("sem_from_stage_base", *scene.stage.sem_from_stage_base);
   e << YAML::EndMap << YAML::EndMap;
   writeFileAtomically(path, std::string(e.c_str()) + "\n");
 }

@@ -10,6 +10,7 @@
 #include "semvs/core/pose.hpp"
 
 #include <cstdint>
+#include <optional>
 #include <string>
 
 namespace semvs {
@@ -53,6 +54,9 @@ struct SampleSettings {
 struct StageSettings {
   StagePose initial_pose;
   StagePose desired_pose;
+  // cMf, the stage base in the SEM frame, as a stage pose (metres, degrees, R = Rz Ry Rx); unset: the
+  // simulator's default (semFromStageBase, devices/sim/simulation.hpp). Bounds: kSceneMaxCmfOffset.
+  std::optional<StagePose> sem_from_stage_base;
 };
 
 struct Scene {
@@ -74,6 +78,9 @@ constexpr double kSceneMaxBeamHalfAngle = 0.1;  // radians; SEM beams converge b
 constexpr double kSceneMaxBlurSigmaPixels = 256;
 constexpr double kSceneBlurDepthOfFields = 10;
 constexpr double kSceneMaxDriftPixelsPerSecond = 1;
+// stage.sem_from_stage_base: within these of the default cMf (x_F = x_c, y_F = -y_c, z_F = -z_c, origin on
+// the axis at the working distance): metres in x, y and z, and degrees of rotation.
+constexpr double kSceneMaxCmfOffset = 1e-3, kSceneMaxCmfDepthOffset = 100e-6, kSceneMaxCmfRotationDeg = 10;
 
 // Reads a regular file of at most kMaxTextFileBytes (io/input_file.hpp). Every key of the main block is
 // required (an empty value is refused, never read as a default); the optional keys have defaults. Throws

@@ -15,6 +15,11 @@ vpHomogeneousMatrix semFromStageBase(double working_distance) {
   return cMf;
 }
 
+vpHomogeneousMatrix semFromStageBase(const Scene& scene) {
+  return scene.stage.sem_from_stage_base ? toHomogeneous(*scene.stage.sem_from_stage_base)
+                                         : semFromStageBase(scene.sem.working_distance);
+}
+
 vpHomogeneousMatrix Simulation::sampleInSem(double t) const {
   return cMf * stage->platformPoseAt(t);
 }
@@ -36,7 +41,7 @@ Simulation makeSimulation(const Scene& scene, std::shared_ptr<const SampleTextur
     throw Error((scene.path.empty() ? std::string("scene") : scene.path) +
                 ": stage.initial_pose: " + e.what());
   }
-  sim.cMf = semFromStageBase(scene.sem.working_distance);
+  sim.cMf = semFromStageBase(scene);
   if (!texture) texture = loadRasterTexture(scene.sample.texture, scene.sample.texture_pixel_size);
   // The sample frame is the platform frame (docs/frames.md: s = P), so cMs(t) = cMf FMp(t). The provider
   // holds the stage, not the Simulation, so it stays valid when the Simulation is copied or moved.

@@ -25,6 +25,8 @@ struct Simulation {
 
 // cMf for a scene whose stage pose zero puts the sample centre on the axis at cZ = working_distance.
 vpHomogeneousMatrix semFromStageBase(double working_distance);
+// The scene's cMf: its stage.sem_from_stage_base if given, else semFromStageBase(sem.working_distance).
+vpHomogeneousMatrix semFromStageBase(const Scene& scene);
 
 // Loads the texture (or uses `texture` if given) and builds the simulation, with a SmarPod of the default
 // limits (SimulatedStageOptions{}). Throws semvs::Error naming the scene file and key (initial pose outside
