@@ -24,6 +24,7 @@
 #include "semvs/io/pattern_spec.hpp"
 #include "semvs/io/scene.hpp"
 #include "semvs/io/usage_error.hpp"
+#include "semvs/tracking/focus_curve_fit.hpp"
 
 #include <nlohmann/json.hpp>
 
@@ -191,21 +192,29 @@ int main(int argc, char** argv) {
     const semvs::cli::OnInterrupt stop_stage("before the calibration started", [stage] { stage->stop(); });
     RestoreDevices restore(*stage, *microscope, q0);
 
-    // The depth gauge: the working distance at which the pattern is sharpest at the starting pose.
+    // The depth gauge: where the pattern is sharpest at the starting pose. The sweep's best frame is only
+    // good to a fraction of the DOF (the curve is flat there); the focus curve fitted to all its frames gives
+    // the peak and its std.
     std::cerr << kProgram << ": autofocus (sweep) at the starting pose " << q0.toString() << "\n";
-    const semvs::SweepOptions sweep;
-    const semvs::AutofocusResult focus = semvs::sweepAutofocus(*microscope, sweep);
+    const semvs::AutofocusResult focus = semvs::sweepAutofocus(*microscope, semvs::SweepOptions());
     if (!focus.status || !std::isfinite(focus.working_distance))
       throw Error("autofocus at the starting pose: " + focus.summary());
-    const double depth_std = sweep.passes.back().step / std::sqrt(12.0);
+    std::vector<double> wd, sharpness;
+    for (const semvs::FocusSample& f : focus.trace)
+      wd.push_back(f.working_distance), sharpness.push_back(f.sharpness);
+    const semvs::FocusCurveFit curve = semvs::fitFocusCurve(wd, sharpness);
+    st = microscope->setWorkingDistance(curve.peak);
+    if (!st)
+      throw Error("setting the working distance to the focus " + std::to_string(curve.peak) +
+                  " m: " + st.toString());
     semvs::cli::checkInterrupted("after the autofocus");
 
     semvs::StageCalibrationProblem problem;
     problem.camera = camera;
     for (const auto& p : semvs::patternPoints(spec)) problem.object_points.emplace_back(p.x, p.y, p.z);
     problem.reference_view = 0;
-    problem.reference_depth = focus.working_distance;
-    problem.reference_depth_std = depth_std;
+    problem.reference_depth = curve.peak;
+    problem.reference_depth_std = curve.peak_std;
     std::vector<semvs::StagePose> reported;
     for (size_t i = 0; i < poses.size(); ++i) {
       st = stage->move(poses[i]);
@@ -236,7 +245,7 @@ int main(int argc, char** argv) {
     file.sem_from_stage_base_std = r.cMf_std;
     file.views = r.views;
     file.rms_px = r.rms_px;
-    file.depth_source = "autofocus";
+    file.depth_source = "autofocus: focus curve fitted to a sweep";
     outputs.stage(output, semvs::stageCalibrationYaml(file));
     if (!report.empty()) {
       nlohmann::json v = nlohmann::json::array();
@@ -258,11 +267,11 @@ int main(int argc, char** argv) {
                                 {"iterations", r.iterations},
                                 {"message", r.message},
                                 {"camera", camera.toString()},
-                                {"depth_source", "autofocus"},
+                                {"depth_source", file.depth_source},
                                 {"reference_view", problem.reference_view},
                                 {"reference_depth_m", problem.reference_depth},
                                 {"reference_depth_std_m", problem.reference_depth_std},
-                                {"autofocus", focus.summary()},
+                                {"autofocus", focus.summary() + "; " + curve.summary()},
                                 {"object_points", obj},
                                 {"views", v}};
       outputs.stage(report, j.dump(2) + "\n");
