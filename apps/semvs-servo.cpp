@@ -3,12 +3,15 @@
 // speed), moves the stage to stage.initial_pose, and servos back; reports the true final pose error.
 // With --devices the stage and the SEM come from a device plugin; the scene then gives the servo's model
 // (camera, cMf, beam) and the two poses, and the pose error is the stage's reported one. --camera FILE takes
-// the servo's model of the SEM camera from a calibration file instead of the scene's pixel size.
+// the servo's model of the SEM camera from a calibration file instead of the scene's pixel size;
+// --stage-calibration FILE its cMf from semvs-calibrate-stage's stage.yaml, --beam FILE its beam from
+// semvs-autofocus's beam.yaml, instead of the simulator's truth (docs/stage-calibration.md).
 #include "cli.hpp"
 #include "devices.hpp"
 #include "interrupt.hpp"
 
 #include "semvs/calibration/camera_file.hpp"
+#include "semvs/calibration/stage_calibration_file.hpp"
 #include "semvs/control/hybrid_servo.hpp"
 #include "semvs/core/pose.hpp"
 #include "semvs/core/status.hpp"
@@ -145,7 +148,7 @@ semvs::CameraModel servoCamera(const std::string& camera_file, const std::option
 
 int main(int argc, char** argv) {
   CLI::App app{"Hybrid 6-DoF visual servoing on the simulated SEM for a scene file.", kProgram};
-  std::string scene_file, json_out, log_out, plots_dir, camera_file;
+  std::string scene_file, json_out, log_out, plots_dir, camera_file, stage_file, beam_file;
   int max_iterations = 300;
   app.add_option("--scene", scene_file, "scene file (YAML, see docs/scene-file.md)")
       ->required()
@@ -160,6 +163,14 @@ int main(int argc, char** argv) {
                  "the SEM camera model: a calib.yaml of semvs-calibrate (parallel) or a ViSP camera XML "
                  "(docs/camera.md); default: the scene's pixel size and image centre")
       ->check(semvs::cli::inputFile("camera"));
+  app.add_option("--stage-calibration", stage_file,
+                 "the stage base in the SEM frame (cMf): a stage.yaml of semvs-calibrate-stage; default: the "
+                 "simulator's (with --devices the scene's)")
+      ->check(semvs::cli::inputFile("stage calibration"));
+  app.add_option("--beam", beam_file,
+                 "the beam model: a beam.yaml of semvs-autofocus --beam-output; default: the scene's SEM "
+                 "settings")
+      ->check(semvs::cli::inputFile("beam"));
   app.add_option("--max-iterations", max_iterations, "iteration budget (frames)")
       ->check(CLI::Range(1, 100000));
   semvs::cli::DeviceOptions devices;
@@ -184,6 +195,8 @@ int main(int argc, char** argv) {
     semvs::OutputSet outputs;
     semvs::cli::declareSceneInputs(outputs, scene_file, scene);
     if (!camera_file.empty()) outputs.addInput(camera_file, "--camera");
+    if (!stage_file.empty()) outputs.addInput(stage_file, "--stage-calibration");
+    if (!beam_file.empty()) outputs.addInput(beam_file, "--beam");
     semvs::cli::declareRunOutputs(outputs, {json_out, log_out, plots_dir},
                                   {std::begin(kPlotFiles), std::end(kPlotFiles)});
     if (devices.fromPlugin()) {
@@ -192,6 +205,10 @@ int main(int argc, char** argv) {
     }
     outputs.check();
     const std::optional<semvs::CameraModel> file_camera = loadServoCamera(camera_file);
+    std::optional<semvs::StageCalibrationFile> file_stage;
+    if (!stage_file.empty()) file_stage = semvs::loadStageCalibration(stage_file);
+    std::optional<semvs::BeamFile> file_beam;
+    if (!beam_file.empty()) file_beam = semvs::loadBeamModel(beam_file);
     semvs::HybridServoOptions options;
     options.max_iterations = max_iterations;
     options.validate();
@@ -211,15 +228,25 @@ int main(int argc, char** argv) {
       lab = semvs::cli::openDevices(devices);
       stage = lab.stage.get(), microscope = lab.microscope.get();
       camera_model = servoCamera(camera_file, file_camera, scene.sem, *microscope);
-      sim.cMf = semvs::semFromStageBase(scene.sem.working_distance);
+      sim.cMf = semvs::semFromStageBase(scene);
       st = stage->move(desired_pose);
       if (!st) throw Error("stage.desired_pose " + desired_pose.toString() + ": " + st.toString());
-      cMs_desired = sim.cMf * semvs::platformFromPose(desired_pose, stage->pivot());
+      cMs_desired =
+          (file_stage ? file_stage->cMf() : sim.cMf) * semvs::platformFromPose(desired_pose, stage->pivot());
     } else {
       sim = semvs::makeSimulation(at_desired);
       stage = sim.stage.get(), microscope = sim.sem.get();
       camera_model = servoCamera(camera_file, file_camera, scene.sem, *microscope);
       cMs_desired = sim.sampleInSem(sim.clock->now());
+      // The file replaces the simulator's cMf only: the platform pose stays the simulator's, as without it.
+      if (file_stage) cMs_desired = file_stage->cMf() * sim.stage->platformPoseAt(sim.clock->now());
+    }
+    const vpHomogeneousMatrix model_cMf = file_stage ? file_stage->cMf() : sim.cMf;
+    semvs::BeamModel beam = semvs::beamModelFromSettings(scene.sem);
+    if (file_beam) {
+      beam.alpha = file_beam->alpha_rad, beam.probe_size = file_beam->probe_diameter_m;
+      beam.pixel_size = 1.0 / camera_model.px;
+      beam.validate();
     }
     // The pose error's pose: the simulator's truth, or what the lab's stage reports (NaN if it cannot).
     auto stagePose = [&]() {
@@ -244,7 +271,7 @@ int main(int argc, char** argv) {
     const semvs::PhotometricCamera camera = semvs::PhotometricCamera::from(camera_model);
     // A signal also ends the scans (interrupt.hpp): the servo stops at its next frame or stage command.
     semvs::cli::InterruptibleMicroscope sem(*microscope);
-    semvs::HybridServo servo(sem, *stage, sim.cMf, camera, semvs::beamModelFromSettings(scene.sem), options);
+    semvs::HybridServo servo(sem, *stage, model_cMf, camera, beam, options);
     servo.setDesired(desired);
     std::vector<Row> rows;
     const semvs::ServoSummary summary = servo.run([&](const semvs::ServoIteration& it) {
@@ -301,6 +328,9 @@ int main(int argc, char** argv) {
       j["registration_moves"] = summary.registration_moves;
       j["camera_source"] = camera_file.empty() ? std::string("scene") : camera_file;
       j["camera"] = camera_model.toString();
+      const std::string truth = devices.fromPlugin() ? "scene" : "simulator";
+      j["stage_calibration_source"] = stage_file.empty() ? truth : stage_file;
+      j["beam_source"] = beam_file.empty() ? truth : beam_file;
       if (sim.clock) j["sim_time_s"] = sim.clock->now() - sim_t0;
       j["wall_time_s"] = wall;
       j["final_pose_error"] = {{"x_m", final_error.x},         {"y_m", final_error.y},

@@ -1,0 +1,79 @@
+// semvs-servo with a stage calibration that is off (cMf turned by 2 deg about each axis and moved by 20 um
+// along each) and a camera whose px is 3 % off: the servo still converges, within the servo's tolerances of
+// the true desired pose, from 5 seeded starts in its test box (docs/servo.md).
+#include "semvs/calibration/calibration_io.hpp"
+#include "semvs/calibration/stage_calibration_file.hpp"
+#include "semvs/devices/sim/simulation.hpp"
+#include "semvs/io/scene.hpp"
+#include "test_support.hpp"
+
+#include <nlohmann/json.hpp>
+
+#include <gtest/gtest.h>
+
+#include <cstdio>
+#include <random>
+
+namespace semvs {
+namespace {
+
+TEST(ServoStageCalibrationRegression, ConvergesFromFiveStartsWithCmf2DegAnd20umOffAndPx3PercentOff) {
+  const std::string dir = test::scratchDirectory("ServoStageCalibrationRegression");
+  Scene scene = loadScene(test::dataPath("scenes/default.yaml"));
+  StagePose cMf = toStagePose(semFromStageBase(scene));
+  cMf.x += 20e-6, cMf.y += 20e-6, cMf.z += 20e-6;
+  cMf.rx_deg += 2, cMf.ry_deg += 2, cMf.rz_deg += 2;
+  StageCalibrationFile sf;
+  sf.sem_from_stage_base = cMf;
+  sf.views = 12;
+  const std::string stage = dir + "/stage.yaml";
+  saveStageCalibration(sf, stage);
+  CalibrationFile cf;
+  cf.model = CameraModelKind::kParallel;
+  cf.width = scene.sem.width, cf.height = scene.sem.height;
+  cf.px = 1.03 * scene.sem.pxPerMetre(), cf.py = scene.sem.pyPerMetre();
+  cf.u0 = (cf.width - 1) / 2.0, cf.v0 = (cf.height - 1) / 2.0;
+  cf.rms_px = 0.1;
+  const std::string camera = dir + "/calib.yaml";
+  saveCalibrationYaml(cf, camera);
+
+  // The servo's test box around the desired pose (docs/servo.md).
+  std::mt19937_64 rng(2024);
+  std::uniform_real_distribution<double> u(-1, 1);
+  const StagePose d = scene.stage.desired_pose;
+  int converged = 0;
+  for (int i = 0; i < 5; ++i) {
+    scene.stage.initial_pose = {d.x + 30e-6 * u(rng),  d.y + 30e-6 * u(rng),  d.z + 60e-6 * u(rng),
+                                d.rx_deg + 3 * u(rng), d.ry_deg + 3 * u(rng), d.rz_deg + 10 * u(rng)};
+    const std::string scene_file = dir + "/scene" + std::to_string(i) + ".yaml",
+                      json = dir + "/run" + std::to_string(i) + ".json";
+    saveScene(scene, scene_file);
+    const test::CommandResult r = test::runCommand(
+        "timeout 600 " + test::app("semvs-servo") + " --scene " + scene_file + " --stage-calibration " +
+        stage + " --camera " + camera + " --max-iterations 600 --json " + json);
+    const nlohmann::json j = nlohmann::json::parse(test::readFile(json), nullptr, false);
+    ASSERT_TRUE(j.is_object()) << r.err;
+    const nlohmann::json& e = j["final_pose_error"];
+    std::printf(
+        "start %d %s: %s after %d iterations, error x %.1f nm y %.1f nm z %.3f um rx %.4f ry %.4f "
+        "rz %.5f deg\n",
+        i, scene.stage.initial_pose.toString().c_str(), j["stop_reason"].get<std::string>().c_str(),
+        j["iterations"].get<int>(), e["x_m"].get<double>() * 1e9, e["y_m"].get<double>() * 1e9,
+        e["z_m"].get<double>() * 1e6, e["rx_deg"].get<double>(), e["ry_deg"].get<double>(),
+        e["rz_deg"].get<double>());
+    EXPECT_EQ(j["stage_calibration_source"], stage);
+    EXPECT_TRUE(j["converged"].get<bool>()) << r.out;
+    EXPECT_LE(std::abs(e["x_m"].get<double>()), 20e-9);
+    EXPECT_LE(std::abs(e["y_m"].get<double>()), 20e-9);
+    EXPECT_LE(std::abs(e["z_m"].get<double>()), 1e-6);
+    EXPECT_LE(std::abs(e["rx_deg"].get<double>()), 0.1);
+    EXPECT_LE(std::abs(e["ry_deg"].get<double>()), 0.1);
+    EXPECT_LE(std::abs(e["rz_deg"].get<double>()), 0.005);
+    EXPECT_EQ(j["stage_limit_violations"].get<int>(), 0);
+    converged += j["converged"].get<bool>();
+  }
+  EXPECT_EQ(converged, 5);
+}
+
+}  // namespace
+}  // namespace semvs
