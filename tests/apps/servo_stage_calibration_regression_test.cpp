@@ -1,6 +1,7 @@
 // semvs-servo with a stage calibration that is off (cMf turned by 2 deg about each axis and moved by 20 um
-// along each) and a camera whose px is 3 % off: the servo still converges, within the servo's tolerances of
-// the true desired pose, from 5 seeded starts in its test box (docs/servo.md).
+// along each; rotated about the stage base's origin) and a camera whose px is 3 % off: the servo still
+// converges, within the servo's tolerances of the true desired pose, from 5 seeded starts in its test box
+// (docs/servo.md).
 #include "semvs/calibration/calibration_io.hpp"
 #include "semvs/calibration/stage_calibration_file.hpp"
 #include "semvs/devices/sim/simulation.hpp"
@@ -20,9 +21,11 @@ namespace {
 TEST(ServoStageCalibrationRegression, ConvergesFromFiveStartsWithCmf2DegAnd20umOffAndPx3PercentOff) {
   const std::string dir = test::scratchDirectory("ServoStageCalibrationRegression");
   Scene scene = loadScene(test::dataPath("scenes/default.yaml"));
-  StagePose cMf = toStagePose(semFromStageBase(scene));
-  cMf.x += 20e-6, cMf.y += 20e-6, cMf.z += 20e-6;
-  cMf.rx_deg += 2, cMf.ry_deg += 2, cMf.rz_deg += 2;
+  // The stage base turned by 2 deg about each of its axes (about its origin, the sample point at pose zero)
+  // and moved by 20 um along each SEM axis.
+  vpHomogeneousMatrix off = semFromStageBase(scene) * toHomogeneous({0, 0, 0, 2.0, 2.0, 2.0});
+  for (int i = 0; i < 3; ++i) off[i][3] += 20e-6;
+  const StagePose cMf = toStagePose(off);
   StageCalibrationFile sf;
   sf.sem_from_stage_base = cMf;
   sf.views = 12;
