@@ -8,12 +8,14 @@
 #include "devices.hpp"
 #include "interrupt.hpp"
 
+#include "semvs/autofocus/beam_fit.hpp"
 #include "semvs/autofocus/dynamic_autofocus.hpp"
 #include "semvs/autofocus/fit_autofocus.hpp"
 #include "semvs/autofocus/focus_error_stats.hpp"
 #include "semvs/autofocus/golden_autofocus.hpp"
 #include "semvs/autofocus/servo_autofocus.hpp"
 #include "semvs/autofocus/sweep_autofocus.hpp"
+#include "semvs/calibration/stage_calibration_file.hpp"
 #include "semvs/core/status.hpp"
 #include "semvs/devices/sample_motion.hpp"
 #include "semvs/devices/sim/simulation.hpp"
@@ -93,7 +95,7 @@ int main(int argc, char** argv) {
   CLI::App app{
       "Autofocus on the simulated SEM of a scene (static searches, closed-loop law, dynamic tracking).",
       kProgram};
-  std::string scene_file, method, motion_text = "none", json_out, log_out, plots_dir;
+  std::string scene_file, method, motion_text = "none", json_out, log_out, plots_dir, beam_out;
   double initial_defocus = 0;
   int frames = 0;
   app.add_option("--scene", scene_file, "scene file (YAML, see docs/scene-file.md)")
@@ -121,6 +123,10 @@ int main(int argc, char** argv) {
   app.add_option("--log", log_out, "write the per-frame log as CSV")->check(semvs::cli::nonEmptyPath());
   app.add_option("--plots", plots_dir, "write PNG plots into this directory")
       ->check(semvs::cli::nonEmptyPath());
+  app.add_option("--beam-output", beam_out,
+                 "--method sweep: after the sweep, measure the beam half-angle around the focus found and "
+                 "write beam.yaml (docs/stage-calibration.md)")
+      ->check(semvs::cli::nonEmptyPath());
   semvs::cli::DeviceOptions devices;
   semvs::cli::addDeviceOptions(app, &devices)->excludes("--motion");
   app.footer(
@@ -144,6 +150,10 @@ int main(int argc, char** argv) {
     return semvs::cli::kExitUsage;
   }
   const bool dynamic = method == "dynamic";
+  if (!beam_out.empty() && method != "sweep") {
+    semvs::cli::printError(kProgram, "--beam-output needs --method sweep, got --method " + method);
+    return semvs::cli::kExitUsage;
+  }
   if (app.count("--frames") && frames < (dynamic ? 2 : 1)) {
     semvs::cli::printError(kProgram, std::string("--frames: expected at least ") + (dynamic ? "2" : "1") +
                                          ", got " + std::to_string(frames));
@@ -161,6 +171,7 @@ int main(int argc, char** argv) {
       outputs.addInput(devices.plugin, "--devices");
       outputs.addInput(devices.config, "--device-config");
     }
+    if (!beam_out.empty()) outputs.addOutput(beam_out, "--beam-output");
     outputs.check();
     semvs::Simulation sim;
     semvs::LoadedDevices lab;
@@ -267,6 +278,25 @@ int main(int argc, char** argv) {
       if (std::isfinite(final_error)) out["final_focus_error_m"] = final_error;
       out["converged"] = summary.converged;
       out["final_working_distance_m"] = summary.working_distance;
+      if (!beam_out.empty() && summary.status.isOk()) {
+        const semvs::BeamFitResult beam = semvs::measureBeam(microscope, summary.working_distance);
+        std::cerr << kProgram << ": beam: " << beam.message << "\n";
+        if (!beam.ok) throw Error("--beam-output: " + beam.message);
+        // d0 is not identified by relative blurs (beam_fit.hpp): half a pixel, +- half a pixel.
+        semvs::BeamFile file;
+        file.alpha_rad = beam.alpha, file.alpha_std_rad = beam.alpha_std;
+        file.probe_diameter_m = file.probe_diameter_std_m = 0.5 * microscope.pixelSizeX();
+        file.working_distance_m = summary.working_distance;
+        outputs.stage(beam_out, semvs::beamModelYaml(file));
+        out["beam"] = {{"alpha_rad", beam.alpha},
+                       {"alpha_std_rad", beam.alpha_std},
+                       {"probe_diameter_m", file.probe_diameter_m},
+                       {"probe_diameter_source", "not identified: half a pixel"},
+                       {"fitted_focus_m", beam.focus},
+                       {"rms_px2", beam.rms}};
+        if (sim.sem)
+          out["beam"]["simulator_alpha_rad"] = scene.sem.aperture / (2 * scene.sem.working_distance);
+      }
     }
     semvs::cli::checkInterrupted(method + ": " + summary.summary() + "; stage stopped");
     out["stop_reason"] = semvs::toString(summary.stop);
