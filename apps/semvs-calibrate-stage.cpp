@@ -193,15 +193,21 @@ int main(int argc, char** argv) {
     RestoreDevices restore(*stage, *microscope, q0);
 
     // The depth gauge: where the pattern is sharpest at the starting pose. The sweep's best frame is only
-    // good to a fraction of the DOF (the curve is flat there); the focus curve fitted to all its frames gives
-    // the peak and its std.
+    // good to a fraction of the DOF (the curve is flat there): a second pass centred on it, and the focus
+    // curve fitted to the frames of both, give the peak and its std.
     std::cerr << kProgram << ": autofocus (sweep) at the starting pose " << q0.toString() << "\n";
     const semvs::AutofocusResult focus = semvs::sweepAutofocus(*microscope, semvs::SweepOptions());
     if (!focus.status || !std::isfinite(focus.working_distance))
       throw Error("autofocus at the starting pose: " + focus.summary());
+    semvs::SweepOptions centred;
+    centred.passes = {semvs::SweepOptions().passes.front()};
+    const semvs::AutofocusResult around = semvs::sweepAutofocus(*microscope, centred);
+    if (!around.status)
+      throw Error("focus sweep around " + std::to_string(focus.working_distance) + " m: " + around.summary());
     std::vector<double> wd, sharpness;
-    for (const semvs::FocusSample& f : focus.trace)
-      wd.push_back(f.working_distance), sharpness.push_back(f.sharpness);
+    for (const semvs::AutofocusResult* r : {&focus, &around})
+      for (const semvs::FocusSample& f : r->trace)
+        wd.push_back(f.working_distance), sharpness.push_back(f.sharpness);
     const semvs::FocusCurveFit curve = semvs::fitFocusCurve(wd, sharpness);
     st = microscope->setWorkingDistance(curve.peak);
     if (!st)
