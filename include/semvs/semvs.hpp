@@ -53,6 +53,7 @@
 #include "semvs/control/levenberg_marquardt_law.hpp"
 
 #include "semvs/autofocus/autofocus_result.hpp"
+#include "semvs/autofocus/beam_fit.hpp"
 #include "semvs/autofocus/dynamic_autofocus.hpp"
 #include "semvs/autofocus/fit_autofocus.hpp"
 #include "semvs/autofocus/focus_error_stats.hpp"
