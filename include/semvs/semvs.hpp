@@ -54,6 +54,7 @@
 #include "semvs/control/levenberg_marquardt_law.hpp"
 
 #include "semvs/autofocus/autofocus_result.hpp"
+#include "semvs/autofocus/beam_fit.hpp"
 #include "semvs/autofocus/dynamic_autofocus.hpp"
 #include "semvs/autofocus/fit_autofocus.hpp"
 #include "semvs/autofocus/focus_error_stats.hpp"
@@ -72,6 +73,8 @@
 #include "semvs/calibration/linear_initialization.hpp"
 #include "semvs/calibration/model_selection.hpp"
 #include "semvs/calibration/pattern_detection.hpp"
+#include "semvs/calibration/stage_calibration.hpp"
+#include "semvs/calibration/stage_calibration_file.hpp"
 #include "semvs/calibration/view_outliers.hpp"
 
 #include "semvs/tracking/cao_model.hpp"
