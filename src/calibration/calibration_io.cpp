@@ -2,6 +2,7 @@
 #include "semvs/calibration/view_outliers.hpp"
 #include "semvs/io/yaml_document.hpp"
 
+#include "semvs/core/echo.hpp"
 #include "semvs/core/pose.hpp"
 #include "semvs/core/status.hpp"
 #include "semvs/io/atomic_file.hpp"
@@ -121,7 +122,7 @@ CalibrationFile loadCalibrationYaml(const std::string& path) {
                                        "visp_xml"};
   for (const auto& kv : root) {
     if (!kv.first.IsScalar()) throw Error(path + ": a key is not a plain name (a list, a map or null)");
-    if (!known.count(kv.first.Scalar())) throw Error(path + ": unknown key " + kv.first.Scalar());
+    if (!known.count(kv.first.Scalar())) throw Error(path + ": unknown key " + echoed(kv.first.Scalar()));
   }
   CalibrationFile f;
   try {

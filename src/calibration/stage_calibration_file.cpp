@@ -1,5 +1,6 @@
 #include "semvs/calibration/stage_calibration_file.hpp"
 
+#include "semvs/core/echo.hpp"
 #include "semvs/core/status.hpp"
 #include "semvs/io/atomic_file.hpp"
 #include "semvs/io/input_file.hpp"
@@ -29,7 +30,7 @@ YAML::Node loadMap(const std::string& path, const std::string& what, const std::
   if (!root.IsMap()) throw Error(path + ": expected a map of " + what + " keys");
   for (const auto& kv : root) {
     if (!kv.first.IsScalar()) throw Error(path + ": a key is not a plain name (a list, a map or null)");
-    if (!known.count(kv.first.Scalar())) throw Error(path + ": unknown key " + kv.first.Scalar());
+    if (!known.count(kv.first.Scalar())) throw Error(path + ": unknown key " + echoed(kv.first.Scalar()));
   }
   return root;
 }

@@ -4,6 +4,7 @@
 
 #include "semvs/io/yaml_document.hpp"
 #include "semvs/calibration/calibration_io.hpp"
+#include "semvs/calibration/stage_calibration_file.hpp"
 #include "semvs/devices/plugin.hpp"
 #include "semvs/io/pattern_spec.hpp"
 #include "semvs/io/scene.hpp"
@@ -46,6 +47,26 @@ TEST(YamlDocument, EveryYamlLoaderRefusesANulByteWithOneLineNamingTheFile) {
     EXPECT_NE(message.find(path), std::string::npos) << name << ": " << message;
     EXPECT_EQ(message.find_first_of("\n\r"), std::string::npos) << name << ": " << message;
     EXPECT_NE(message.find("not valid YAML"), std::string::npos) << name << ": " << message;
+  }
+}
+
+// A key is echoed in "unknown key" refusals: a carriage return inside it (found by fuzzing calib.yaml) must
+// not split the message.
+TEST(YamlDocument, UnknownKeyWithAControlCharacterIsRefusedOnOneLine) {
+  const std::string dir = test::scratchDirectory("yaml_key");
+  const std::string path = dir + "/file.yaml";
+  test::writeFile(path, "m\rodel: parallel\n");
+  const std::vector<std::pair<std::string, std::function<void()>>> loaders = {
+      {"scene", [&] { (void)loadScene(path); }},
+      {"pattern", [&] { (void)loadPatternSpec(path); }},
+      {"calibration", [&] { (void)loadCalibrationYaml(path); }},
+      {"stage calibration", [&] { (void)loadStageCalibration(path); }},
+      {"beam model", [&] { (void)loadBeamModel(path); }},
+  };
+  for (const auto& [name, load] : loaders) {
+    const std::string message = test::errorOf(load);
+    EXPECT_NE(message.find(path), std::string::npos) << name << ": " << message;
+    EXPECT_EQ(message.find_first_of("\n\r"), std::string::npos) << name << ": " << message;
   }
 }
 
