@@ -12,12 +12,6 @@
 namespace semvs {
 namespace {
 
-int lineCount(const std::string& s) {
-  int n = 0;
-  for (char c : s) n += c == '\n';
-  return n;
-}
-
 class CalibrateStageCli : public ::testing::Test {
  protected:
   void SetUp() override { dir_ = test::scratchDirectory("CalibrateStageCli"); }
@@ -37,7 +31,7 @@ class CalibrateStageCli : public ::testing::Test {
   }
   void expectOneLine(const test::CommandResult& r, int code, const std::string& must_contain) {
     EXPECT_EQ(r.exit_code, code) << r.err;
-    EXPECT_EQ(lineCount(r.err), 1) << r.err;
+    EXPECT_EQ(test::lineCount(r.err), 1) << r.err;
     EXPECT_NE(r.err.find(must_contain), std::string::npos) << "expected: " << must_contain << "\n" << r.err;
   }
   std::string dir_;

@@ -13,12 +13,6 @@ std::string pluginPath(const std::string& name) {
   return std::string(SEMVS_BINARY_DIR) + "/tests/devices/plugins/" + name + ".so";
 }
 
-int lineCount(const std::string& s) {
-  int n = 0;
-  for (char c : s) n += c == '\n';
-  return n;
-}
-
 struct Case {
   std::string what, plugin, config, expected;
 };
@@ -41,7 +35,7 @@ class DevicesCli : public ::testing::Test {
                                (tool == std::string("semvs-autofocus") ? " --method fit " : " ") + args;
       const test::CommandResult r = test::runCommand(line);
       EXPECT_EQ(r.exit_code, 2) << line << "\n" << r.err;
-      EXPECT_EQ(lineCount(r.err), 1) << line << "\n" << r.err;
+      EXPECT_EQ(test::lineCount(r.err), 1) << line << "\n" << r.err;
       EXPECT_NE(r.err.find(expected), std::string::npos) << line << "\nexpected: " << expected << "\n"
                                                          << r.err;
     }
@@ -88,7 +82,7 @@ TEST_F(DevicesCli, SimulatorOnlyOptionsAreUsageWithAPlugin) {
                                       " --method fit --motion sine:axis=z,max_speed=10e-6,period=20"}) {
     const test::CommandResult r = test::runCommand("timeout 60 " + line);
     EXPECT_EQ(r.exit_code, 2) << line << "\n" << r.err;
-    EXPECT_EQ(lineCount(r.err), 1) << line << "\n" << r.err;
+    EXPECT_EQ(test::lineCount(r.err), 1) << line << "\n" << r.err;
     EXPECT_NE(r.err.find("--devices"), std::string::npos) << r.err;
   }
 }

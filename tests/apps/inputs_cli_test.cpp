@@ -23,12 +23,6 @@ std::string defaultScene() {
   return test::dataPath("scenes/default.yaml");
 }
 
-int lineCount(const std::string& s) {
-  int n = 0;
-  for (char c : s) n += c == '\n';
-  return n;
-}
-
 // Runs a tool under `timeout`, so that a tool that blocks fails the test instead of hanging it (124).
 test::CommandResult runTool(const std::string& tool, const std::string& args, const std::string& cwd = ".") {
   return test::runCommand("cd " + cwd + " && timeout 30 " + test::app(tool) + " " + args);
@@ -37,7 +31,7 @@ test::CommandResult runTool(const std::string& tool, const std::string& args, co
 void expectOneLine(const test::CommandResult& r, int code, const std::string& must_contain,
                    const std::string& args) {
   EXPECT_EQ(r.exit_code, code) << args << "\n" << r.err;
-  EXPECT_EQ(lineCount(r.err), 1) << args << "\n" << r.err;
+  EXPECT_EQ(test::lineCount(r.err), 1) << args << "\n" << r.err;
   EXPECT_NE(r.err.find(must_contain), std::string::npos) << args << "\n" << r.err;
 }
 

@@ -99,12 +99,6 @@ Interrupted runAndSignal(const std::string& dir, const std::vector<std::string>&
   return r;
 }
 
-int lineCount(const std::string& s) {
-  int n = 0;
-  for (char c : s) n += c == '\n';
-  return n;
-}
-
 std::string lastLine(const std::string& s) {
   const size_t end = s.size() && s.back() == '\n' ? s.size() - 1 : s.size();
   const size_t start = s.rfind('\n', end == 0 ? 0 : end - 1);
@@ -126,7 +120,7 @@ TEST(InterruptCli, SigintDuringAServoRunStopsTheStageWritesNothingAndExits130) {
                    "iter   6 ", {SIGINT});  // in velocity control
   ASSERT_TRUE(r.exited) << r.err;
   EXPECT_EQ(r.exit_code, 130) << r.err;
-  EXPECT_EQ(lineCount(r.err), 1) << r.err;
+  EXPECT_EQ(test::lineCount(r.err), 1) << r.err;
   expectContains(r.err, "semvs-servo: interrupted by SIGINT: servo: not converged");
   expectContains(r.err, "stopped by request");
   expectContains(r.err, "stage stopped; no outputs written");

@@ -18,12 +18,6 @@ namespace {
 
 namespace fs = std::filesystem;
 
-int lineCount(const std::string& s) {
-  int n = 0;
-  for (char c : s) n += c == '\n';
-  return n;
-}
-
 // A copy of the default scene in `dir`, its texture named by absolute path.
 std::string writeScene(const std::string& dir, const std::string& name = "scene.yaml") {
   std::string text = test::readFile(test::dataPath("scenes/default.yaml"));
@@ -36,7 +30,7 @@ std::string writeScene(const std::string& dir, const std::string& name = "scene.
 // Exit 2 with one line on stderr that contains `what`.
 void expectRefused(const test::CommandResult& r, const std::string& what) {
   EXPECT_EQ(r.exit_code, 2) << r.err;
-  EXPECT_EQ(lineCount(r.err), 1) << r.err;
+  EXPECT_EQ(test::lineCount(r.err), 1) << r.err;
   EXPECT_NE(r.err.find(what), std::string::npos) << "expected '" << what << "' in: " << r.err;
 }
 

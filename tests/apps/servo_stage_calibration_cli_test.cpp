@@ -14,12 +14,6 @@
 namespace semvs {
 namespace {
 
-int lineCount(const std::string& s) {
-  int n = 0;
-  for (char c : s) n += c == '\n';
-  return n;
-}
-
 class ServoStageCalibrationCli : public ::testing::Test {
  protected:
   void SetUp() override {
@@ -97,14 +91,14 @@ TEST_F(ServoStageCalibrationCli, ABadStageFileIsOneLineNamingTheKeyExit1) {
       "views: 3\nrms_px: 0.1\n");
   const test::CommandResult r = servo("--max-iterations 5 --stage-calibration " + path);
   EXPECT_EQ(r.exit_code, 1) << r.err;
-  EXPECT_EQ(lineCount(r.err), 1) << r.err;
+  EXPECT_EQ(test::lineCount(r.err), 1) << r.err;
   EXPECT_NE(r.err.find(path + ": key sem_from_stage_base[z] is not finite"), std::string::npos) << r.err;
 }
 
 TEST_F(ServoStageCalibrationCli, AMissingBeamFileIsAUsageErrorExit2) {
   const test::CommandResult r = servo("--max-iterations 5 --beam " + dir_ + "/none.yaml");
   EXPECT_EQ(r.exit_code, 2) << r.err;
-  EXPECT_EQ(lineCount(r.err), 1) << r.err;
+  EXPECT_EQ(test::lineCount(r.err), 1) << r.err;
   EXPECT_NE(r.err.find("--beam"), std::string::npos) << r.err;
 }
 

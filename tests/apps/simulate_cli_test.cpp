@@ -41,12 +41,6 @@ std::string sceneText(const std::string& extra = "") {
          "\n  texture_pixel_size: 60.0e-9\n";
 }
 
-int lineCount(const std::string& s) {
-  int n = 0;
-  for (char c : s) n += c == '\n';
-  return n;
-}
-
 TEST(SimulateCli, UsageErrorsExitTwoWithOneLineNamingTheArgument) {
   const std::string exe = test::app("semvs-simulate");
   struct Case {
@@ -63,7 +57,7 @@ TEST(SimulateCli, UsageErrorsExitTwoWithOneLineNamingTheArgument) {
   for (const Case& c : cases) {
     const test::CommandResult r = test::runCommand(exe + " " + c.args);
     EXPECT_EQ(r.exit_code, 2) << c.args << "\n" << r.err;
-    EXPECT_EQ(lineCount(r.err), 1) << c.args << "\n" << r.err;
+    EXPECT_EQ(test::lineCount(r.err), 1) << c.args << "\n" << r.err;
     EXPECT_NE(r.err.find(c.must_contain), std::string::npos) << c.args << "\n" << r.err;
   }
 }
@@ -74,7 +68,7 @@ TEST(SimulateCli, BadSceneNamesTheFileAndTheKey) {
   const test::CommandResult r = test::runCommand(test::app("semvs-simulate") + " --scene " + dir +
                                                  "/bad.yaml --frame " + dir + "/f.png");
   EXPECT_EQ(r.exit_code, 1) << r.err;
-  EXPECT_EQ(lineCount(r.err), 1) << r.err;
+  EXPECT_EQ(test::lineCount(r.err), 1) << r.err;
   EXPECT_NE(r.err.find("bad.yaml: key 'sem.magnification': expected a number in [10, 500000], got '-5'"),
             std::string::npos)
       << r.err;
@@ -176,9 +170,9 @@ TEST(SimulateCli, CalibrationGroundTruthMatchesTheRenderedCornersPerspective) {
   std::ofstream(dir + "/scene.yaml") << sceneText(
       "  magnification: 100\n  projection: perspective\n  perspective_distance: 0.01\n  scan_speed: 5\n");
   std::ofstream(dir + "/pattern.yaml") << "type: chessboard\ncols: 9\nrows: 7\nspacing: 60.0e-6\n";
-  const test::CommandResult r =
-      test::runCommand(test::app("semvs-simulate") + " --scene " + dir + "/scene.yaml --calibration-set 3 --pattern " +
-                       dir + "/pattern.yaml --out " + dir + "/set");
+  const test::CommandResult r = test::runCommand(test::app("semvs-simulate") + " --scene " + dir +
+                                                 "/scene.yaml --calibration-set 3 --pattern " + dir +
+                                                 "/pattern.yaml --out " + dir + "/set");
   ASSERT_EQ(r.exit_code, 0) << r.err;
   expectGroundTruthMatchesDetections(dir + "/set");
 }

@@ -21,12 +21,6 @@ namespace {
 
 namespace fs = std::filesystem;
 
-int lineCount(const std::string& s) {
-  int n = 0;
-  for (char c : s) n += c == '\n';
-  return n;
-}
-
 test::CommandResult track(const std::string& args, int timeout_s = 60) {
   return test::runCommand("timeout " + std::to_string(timeout_s) + " " + test::app("semvs-track") + " " +
                           args);
@@ -104,7 +98,7 @@ TEST(TrackCli, EveryBadArgumentIsOneLineNamingItAndExit2) {
   for (const auto& [args, named] : cases) {
     const test::CommandResult r = track(args);
     EXPECT_EQ(r.exit_code, 2) << args << "\n" << r.err;
-    EXPECT_EQ(lineCount(r.err), 1) << args << "\n" << r.err;
+    EXPECT_EQ(test::lineCount(r.err), 1) << args << "\n" << r.err;
     EXPECT_NE(r.err.find(named), std::string::npos) << args << "\n" << r.err;
     EXPECT_FALSE(fs::exists(dir + "/t.csv")) << args;
   }
@@ -208,7 +202,8 @@ TEST(TrackCli, DevicePluginRunHasThePoseFromTheMicroscopeAndNoTruth) {
 // after `timeout -s INT` without its "interrupted by SIGINT ... no outputs written" line (outputs and
 // temporaries are absent, as they should be); the other run passes. Not yet understood: the signal may reach
 // the tool where its handler does not report (see apps/semvs-track.cpp, the frame loop), or a default
-// disposition is still in place there. interrupt_cli_test's way (signal after a progress line) is the fix to try.
+// disposition is still in place there. interrupt_cli_test's way (signal after a progress line) is the fix to
+// try.
 TEST(TrackCli, DISABLED_SigintStopsTheRunWithNoOutputWritten) {
   const std::string dir = test::scratchDirectory("TrackCliSigint");
   const std::string scene = sceneCopy(dir);

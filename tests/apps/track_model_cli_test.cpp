@@ -29,12 +29,6 @@ std::string baseArgs() {
          test::dataPath("tracking/two_sem_views.yaml") + " --initial-pose " + kPose;
 }
 
-int lineCount(const std::string& s) {
-  int n = 0;
-  for (char c : s) n += c == '\n';
-  return n;
-}
-
 std::vector<std::vector<std::string>> readCsv(const std::string& path) {
   std::vector<std::vector<std::string>> rows;
   std::istringstream in(test::readFile(path));
@@ -79,7 +73,7 @@ TEST(TrackModelCli, UsageErrorsExitTwoWithOneLineNamingTheArgument) {
   for (const auto& c : cases) {
     const test::CommandResult r = test::runCommand(exe + " " + c.args);
     EXPECT_EQ(r.exit_code, 2) << c.args << "\n" << r.err;
-    EXPECT_EQ(lineCount(r.err), 1) << c.args << "\n" << r.err;
+    EXPECT_EQ(test::lineCount(r.err), 1) << c.args << "\n" << r.err;
     EXPECT_NE(r.err.find(c.must_contain), std::string::npos) << c.args << "\n" << r.err;
   }
   EXPECT_FALSE(fs::exists(dir + "/p.csv"));
@@ -95,7 +89,7 @@ TEST(TrackModelCli, BadViewsFileNamesTheFileAndKeyAndWritesNothing) {
       dir + "/views.yaml --initial-pose " + kPose + " --simulate --frames 2 --output " + dir +
       "/p.csv --json " + dir + "/s.json");
   EXPECT_EQ(r.exit_code, 1) << r.err;
-  EXPECT_EQ(lineCount(r.err), 1) << r.err;
+  EXPECT_EQ(test::lineCount(r.err), 1) << r.err;
   EXPECT_NE(r.err.find(dir + "/views.yaml: cameras[0].px: expected a positive number"), std::string::npos)
       << r.err;
   EXPECT_FALSE(fs::exists(dir + "/p.csv"));

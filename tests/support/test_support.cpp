@@ -3,6 +3,7 @@
 #include "semvs/core/status.hpp"
 
 #include <gtest/gtest.h>
+#include <algorithm>
 
 #include <sys/wait.h>
 #include <unistd.h>
@@ -52,6 +53,10 @@ std::string readFile(const std::string& path) {
 
 void writeFile(const std::string& path, const std::string& bytes) {
   std::ofstream(path, std::ios::binary) << bytes;
+}
+
+int lineCount(const std::string& text) {
+  return static_cast<int>(std::count(text.begin(), text.end(), '\n'));
 }
 
 std::string errorOf(const std::function<void()>& f) {

@@ -22,6 +22,9 @@ std::string scratchDirectory(const std::string& name);
 std::string readFile(const std::string& path);
 void writeFile(const std::string& path, const std::string& bytes);
 
+// The number of lines of a tool's stderr ('\n' count): the CLI tests' "one line" checks.
+int lineCount(const std::string& text);
+
 // The message of the semvs::Error that f() throws, "" if it throws none.
 std::string errorOf(const std::function<void()>& f);
 
