@@ -60,11 +60,12 @@ pass_footer() {  # NAME
 # run's time can be read per build and per test step (docs/fuzzing.md, "Build time").
 summary=()
 timed() {
-  local step=$1 start
+  local step=$1 start rc=0
   shift
   start=$(date +%s)
-  "$@"
-  summary+=("${pass_name:-setup} $step: $(($(date +%s) - start)) s")
+  "$@" || rc=$?
+  summary+=("${pass_name:-setup} $step: $(($(date +%s) - start)) s$([ $rc = 0 ] || echo " (failed, exit $rc)")")
+  return $rc
 }
 print_summary() {
   echo
@@ -133,7 +134,9 @@ kill_tree() {  # PID: the process and its descendants
   kill "$1" 2> /dev/null || true
 }
 background_pid=
-trap '[ -z "$background_pid" ] || kill_tree "$background_pid"' EXIT
+# On any exit, a failed one too: the background builds stopped, and the summary printed (a failed CI run's
+# log then still says where its time went).
+trap '[ -z "$background_pid" ] || kill_tree "$background_pid"; print_summary' EXIT
 start_background_builds() {  # asan tsan fuzz (those to build, in order)
   [ $# -gt 0 ] || return 0
   local b
@@ -235,5 +238,3 @@ if [ $run_fuzz = 1 ]; then
   timed ctest ctest --test-dir build-fuzz --output-on-failure -j "$jobs" --no-tests=error -L fuzz
   pass_footer fuzz
 fi
-
-print_summary

@@ -57,19 +57,28 @@ std::vector<unsigned> samples(unsigned n, unsigned stride) {
 }
 
 // Largest distance, in pixels over the image, between ViSP's kud model and the semvs model read from it.
+// Their difference is a homogeneous cubic in the normalized coordinates about the principal point, so its
+// largest value over the image lies on the border (a point inside is the border's, scaled down): the
+// border is visited at every pixel (up to 512 per side), the inside on a coarse grid only as a guard.
+// A dense grid cost about a second per file under the sanitizers.
 double kudMismatchPx(const vpCameraParameters& cam, const CameraModel& m) {
   const PerspectiveProjection semvs_cam = m.perspective();
-  const unsigned stride = std::max(1u, std::max(m.width, m.height) / 512);
+  const auto mismatch = [&](unsigned u, unsigned v) {
+    const double x = (u - cam.get_u0()) / cam.get_px(), y = (v - cam.get_v0()) / cam.get_py();
+    const double r2 = x * x + y * y;
+    const Eigen::Vector2d visp(cam.get_u0() + cam.get_px() * x * (1 + cam.get_kud() * r2),
+                               cam.get_v0() + cam.get_py() * y * (1 + cam.get_kud() * r2));
+    return (semvs_cam.project({x, y, 1.0}) - visp).norm();
+  };
+  const unsigned longest = std::max(m.width, m.height);
+  const unsigned fine = std::max(1u, longest / 512), coarse = std::max(1u, longest / 32);
   double worst = 0;
-  for (const unsigned v : samples(m.height, stride)) {
-    for (const unsigned u : samples(m.width, stride)) {
-      const double x = (u - cam.get_u0()) / cam.get_px(), y = (v - cam.get_v0()) / cam.get_py();
-      const double r2 = x * x + y * y;
-      const Eigen::Vector2d visp(cam.get_u0() + cam.get_px() * x * (1 + cam.get_kud() * r2),
-                                 cam.get_v0() + cam.get_py() * y * (1 + cam.get_kud() * r2));
-      worst = std::max(worst, (semvs_cam.project({x, y, 1.0}) - visp).norm());
-    }
-  }
+  for (const unsigned u : samples(m.width, fine))
+    worst = std::max({worst, mismatch(u, 0), mismatch(u, m.height - 1)});
+  for (const unsigned v : samples(m.height, fine))
+    worst = std::max({worst, mismatch(0, v), mismatch(m.width - 1, v)});
+  for (const unsigned v : samples(m.height, coarse))
+    for (const unsigned u : samples(m.width, coarse)) worst = std::max(worst, mismatch(u, v));
   return worst;
 }
 

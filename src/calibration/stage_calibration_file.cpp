@@ -25,7 +25,7 @@ YAML::Node loadMap(const std::string& path, const std::string& what, const std::
   try {
     root = loadSingleYamlDocument(content, path);
   } catch (const YAML::Exception& ex) {
-    throw Error(path + ": not valid YAML (line " + std::to_string(ex.mark.line + 1) + ": " + ex.msg + ")");
+    throw Error(path + ": not valid YAML (" + yamlErrorText(ex) + ")");
   }
   if (!root.IsMap()) throw Error(path + ": expected a map of " + what + " keys");
   for (const auto& kv : root) {

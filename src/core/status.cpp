@@ -44,10 +44,14 @@ std::string echoed(const std::string& value, size_t max_chars) {
     end = max_chars;
     while (end > 0 && (static_cast<unsigned char>(value[end]) & 0xC0) == 0x80) --end;  // inside a character
   }
-  std::string out = value.substr(0, end);
-  for (char& c : out)
-    if (static_cast<unsigned char>(c) < 0x20 || c == 0x7f) c = ' ';
+  const std::string out = oneLine(value.substr(0, end));
   return end < value.size() ? out + "..." : out;
+}
+
+std::string oneLine(std::string text) {
+  for (char& c : text)
+    if (static_cast<unsigned char>(c) < 0x20 || c == 0x7f) c = ' ';
+  return text;
 }
 
 }  // namespace semvs

@@ -1,5 +1,6 @@
 #include "semvs/tracking/views_file.hpp"
 
+#include "semvs/core/echo.hpp"
 #include "semvs/core/pose.hpp"
 #include "semvs/core/status.hpp"
 #include "semvs/io/input_file.hpp"
@@ -53,7 +54,7 @@ class Entry {
       if (!known.count(key)) {
         std::string list;
         for (const auto& k : known) list += (list.empty() ? "" : ", ") + k;
-        fail(key, "no such key (known: " + list + ")");
+        throw Error(where_ + echoed(key) + ": unknown key (known: " + list + ")");
       }
     }
   }
@@ -138,7 +139,7 @@ ViewsFile parseViewsFile(const std::string& text, const std::string& name, const
   try {
     root = loadSingleYamlDocument(text, name);
   } catch (const YAML::Exception& ex) {
-    throw Error(name + ": not valid YAML (line " + std::to_string(ex.mark.line + 1) + ": " + ex.msg + ")");
+    throw Error(name + ": not valid YAML (" + yamlErrorText(ex) + ")");
   }
   if (!root.IsMap()) throw Error(name + ": expected a map with the key cameras");
   const Entry top(root, name + ": ");

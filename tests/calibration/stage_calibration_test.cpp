@@ -188,5 +188,15 @@ TEST(StageCalibrationFile, BadValuesAreOneLineNamingTheFileAndTheKey) {
   }
 }
 
+// yaml-cpp's own message can hold the offending bytes raw: for a control character and a NUL in a key it ends
+// in "unknown escape character: " and a newline (a fuzzer's finding).
+TEST(StageCalibrationFile, AParserMessageHoldingANewlineStaysOneLine) {
+  const std::string path = test::scratchDirectory("StageCalibrationFileParser") + "/stage.yaml";
+  test::writeFile(path, std::string("views: 3\nalp\x01\0\nrms_px: 0.1\n", 27));
+  const std::string e = test::errorOf([&] { loadStageCalibration(path); });
+  EXPECT_EQ(e.rfind(path + ": not valid YAML (line 3, column ", 0), 0u) << e;
+  EXPECT_EQ(e.find_first_of("\n\r"), std::string::npos) << e;
+}
+
 }  // namespace
 }  // namespace semvs

@@ -184,5 +184,19 @@ TEST_F(SceneFile, LongValueIsEchoedCutAndOnOneLine) {
   EXPECT_LT(k.size(), 400u);
 }
 
+// A path is shown whole (a user needs all of it), yet a carriage return in it (a fuzzer's finding: the
+// texture "tex\rces/gold.png" that does not exist) must not break the one-line message.
+TEST_F(SceneFile, ATexturePathWithACarriageReturnIsNamedOnOneLine) {
+  std::string text = kIssueExample;
+  const std::string from = "texture: tex.png";
+  ASSERT_NE(text.find(from), std::string::npos);
+  text.replace(text.find(from), from.size(), "texture: \"tex\\rces/gold.png\"");
+  const std::string e = errorOf(text);
+  EXPECT_NE(e.find("key 'sample.texture': file " + dir_ + "/tex ces/gold.png: texture file not found"),
+            std::string::npos)
+      << e;
+  EXPECT_EQ(e.find_first_of("\n\r"), std::string::npos) << e;
+}
+
 }  // namespace
 }  // namespace semvs

@@ -132,18 +132,29 @@ TEST(ViewsFile, BadValuesAreNamedInOneLineWithFileAndKey) {
   EXPECT_EQ(errorIn(withLine("model: perspective", "model: fisheye")),
             "views.yaml: cameras[1].model: expected parallel or perspective");
   EXPECT_EQ(errorIn(withLine("    v0: 300\n", "    v0: 300\n    focal: 3\n"))
-                .rfind("views.yaml: cameras[1].focal: "
-                       "expected no such key",
-                       0),
+                .rfind("views.yaml: cameras[1].focal: unknown key (known: ", 0),
             0u);
   EXPECT_EQ(errorIn(withLine("{k: 1e-9, skew: 0.002}", "{k: .nan}")),
             "views.yaml: cameras[0].distortion.k: expected a finite number");
   EXPECT_EQ(errorIn(withLine("  - model: perspective\n", "  - name: left\n    model: perspective\n")),
             "views.yaml: cameras[1].name: expected a name no other camera has ('left' twice)");
   EXPECT_EQ(errorIn("cameras: []\n"), "views.yaml: cameras: expected a non-empty list of cameras");
-  EXPECT_EQ(errorIn("views: 3\n").rfind("views.yaml: views: expected no such key", 0), 0u);
+  EXPECT_EQ(errorIn("views: 3\n").rfind("views.yaml: views: unknown key (known: ", 0), 0u);
   EXPECT_EQ(errorIn("cameras: [3]\n"), "views.yaml: cameras[0]: expected a map of camera keys");
   EXPECT_EQ(errorIn("cameras: [\n").rfind("views.yaml: not valid YAML (line ", 0), 0u);
+}
+
+// A key or a parser message holding a carriage return or a newline (as a fuzzer found) is still shown on one
+// line: a raw CR would overwrite the terminal's line with what follows it.
+TEST(ViewsFile, ControlCharactersOfTheInputStayOutOfTheOneLineMessage) {
+  const std::string unknown = errorIn(withLine("    v0: 300\n", "    v0: 300\n    \"fo\\rcal\": 3\n"));
+  EXPECT_EQ(unknown.rfind("views.yaml: cameras[1].fo cal: unknown key (known: ", 0), 0u) << unknown;
+  // yaml-cpp's message for a control character and a NUL in a key ends in "unknown escape character: " and a
+  // raw newline.
+  const std::string yaml = errorIn(std::string("cameras: []\nalp\x01\0\n", 18));
+  EXPECT_EQ(yaml.rfind("views.yaml: not valid YAML (line ", 0), 0u) << yaml;
+  EXPECT_EQ(unknown.find_first_of("\r\n"), std::string::npos) << unknown;
+  EXPECT_EQ(yaml.find_first_of("\r\n"), std::string::npos) << yaml;
 }
 
 }  // namespace

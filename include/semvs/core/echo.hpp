@@ -13,4 +13,7 @@ namespace semvs {
 constexpr size_t kMaxEchoedChars = 60;
 std::string echoed(const std::string& value, size_t max_chars = kMaxEchoedChars);
 
+// The text with every control character turned into a space, whole (what echoed() does without the cut).
+std::string oneLine(std::string text);
+
 }  // namespace semvs

@@ -3,6 +3,8 @@
 // control loop can stop the stage and report; misuse of the API (bad arguments, bad files) throws
 // semvs::Error instead.
 
+#include "semvs/core/echo.hpp"
+
 #include <stdexcept>
 #include <string>
 
@@ -45,10 +47,12 @@ class Status {
 };
 
 // Thrown on misuse: a bad argument, file, key or option. The message is one line naming the input and
-// what was expected; the command-line tools print it as is.
+// what was expected; the command-line tools print it as is. A path, key or parser text in it may carry a
+// newline or a carriage return from the input: they become spaces here (oneLine), so that no message can
+// break into lines or overwrite the terminal's line, whatever its parts held.
 class Error : public std::runtime_error {
  public:
-  explicit Error(const std::string& what) : std::runtime_error(what) {}
+  explicit Error(const std::string& what) : std::runtime_error(oneLine(what)) {}
 };
 
 }  // namespace semvs
