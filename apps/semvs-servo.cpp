@@ -118,12 +118,7 @@ void writePlots(semvs::OutputSet& outputs, const std::string& dir, const std::ve
 // --camera FILE: the camera model in it, which must be the parallel one of the servo's photometric law.
 std::optional<semvs::CameraModel> loadServoCamera(const std::string& camera_file) {
   if (camera_file.empty()) return std::nullopt;
-  const semvs::CameraModel m = semvs::loadCameraModel(camera_file);
-  if (m.kind != semvs::CameraModelKind::kParallel)
-    throw semvs::UsageError(camera_file +
-                            ": a perspective camera; the servo's photometric law needs the parallel model "
-                            "(an SEM at about 500x and above)");
-  return m;
+  return semvs::loadParallelCamera(camera_file, "the servo's photometric law");
 }
 
 // The servo's model of the SEM camera: the file's, which must be for the microscope's frames (exit 2), or

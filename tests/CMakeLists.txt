@@ -55,6 +55,7 @@ target_link_libraries(model_tracker_cube_regression_test PRIVATE visp_mbt)
 
 add_subdirectory(devices/plugins)
 add_subdirectory(grpc)
+add_subdirectory(examples)
 add_subdirectory(package)
 add_subdirectory(layers)
 

@@ -2,6 +2,7 @@
 
 #include "semvs/core/status.hpp"
 #include "semvs/io/input_file.hpp"
+#include "semvs/io/usage_error.hpp"
 
 #include <visp3/core/vpException.h>
 #include <visp3/core/vpXmlParserCamera.h>
@@ -214,6 +215,15 @@ CameraModel loadCameraModel(const std::string& path, const CameraFileOptions& op
                   sizeText(options.width, options.height));
   }
   validateIn(path, m);
+  return m;
+}
+
+CameraModel loadParallelCamera(const std::string& path, const std::string& needed_by,
+                               const CameraFileOptions& options) {
+  CameraModel m = loadCameraModel(path, options);
+  if (m.kind != CameraModelKind::kParallel)
+    throw UsageError(path + ": a perspective camera; " + needed_by +
+                     " needs the parallel model (an SEM at about 500x and above)");
   return m;
 }
 

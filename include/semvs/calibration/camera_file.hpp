@@ -34,4 +34,11 @@ CameraModel cameraModelFrom(const CalibrationFile& file);
 // one semvs::Error line naming the file and what was expected. The model returned is validated.
 CameraModel loadCameraModel(const std::string& path, const CameraFileOptions& options = {});
 
+// loadCameraModel for an algorithm that works under parallel projection only (the servo's photometric law):
+// a perspective camera is refused as a usage error (io/usage_error.hpp), one line naming the file and
+// `needed_by`: "PATH: a perspective camera; NEEDED_BY needs the parallel model (an SEM at about 500x and
+// above)".
+CameraModel loadParallelCamera(const std::string& path, const std::string& needed_by,
+                               const CameraFileOptions& options = {});
+
 }  // namespace semvs
