@@ -2,6 +2,7 @@
 // requested image size, and every bad file refused in one line naming it.
 #include "semvs/calibration/camera_file.hpp"
 #include "semvs/core/status.hpp"
+#include "semvs/io/usage_error.hpp"
 #include "test_support.hpp"
 
 #include <visp3/core/vpMeterPixelConversion.h>
@@ -118,6 +119,22 @@ TEST_F(CameraFile, CalibYamlForAnotherImageSizeIsRefused) {
   o.width = 640, o.height = 480;
   const std::string path = yaml(result(CameraModelKind::kParallel, {}, 8.97e6, 8.97e6));
   EXPECT_NE(refusal(path, o).find("image_size is 1024x768, expected 640x480"), std::string::npos);
+}
+
+// loadParallelCamera: the parallel model back as loadCameraModel reads it; a perspective one is a usage error
+// (the tools exit 2) naming the file and what needs the parallel model.
+TEST_F(CameraFile, ParallelCameraLoadsAndAPerspectiveOneIsAUsageErrorNamingTheFile) {
+  const CalibrationResult parallel = result(CameraModelKind::kParallel, {}, 8.97e6, 8.9702e6);
+  expectModel(loadParallelCamera(yaml(parallel), "the servo"), parallel);
+  const std::string path = yaml(result(CameraModelKind::kPerspective, {}, 2203.5, 2199.25));
+  try {
+    loadParallelCamera(path, "the servo");
+    ADD_FAILURE() << "a perspective camera was accepted";
+  } catch (const UsageError& e) {
+    EXPECT_EQ(
+        std::string(e.what()),
+        path + ": a perspective camera; the servo needs the parallel model (an SEM at about 500x and above)");
+  }
 }
 
 TEST_F(CameraFile, VispXmlWrittenBySaveVispCameraXmlReadsBack) {
