@@ -22,6 +22,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <iostream>
+#include <limits>
 #include <map>
 #include <optional>
 #include <sstream>
@@ -29,9 +30,13 @@
 
 namespace {
 
-// Frames averaged per wobble side into the references: as semvs-servo, it halves the reference's noise
-// twice over what one frame gives, for 16 frames' time.
+// Frames averaged per wobble side into the references (as semvs-servo): the scan noise of the references
+// drops by sqrt(8), so the error the loop sees is the current frame's noise, not twice it.
 constexpr int kDesiredFrames = 8;
+
+const char* kUsage =
+    "usage: lab_servo --devices PLUGIN.so --device-config CONFIG.yaml --camera calib.yaml "
+    "--stage-calibration stage.yaml --beam beam.yaml [--start x,y,z,rx,ry,rz] [--max-iterations N]";
 
 struct Arguments {
   std::map<std::string, std::string> files;  // option -> path
@@ -73,13 +78,15 @@ Arguments parseArguments(int argc, char** argv) {
     } else if (std::find(std::begin(kFiles), std::end(kFiles), key) != std::end(kFiles)) {
       a.files[key] = value;
     } else {
-      throw semvs::UsageError(key + ": unknown option (see the head of lab_servo.cpp)");
+      throw semvs::UsageError(key + ": unknown option; " + kUsage);
     }
   }
   for (const char* key : kFiles) {
-    if (!a.files.count(key)) throw semvs::UsageError(std::string(key) + ": required");
+    if (!a.files.count(key)) throw semvs::UsageError(std::string(key) + ": required; " + kUsage);
     try {
-      semvs::checkInputFile(a.files[key], semvs::kMaxTextFileBytes, std::string(key).substr(2));
+      // The size is checked when a file is read (a plugin may be large: no limit here).
+      semvs::checkInputFile(a.files[key], std::numeric_limits<std::uintmax_t>::max(),
+                            std::string(key).substr(2));
     } catch (const semvs::Error& e) {
       throw semvs::UsageError(std::string(key) + ": " + e.what());
     }

@@ -2,6 +2,10 @@
 // pair in a shared library) with the files the calibration tools write: semvs-calibrate's calib.yaml from
 // rendered views, semvs-calibrate-stage's stage.yaml, semvs-autofocus's beam.yaml. It converges within the
 // servo's tolerances from the default scene's start; bad arguments and files are one line, exit 2 or 1.
+#include "semvs/calibration/calibration_io.hpp"
+#include "semvs/calibration/stage_calibration_file.hpp"
+#include "semvs/devices/sim/beam_from_settings.hpp"
+#include "semvs/devices/sim/simulation.hpp"
 #include "semvs/io/scene.hpp"
 #include "test_support.hpp"
 
@@ -119,6 +123,34 @@ TEST_F(LabServoRegression, ConvergesWithinTheServoTolerancesOnTheToolsFiles) {
   EXPECT_LE(std::abs(e[3]), 0.1);
   EXPECT_LE(std::abs(e[4]), 0.1);
   EXPECT_LE(std::abs(e[5]), 0.005);
+}
+
+// Without --start the operator moves the stage and presses Enter: here it is left at the goal, and the model
+// files are the simulator's truth (the servo then converges where it starts).
+TEST_F(LabServoRegression, WithoutAStartItWaitsForEnterAndServosFromWhereTheStageIs) {
+  const Scene scene = loadScene(dir_ + "/goal.yaml");
+  CalibrationFile camera;
+  camera.model = CameraModelKind::kParallel;
+  camera.width = scene.sem.width, camera.height = scene.sem.height;
+  camera.px = scene.sem.pxPerMetre(), camera.py = scene.sem.pyPerMetre();
+  camera.u0 = (camera.width - 1) / 2.0, camera.v0 = (camera.height - 1) / 2.0;
+  saveCalibrationYaml(camera, dir_ + "/calib.yaml");
+  StageCalibrationFile stage;
+  stage.sem_from_stage_base = toStagePose(semFromStageBase(scene));
+  stage.views = 1;
+  saveStageCalibration(stage, dir_ + "/stage.yaml");
+  const BeamModel b = beamModelFromSettings(scene.sem);
+  BeamFile beam;
+  beam.alpha_rad = b.alpha, beam.probe_diameter_m = b.probe_size;
+  beam.working_distance_m = scene.sem.working_distance;
+  saveBeamModel(beam, dir_ + "/beam.yaml");
+  const test::CommandResult r =
+      test::runCommand("echo | timeout 300 " + std::string(SEMVS_LAB_SERVO) + files());
+  ASSERT_EQ(r.exit_code, 0) << r.out << r.err;
+  const std::size_t prompt = r.out.find("move the stage to the start pose, then press Enter\n");
+  ASSERT_NE(prompt, std::string::npos) << r.out;
+  EXPECT_LT(prompt, r.out.find("\niter ")) << r.out;
+  EXPECT_NE(r.out.find("\nconverged after "), std::string::npos) << r.out;
 }
 
 // Usage errors are found before any device is opened: the calibration files need not exist yet.
