@@ -95,7 +95,11 @@ void HybridServoOptions::validate() const {
   if (!(depth_gain_fine > 0 && depth_gain_fine <= 1)) bad("depth_gain_fine: must be in (0, 1]");
   if (!(depth_gain_settle > 0 && depth_gain_settle <= 1)) bad("depth_gain_settle: must be in (0, 1]");
   if (!(settle_band >= 0)) bad("settle_band: must be >= 0");
-  if (!(depth_filter > 0 && depth_filter <= 1)) bad("depth_filter: must be in (0, 1]");
+  if (!(depth_filter >= 0 && depth_filter <= 1))
+    bad("depth_filter: must be in [0, 1] (0: from the measured noise)");
+  if (!(depth_min_filter > 0 && depth_min_filter <= 1)) bad("depth_min_filter: must be in (0, 1]");
+  if (!(converge_k >= 0)) bad("converge_k: must be >= 0");
+  if (!(converge_depth > 0)) bad("converge_depth: must be positive");
   if (depth_far_level < depth_level || depth_far_level > 5)
     bad("depth_far_level: must be in [depth_level, 5]");
   // gaussianSmooth's kernel holds at most 63 taps: sigma <= 10 px.
@@ -113,6 +117,19 @@ void HybridServoOptions::validate() const {
 
 namespace {
 
+// acquireDesired measures the depth levels 0 .. this for the choice (adapt_depth_level): above, a 1024-pixel
+// frame is binned to 128 pixels, too few for the sharpness of a fine texture.
+constexpr int kMaxAdaptedDepthLevel = 2;
+// A measured depth response is used when it is at least this many times its own std.
+constexpr double kMinResponseSnr = 2.0;
+
+PoseStd poseStd(const Vector6d& sd) {
+  PoseStd p;
+  p.x_m = sd(0), p.y_m = sd(1), p.z_m = sd(2);
+  p.rx_deg = rad2deg(sd(3)), p.ry_deg = rad2deg(sd(4)), p.rz_deg = rad2deg(sd(5));
+  return p;
+}
+
 // Sets W back after the wobble, a second time if the first attempt fails (one lost command on the link):
 // a run must not end with the SEM defocused by the wobble. The status of the last attempt.
 Status restoreWorkingDistance(Microscope& sem, double W) {
@@ -129,8 +146,19 @@ Status acquireDesired(Microscope& sem, const HybridServoOptions& options, int fr
   options.validate();
   const double W = sem.workingDistance(), wobble = options.wobble;
   WobbleMeter meter(options.depth_level, options.depth_far_level, options.depth_far_smoothing);
+  // The candidate depth levels' G on every frame, for the level choice and the prior noise of f^
+  // (setDesired): mean and scatter per side.
+  const int candidate_levels = std::min(kMaxAdaptedDepthLevel, options.depth_far_level) + 1;
+  std::vector<WobbleMeter> level_meters;
+  for (int l = 0; l < candidate_levels; ++l)
+    level_meters.emplace_back(l, options.depth_far_level, options.depth_far_smoothing);
+  std::vector<DesiredView::LevelSharpness> levels(static_cast<std::size_t>(candidate_levels));
   Status result;
-  for (int side : {+1, -1}) {
+  // W +- wobble: the references; W + 2 wobble, W, W - 2 wobble: the response of each level's pair
+  // difference to the working distance.
+  std::vector<double> g_mean[3], g_var[3];
+  for (int side : {+1, -1, +2, 0, -2}) {
+    if (std::abs(side) != 1 && !(options.measure_depth_response && frames > 1)) continue;
     Status s = sem.setWorkingDistance(W + side * wobble);
     if (!s) {
       result = s;
@@ -139,13 +167,25 @@ Status acquireDesired(Microscope& sem, const HybridServoOptions& options, int fr
     cv::Mat acc;
     WobbleSample mean;
     Frame f;
+    std::vector<double> sum(levels.size(), 0.0), sum_square(levels.size(), 0.0);
     for (int k = 0; k < frames; ++k) {
       s = sem.acquire(&f);
       if (!s) {
         result = s;
         break;
       }
+      if (std::abs(side) != 1) {
+        for (std::size_t l = 0; l < levels.size(); ++l) {
+          const double G = level_meters[l].measure(asMat(f.image)).G;
+          sum[l] += G, sum_square[l] += G * G;
+        }
+        continue;
+      }
       const WobbleSample w = meter.measure(asMat(f.image));
+      for (std::size_t l = 0; l < levels.size(); ++l) {
+        const double G = level_meters[l].measure(asMat(f.image)).G;
+        sum[l] += G, sum_square[l] += G * G;
+      }
       mean.G += w.G / frames, mean.G_far += w.G_far / frames,
           mean.dG_dvariance_far += w.dG_dvariance_far / frames;
       cv::Mat img;
@@ -156,9 +196,25 @@ Status acquireDesired(Microscope& sem, const HybridServoOptions& options, int fr
         acc += img;
     }
     if (!result) break;
+    if (std::abs(side) != 1) {
+      const int i = side / 2 + 1;  // -2, 0, +2 -> 0, 1, 2
+      g_mean[i].resize(levels.size()), g_var[i].resize(levels.size());
+      for (std::size_t l = 0; l < levels.size(); ++l) {
+        const double m = sum[l] / frames;
+        g_mean[i][l] = m;
+        g_var[i][l] = std::max(0.0, (sum_square[l] - frames * m * m) / (frames - 1)) / frames;
+      }
+      continue;
+    }
     acc /= frames;
     (side > 0 ? out->image_plus : out->image_minus) = acc;
     (side > 0 ? out->plus : out->minus) = mean;
+    for (std::size_t l = 0; l < levels.size(); ++l) {
+      const double m = sum[l] / frames;
+      const double var = frames > 1 ? std::max(0.0, (sum_square[l] - frames * m * m) / (frames - 1)) : 0.0;
+      (side > 0 ? levels[l].G_plus : levels[l].G_minus) = m;
+      (side > 0 ? levels[l].G_plus_std : levels[l].G_minus_std) = std::sqrt(var);
+    }
   }
   const Status restore_wd = restoreWorkingDistance(sem, W);
   if (!result) return result;
@@ -166,6 +222,14 @@ Status acquireDesired(Microscope& sem, const HybridServoOptions& options, int fr
   out->working_distance = W;
   out->wobble = wobble;
   out->cMs = cMs;
+  if (!g_mean[0].empty()) {
+    // D(W0) = G(W0 + wobble) - G(W0 - wobble); dD/dW ~ (D(W + wobble) - D(W - wobble)) / (2 wobble).
+    for (std::size_t l = 0; l < levels.size(); ++l) {
+      levels[l].response = (g_mean[2][l] - 2 * g_mean[1][l] + g_mean[0][l]) / (2 * wobble);
+      levels[l].response_std = std::sqrt(g_var[2][l] + 4 * g_var[1][l] + g_var[0][l]) / (2 * wobble);
+    }
+  }
+  out->levels = frames > 1 ? levels : std::vector<DesiredView::LevelSharpness>();
   return Status::ok();
 }
 
@@ -176,6 +240,10 @@ DepthFeatureOptions HybridServoOptions::depthFeature() const {
   o.far_smoothing = depth_far_smoothing;
   o.far_switch = far_switch;
   o.filter = depth_filter;
+  o.min_filter = depth_min_filter;
+  // The running mean's std that makes k std equal to the tolerance: the tolerance then stays the band
+  // wherever the noise allows it.
+  o.filter_target_std = converge_depth / (converge_k > 0 ? converge_k : 2.0);
   return o;
 }
 
@@ -206,12 +274,91 @@ void HybridServo::setDesired(const DesiredView& d) {
   for (const PyramidStage& p : options_.pyramid) levels.push_back({p.level, p.smoothing_sigma, p.gradient});
   try {
     photometric_ = PhotometricPyramidFeature(d.image_plus, d.image_minus, camera_, plane, levels);
-    depth_ =
-        DepthFeature(d.image_plus, d.image_minus, d.plus, d.minus, d.wobble, beam_, options_.depthFeature());
+    depth_ = makeDepthFeature(d);
   } catch (const Error& e) {
     photometric_ = PhotometricPyramidFeature();
     throw Error(std::string("HybridServo::setDesired: ") + e.what());
   }
+}
+
+DepthFeature HybridServo::makeDepthFeature(const DesiredView& d) {
+  DepthFeatureOptions o = options_.depthFeature();
+  depth_level_ = o.level;
+  if (d.levels.empty() || static_cast<int>(d.levels.size()) <= o.level) {
+    return DepthFeature(d.image_plus, d.image_minus, d.plus, d.minus, d.wobble, beam_, o);
+  }
+  // The f^ of each candidate level, its noise predicted from the desired frames' scatter; the least noisy
+  // one (on a fine texture level 0 keeps the signal, on a coarse or low-contrast one binning averages the
+  // noise away first).
+  DepthFeature best;
+  double best_std = std::numeric_limits<double>::infinity();
+  const int last = options_.adapt_depth_level ? static_cast<int>(d.levels.size()) - 1 : o.level;
+  for (int l = options_.adapt_depth_level ? 0 : o.level; l <= last; ++l) {
+    const DesiredView::LevelSharpness& ls = d.levels[static_cast<std::size_t>(l)];
+    DepthFeatureOptions ol = o;
+    ol.level = l;
+    WobbleSample p = d.plus, m = d.minus;
+    p.G = ls.G_plus, m.G = ls.G_minus;
+    if (!(p.G > 0 && m.G > 0)) continue;
+    DepthFeature f;
+    try {
+      f = DepthFeature(d.image_plus, d.image_minus, p, m, d.wobble, beam_, ol);
+    } catch (const Error&) {
+      continue;  // no texture at this level
+    }
+    // The measured response where it is measured (2 std of its own: a gain error of up to about 50 %,
+    // against the model's, which the noise inflates 2 .. 250x on the bank's textures at level 0).
+    const bool measured =
+        ls.response < 0 && ls.response_std > 0 && -ls.response > kMinResponseSnr * ls.response_std;
+    if (measured) f.setMeasuredResponse(ls.response);
+    const double sd = f.predictedPairStd(ls.G_plus_std, ls.G_minus_std);
+    // A level whose response is not measured is not a candidate: its predicted noise is on the model's scale.
+    if (measured && std::isfinite(sd) && sd < best_std) best_std = sd, best = std::move(f), depth_level_ = l;
+  }
+  if (!std::isfinite(best_std)) {
+    // No level's response stands out of its noise (a faint texture): the configured level and the model.
+    depth_level_ = o.level;
+    DepthFeature f(d.image_plus, d.image_minus, d.plus, d.minus, d.wobble, beam_, o);
+    if (static_cast<int>(d.levels.size()) > o.level) {
+      const DesiredView::LevelSharpness& ls = d.levels[static_cast<std::size_t>(o.level)];
+      f.setPriorErrorStd(f.predictedPairStd(ls.G_plus_std, ls.G_minus_std));
+      f.preferPrior(true);
+    }
+    return f;
+  }
+  best.setPriorErrorStd(best_std);
+  best.preferPrior(true);
+  return best;
+}
+
+Vector6d HybridServo::photometricStepStd(int rung, double axis_depth) const {
+  // The LM step delta = -A^-1 g with A = H + mu diag H, g = J^T e: for white noise of variance s^2 in e,
+  // Cov(g) = s^2 H, so Cov(delta) = s^2 A^-1 H A^-1 on the rung's DoFs. s^2 is the residual's mean square:
+  // near the goal the current frame's noise plus the averaged desired frames' (1/8 of it with 8 frames), so
+  // slightly above the frame-to-frame scatter.
+  const FeatureEquations& ph = photometric_eq_;
+  Vector6d sd = Vector6d::Zero();
+  if (ph.count < 1) return sd;
+  const Matrix6d T = HybridLaw::pointToOrigin(axis_depth);
+  const Matrix6d H = T.transpose() * ph.JtJ * T;
+  const std::array<bool, 6>& mask = options_.pyramid[static_cast<std::size_t>(rung)].dofs;
+  const double mu = law_.mu();
+  Matrix6d A = Matrix6d::Identity(), Hm = Matrix6d::Zero();
+  Vector6d scale = Vector6d::Ones();
+  for (int r = 0; r < 6; ++r) {
+    if (!mask[r]) continue;
+    for (int c = 0; c < 6; ++c)
+      if (mask[c]) A(r, c) = Hm(r, c) = H(r, c);
+    A(r, r) += mu * H(r, r);
+    if (!(A(r, r) > 0)) return Vector6d::Constant(std::numeric_limits<double>::infinity());
+    scale(r) = 1.0 / std::sqrt(A(r, r));  // Jacobi scaling: metres and radians differ by the lever arm
+  }
+  const Matrix6d As = scale.asDiagonal() * A * scale.asDiagonal();
+  const Matrix6d Ainv = scale.asDiagonal() * As.inverse() * scale.asDiagonal();
+  const double s2 = ph.squared_error / static_cast<double>(ph.count);
+  const Matrix6d C = s2 * Ainv * Hm * Ainv;
+  for (int i = 0; i < 6; ++i) sd(i) = mask[i] ? std::sqrt(std::max(0.0, C(i, i))) : 0.0;
+  return sd;
 }
 
 bool HybridServo::frameLost(const cv::Mat& image, std::string* why) const {
@@ -253,6 +400,9 @@ void HybridServo::fineStep(const cv::Mat& frame, int parity, int rung, const Sta
   out->desired_focus_error = depth_.desiredFocusError();
   out->mu = law_.mu();
   out->pose = pose;
+  out->step_std = photometricStepStd(rung, in.axis_depth);
+  out->filtered_depth_error = depth_.filteredValid() ? depth_.filteredError() : 0.0;
+  if (in.depth) out->step_std(2) = depth_.filteredStd();
 }
 
 Status HybridServo::applyCommand(const Vector6d& xi_in, const StagePose& pose, ServoIteration* it,
@@ -347,6 +497,7 @@ std::string registrationDistrust(const CoarseRegistration& reg, const CoarseRegi
 ServoSummary HybridServo::run(const std::function<void(const ServoIteration&)>& on_iteration) {
   if (photometric_.empty()) throw Error("HybridServo::run: setDesired() first");
   ServoSummary summary;
+  summary.depth_level = depth_level_;
   // Room for every iteration's record, so that the loop does not grow the history.
   summary.history.reserve(static_cast<std::size_t>(options_.max_iterations));
   frame_time_ = sem_.frameTime();
@@ -539,15 +690,21 @@ ServoSummary HybridServo::run(const std::function<void(const ServoIteration&)>& 
                                 &summary.jacobian_singular_values, &summary.photometric_singular_values);
     }
     const double pix = std::ldexp(1.0, ps.level) / camera_.px;
-    const bool depth_ok =
-        options_.law != ServoLaw::kHybrid ||
-        (depth_.filteredValid() && std::abs(depth_.filteredError()) < options_.converge_depth);
+    // Each DoF within its tolerance or, where the estimate is noisier than that, within k predicted std.
+    const double k = options_.converge_k;
+    auto within = [&](double value, double tolerance, double sd) {
+      return std::abs(value) < std::max(tolerance, k * sd);
+    };
+    const bool depth_ok = options_.law != ServoLaw::kHybrid ||
+                          (depth_.filteredValid() &&
+                           within(depth_.filteredError(), options_.converge_depth, depth_.filteredStd()));
     if (finest) {
-      const bool small = std::abs(it.step(0)) < options_.converge_translation &&
-                         std::abs(it.step(1)) < options_.converge_translation &&
-                         std::abs(it.step(5)) < options_.converge_rotation_z &&
-                         std::abs(it.step(3)) < options_.converge_rotation_xy &&
-                         std::abs(it.step(4)) < options_.converge_rotation_xy && depth_ok;
+      summary.final_pose_std = poseStd(it.step_std);
+      const bool small = within(it.step(0), options_.converge_translation, it.step_std(0)) &&
+                         within(it.step(1), options_.converge_translation, it.step_std(1)) &&
+                         within(it.step(5), options_.converge_rotation_z, it.step_std(5)) &&
+                         within(it.step(3), options_.converge_rotation_xy, it.step_std(3)) &&
+                         within(it.step(4), options_.converge_rotation_xy, it.step_std(4)) && depth_ok;
       converged_count = small ? converged_count + 1 : 0;
       if (converged_count >= options_.converge_consecutive) {
         summary.history.push_back(it);

@@ -2,6 +2,7 @@
 
 #include "semvs/core/status.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
 
@@ -14,7 +15,11 @@ void DepthFeatureOptions::validate() const {
   if (!(far_smoothing > 0 && far_smoothing <= 10))
     throw Error("DepthFeatureOptions.far_smoothing: must be in (0, 10] pixels");
   if (!(far_switch > 0)) throw Error("DepthFeatureOptions.far_switch: must be positive");
-  if (!(filter > 0 && filter <= 1)) throw Error("DepthFeatureOptions.filter: must be in (0, 1]");
+  if (!(filter >= 0 && filter <= 1))
+    throw Error("DepthFeatureOptions.filter: must be in [0, 1] (0: from the measured noise)");
+  if (!(filter_target_std > 0)) throw Error("DepthFeatureOptions.filter_target_std: must be positive");
+  if (!(min_filter > 0 && min_filter <= 1)) throw Error("DepthFeatureOptions.min_filter: must be in (0, 1]");
+  if (!(noise_rate > 0 && noise_rate <= 1)) throw Error("DepthFeatureOptions.noise_rate: must be in (0, 1]");
 }
 
 DepthFeature::DepthFeature(const cv::Mat& desired_plus, const cv::Mat& desired_minus,
@@ -39,6 +44,7 @@ DepthFeature::DepthFeature(const cv::Mat& desired_plus, const cv::Mat& desired_m
   binImage(desired_minus, options_.level, &bm);
   desired_dG_dvariance_ = 0.5 * (measureDefocus(bp).dG_dvariance + measureDefocus(bm).dG_dvariance);
   desired_focus_error_ = focusErrorFromWobble(plus.G, minus.G, desired_dG_dvariance_, fine_, wobble);
+  desired_G_plus_ = plus.G, desired_G_minus_ = minus.G;
   desired_far_focus_error_ = focusErrorFromWobble(
       plus.G_far, minus.G_far, 0.5 * (plus.dG_dvariance_far + minus.dG_dvariance_far), far_, wobble);
   if (!std::isfinite(desired_focus_error_) || !std::isfinite(desired_far_focus_error_))
@@ -50,13 +56,54 @@ void DepthFeature::reset() {
   have_error_ = have_filtered_ = false;
   change_square_ = 0;
   changes_ = 0;
+  noise_square_ = 0;
+  noise_changes_ = 0;
+  w_square_ = w_adjacent_ = w_last_ = 0;
+}
+
+double DepthFeature::errorStd() const {
+  if (prefer_prior_ && prior_error_std_ > 0) return prior_error_std_;
+  return noise_changes_ > 0 ? std::sqrt(noise_square_) : prior_error_std_;
+}
+
+void DepthFeature::setMeasuredResponse(double response) {
+  if (!(std::isfinite(response) && response < 0))
+    throw Error(
+        "DepthFeature::setMeasuredResponse: the response must be finite and negative (G peaks in focus)");
+  measured_response_ = response;
+  desired_focus_error_ = (desired_G_plus_ - desired_G_minus_) / response;
+}
+
+double DepthFeature::response() const {
+  return measured_response_ != 0 ? measured_response_
+                                 : desired_dG_dvariance_ * fine_.wobbleVarianceSlope(wobble_);
+}
+
+double DepthFeature::filterWeight() const {
+  if (options_.filter > 0) return options_.filter;
+  const double s = errorStd();
+  if (!(s > 0)) return 1.0;
+  const double r = options_.filter_target_std / s;
+  return std::clamp(r * r, options_.min_filter, 1.0);
+}
+
+double DepthFeature::filteredStd() const {
+  if (!have_filtered_) return std::numeric_limits<double>::infinity();
+  return errorStd() * std::sqrt(w_square_ + w_adjacent_);
+}
+
+double DepthFeature::predictedPairStd(double G_std_plus, double G_std_minus) const {
+  return std::hypot(G_std_plus, G_std_minus) / std::abs(response());
 }
 
 double DepthFeature::pairError(const WobbleSample& p, const WobbleSample& m, double* focus_error) const {
   // Near the goal: the precise estimate. It is linear in f only to first order: far out of focus the frames'
   // slope is much smaller than the desired pair's and it saturates (at f = -66 um it read -18 um), so that
   // f^ - f^* can even cross zero at a false depth. The far estimate takes over beyond far_switch.
-  const double f = focusErrorFromWobble(p.G, m.G, desired_dG_dvariance_, fine_, wobble_);
+  const double f =
+      measured_response_ != 0
+          ? (p.G > 0 && m.G > 0 ? (p.G - m.G) / measured_response_ : std::numeric_limits<double>::quiet_NaN())
+          : focusErrorFromWobble(p.G, m.G, desired_dG_dvariance_, fine_, wobble_);
   const double ff =
       focusErrorFromWobble(p.G_far, m.G_far, 0.5 * (p.dG_dvariance_far + m.dG_dvariance_far), far_, wobble_);
   *focus_error = f;
@@ -73,16 +120,26 @@ bool DepthFeature::update(const cv::Mat& frame, int parity) {
     double f = 0;
     const double e = parity > 0 ? pairError(sample, last_sample_, &f) : pairError(last_sample_, sample, &f);
     if (std::isfinite(e)) {
+      // The weight is the one the noise measured so far sets, before this pair's change enters it: the
+      // running mean's std (filteredStd) is then that of the weights actually used.
+      const double a = have_filtered_ ? filterWeight() : 1.0;
       if (have_error_) {
         const double d2 = (e - error_) * (e - error_);
-        change_square_ = changes_ == 0 ? d2 : (1 - options_.filter) * change_square_ + options_.filter * d2;
+        const double fixed = options_.filter > 0 ? options_.filter : 0.3;
+        change_square_ = changes_ == 0 ? d2 : (1 - fixed) * change_square_ + fixed * d2;
         ++changes_;
+        ++noise_changes_;
+        const double r = std::max(1.0 / noise_changes_, options_.noise_rate);
+        noise_square_ = (1 - r) * noise_square_ + r * d2;
       }
       focus_error_ = f;
       error_ = e;
       have_error_ = true;
-      filtered_ = have_filtered_ ? (1 - options_.filter) * filtered_ + options_.filter * e : e;
+      filtered_ = have_filtered_ ? (1 - a) * filtered_ + a * e : e;
       have_filtered_ = true;
+      w_adjacent_ = (1 - a) * (1 - a) * w_adjacent_ + (1 - a) * w_last_ * a;
+      w_square_ = (1 - a) * (1 - a) * w_square_ + a * a;
+      w_last_ = a;
       paired = true;
     }
   }

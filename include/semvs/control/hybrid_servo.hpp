@@ -110,8 +110,12 @@ struct HybridServoOptions {
   double depth_gain_fine = 0.15;    // the same on the finest rung, where f^'s noise (~0.5 um) dominates
   double depth_gain_settle = 0.06;  // ... once the running mean of the depth error is within settle_band:
   double settle_band = 1e-6;        // the loop then averages f^ over more pairs (out of focus it is noisier)
-  double depth_filter = 0.3;        // weight of the newest f^ in the running mean used for convergence
-  double wobble = 8e-6;             // metres of working distance either side of W (<= DOF / 4)
+  // Weight of the newest f^ in the running mean used for convergence; 0 (the default): set from the
+  // measured frame-to-frame noise of f^ so that the mean's std is converge_depth / converge_k (kept in
+  // [depth_min_filter, 1]; docs/servo.md, "Stop rules from the measured uncertainty").
+  double depth_filter = 0;
+  double depth_min_filter = 0.04;
+  double wobble = 8e-6;  // metres of working distance either side of W (<= DOF / 4)
   // Far from the desired depth the precise estimate (slope from the desired pair) saturates; a second
   // one on the frame binned 2^depth_far_level and smoothed, with each pair's own slope, stays monotonic.
   // It takes over when it says the depth error exceeds far_switch (docs/servo.md).
@@ -119,12 +123,25 @@ struct HybridServoOptions {
   double depth_far_smoothing = 1.0;  // pixels of that level
   double far_switch = 16e-6;         // metres
   int depth_level = 1;  // sharpness measured on the frame binned 2^level x 2^level (noise averaging)
+  // true: setDesired picks the level (0 .. depth_far_level, at most 2) whose f^ is least noisy on this
+  // sample: the desired frames' scatter of G over the measured response (DesiredView::levels); only levels
+  // whose response is measured count. If none is, depth_level with the model's slope, as before.
+  bool adapt_depth_level = true;
+  // acquireDesired also scans W - 2 wobble, W and W + 2 wobble (frames each) and the servo's precise depth
+  // estimate then uses the measured response d(G+ - G-)/dW instead of the model's slope where it is
+  // measured well (DesiredView::LevelSharpness).
+  bool measure_depth_response = true;
 
   double max_linear_speed = 100e-6;  // m/s, besides the stage's own limits
   double max_angular_speed = 0.05;   // rad/s
 
   // Convergence: the remaining displacement estimated by the full-size Gauss-Newton step, held for
-  // `converge_consecutive` iterations on the finest rung.
+  // `converge_consecutive` iterations (n) on the finest rung, each DoF within max(its tolerance below,
+  // converge_k times its predicted std): the photometric step's from the residual noise and J^T J, the
+  // depth's from the measured noise of f^ (docs/servo.md, "Stop rules from the measured uncertainty"). The
+  // tolerances are the floor: a sample whose estimate is noisier converges on a wider band, over the same n
+  // frames. converge_k = 0: the tolerances alone (the rule before).
+  double converge_k = 2.0;
   double converge_translation = 4e-9;  // m (x, y in the SEM frame)
   double converge_rotation_z = 2e-5;   // rad (about the beam)
   double converge_rotation_xy = 5e-4;  // rad
@@ -153,11 +170,31 @@ struct DesiredView {
   // frames with them: the noise's share of G, which depends on the blur through clipping, is then the
   // same). Required by setDesired().
   WobbleSample plus, minus;
+  // Per depth level (index = level, 0 .. 2): the mean and the std over the single frames of G at each side
+  // (acquireDesired measures them; empty: the servo uses depth_level and plus / minus, and learns the
+  // noise of f^ in the loop).
+  // response: d(G+ - G-)/dW measured by scanning the desired pose at W - 2 wobble, W and W + 2 wobble as well
+  // (per metre; the model's slope, dG/dvar of the averaged frames, is inflated by their noise where the
+  // texture is faint, so the loop measures it).
+  struct LevelSharpness {
+    double G_plus = 0, G_minus = 0;          // means
+    double G_plus_std = 0, G_minus_std = 0;  // frame-to-frame std
+    double response = 0, response_std = 0;
+  };
+  std::vector<LevelSharpness> levels;
+};
+
+// The predicted std of a remaining-displacement estimate, per DoF of the sample in the SEM frame.
+struct PoseStd {
+  double x_m = 0, y_m = 0, z_m = 0;
+  double rx_deg = 0, ry_deg = 0, rz_deg = 0;
 };
 
 // Acquires `frames` frames at W + wobble and at W - wobble (options.wobble) at the microscope's current
 // scan speed (the one the loop will run at), averages them into the references, records the per-frame
-// sharpness measures with the options' depth levels, and restores W.
+// sharpness measures with the options' depth levels, and restores W. With frames > 1 it also records the
+// frame-to-frame scatter of G on levels 0 .. 2 and (measure_depth_response) scans `frames` more frames at
+// each of W + 2 wobble, W, W - 2 wobble for the response (DesiredView::levels).
 Status acquireDesired(Microscope& sem, const HybridServoOptions& options, int frames,
                       const vpHomogeneousMatrix& cMs, DesiredView* out);
 
@@ -169,7 +206,11 @@ struct ServoIteration {
   double photometric_rms = 0;  // grey levels, on the rung's image
   double focus_error = 0;      // f^ (NaN until the first wobble pair)
   double desired_focus_error = 0;
-  Vector6d step = Vector6d::Zero();     // estimated remaining sample displacement in c (LM step; vz: depth)
+  Vector6d step = Vector6d::Zero();  // estimated remaining sample displacement in c (LM step; vz: depth)
+  // Predicted std of step (photometric DoFs: sigma^2 of the residual through the LM step's (J^T J, mu);
+  // vz: the running mean of the depth error's, from the measured noise of f^). 0 where not driven.
+  Vector6d step_std = Vector6d::Zero();
+  double filtered_depth_error = 0;      // the running mean of f^ - f^* the convergence test uses
   Vector6d command = Vector6d::Zero();  // stage twist sent (pivot, F)
   double mu = 0;
   StagePose pose;  // the stage's reported pose at the frame
@@ -192,6 +233,10 @@ struct ServoSummary {
   std::vector<double> photometric_singular_values;  // the photometric block alone (one ~0: vz unseen)
   int stage_limit_violations = 0;  // commands the stage had to saturate or refused for its limits
   int limit_interventions = 0;     // commands this loop scaled down to stay inside the limits
+  // The predicted std of the last finest-rung iteration's remaining-displacement estimate (ServoIteration::
+  // step_std; z: of the depth error's running mean). All 0 if the loop never reached the finest rung.
+  PoseStd final_pose_std;
+  int depth_level = 0;  // the level the depth feature measured sharpness on (adapt_depth_level)
   // The SEM was set back to the desired working distance W at the end (retried once). false: it may be left
   // at W +- wobble; the message gives the microscope's answer.
   bool working_distance_restored = true;
@@ -223,12 +268,20 @@ class HybridServo {
   void fineStep(const cv::Mat& frame, int parity, int rung, const StagePose& pose, ServoIteration* out);
 
   const HybridServoOptions& options() const { return options_; }
+  // The depth feature's level (adapt_depth_level) and its std of one pair's error (metres).
+  int depthLevel() const { return depth_level_; }
+  double depthErrorStd() const { return depth_.errorStd(); }
 
  private:
   bool frameLost(const cv::Mat& image, std::string* why) const;
   Status applyCommand(const Vector6d& u, const StagePose& pose, ServoIteration* it, ServoSummary* summary);
   // A stage without velocity control (Stage::supportsVelocity): the command as a pose target.
   Status streamTarget(const Vector6d& xi, const StagePose& pose);
+  // The predicted std of the photometric step of the rung's DoFs (the rest 0).
+  Vector6d photometricStepStd(int rung, double axis_depth) const;
+  // The depth feature on the least noisy level of the desired view's (adapt_depth_level), its noise prior
+  // set.
+  DepthFeature makeDepthFeature(const DesiredView& d);
 
   Microscope& sem_;
   Stage& stage_;
@@ -246,6 +299,7 @@ class HybridServo {
   HybridLawOutput law_out_;
   vpColVector command_, applied_;
   double frame_time_ = 0.2;
+  int depth_level_ = 1;
 };
 
 }  // namespace semvs

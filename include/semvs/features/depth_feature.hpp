@@ -18,8 +18,16 @@ struct DepthFeatureOptions {
   int far_level = 2;           // far estimate: binned 2^far_level ...
   double far_smoothing = 1.0;  // ... and smoothed (pixels of that level)
   double far_switch = 16e-6;   // metres: the far estimate takes over beyond this depth error
-  double filter = 0.3;         // weight of the newest error in the running mean
-  void validate() const;       // throws semvs::Error naming the bad field
+  // Weight of the newest error in the running mean. 0: set from the measured noise of e, so that the
+  // running mean's std is filter_target_std (the weight kept in [min_filter, 1]): a noisier sample is
+  // averaged over more pairs.
+  double filter = 0;
+  double filter_target_std = 0.15e-6;  // metres
+  double min_filter = 0.04;
+  // Weight of the newest squared change of e in the running noise estimate (after the first 1/noise_rate
+  // changes, which are averaged equally).
+  double noise_rate = 0.1;
+  void validate() const;  // throws semvs::Error naming the bad field
 };
 
 class DepthFeature {
@@ -31,7 +39,15 @@ class DepthFeature {
                const WobbleSample& minus, double wobble, const BeamModel& beam,
                const DepthFeatureOptions& options);
 
-  void reset();  // forget the previous frame and the running mean (a new run)
+  void reset();  // forget the previous frame, the running mean and the measured noise (a new run)
+  // The std of e expected before any pair of the run is measured (from the desired frames' scatter:
+  // predictedPairStd); 0: unknown (the filter weight is then 1 until a change is measured).
+  void setPriorErrorStd(double metres) { prior_error_std_ = metres; }
+  // The precise estimate from the measured response R = d(G+ - G-)/dW of the desired pose (per metre),
+  // f^ = (G+ - G-) / R, instead of the model's slope (dG/dvar of the averaged desired frames times the
+  // wobble's variance step, which their noise inflates on a faint texture). f^* is recomputed with it.
+  void setMeasuredResponse(double response);
+  double response() const;  // the slope in use: measured, or the model's
   // Measures a frame scanned at parity +1 (W + wobble) or -1; with the previous frame of the other parity
   // it updates the error. Returns true if this frame completed a pair with a finite estimate.
   bool update(const cv::Mat& frame, int parity);
@@ -52,6 +68,22 @@ class DepthFeature {
   bool filteredValid() const { return have_filtered_; }  // (set with the first pair)
   double focusError() const { return focus_error_; }     // f^ of the newest pair
   double desiredFocusError() const { return desired_focus_error_; }
+  // The std of one e, measured frame to frame. Successive pairs share a frame (e_k = n_k - n_(k-1) and
+  // e_(k+1) = n_(k+1) - n_(k-1)... up to the sign of the side), so the change of e between two pairs has the
+  // variance of one e: the running RMS of the change is the std of e (while the sample stands still). The
+  // prior (setPriorErrorStd) before the first change.
+  double errorStd() const;
+  // The std of the running mean filteredError() from errorStd(): the mean's weights w_i on the pairs, whose
+  // neighbours are correlated by 1/2 (the shared frame), give var = s^2 (sum w_i^2 + sum w_i w_(i+1)).
+  double filteredStd() const;
+  double filterWeight() const;  // the weight the next pair gets in the running mean
+
+  // The std of f^ of one pair predicted from the per-frame scatter of G on each side (std_plus, std_minus
+  // of G over single frames at W + wobble and W - wobble): f^ is linear in G+ - G-.
+  double predictedPairStd(double G_std_plus, double G_std_minus) const;
+  // Prefer priorErrorStd over the running one (the sample's motion enters the frame-to-frame change): set
+  // when the prior comes from the desired frames, measured standing still at the goal.
+  void preferPrior(bool prefer) { prefer_prior_ = prefer; }
 
  private:
   DepthFeatureOptions options_;
@@ -63,8 +95,15 @@ class DepthFeature {
   int last_parity_ = 0;
   bool have_error_ = false, have_filtered_ = false;
   double error_ = 0, filtered_ = 0, focus_error_ = 0;
-  double change_square_ = 0;  // running mean of (e - e_previous)^2
+  double change_square_ = 0;  // running mean of (e - e_previous)^2 (with options_.filter: equations())
   int changes_ = 0;
+  double noise_square_ = 0;  // running mean of (e - e_previous)^2 for errorStd()
+  int noise_changes_ = 0;
+  double prior_error_std_ = 0;
+  bool prefer_prior_ = false;
+  double measured_response_ = 0;  // 0: the model's slope
+  double desired_G_plus_ = 0, desired_G_minus_ = 0;
+  double w_square_ = 0, w_adjacent_ = 0, w_last_ = 0;  // the running mean's weights: sum w^2, sum w_i w_i+1
 };
 
 }  // namespace semvs
