@@ -306,6 +306,10 @@ int main(int argc, char** argv) {
       j["final_pose_error"] = {{"x_m", final_error.x},         {"y_m", final_error.y},
                                {"z_m", final_error.z},         {"rx_deg", final_error.rx_deg},
                                {"ry_deg", final_error.ry_deg}, {"rz_deg", final_error.rz_deg}};
+      const semvs::PoseStd& sd = summary.final_pose_std;  // the estimate's predicted std (docs/servo.md)
+      j["final_pose_std"] = {{"x_m", sd.x_m},       {"y_m", sd.y_m},       {"z_m", sd.z_m},
+                             {"rx_deg", sd.rx_deg}, {"ry_deg", sd.ry_deg}, {"rz_deg", sd.rz_deg}};
+      j["depth_level"] = summary.depth_level;
       j["jacobian_singular_values"] = summary.jacobian_singular_values;
       j["jacobian_singular_values_units"] =
           "stage twist columns per um and per mrad; photometric rows RMS grey levels, depth row um of focus "

@@ -99,6 +99,7 @@ void HybridServoOptions::validate() const {
     bad("depth_filter: must be in [0, 1] (0: from the measured noise)");
   if (!(depth_min_filter > 0 && depth_min_filter <= 1)) bad("depth_min_filter: must be in (0, 1]");
   if (!(converge_k >= 0)) bad("converge_k: must be >= 0");
+  if (depth_response_frames < 2) bad("depth_response_frames: must be >= 2");
   if (!(converge_depth > 0)) bad("converge_depth: must be positive");
   if (depth_far_level < depth_level || depth_far_level > 5)
     bad("depth_far_level: must be in [depth_level, 5]");
@@ -121,7 +122,7 @@ namespace {
 // frame is binned to 128 pixels, too few for the sharpness of a fine texture.
 constexpr int kMaxAdaptedDepthLevel = 2;
 // A measured depth response is used when it is at least this many times its own std.
-constexpr double kMinResponseSnr = 2.0;
+constexpr double kMinResponseSnr = 4.0;
 
 PoseStd poseStd(const Vector6d& sd) {
   PoseStd p;
@@ -158,7 +159,9 @@ Status acquireDesired(Microscope& sem, const HybridServoOptions& options, int fr
   // difference to the working distance.
   std::vector<double> g_mean[3], g_var[3];
   for (int side : {+1, -1, +2, 0, -2}) {
-    if (std::abs(side) != 1 && !(options.measure_depth_response && frames > 1)) continue;
+    if (std::abs(side) != 1 &&
+        !(options.measure_depth_response && frames > 1 && options.depth_response_frames > 1))
+      continue;
     Status s = sem.setWorkingDistance(W + side * wobble);
     if (!s) {
       result = s;
@@ -168,7 +171,9 @@ Status acquireDesired(Microscope& sem, const HybridServoOptions& options, int fr
     WobbleSample mean;
     Frame f;
     std::vector<double> sum(levels.size(), 0.0), sum_square(levels.size(), 0.0);
-    for (int k = 0; k < frames; ++k) {
+    // The response is a second difference of G: on a faint texture it needs more frames than the references.
+    const int n = std::abs(side) == 1 ? frames : options.depth_response_frames;
+    for (int k = 0; k < n; ++k) {
       s = sem.acquire(&f);
       if (!s) {
         result = s;
@@ -200,9 +205,9 @@ Status acquireDesired(Microscope& sem, const HybridServoOptions& options, int fr
       const int i = side / 2 + 1;  // -2, 0, +2 -> 0, 1, 2
       g_mean[i].resize(levels.size()), g_var[i].resize(levels.size());
       for (std::size_t l = 0; l < levels.size(); ++l) {
-        const double m = sum[l] / frames;
+        const double m = sum[l] / n;
         g_mean[i][l] = m;
-        g_var[i][l] = std::max(0.0, (sum_square[l] - frames * m * m) / (frames - 1)) / frames;
+        g_var[i][l] = std::max(0.0, (sum_square[l] - n * m * m) / (n - 1)) / n;
       }
       continue;
     }
@@ -284,6 +289,9 @@ void HybridServo::setDesired(const DesiredView& d) {
 DepthFeature HybridServo::makeDepthFeature(const DesiredView& d) {
   DepthFeatureOptions o = options_.depthFeature();
   depth_level_ = o.level;
+  // Without the desired frames' measures the loop's own frame-to-frame noise of f^ includes the motion
+  // and the model's gain error: the tolerance alone applies to the depth, as before.
+  depth_std_known_ = false;
   if (d.levels.empty() || static_cast<int>(d.levels.size()) <= o.level) {
     return DepthFeature(d.image_plus, d.image_minus, d.plus, d.minus, d.wobble, beam_, o);
   }
@@ -306,8 +314,9 @@ DepthFeature HybridServo::makeDepthFeature(const DesiredView& d) {
     } catch (const Error&) {
       continue;  // no texture at this level
     }
-    // The measured response where it is measured (2 std of its own: a gain error of up to about 50 %,
-    // against the model's, which the noise inflates 2 .. 250x on the bank's textures at level 0).
+    // The measured response where it is measured well (4 std of its own: a gain error within about 25 %;
+    // at 2 std a low-contrast start converged 13 um off, the response's error scaling the estimate), against
+    // the model's, which the noise inflates 2 .. 250x on the bank's textures at level 0.
     const bool measured =
         ls.response < 0 && ls.response_std > 0 && -ls.response > kMinResponseSnr * ls.response_std;
     if (measured) f.setMeasuredResponse(ls.response);
@@ -318,14 +327,11 @@ DepthFeature HybridServo::makeDepthFeature(const DesiredView& d) {
   if (!std::isfinite(best_std)) {
     // No level's response stands out of its noise (a faint texture): the configured level and the model.
     depth_level_ = o.level;
-    DepthFeature f(d.image_plus, d.image_minus, d.plus, d.minus, d.wobble, beam_, o);
-    if (static_cast<int>(d.levels.size()) > o.level) {
-      const DesiredView::LevelSharpness& ls = d.levels[static_cast<std::size_t>(o.level)];
-      f.setPriorErrorStd(f.predictedPairStd(ls.G_plus_std, ls.G_minus_std));
-      f.preferPrior(true);
-    }
-    return f;
+    // Its noise is then on the model's scale, whose slope the noise inflates by an unknown factor: the stop
+    // rule does not widen the depth band (depth_std_known_ false), the tolerance alone applies.
+    return DepthFeature(d.image_plus, d.image_minus, d.plus, d.minus, d.wobble, beam_, o);
   }
+  depth_std_known_ = true;
   best.setPriorErrorStd(best_std);
   best.preferPrior(true);
   return best;
@@ -696,8 +702,8 @@ ServoSummary HybridServo::run(const std::function<void(const ServoIteration&)>& 
       return std::abs(value) < std::max(tolerance, k * sd);
     };
     const bool depth_ok = options_.law != ServoLaw::kHybrid ||
-                          (depth_.filteredValid() &&
-                           within(depth_.filteredError(), options_.converge_depth, depth_.filteredStd()));
+                          (depth_.filteredValid() && within(depth_.filteredError(), options_.converge_depth,
+                                                            depth_std_known_ ? depth_.filteredStd() : 0.0));
     if (finest) {
       summary.final_pose_std = poseStd(it.step_std);
       const bool small = within(it.step(0), options_.converge_translation, it.step_std(0)) &&

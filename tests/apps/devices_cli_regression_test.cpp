@@ -49,6 +49,9 @@ void expectServoConverged(const nlohmann::json& j, const std::string& what) {
   EXPECT_LE(std::abs(e["rx_deg"].get<double>()), 0.1) << what;
   EXPECT_LE(std::abs(e["ry_deg"].get<double>()), 0.1) << what;
   EXPECT_LE(std::abs(e["rz_deg"].get<double>()), 0.005) << what;
+  // The estimate's predicted std on every DoF the finest rung drives (all six with the depth).
+  for (const char* k : {"x_m", "y_m", "z_m", "rx_deg", "ry_deg", "rz_deg"})
+    EXPECT_GT(j["final_pose_std"][k].get<double>(), 0) << what << ": final_pose_std." << k;
 }
 
 TEST_F(DevicesCliRegression, ServoThroughThePluginConvergesAsInProcess) {

@@ -131,6 +131,7 @@ struct HybridServoOptions {
   // estimate then uses the measured response d(G+ - G-)/dW instead of the model's slope where it is
   // measured well (DesiredView::LevelSharpness).
   bool measure_depth_response = true;
+  int depth_response_frames = 24;  // frames at each of the three working distances of the response
 
   double max_linear_speed = 100e-6;  // m/s, besides the stage's own limits
   double max_angular_speed = 0.05;   // rad/s
@@ -193,8 +194,8 @@ struct PoseStd {
 // Acquires `frames` frames at W + wobble and at W - wobble (options.wobble) at the microscope's current
 // scan speed (the one the loop will run at), averages them into the references, records the per-frame
 // sharpness measures with the options' depth levels, and restores W. With frames > 1 it also records the
-// frame-to-frame scatter of G on levels 0 .. 2 and (measure_depth_response) scans `frames` more frames at
-// each of W + 2 wobble, W, W - 2 wobble for the response (DesiredView::levels).
+// frame-to-frame scatter of G on levels 0 .. 2 and (measure_depth_response) scans depth_response_frames more
+// frames at each of W + 2 wobble, W, W - 2 wobble for the response (DesiredView::levels).
 Status acquireDesired(Microscope& sem, const HybridServoOptions& options, int frames,
                       const vpHomogeneousMatrix& cMs, DesiredView* out);
 
@@ -300,6 +301,8 @@ class HybridServo {
   vpColVector command_, applied_;
   double frame_time_ = 0.2;
   int depth_level_ = 1;
+  // false: no level's depth response was measured, and the noise of f^ is not known on its true scale.
+  bool depth_std_known_ = true;
 };
 
 }  // namespace semvs
