@@ -100,6 +100,7 @@ void HybridServoOptions::validate() const {
   if (!(depth_min_filter > 0 && depth_min_filter <= 1)) bad("depth_min_filter: must be in (0, 1]");
   if (!(converge_k >= 0)) bad("converge_k: must be >= 0");
   if (depth_response_frames < 2) bad("depth_response_frames: must be >= 2");
+  if (!(max_goal_depth_std >= 0)) bad("max_goal_depth_std: must be >= 0");
   if (!(converge_depth > 0)) bad("converge_depth: must be positive");
   if (depth_far_level < depth_level || depth_far_level > 5)
     bad("depth_far_level: must be in [depth_level, 5]");
@@ -121,6 +122,15 @@ namespace {
 // acquireDesired measures the depth levels 0 .. this for the choice (adapt_depth_level): above, a 1024-pixel
 // frame is binned to 128 pixels, too few for the sharpness of a fine texture.
 constexpr int kMaxAdaptedDepthLevel = 2;
+// Sum and sum of squares of G over frames at one working distance.
+struct LevelAccumulator {
+  int n = 0;
+  double sum = 0, sum_square = 0;
+  void add(double G) { ++n, sum += G, sum_square += G * G; }
+  double mean() const { return n > 0 ? sum / n : 0.0; }
+  double squaredDeviations() const { return std::max(0.0, sum_square - n * mean() * mean()); }
+};
+
 // A measured depth response is used when it is at least this many times its own std.
 constexpr double kMinResponseSnr = 4.0;
 
@@ -147,21 +157,20 @@ Status acquireDesired(Microscope& sem, const HybridServoOptions& options, int fr
   options.validate();
   const double W = sem.workingDistance(), wobble = options.wobble;
   WobbleMeter meter(options.depth_level, options.depth_far_level, options.depth_far_smoothing);
-  // The candidate depth levels' G on every frame, for the level choice and the prior noise of f^
-  // (setDesired): mean and scatter per side.
+  // The candidate depth levels' G on every frame, per working distance W + j wobble (j = -2 .. 2; index
+  // j + 2), for the level choice, the goal f^* and the noise of f^ (setDesired).
   const int candidate_levels = std::min(kMaxAdaptedDepthLevel, options.depth_far_level) + 1;
   std::vector<WobbleMeter> level_meters;
   for (int l = 0; l < candidate_levels; ++l)
     level_meters.emplace_back(l, options.depth_far_level, options.depth_far_smoothing);
-  std::vector<DesiredView::LevelSharpness> levels(static_cast<std::size_t>(candidate_levels));
+  std::vector<std::array<LevelAccumulator, 5>> g(static_cast<std::size_t>(candidate_levels));
+  auto measureLevels = [&](const Frame& f, int j) {
+    for (std::size_t l = 0; l < g.size(); ++l)
+      g[l][static_cast<std::size_t>(j + 2)].add(level_meters[l].measure(asMat(f.image)).G);
+  };
   Status result;
-  // W +- wobble: the references; W + 2 wobble, W, W - 2 wobble: the response of each level's pair
-  // difference to the working distance.
-  std::vector<double> g_mean[3], g_var[3];
-  for (int side : {+1, -1, +2, 0, -2}) {
-    if (std::abs(side) != 1 &&
-        !(options.measure_depth_response && frames > 1 && options.depth_response_frames > 1))
-      continue;
+  // W +- wobble: the references (images and sharpness).
+  for (int side : {+1, -1}) {
     Status s = sem.setWorkingDistance(W + side * wobble);
     if (!s) {
       result = s;
@@ -170,27 +179,14 @@ Status acquireDesired(Microscope& sem, const HybridServoOptions& options, int fr
     cv::Mat acc;
     WobbleSample mean;
     Frame f;
-    std::vector<double> sum(levels.size(), 0.0), sum_square(levels.size(), 0.0);
-    // The response is a second difference of G: on a faint texture it needs more frames than the references.
-    const int n = std::abs(side) == 1 ? frames : options.depth_response_frames;
-    for (int k = 0; k < n; ++k) {
+    for (int k = 0; k < frames; ++k) {
       s = sem.acquire(&f);
       if (!s) {
         result = s;
         break;
       }
-      if (std::abs(side) != 1) {
-        for (std::size_t l = 0; l < levels.size(); ++l) {
-          const double G = level_meters[l].measure(asMat(f.image)).G;
-          sum[l] += G, sum_square[l] += G * G;
-        }
-        continue;
-      }
       const WobbleSample w = meter.measure(asMat(f.image));
-      for (std::size_t l = 0; l < levels.size(); ++l) {
-        const double G = level_meters[l].measure(asMat(f.image)).G;
-        sum[l] += G, sum_square[l] += G * G;
-      }
+      measureLevels(f, side);
       mean.G += w.G / frames, mean.G_far += w.G_far / frames,
           mean.dG_dvariance_far += w.dG_dvariance_far / frames;
       cv::Mat img;
@@ -201,24 +197,24 @@ Status acquireDesired(Microscope& sem, const HybridServoOptions& options, int fr
         acc += img;
     }
     if (!result) break;
-    if (std::abs(side) != 1) {
-      const int i = side / 2 + 1;  // -2, 0, +2 -> 0, 1, 2
-      g_mean[i].resize(levels.size()), g_var[i].resize(levels.size());
-      for (std::size_t l = 0; l < levels.size(); ++l) {
-        const double m = sum[l] / n;
-        g_mean[i][l] = m;
-        g_var[i][l] = std::max(0.0, (sum_square[l] - n * m * m) / (n - 1)) / n;
-      }
-      continue;
-    }
     acc /= frames;
     (side > 0 ? out->image_plus : out->image_minus) = acc;
     (side > 0 ? out->plus : out->minus) = mean;
-    for (std::size_t l = 0; l < levels.size(); ++l) {
-      const double m = sum[l] / frames;
-      const double var = frames > 1 ? std::max(0.0, (sum_square[l] - frames * m * m) / (frames - 1)) : 0.0;
-      (side > 0 ? levels[l].G_plus : levels[l].G_minus) = m;
-      (side > 0 ? levels[l].G_plus_std : levels[l].G_minus_std) = std::sqrt(var);
+  }
+  // W + j wobble, j = 2 .. -2: the response of each level's pair difference to the working distance (a
+  // second difference of G: on a faint texture it needs more frames than the references), and more frames
+  // at +- wobble for f^*.
+  const bool response = result && options.measure_depth_response && frames > 1;
+  for (int j = 2; response && j >= -2; --j) {
+    Status s = sem.setWorkingDistance(W + j * wobble);
+    Frame f;
+    for (int k = 0; s && k < options.depth_response_frames; ++k) {
+      s = sem.acquire(&f);
+      if (s) measureLevels(f, j);
+    }
+    if (!s) {
+      result = s;
+      break;
     }
   }
   const Status restore_wd = restoreWorkingDistance(sem, W);
@@ -227,11 +223,23 @@ Status acquireDesired(Microscope& sem, const HybridServoOptions& options, int fr
   out->working_distance = W;
   out->wobble = wobble;
   out->cMs = cMs;
-  if (!g_mean[0].empty()) {
-    // D(W0) = G(W0 + wobble) - G(W0 - wobble); dD/dW ~ (D(W + wobble) - D(W - wobble)) / (2 wobble).
-    for (std::size_t l = 0; l < levels.size(); ++l) {
-      levels[l].response = (g_mean[2][l] - 2 * g_mean[1][l] + g_mean[0][l]) / (2 * wobble);
-      levels[l].response_std = std::sqrt(g_var[2][l] + 4 * g_var[1][l] + g_var[0][l]) / (2 * wobble);
+  std::vector<DesiredView::LevelSharpness> levels(g.size());
+  for (std::size_t l = 0; l < g.size(); ++l) {
+    // One noise for all working distances near the goal, pooled over them (more frames: a steadier std).
+    double squares = 0;
+    int n = 0, groups = 0;
+    for (const LevelAccumulator& a : g[l])
+      if (a.n > 0) squares += a.squaredDeviations(), n += a.n, ++groups;
+    const double sd = n > groups ? std::sqrt(squares / (n - groups)) : 0.0;
+    DesiredView::LevelSharpness& ls = levels[l];
+    const LevelAccumulator &m2 = g[l][0], &m1 = g[l][1], &z = g[l][2], &p1 = g[l][3], &p2 = g[l][4];
+    ls.G_plus = p1.mean(), ls.G_minus = m1.mean();
+    ls.G_plus_std = ls.G_minus_std = sd;
+    ls.frames_plus = p1.n, ls.frames_minus = m1.n;
+    if (m2.n > 0 && z.n > 0 && p2.n > 0) {
+      // D(W0) = G(W0 + wobble) - G(W0 - wobble); dD/dW ~ (D(W + wobble) - D(W - wobble)) / (2 wobble).
+      ls.response = (p2.mean() - 2 * z.mean() + m2.mean()) / (2 * wobble);
+      ls.response_std = sd * std::sqrt(1.0 / p2.n + 4.0 / z.n + 1.0 / m2.n) / (2 * wobble);
     }
   }
   out->levels = frames > 1 ? levels : std::vector<DesiredView::LevelSharpness>();
@@ -292,6 +300,7 @@ DepthFeature HybridServo::makeDepthFeature(const DesiredView& d) {
   // Without the desired frames' measures the loop's own frame-to-frame noise of f^ includes the motion
   // and the model's gain error: the tolerance alone applies to the depth, as before.
   depth_std_known_ = false;
+  goal_depth_std_ = 0;
   if (d.levels.empty() || static_cast<int>(d.levels.size()) <= o.level) {
     return DepthFeature(d.image_plus, d.image_minus, d.plus, d.minus, d.wobble, beam_, o);
   }
@@ -322,7 +331,11 @@ DepthFeature HybridServo::makeDepthFeature(const DesiredView& d) {
     if (measured) f.setMeasuredResponse(ls.response);
     const double sd = f.predictedPairStd(ls.G_plus_std, ls.G_minus_std);
     // A level whose response is not measured is not a candidate: its predicted noise is on the model's scale.
-    if (measured && std::isfinite(sd) && sd < best_std) best_std = sd, best = std::move(f), depth_level_ = l;
+    if (measured && std::isfinite(sd) && sd < best_std) {
+      best_std = sd, best = std::move(f), depth_level_ = l;
+      goal_depth_std_ = sd / std::sqrt(2.0) *
+                        std::sqrt(1.0 / std::max(1, ls.frames_plus) + 1.0 / std::max(1, ls.frames_minus));
+    }
   }
   if (!std::isfinite(best_std)) {
     // No level's response stands out of its noise (a faint texture): the configured level and the model.
@@ -331,7 +344,7 @@ DepthFeature HybridServo::makeDepthFeature(const DesiredView& d) {
     // rule does not widen the depth band (depth_std_known_ false), the tolerance alone applies.
     return DepthFeature(d.image_plus, d.image_minus, d.plus, d.minus, d.wobble, beam_, o);
   }
-  depth_std_known_ = true;
+  depth_std_known_ = goal_depth_std_ <= options_.max_goal_depth_std;
   best.setPriorErrorStd(best_std);
   best.preferPrior(true);
   return best;
@@ -706,6 +719,7 @@ ServoSummary HybridServo::run(const std::function<void(const ServoIteration&)>& 
                                                             depth_std_known_ ? depth_.filteredStd() : 0.0));
     if (finest) {
       summary.final_pose_std = poseStd(it.step_std);
+      summary.final_pose_std.z_m = std::hypot(it.step_std(2), goal_depth_std_);
       const bool small = within(it.step(0), options_.converge_translation, it.step_std(0)) &&
                          within(it.step(1), options_.converge_translation, it.step_std(1)) &&
                          within(it.step(5), options_.converge_rotation_z, it.step_std(5)) &&

@@ -14,6 +14,7 @@
 #include <Eigen/QR>
 
 #include <cmath>
+#include <cstdio>
 #include <memory>
 #include <vector>
 
@@ -95,6 +96,8 @@ TEST_F(ServoUncertainty, PredictedPhotometricStepStdIsWithin30PercentOfTheMeasur
       parity.push_back(its[i].parity);
     }
     const double measured = detrendedScatter(step, parity), pred = mean(predicted);
+    std::printf("%s: predicted std %.4g, measured %.4g, ratio %.3f\n", names[dof], pred, measured,
+                pred / measured);
     EXPECT_GT(pred, 0) << names[dof];
     EXPECT_NEAR(pred / measured, 1.0, 0.3)
         << names[dof] << ": predicted " << pred << ", measured " << measured;
@@ -119,6 +122,8 @@ TEST_F(ServoUncertainty, PredictedDepthErrorStdAndItsRunningMeanStdAreWithin30Pe
     return std::sqrt(ss / (static_cast<double>(v.size()) - 1));
   };
   const double predicted_pair = servo->depthErrorStd();
+  std::printf("depth level %d: pair error std predicted %.4g m, measured %.4g m; running mean %.4g, %.4g\n",
+              servo->depthLevel(), predicted_pair, stddev(e), mean(predicted_filtered), stddev(filtered));
   EXPECT_NEAR(predicted_pair / stddev(e), 1.0, 0.3)
       << "predicted " << predicted_pair << ", measured " << stddev(e);
   EXPECT_NEAR(mean(predicted_filtered) / stddev(filtered), 1.0, 0.3)

@@ -131,7 +131,10 @@ struct HybridServoOptions {
   // estimate then uses the measured response d(G+ - G-)/dW instead of the model's slope where it is
   // measured well (DesiredView::LevelSharpness).
   bool measure_depth_response = true;
-  int depth_response_frames = 24;  // frames at each of the three working distances of the response
+  int depth_response_frames = 24;  // frames at each of W + j wobble, j = -2 .. 2, for the response and f^*
+  // A level whose goal f^* (from the desired frames' G means) is predicted noisier than this gets no wider
+  // depth band than converge_depth: the loop cannot average that bias away (docs/servo.md).
+  double max_goal_depth_std = 0.6e-6;
 
   double max_linear_speed = 100e-6;  // m/s, besides the stage's own limits
   double max_angular_speed = 0.05;   // rad/s
@@ -178,8 +181,9 @@ struct DesiredView {
   // (per metre; the model's slope, dG/dvar of the averaged frames, is inflated by their noise where the
   // texture is faint, so the loop measures it).
   struct LevelSharpness {
-    double G_plus = 0, G_minus = 0;          // means
-    double G_plus_std = 0, G_minus_std = 0;  // frame-to-frame std
+    double G_plus = 0, G_minus = 0;          // means (the references' frames and the response's at +- wobble)
+    double G_plus_std = 0, G_minus_std = 0;  // frame-to-frame std (pooled over the working distances)
+    int frames_plus = 0, frames_minus = 0;   // frames in G_plus, G_minus
     double response = 0, response_std = 0;
   };
   std::vector<LevelSharpness> levels;
@@ -235,7 +239,8 @@ struct ServoSummary {
   int stage_limit_violations = 0;  // commands the stage had to saturate or refused for its limits
   int limit_interventions = 0;     // commands this loop scaled down to stay inside the limits
   // The predicted std of the last finest-rung iteration's remaining-displacement estimate (ServoIteration::
-  // step_std; z: of the depth error's running mean). All 0 if the loop never reached the finest rung.
+  // step_std; z: of the depth error's running mean and of the goal f^* together). All 0 if the loop never
+  // reached the finest rung.
   PoseStd final_pose_std;
   int depth_level = 0;  // the level the depth feature measured sharpness on (adapt_depth_level)
   // The SEM was set back to the desired working distance W at the end (retried once). false: it may be left
@@ -303,6 +308,7 @@ class HybridServo {
   int depth_level_ = 1;
   // false: no level's depth response was measured, and the noise of f^ is not known on its true scale.
   bool depth_std_known_ = true;
+  double goal_depth_std_ = 0;  // metres: the predicted std of f^* (a bias of the whole run)
 };
 
 }  // namespace semvs
