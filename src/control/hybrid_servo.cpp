@@ -300,6 +300,7 @@ DepthFeature HybridServo::makeDepthFeature(const DesiredView& d) {
   // Without the desired frames' measures the loop's own frame-to-frame noise of f^ includes the motion
   // and the model's gain error: the tolerance alone applies to the depth, as before.
   depth_std_known_ = false;
+  depth_unmeasured_ = false;
   goal_depth_std_ = 0;
   if (d.levels.empty() || static_cast<int>(d.levels.size()) <= o.level) {
     return DepthFeature(d.image_plus, d.image_minus, d.plus, d.minus, d.wobble, beam_, o);
@@ -341,7 +342,10 @@ DepthFeature HybridServo::makeDepthFeature(const DesiredView& d) {
     // No level's response stands out of its noise (a faint texture): the configured level and the model.
     depth_level_ = o.level;
     // Its noise is then on the model's scale, whose slope the noise inflates by an unknown factor: the stop
-    // rule does not widen the depth band (depth_std_known_ false), the tolerance alone applies.
+    // rule does not widen the depth band (depth_std_known_ false). Nor can it trust the estimate inside the
+    // tolerance: on the low-contrast texture (model 9x too steep) runs declared convergence 10 .. 14 um off
+    // once the photometric bands were right. The depth is not measurable there: no convergence.
+    depth_unmeasured_ = true;
     return DepthFeature(d.image_plus, d.image_minus, d.plus, d.minus, d.wobble, beam_, o);
   }
   depth_std_known_ = goal_depth_std_ <= options_.max_goal_depth_std;
@@ -714,9 +718,10 @@ ServoSummary HybridServo::run(const std::function<void(const ServoIteration&)>& 
     auto within = [&](double value, double tolerance, double sd) {
       return std::abs(value) < std::max(tolerance, k * sd);
     };
-    const bool depth_ok = options_.law != ServoLaw::kHybrid ||
-                          (depth_.filteredValid() && within(depth_.filteredError(), options_.converge_depth,
-                                                            depth_std_known_ ? depth_.filteredStd() : 0.0));
+    const bool depth_ok =
+        options_.law != ServoLaw::kHybrid || (!depth_unmeasured_ && depth_.filteredValid() &&
+                                              within(depth_.filteredError(), options_.converge_depth,
+                                                     depth_std_known_ ? depth_.filteredStd() : 0.0));
     if (finest) {
       summary.final_pose_std = poseStd(it.step_std);
       summary.final_pose_std.z_m = std::hypot(it.step_std(2), goal_depth_std_);
@@ -754,7 +759,10 @@ ServoSummary HybridServo::run(const std::function<void(const ServoIteration&)>& 
     parity = -parity;
   }
   return finish(StopReason::kIterationBudget,
-                "no convergence within " + std::to_string(options_.max_iterations) + " iterations");
+                "no convergence within " + std::to_string(options_.max_iterations) + " iterations" +
+                    (depth_unmeasured_ && options_.law == ServoLaw::kHybrid
+                         ? " (the depth response to the focus was not measurable on the desired view)"
+                         : ""));
 }
 
 }  // namespace semvs

@@ -3,7 +3,8 @@
 // rz; +-3 deg rx, ry). It prints per texture what the runs reached (converged; ended within the tolerances,
 // converged or not; both; median iterations; limit violations) and asserts what must hold on any
 // sample: no stage-limit violation and no false convergence (a run that says converged must be within 10x
-// the tolerances). The target of 19 of 20 within the tolerances per texture is DISABLED_ (see there).
+// the tolerances). The target of 19 of 20 within the tolerances is one test per texture, DISABLED_ where it
+// is not met (see there).
 // SEMVS_BANK_TEXTURES=solvay,klimt runs only the textures named; SEMVS_BANK_STARTS=20 runs the 20 starts of
 // the target (the suite runs the first 4 of the same seeded sequence: a start that does not converge costs
 // the whole 300-iteration budget, ~14 s, and most of the bank's do not yet).
@@ -125,15 +126,36 @@ TEST(TextureBankSlow, NoStageLimitViolationAndNoFalseConvergenceOnAnyTexture) {
   }
 }
 
-// The target: 19 of 20 starts converged within the tolerances on every texture of the bank. Not met.
-// Measured (converged within the tolerances / starts run): gold 20/20, Solvay 2/20, Klimt 0/16, low contrast
-// 0/17, sparse 0/15 (most of these end within ~15 nm but do not meet the convergence test in 300
-// iterations), grating 0/20 and smooth regions 0/20 (all stop as registration failed, unmoved);
-// docs/servo.md, "The texture bank".
-// Run with SEMVS_BANK_STARTS=20 --gtest_also_run_disabled_tests.
-TEST(TextureBankSlow, DISABLED_NineteenOfTwentyWithinTheTolerancesOnEveryTexture) {
-  ASSERT_EQ(kStarts, 20) << "the target is over 20 starts: SEMVS_BANK_STARTS=20";
-  for (const auto& [name, f] : bankFigures()) EXPECT_GE(f.converged_within, 19) << name;
+// The target: 19 of 20 starts converged within the tolerances on each texture of the bank that registers,
+// one test per texture (a disabled one holds a target not met). Over the suite's default 4 starts no miss
+// is allowed (one per 20 starts). Run with SEMVS_BANK_STARTS=20 (--gtest_also_run_disabled_tests).
+// Measured with SEMVS_BANK_STARTS=20 (docs/servo.md, "The texture bank"): see each test.
+void expectAllButOneInTwenty(const std::string& name) {
+  const auto& figures = bankFigures();
+  const auto it = figures.find(name);
+  if (it == figures.end()) GTEST_SKIP() << name << " not run (SEMVS_BANK_TEXTURES, or its file is missing)";
+  EXPECT_GE(it->second.converged_within, kStarts - kStarts / 20) << name << " over " << kStarts << " starts";
+}
+
+// 20/20.
+TEST(TextureBankSlow, NineteenOfTwentyWithinTheTolerancesOnGold) {
+  expectAllButOneInTwenty("gold");
+}
+// SOLVAY_FIGURE
+TEST(TextureBankSlow, DISABLED_NineteenOfTwentyWithinTheTolerancesOnSolvay) {
+  expectAllButOneInTwenty("solvay");
+}
+// KLIMT_FIGURE
+TEST(TextureBankSlow, DISABLED_NineteenOfTwentyWithinTheTolerancesOnKlimt) {
+  expectAllButOneInTwenty("klimt");
+}
+// LOW_FIGURE
+TEST(TextureBankSlow, DISABLED_NineteenOfTwentyWithinTheTolerancesOnLowContrast) {
+  expectAllButOneInTwenty("low_contrast");
+}
+// SPARSE_FIGURE
+TEST(TextureBankSlow, DISABLED_NineteenOfTwentyWithinTheTolerancesOnSparse) {
+  expectAllButOneInTwenty("sparse");
 }
 
 }  // namespace

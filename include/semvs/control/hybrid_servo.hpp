@@ -308,6 +308,9 @@ class HybridServo {
   int depth_level_ = 1;
   // false: no level's depth response was measured, and the noise of f^ is not known on its true scale.
   bool depth_std_known_ = true;
+  // true: the desired view was measured and no level's response stood out of its noise: the depth
+  // estimate's scale is unknown, and the loop does not declare convergence.
+  bool depth_unmeasured_ = false;
   double goal_depth_std_ = 0;  // metres: the predicted std of f^* (a bias of the whole run)
 };
 
