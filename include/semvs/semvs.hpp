@@ -34,6 +34,7 @@
 #include "semvs/devices/sim/beam_from_settings.hpp"
 #include "semvs/devices/sim/render_pyramid.hpp"
 #include "semvs/devices/sim/sample_texture.hpp"
+#include "semvs/devices/sim/scan_noise.hpp"
 #include "semvs/devices/sim/simulated_sem.hpp"
 #include "semvs/devices/sim/simulated_stage.hpp"
 #include "semvs/devices/sim/simulation.hpp"
@@ -53,6 +54,7 @@
 #include "semvs/control/levenberg_marquardt_law.hpp"
 
 #include "semvs/autofocus/autofocus_result.hpp"
+#include "semvs/autofocus/beam_fit.hpp"
 #include "semvs/autofocus/dynamic_autofocus.hpp"
 #include "semvs/autofocus/fit_autofocus.hpp"
 #include "semvs/autofocus/focus_error_stats.hpp"
@@ -71,6 +73,8 @@
 #include "semvs/calibration/linear_initialization.hpp"
 #include "semvs/calibration/model_selection.hpp"
 #include "semvs/calibration/pattern_detection.hpp"
+#include "semvs/calibration/stage_calibration.hpp"
+#include "semvs/calibration/stage_calibration_file.hpp"
 #include "semvs/calibration/view_outliers.hpp"
 
 #include "semvs/tracking/cao_model.hpp"
@@ -80,3 +84,4 @@
 #include "semvs/tracking/partial_pose.hpp"
 #include "semvs/tracking/particle_filter_depth.hpp"
 #include "semvs/tracking/template_tracker.hpp"
+#include "semvs/tracking/views_file.hpp"
