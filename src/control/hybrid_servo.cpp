@@ -42,6 +42,10 @@ const char* toString(StopReason r) {
 }
 
 namespace {
+
+// A measured depth response is used when it is at least this many times its own std.
+constexpr double kMinResponseSnr = 4.0;
+
 // A stage command refused or cut short by a stop() from another thread (or a frame refused as stopped on
 // request) ends the run as stopped, not as a fault: the operator (or a tool's interrupt) asked for it.
 StopReason stageStopReason(const Status& s, StopReason otherwise) {
@@ -101,6 +105,8 @@ void HybridServoOptions::validate() const {
   if (!(converge_k >= 0)) bad("converge_k: must be >= 0");
   if (depth_response_frames < 2) bad("depth_response_frames: must be >= 2");
   if (!(max_goal_depth_std >= 0)) bad("max_goal_depth_std: must be >= 0");
+  if (!(response_stop_snr >= kMinResponseSnr)) bad("response_stop_snr: must be >= 4");
+  if (!(response_stop_goal_std > 0)) bad("response_stop_goal_std: must be positive");
   if (!(converge_depth > 0)) bad("converge_depth: must be positive");
   if (depth_far_level < depth_level || depth_far_level > 5)
     bad("depth_far_level: must be in [depth_level, 5]");
@@ -130,9 +136,108 @@ struct LevelAccumulator {
   double mean() const { return n > 0 ? sum / n : 0.0; }
   double squaredDeviations() const { return std::max(0.0, sum_square - n * mean() * mean()); }
 };
+// Per candidate level, the accumulators at W + j wobble (index j + 2).
+using LevelAccumulators = std::vector<std::array<LevelAccumulator, 5>>;
 
-// A measured depth response is used when it is at least this many times its own std.
-constexpr double kMinResponseSnr = 4.0;
+// G of the candidate levels 0 .. n - 1 on one frame: the frame itself, then binned 2x2 from the level below
+// (the only G the level choice needs; a WobbleMeter per level would add its far estimate each time).
+class LevelGradientEnergy {
+ public:
+  explicit LevelGradientEnergy(int levels) : binned_(static_cast<std::size_t>(std::max(0, levels - 1))) {}
+  void add(const cv::Mat& frame, int j, LevelAccumulators* g) {
+    const cv::Mat* image = &frame;
+    for (std::size_t l = 0; l < g->size(); ++l) {
+      if (l > 0) {
+        binImage(*image, 1, &binned_[l - 1]);
+        image = &binned_[l - 1];
+      }
+      const double G = measureDefocus(*image, cv::Rect(), 3, false).gradient_energy;
+      (*g)[l][static_cast<std::size_t>(j + 2)].add(G);
+    }
+  }
+
+ private:
+  std::vector<cv::Mat> binned_;
+};
+
+// The desired view's per-level sharpness from the accumulators: G at +- wobble, their frame-to-frame std
+// pooled over the working distances, and the response where W +- 2 wobble and W are scanned.
+std::vector<DesiredView::LevelSharpness> levelSharpness(const LevelAccumulators& g, double wobble) {
+  std::vector<DesiredView::LevelSharpness> levels(g.size());
+  for (std::size_t l = 0; l < g.size(); ++l) {
+    // One noise for all working distances near the goal, pooled over them (more frames: a steadier std).
+    double squares = 0;
+    int n = 0, groups = 0;
+    for (const LevelAccumulator& a : g[l])
+      if (a.n > 0) squares += a.squaredDeviations(), n += a.n, ++groups;
+    const double sd = n > groups ? std::sqrt(squares / (n - groups)) : 0.0;
+    DesiredView::LevelSharpness& ls = levels[l];
+    const LevelAccumulator &m2 = g[l][0], &m1 = g[l][1], &z = g[l][2], &p1 = g[l][3], &p2 = g[l][4];
+    ls.G_plus = p1.mean(), ls.G_minus = m1.mean();
+    ls.G_plus_std = ls.G_minus_std = sd;
+    ls.frames_plus = p1.n, ls.frames_minus = m1.n;
+    ls.noise_dof = n - groups;
+    if (m2.n > 0 && z.n > 0 && p2.n > 0) {
+      // D(W0) = G(W0 + wobble) - G(W0 - wobble); dD/dW ~ (D(W + wobble) - D(W - wobble)) / (2 wobble).
+      ls.response = (p2.mean() - 2 * z.mean() + m2.mean()) / (2 * wobble);
+      ls.response_std = sd * std::sqrt(1.0 / p2.n + 4.0 / z.n + 1.0 / m2.n) / (2 * wobble);
+    }
+  }
+  return levels;
+}
+
+// A response at least kMinResponseSnr of its own std (setDesired uses it; a gain error within about 25 %).
+bool responseMeasured(const DesiredView::LevelSharpness& ls) {
+  return ls.response < 0 && ls.response_std > 0 && -ls.response > kMinResponseSnr * ls.response_std;
+}
+// The std of one pair's f^ (each frame's G scatter through the measured response), and of the goal f^*
+// (from the G means at +- wobble).
+double pairDepthStd(const DesiredView::LevelSharpness& ls) {
+  return std::hypot(ls.G_plus_std, ls.G_minus_std) / std::abs(ls.response);
+}
+double goalDepthStd(const DesiredView::LevelSharpness& ls) {
+  return pairDepthStd(ls) / std::sqrt(2.0) *
+         std::sqrt(1.0 / std::max(1, ls.frames_plus) + 1.0 / std::max(1, ls.frames_minus));
+}
+
+// Which of the response's frames the level setDesired would pick still needs (acquireDesired's rounds).
+struct ResponseNeed {
+  bool noise = true;     // all five working distances: the pair std may still matter to the loop
+  bool response = true;  // W +- 2 wobble and W
+  bool goal = true;      // W +- wobble
+};
+ResponseNeed responseNeed(const LevelAccumulators& g, double wobble, const HybridServoOptions& o) {
+  const std::vector<DesiredView::LevelSharpness> levels = levelSharpness(g, wobble);
+  const int last = static_cast<int>(levels.size()) - 1;
+  int best = -1;
+  double best_std = std::numeric_limits<double>::infinity();
+  for (int l = o.adapt_depth_level ? 0 : o.depth_level; l <= (o.adapt_depth_level ? last : o.depth_level);
+       ++l) {
+    if (l > last) break;
+    const DesiredView::LevelSharpness& ls = levels[static_cast<std::size_t>(l)];
+    if (responseMeasured(ls) && pairDepthStd(ls) < best_std) best = l, best_std = pairDepthStd(ls);
+  }
+  ResponseNeed need;
+  if (best < 0) {
+    // Before the first round the references already give the frames at +- wobble.
+    const bool scanned = std::any_of(levels.begin(), levels.end(),
+                                     [](const DesiredView::LevelSharpness& ls) { return ls.response != 0; });
+    if (!scanned) need.noise = need.goal = false;
+    return need;
+  }
+  const DesiredView::LevelSharpness& ls = levels[static_cast<std::size_t>(best)];
+  // A more precise pair std changes the loop's depth band only where the band widens with it: k std of
+  // the running mean above converge_depth. The mean over weights a(1 - a)^i of pairs whose neighbours
+  // share a frame has the std s sqrt(a), and the weight set from the noise keeps it at the target down to
+  // depth_min_filter: the band widens from s = converge_depth / (k sqrt(a_min)). Below that, by two std of
+  // the std's own uncertainty (1 / sqrt(2 dof) relative), the std only sets the weight.
+  const double upper = best_std * (1 + 2 / std::sqrt(2.0 * std::max(1, ls.noise_dof)));
+  const double a_min = o.depth_filter > 0 ? o.depth_filter : o.depth_min_filter;
+  need.noise = o.converge_k > 0 && upper * o.converge_k * std::sqrt(a_min) > o.converge_depth;
+  need.response = -ls.response < o.response_stop_snr * ls.response_std;
+  need.goal = goalDepthStd(ls) > o.response_stop_goal_std;
+  return need;
+}
 
 PoseStd poseStd(const Vector6d& sd) {
   PoseStd p;
@@ -160,14 +265,9 @@ Status acquireDesired(Microscope& sem, const HybridServoOptions& options, int fr
   // The candidate depth levels' G on every frame, per working distance W + j wobble (j = -2 .. 2; index
   // j + 2), for the level choice, the goal f^* and the noise of f^ (setDesired).
   const int candidate_levels = std::min(kMaxAdaptedDepthLevel, options.depth_far_level) + 1;
-  std::vector<WobbleMeter> level_meters;
-  for (int l = 0; l < candidate_levels; ++l)
-    level_meters.emplace_back(l, options.depth_far_level, options.depth_far_smoothing);
-  std::vector<std::array<LevelAccumulator, 5>> g(static_cast<std::size_t>(candidate_levels));
-  auto measureLevels = [&](const Frame& f, int j) {
-    for (std::size_t l = 0; l < g.size(); ++l)
-      g[l][static_cast<std::size_t>(j + 2)].add(level_meters[l].measure(asMat(f.image)).G);
-  };
+  LevelGradientEnergy level_G(candidate_levels);
+  LevelAccumulators g(static_cast<std::size_t>(candidate_levels));
+  auto measureLevels = [&](const Frame& f, int j) { level_G.add(asMat(f.image), j, &g); };
   Status result;
   // W +- wobble: the references (images and sharpness).
   for (int side : {+1, -1}) {
@@ -203,18 +303,24 @@ Status acquireDesired(Microscope& sem, const HybridServoOptions& options, int fr
   }
   // W + j wobble, j = 2 .. -2: the response of each level's pair difference to the working distance (a
   // second difference of G: on a faint texture it needs more frames than the references), and more frames
-  // at +- wobble for f^*.
+  // at +- wobble for f^*. In rounds of one frame per working distance, while the chosen level needs them.
   const bool response = result && options.measure_depth_response && frames > 1;
-  for (int j = 2; response && j >= -2; --j) {
-    Status s = sem.setWorkingDistance(W + j * wobble);
-    Frame f;
-    for (int k = 0; s && k < options.depth_response_frames; ++k) {
-      s = sem.acquire(&f);
-      if (s) measureLevels(f, j);
-    }
-    if (!s) {
-      result = s;
-      break;
+  int response_frames = 0;
+  for (int round = 0; response && result && round < options.depth_response_frames; ++round) {
+    ResponseNeed need;
+    if (options.adaptive_response_frames) need = responseNeed(g, wobble, options);
+    if (!need.noise && !need.response && !need.goal) break;
+    for (int j = 2; j >= -2; --j) {
+      if (!need.noise && !(std::abs(j) == 1 ? need.goal : need.response)) continue;
+      Status s = sem.setWorkingDistance(W + j * wobble);
+      Frame f;
+      if (s) s = sem.acquire(&f);
+      if (!s) {
+        result = s;
+        break;
+      }
+      measureLevels(f, j);
+      ++response_frames;
     }
   }
   const Status restore_wd = restoreWorkingDistance(sem, W);
@@ -223,26 +329,9 @@ Status acquireDesired(Microscope& sem, const HybridServoOptions& options, int fr
   out->working_distance = W;
   out->wobble = wobble;
   out->cMs = cMs;
-  std::vector<DesiredView::LevelSharpness> levels(g.size());
-  for (std::size_t l = 0; l < g.size(); ++l) {
-    // One noise for all working distances near the goal, pooled over them (more frames: a steadier std).
-    double squares = 0;
-    int n = 0, groups = 0;
-    for (const LevelAccumulator& a : g[l])
-      if (a.n > 0) squares += a.squaredDeviations(), n += a.n, ++groups;
-    const double sd = n > groups ? std::sqrt(squares / (n - groups)) : 0.0;
-    DesiredView::LevelSharpness& ls = levels[l];
-    const LevelAccumulator &m2 = g[l][0], &m1 = g[l][1], &z = g[l][2], &p1 = g[l][3], &p2 = g[l][4];
-    ls.G_plus = p1.mean(), ls.G_minus = m1.mean();
-    ls.G_plus_std = ls.G_minus_std = sd;
-    ls.frames_plus = p1.n, ls.frames_minus = m1.n;
-    if (m2.n > 0 && z.n > 0 && p2.n > 0) {
-      // D(W0) = G(W0 + wobble) - G(W0 - wobble); dD/dW ~ (D(W + wobble) - D(W - wobble)) / (2 wobble).
-      ls.response = (p2.mean() - 2 * z.mean() + m2.mean()) / (2 * wobble);
-      ls.response_std = sd * std::sqrt(1.0 / p2.n + 4.0 / z.n + 1.0 / m2.n) / (2 * wobble);
-    }
-  }
+  const std::vector<DesiredView::LevelSharpness> levels = levelSharpness(g, wobble);
   out->levels = frames > 1 ? levels : std::vector<DesiredView::LevelSharpness>();
+  out->response_frames = response_frames;
   return Status::ok();
 }
 
@@ -327,15 +416,13 @@ DepthFeature HybridServo::makeDepthFeature(const DesiredView& d) {
     // The measured response where it is measured well (4 std of its own: a gain error within about 25 %;
     // at 2 std a low-contrast start converged 13 um off, the response's error scaling the estimate), against
     // the model's, which the noise inflates 2 .. 250x on the bank's textures at level 0.
-    const bool measured =
-        ls.response < 0 && ls.response_std > 0 && -ls.response > kMinResponseSnr * ls.response_std;
+    const bool measured = responseMeasured(ls);
     if (measured) f.setMeasuredResponse(ls.response);
     const double sd = f.predictedPairStd(ls.G_plus_std, ls.G_minus_std);
     // A level whose response is not measured is not a candidate: its predicted noise is on the model's scale.
     if (measured && std::isfinite(sd) && sd < best_std) {
       best_std = sd, best = std::move(f), depth_level_ = l;
-      goal_depth_std_ = sd / std::sqrt(2.0) *
-                        std::sqrt(1.0 / std::max(1, ls.frames_plus) + 1.0 / std::max(1, ls.frames_minus));
+      goal_depth_std_ = goalDepthStd(ls);
     }
   }
   if (!std::isfinite(best_std)) {

@@ -40,10 +40,13 @@ TEST(HybridServoRegression, FiftySeededStartsConverge) {
   int good = 0, violations = 0;
   StagePose worst;
   std::vector<double> sv_min;
+  const DesiredView desired = test::acquireScenarioDesired(scene, HybridServoOptions());
+  std::vector<int> iterations;
   for (int k = 0; k < 50; ++k) {
     scene.stage.initial_pose = test::randomStart(scene.stage.desired_pose, gen);
     scene.sem.seed = 100 + k;
-    const test::ScenarioResult r = test::runScenario(scene, HybridServoOptions());
+    const test::ScenarioResult r = test::runScenario(scene, HybridServoOptions(), desired);
+    iterations.push_back(r.summary.iterations);
     printRun(k, r);
     const bool ok =
         r.summary.converged && r.summary.iterations <= 300 && test::withinIssueTolerances(r.error);
@@ -56,10 +59,12 @@ TEST(HybridServoRegression, FiftySeededStartsConverge) {
     ASSERT_EQ(r.summary.jacobian_singular_values.size(), 6u);
     sv_min.push_back(r.summary.jacobian_singular_values.back());
   }
+  std::sort(iterations.begin(), iterations.end());
   std::printf(
-      "%d / 50 converged within the tolerances; worst |error| %s; smallest singular value %.3g .. %.3g\n",
-      good, worst.toString().c_str(), *std::min_element(sv_min.begin(), sv_min.end()),
-      *std::max_element(sv_min.begin(), sv_min.end()));
+      "%d / 50 converged within the tolerances, median %.1f iterations; worst |error| %s; smallest singular "
+      "value %.3g .. %.3g\n",
+      good, 0.5 * (iterations[24] + iterations[25]), worst.toString().c_str(),
+      *std::min_element(sv_min.begin(), sv_min.end()), *std::max_element(sv_min.begin(), sv_min.end()));
   EXPECT_GE(good, 48);
   EXPECT_EQ(violations, 0);
 }
@@ -67,6 +72,8 @@ TEST(HybridServoRegression, FiftySeededStartsConverge) {
 TEST(HybridServoRegression, PhotometricOnlyLawDoesNotCorrectDepth) {
   Scene scene = defaultScene();
   std::mt19937 gen(77);
+  // The photometric-only law acquires the desired view as the hybrid one does (same wobble and levels).
+  const DesiredView desired = test::acquireScenarioDesired(scene, HybridServoOptions());
   for (int k = 0; k < 4; ++k) {
     scene.stage.initial_pose = test::randomStart(scene.stage.desired_pose, gen);
     // A clear depth offset, either sign.
@@ -74,7 +81,7 @@ TEST(HybridServoRegression, PhotometricOnlyLawDoesNotCorrectDepth) {
     scene.sem.seed = 300 + k;
     HybridServoOptions o;
     o.law = ServoLaw::kPhotometricOnly;
-    const test::ScenarioResult r = test::runScenario(scene, o);
+    const test::ScenarioResult r = test::runScenario(scene, o, desired);
     printRun(k, r);
     // Depth stays where the start put it: no vz is ever commanded. (Whether the in-plane DoFs converge
     // with the blur mismatch is not asked; the runs print it.)
@@ -84,7 +91,7 @@ TEST(HybridServoRegression, PhotometricOnlyLawDoesNotCorrectDepth) {
     EXPECT_GT(std::abs(r.error.z), 20e-6);
     EXPECT_GT(r.summary.iterations, 4);
     // The same start with the hybrid law corrects it.
-    const test::ScenarioResult h = test::runScenario(scene, HybridServoOptions());
+    const test::ScenarioResult h = test::runScenario(scene, HybridServoOptions(), desired);
     printRun(k, h);
     EXPECT_LT(std::abs(h.error.z), 1e-6);
   }
@@ -97,11 +104,12 @@ TEST(HybridServoRegression, DesiredPoseInFocusAndOutOfFocusOnEitherSide) {
     Scene scene = defaultScene();
     scene.stage.desired_pose.z = dz;
     std::mt19937 gen(dz > 0 ? 11 : dz < 0 ? 12 : 13);
+    const DesiredView desired = test::acquireScenarioDesired(scene, HybridServoOptions());
     for (int k = 0; k < 3; ++k) {
       scene.stage.initial_pose = test::randomStart(scene.stage.desired_pose, gen);
       if (k == 0) scene.stage.initial_pose.z = -dz;  // the mirror depth (for dz = 0: focus itself)
       scene.sem.seed = 400 + k;
-      const test::ScenarioResult r = test::runScenario(scene, HybridServoOptions());
+      const test::ScenarioResult r = test::runScenario(scene, HybridServoOptions(), desired);
       std::printf("desired z %+.0f um, start z %+.1f um: ", dz * 1e6, scene.stage.initial_pose.z * 1e6);
       printRun(k, r);
       SCOPED_TRACE(testing::Message() << "desired z " << dz << " start " << k);

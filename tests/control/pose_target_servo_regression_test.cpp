@@ -34,12 +34,13 @@ TEST(PoseTargetServoRegression, StreamedTargetsConvergeFromSeededStarts) {
   std::mt19937 gen(7);
   int converged = 0;
   const int runs = 4;
+  const DesiredView desired = test::acquireScenarioDesired(scene, HybridServoOptions{});
   for (int k = 0; k < runs; ++k) {
     Scene s = scene;
     s.stage.initial_pose = test::randomStart(scene.stage.desired_pose, gen);
     int moves = 0;
     const test::ScenarioResult r = test::runScenario(
-        s, HybridServoOptions{},
+        s, HybridServoOptions{}, desired,
         [&](Simulation&, const ServoIteration& it) { moves += it.phase != "register" ? 1 : 0; }, nullptr, {},
         poseTargetsOnly());
     SCOPED_TRACE(testing::Message() << "start " << s.stage.initial_pose.toString() << ": "

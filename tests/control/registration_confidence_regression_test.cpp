@@ -20,12 +20,13 @@ TEST(RegistrationConfidence, DesiredViewOutsideTheFieldStopsAsRegistrationFailed
   // 0.151, above the plain peak gate of 0.15: without the confidence it moved the stage.
   std::mt19937 gen(78);
   HybridServoOptions options;
+  const DesiredView desired = test::acquireScenarioDesired(scene, options);
   for (int k = 0; k < 12; ++k) {
     const StagePose start = test::outOfFieldStart(scene.stage.desired_pose, gen);
     scene.stage.initial_pose = start;
     std::vector<ServoIteration> history;
     const test::ScenarioResult r = test::runScenario(
-        scene, options, [&](Simulation&, const ServoIteration& it) { history.push_back(it); });
+        scene, options, desired, [&](Simulation&, const ServoIteration& it) { history.push_back(it); });
     const StagePose d = scene.stage.desired_pose;
     const StagePose moved{d.x + r.error.x - start.x,
                           d.y + r.error.y - start.y,
@@ -57,9 +58,10 @@ TEST(RegistrationConfidence, TrueMatchesAt1000xPassTheGates) {
     if (t.external && !std::filesystem::exists(t.path)) continue;
     const Scene scene = test::withBankTexture(base, name);
     std::mt19937 gen(2025);
+    const DesiredView desired = test::acquireScenarioDesired(scene, test::registrationOptions());
     for (int k = 0; k < 2; ++k) {
       const test::Confidence c =
-          test::firstRegistration(scene, test::randomStart(scene.stage.desired_pose, gen));
+          test::firstRegistration(scene, test::randomStart(scene.stage.desired_pose, gen), desired);
       std::printf("%s start %d: psr %.2f, second peak %.3f, home %d\n", name, k, c.psr, c.second_peak,
                   c.moved_home);
       EXPECT_TRUE(c.moved_home) << name << " start " << k;

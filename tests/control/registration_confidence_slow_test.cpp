@@ -23,9 +23,10 @@ TEST(RegistrationConfidenceSlow, TrueMatchesAreAboveTheThresholdAndViewsOutsideT
     if (t.external && !std::filesystem::exists(t.path)) continue;
     const Scene scene = test::withBankTexture(base, t.name);
     std::mt19937 gen(2024);
+    const DesiredView desired = test::acquireScenarioDesired(scene, test::registrationOptions());
     for (int k = 0; k < 10; ++k) {
       const test::Confidence c =
-          test::firstRegistration(scene, test::randomStart(scene.stage.desired_pose, gen));
+          test::firstRegistration(scene, test::randomStart(scene.stage.desired_pose, gen), desired);
       std::printf("1000x %-14s start %d: psr %6.2f, second peak %.3f, move brought the view home: %s\n",
                   t.name.c_str(), k, c.psr, c.second_peak, c.moved_home ? "yes" : "no");
       if (c.moved_home && c.second_peak < defaults.max_registration_second_peak) {
@@ -42,9 +43,10 @@ TEST(RegistrationConfidenceSlow, TrueMatchesAreAboveTheThresholdAndViewsOutsideT
   }
   const Scene far = test::outOfFieldScene();
   std::mt19937 gen(77);
+  const DesiredView far_desired = test::acquireScenarioDesired(far, test::registrationOptions());
   for (int k = 0; k < 20; ++k) {
     const test::Confidence c =
-        test::firstRegistration(far, test::outOfFieldStart(far.stage.desired_pose, gen));
+        test::firstRegistration(far, test::outOfFieldStart(far.stage.desired_pose, gen), far_desired);
     std::printf("5000x out of field start %d: psr %6.2f, second peak %.3f\n", k, c.psr, c.second_peak);
     false_max = std::max(false_max, c.psr);
     EXPECT_LT(c.psr, defaults.min_registration_psr) << "start " << k;

@@ -17,17 +17,24 @@ struct Confidence {
   bool moved_home = false;  // after one registration move the next estimate was within 4 px and 0.3 deg
 };
 
-// The first registration of a run from `start` with the confidence gates off, and whether the move it made
-// brought the view home (the second estimate small): a true match.
-inline Confidence firstRegistration(Scene scene, const StagePose& start) {
-  scene.stage.initial_pose = start;
+// The servo's options with the confidence gates off, for two registrations and no closed loop.
+inline HybridServoOptions registrationOptions() {
   HybridServoOptions o;
   o.min_registration_response = 0, o.min_registration_psr = 0, o.max_registration_second_peak = 1;
   o.registration_agreement = 1e9;
   o.max_registration_moves = 1;
   o.max_iterations = 4;  // two registrations, no closed loop
+  return o;
+}
+
+// The first registration of a run from `start` to `desired` (acquireScenarioDesired of the scene with
+// registrationOptions()) with the confidence gates off, and whether the move it made brought the view home
+// (the second estimate small): a true match.
+inline Confidence firstRegistration(Scene scene, const StagePose& start, const DesiredView& desired) {
+  scene.stage.initial_pose = start;
+  const HybridServoOptions o = registrationOptions();
   std::vector<ServoIteration> reg;
-  runScenario(scene, o, [&](Simulation&, const ServoIteration& it) {
+  runScenario(scene, o, desired, [&](Simulation&, const ServoIteration& it) {
     if (it.phase == "register") reg.push_back(it);
   });
   Confidence c;

@@ -35,24 +35,13 @@ using MicroscopeWrapper = std::function<std::unique_ptr<Microscope>(SimulatedSem
 // The same for the stage: empty, the servo drives the simulated stage directly.
 using StageWrapper = std::function<std::unique_ptr<Stage>(SimulatedStage&)>;
 
-// Desired frames: 8 per side at the scene's scan speed, averaged (noise / sqrt(8)).
-inline ScenarioResult runScenario(const Scene& scene, const HybridServoOptions& options,
-                                  const std::function<void(Simulation&, const ServoIteration&)>& hook = {},
-                                  std::shared_ptr<const SampleTexture> texture = nullptr,
-                                  const MicroscopeWrapper& wrap = {},
-                                  const SimulatedStageOptions& stage_options = {},
-                                  const StageWrapper& wrap_stage = {}) {
-  Scene s = scene;
-  const StagePose start = s.stage.initial_pose;
-  s.stage.initial_pose = s.stage.desired_pose;  // acquire the desired images first
-  Simulation sim = makeSimulation(s, texture, stage_options);
-  DesiredView desired;
-  const vpHomogeneousMatrix cMs = sim.sampleInSem(sim.clock->now());
-  Status st = acquireDesired(*sim.sem, options, 8, cMs, &desired);
-  if (!st) throw Error("acquireDesired: " + st.toString());
-  MoveOptions mo;
-  st = sim.stage->move(start, mo);
-  if (!st) throw Error("move to the start: " + st.toString());
+namespace detail {
+
+// The run from where the stage is in `sim` to the desired view, and the true errors afterwards.
+inline ScenarioResult runFromStart(Simulation& sim, const Scene& s, const DesiredView& desired,
+                                   const HybridServoOptions& options,
+                                   const std::function<void(Simulation&, const ServoIteration&)>& hook,
+                                   const MicroscopeWrapper& wrap, const StageWrapper& wrap_stage) {
   ScenarioResult r;
   r.initial_focus_error = sim.sem->focusError(sim.clock->now());
   const PhotometricCamera cam{s.sem.pxPerMetre(), s.sem.pyPerMetre(), sim.sem->u0(), sim.sem->v0()};
@@ -82,6 +71,57 @@ inline ScenarioResult runScenario(const Scene& scene, const HybridServoOptions& 
     for (unsigned j = 0; j < 3; ++j)
       r.drift_after_run_rad = std::max(r.drift_after_run_rad, std::abs(later[i][j] - before[i][j]));
   return r;
+}
+
+}  // namespace detail
+
+// Desired frames: 8 per side at the scene's scan speed, averaged (noise / sqrt(8)).
+inline ScenarioResult runScenario(const Scene& scene, const HybridServoOptions& options,
+                                  const std::function<void(Simulation&, const ServoIteration&)>& hook = {},
+                                  std::shared_ptr<const SampleTexture> texture = nullptr,
+                                  const MicroscopeWrapper& wrap = {},
+                                  const SimulatedStageOptions& stage_options = {},
+                                  const StageWrapper& wrap_stage = {}) {
+  Scene s = scene;
+  const StagePose start = s.stage.initial_pose;
+  s.stage.initial_pose = s.stage.desired_pose;  // acquire the desired images first
+  Simulation sim = makeSimulation(s, texture, stage_options);
+  DesiredView desired;
+  const vpHomogeneousMatrix cMs = sim.sampleInSem(sim.clock->now());
+  Status st = acquireDesired(*sim.sem, options, 8, cMs, &desired);
+  if (!st) throw Error("acquireDesired: " + st.toString());
+  MoveOptions mo;
+  st = sim.stage->move(start, mo);
+  if (!st) throw Error("move to the start: " + st.toString());
+  return detail::runFromStart(sim, s, desired, options, hook, wrap, wrap_stage);
+}
+
+// The desired view of a scene as runScenario acquires it (8 frames per side at the desired pose, the
+// response frames), once for the several starts a test runs to the same desired pose: a lab takes its
+// desired images once. Its simulation has a seed of its own, so that no run's frames repeat its noise.
+inline DesiredView acquireScenarioDesired(const Scene& scene, const HybridServoOptions& options,
+                                          std::shared_ptr<const SampleTexture> texture = nullptr) {
+  Scene s = scene;
+  s.stage.initial_pose = s.stage.desired_pose;
+  s.sem.seed = scene.sem.seed + 0x5eed0000u;
+  Simulation sim = makeSimulation(s, texture);
+  DesiredView desired;
+  const Status st = acquireDesired(*sim.sem, options, 8, sim.sampleInSem(sim.clock->now()), &desired);
+  if (!st) throw Error("acquireDesired: " + st.toString());
+  return desired;
+}
+
+// A run from the scene's initial pose to a desired view prepared by acquireScenarioDesired for the same
+// scene's desired pose (and options' wobble and depth levels).
+inline ScenarioResult runScenario(const Scene& scene, const HybridServoOptions& options,
+                                  const DesiredView& desired,
+                                  const std::function<void(Simulation&, const ServoIteration&)>& hook = {},
+                                  std::shared_ptr<const SampleTexture> texture = nullptr,
+                                  const MicroscopeWrapper& wrap = {},
+                                  const SimulatedStageOptions& stage_options = {},
+                                  const StageWrapper& wrap_stage = {}) {
+  Simulation sim = makeSimulation(scene, texture, stage_options);
+  return detail::runFromStart(sim, scene, desired, options, hook, wrap, wrap_stage);
 }
 
 // The servo's test box of starts around the desired pose: +-30 um (x, y), +-60 um (z), +-10 deg (rz),

@@ -54,10 +54,12 @@ BankFigures runBankTexture(const test::BankTexture& t) {
   std::mt19937 gen(2024);
   BankFigures f;
   std::vector<int> iterations;
+  // The desired view once per texture, as a lab would take it, for all the starts.
+  const DesiredView desired = test::acquireScenarioDesired(scene, HybridServoOptions(), texture);
   for (int k = 0; k < kStarts; ++k) {
     scene.stage.initial_pose = test::randomStart(scene.stage.desired_pose, gen);
     scene.sem.seed = 100 + k;
-    const test::ScenarioResult r = test::runScenario(scene, HybridServoOptions(), {}, texture);
+    const test::ScenarioResult r = test::runScenario(scene, HybridServoOptions(), desired, {}, texture);
     const StagePose& e = r.error;
     const bool within = test::withinIssueTolerances(e);  // where the run ended, converged or not
     f.converged += r.summary.converged;
@@ -86,39 +88,44 @@ bool selected(const std::string& name) {
   return ("," + std::string(e) + ",").find("," + name + ",") != std::string::npos;
 }
 
-// Each texture's figures, computed once for both tests of this file.
-const std::map<std::string, BankFigures>& bankFigures() {
-  static const std::map<std::string, BankFigures> figures = [] {
-    std::map<std::string, BankFigures> m;
-    for (const test::BankTexture& t : test::textureBank()) {
-      if (!selected(t.name)) continue;
-      if (t.external && !std::filesystem::exists(t.path)) {
-        std::printf("%s: %s missing (package visp-images-data), skipped\n", t.name.c_str(), t.path.c_str());
-        continue;
-      }
-      m[t.name] = runBankTexture(t);
-    }
-    std::printf(
-        "\ntexture          converged  within tolerances  both  median it  limit violations  false conv.  "
-        "stops\n");
-    for (const test::BankTexture& t : test::textureBank()) {
-      const auto it = m.find(t.name);
-      if (it == m.end()) continue;
-      const BankFigures& f = it->second;
-      std::string stops;
-      for (const auto& [reason, n] : f.stops) stops += reason + " " + std::to_string(n) + "; ";
-      std::printf("%-16s %5d/%d   %8d/%d      %4d   %7.1f   %10d   %12d      %s\n", t.name.c_str(),
-                  f.converged, kStarts, f.within, kStarts, f.converged_within, f.median_iterations,
-                  f.violations, f.false_convergence, stops.c_str());
-    }
-    std::fflush(stdout);
-    return m;
-  }();
-  return figures;
+// A texture's figures, computed once for the tests of this file (per texture: each per-texture target
+// runs as its own process and needs no other texture's runs). Null if not selected or its file is missing.
+const BankFigures* figuresOf(const test::BankTexture& t) {
+  static std::map<std::string, BankFigures> computed;
+  const auto it = computed.find(t.name);
+  if (it != computed.end()) return &it->second;
+  if (!selected(t.name)) return nullptr;
+  if (t.external && !std::filesystem::exists(t.path)) {
+    std::printf("%s: %s missing (package visp-images-data), skipped\n", t.name.c_str(), t.path.c_str());
+    return nullptr;
+  }
+  return &(computed[t.name] = runBankTexture(t));
+}
+
+// Every selected texture's figures, and their table.
+std::map<std::string, BankFigures> bankFigures() {
+  std::map<std::string, BankFigures> m;
+  for (const test::BankTexture& t : test::textureBank())
+    if (const BankFigures* f = figuresOf(t)) m[t.name] = *f;
+  std::printf(
+      "\ntexture          converged  within tolerances  both  median it  limit violations  false conv.  "
+      "stops\n");
+  for (const test::BankTexture& t : test::textureBank()) {
+    const auto it = m.find(t.name);
+    if (it == m.end()) continue;
+    const BankFigures& f = it->second;
+    std::string stops;
+    for (const auto& [reason, n] : f.stops) stops += reason + " " + std::to_string(n) + "; ";
+    std::printf("%-16s %5d/%d   %8d/%d      %4d   %7.1f   %10d   %12d      %s\n", t.name.c_str(), f.converged,
+                kStarts, f.within, kStarts, f.converged_within, f.median_iterations, f.violations,
+                f.false_convergence, stops.c_str());
+  }
+  std::fflush(stdout);
+  return m;
 }
 
 TEST(TextureBankSlow, NoStageLimitViolationAndNoFalseConvergenceOnAnyTexture) {
-  const auto& figures = bankFigures();
+  const auto figures = bankFigures();
   EXPECT_FALSE(figures.empty());
   for (const auto& [name, f] : figures) {
     EXPECT_EQ(f.violations, 0) << name;
@@ -131,10 +138,11 @@ TEST(TextureBankSlow, NoStageLimitViolationAndNoFalseConvergenceOnAnyTexture) {
 // is allowed (one per 20 starts). Run with SEMVS_BANK_STARTS=20 (--gtest_also_run_disabled_tests).
 // Measured with SEMVS_BANK_STARTS=20 (docs/servo.md, "The texture bank"): see each test.
 void expectAllButOneInTwenty(const std::string& name) {
-  const auto& figures = bankFigures();
-  const auto it = figures.find(name);
-  if (it == figures.end()) GTEST_SKIP() << name << " not run (SEMVS_BANK_TEXTURES, or its file is missing)";
-  EXPECT_GE(it->second.converged_within, kStarts - kStarts / 20) << name << " over " << kStarts << " starts";
+  const BankFigures* f = figuresOf(test::bankTexture(name));
+  if (!f) GTEST_SKIP() << name << " not run (SEMVS_BANK_TEXTURES, or its file is missing)";
+  std::printf("%s: %d of %d converged within the tolerances, median %.1f iterations\n", name.c_str(),
+              f->converged_within, kStarts, f->median_iterations);
+  EXPECT_GE(f->converged_within, kStarts - kStarts / 20) << name << " over " << kStarts << " starts";
 }
 
 // 20/20.

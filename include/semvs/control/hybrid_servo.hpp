@@ -131,7 +131,16 @@ struct HybridServoOptions {
   // estimate then uses the measured response d(G+ - G-)/dW instead of the model's slope where it is
   // measured well (DesiredView::LevelSharpness).
   bool measure_depth_response = true;
-  int depth_response_frames = 24;  // frames at each of W + j wobble, j = -2 .. 2, for the response and f^*
+  // At most this many frames at each of W + j wobble, j = -2 .. 2, for the response and f^*. They are
+  // scanned in rounds of one frame per working distance, and (adaptive_response_frames) only while the
+  // level setDesired would pick still needs them: its response below response_stop_snr times its own std,
+  // its goal f^* predicted noisier than response_stop_goal_std, or its pair noise possibly large enough to
+  // widen the depth band (k std above converge_depth, from the std's own uncertainty). A well-textured
+  // sample (gold) stops after a round or two; a faint one scans them all (docs/servo.md).
+  int depth_response_frames = 24;
+  bool adaptive_response_frames = true;
+  double response_stop_snr = 20;
+  double response_stop_goal_std = 0.15e-6;  // metres
   // A level whose goal f^* (from the desired frames' G means) is predicted noisier than this gets no wider
   // depth band than converge_depth: the loop cannot average that bias away (docs/servo.md).
   double max_goal_depth_std = 0.6e-6;
@@ -185,8 +194,10 @@ struct DesiredView {
     double G_plus_std = 0, G_minus_std = 0;  // frame-to-frame std (pooled over the working distances)
     int frames_plus = 0, frames_minus = 0;   // frames in G_plus, G_minus
     double response = 0, response_std = 0;
+    int noise_dof = 0;  // degrees of freedom of the std: frames minus working distances
   };
   std::vector<LevelSharpness> levels;
+  int response_frames = 0;  // frames acquireDesired scanned for the response, besides the references
 };
 
 // The predicted std of a remaining-displacement estimate, per DoF of the sample in the SEM frame.
@@ -198,8 +209,9 @@ struct PoseStd {
 // Acquires `frames` frames at W + wobble and at W - wobble (options.wobble) at the microscope's current
 // scan speed (the one the loop will run at), averages them into the references, records the per-frame
 // sharpness measures with the options' depth levels, and restores W. With frames > 1 it also records the
-// frame-to-frame scatter of G on levels 0 .. 2 and (measure_depth_response) scans depth_response_frames more
-// frames at each of W + 2 wobble, W, W - 2 wobble for the response (DesiredView::levels).
+// frame-to-frame scatter of G on levels 0 .. 2 and (measure_depth_response) scans up to
+// depth_response_frames more frames at each of W + j wobble, j = 2 .. -2, for the response and f^*
+// (DesiredView::levels; adaptive_response_frames: only as many as the chosen level needs).
 Status acquireDesired(Microscope& sem, const HybridServoOptions& options, int frames,
                       const vpHomogeneousMatrix& cMs, DesiredView* out);
 
