@@ -17,13 +17,16 @@ struct Confidence {
   bool moved_home = false;  // after one registration move the next estimate was within 4 px and 0.3 deg
 };
 
-// The servo's options with the confidence gates off, for two registrations and no closed loop.
+// The servo's options with the confidence gates off, for two registrations and no closed loop (the
+// references are acquired as with the defaults).
 inline HybridServoOptions registrationOptions() {
   HybridServoOptions o;
   o.min_registration_response = 0, o.min_registration_psr = 0, o.max_registration_second_peak = 1;
   o.registration_agreement = 1e9;
   o.max_registration_moves = 1;
   o.max_iterations = 4;  // two registrations, no closed loop
+  // Nor a depth estimate: the desired view's depth response (120 frames on a faint texture) plays no part.
+  o.measure_depth_response = false;
   return o;
 }
 
