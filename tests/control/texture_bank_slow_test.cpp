@@ -149,11 +149,11 @@ void expectAllButOneInTwenty(const std::string& name) {
 TEST(TextureBankSlow, NineteenOfTwentyWithinTheTolerancesOnGold) {
   expectAllButOneInTwenty("gold");
 }
-// SOLVAY_FIGURE
-TEST(TextureBankSlow, DISABLED_NineteenOfTwentyWithinTheTolerancesOnSolvay) {
+// 20/20 (median 45 iterations).
+TEST(TextureBankSlow, NineteenOfTwentyWithinTheTolerancesOnSolvay) {
   expectAllButOneInTwenty("solvay");
 }
-// KLIMT_FIGURE
+// 18/20: both misses converged with z just over 1 um.
 TEST(TextureBankSlow, DISABLED_NineteenOfTwentyWithinTheTolerancesOnKlimt) {
   expectAllButOneInTwenty("klimt");
 }
