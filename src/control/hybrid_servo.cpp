@@ -42,6 +42,10 @@ const char* toString(StopReason r) {
 }
 
 namespace {
+
+// A measured depth response is used when it is at least this many times its own std.
+constexpr double kMinResponseSnr = 4.0;
+
 // A stage command refused or cut short by a stop() from another thread (or a frame refused as stopped on
 // request) ends the run as stopped, not as a fault: the operator (or a tool's interrupt) asked for it.
 StopReason stageStopReason(const Status& s, StopReason otherwise) {
@@ -95,7 +99,15 @@ void HybridServoOptions::validate() const {
   if (!(depth_gain_fine > 0 && depth_gain_fine <= 1)) bad("depth_gain_fine: must be in (0, 1]");
   if (!(depth_gain_settle > 0 && depth_gain_settle <= 1)) bad("depth_gain_settle: must be in (0, 1]");
   if (!(settle_band >= 0)) bad("settle_band: must be >= 0");
-  if (!(depth_filter > 0 && depth_filter <= 1)) bad("depth_filter: must be in (0, 1]");
+  if (!(depth_filter >= 0 && depth_filter <= 1))
+    bad("depth_filter: must be in [0, 1] (0: from the measured noise)");
+  if (!(depth_min_filter > 0 && depth_min_filter <= 1)) bad("depth_min_filter: must be in (0, 1]");
+  if (!(converge_k >= 0)) bad("converge_k: must be >= 0");
+  if (depth_response_frames < 2) bad("depth_response_frames: must be >= 2");
+  if (!(max_goal_depth_std >= 0)) bad("max_goal_depth_std: must be >= 0");
+  if (!(response_stop_snr >= kMinResponseSnr)) bad("response_stop_snr: must be >= 4");
+  if (!(response_stop_goal_std > 0)) bad("response_stop_goal_std: must be positive");
+  if (!(converge_depth > 0)) bad("converge_depth: must be positive");
   if (depth_far_level < depth_level || depth_far_level > 5)
     bad("depth_far_level: must be in [depth_level, 5]");
   // gaussianSmooth's kernel holds at most 63 taps: sigma <= 10 px.
@@ -113,6 +125,127 @@ void HybridServoOptions::validate() const {
 
 namespace {
 
+// acquireDesired measures the depth levels 0 .. this for the choice (adapt_depth_level): above, a 1024-pixel
+// frame is binned to 128 pixels, too few for the sharpness of a fine texture.
+constexpr int kMaxAdaptedDepthLevel = 2;
+// Sum and sum of squares of G over frames at one working distance.
+struct LevelAccumulator {
+  int n = 0;
+  double sum = 0, sum_square = 0;
+  void add(double G) { ++n, sum += G, sum_square += G * G; }
+  double mean() const { return n > 0 ? sum / n : 0.0; }
+  double squaredDeviations() const { return std::max(0.0, sum_square - n * mean() * mean()); }
+};
+// Per candidate level, the accumulators at W + j wobble (index j + 2).
+using LevelAccumulators = std::vector<std::array<LevelAccumulator, 5>>;
+
+// G of the candidate levels 0 .. n - 1 on one frame: the frame itself, then binned 2x2 from the level below
+// (the only G the level choice needs; a WobbleMeter per level would add its far estimate each time).
+class LevelGradientEnergy {
+ public:
+  explicit LevelGradientEnergy(int levels) : binned_(static_cast<std::size_t>(std::max(0, levels - 1))) {}
+  void add(const cv::Mat& frame, int j, LevelAccumulators* g) {
+    const cv::Mat* image = &frame;
+    for (std::size_t l = 0; l < g->size(); ++l) {
+      if (l > 0) {
+        binImage(*image, 1, &binned_[l - 1]);
+        image = &binned_[l - 1];
+      }
+      const double G = measureDefocus(*image, cv::Rect(), 3, false).gradient_energy;
+      (*g)[l][static_cast<std::size_t>(j + 2)].add(G);
+    }
+  }
+
+ private:
+  std::vector<cv::Mat> binned_;
+};
+
+// The desired view's per-level sharpness from the accumulators: G at +- wobble, their frame-to-frame std
+// pooled over the working distances, and the response where W +- 2 wobble and W are scanned.
+std::vector<DesiredView::LevelSharpness> levelSharpness(const LevelAccumulators& g, double wobble) {
+  std::vector<DesiredView::LevelSharpness> levels(g.size());
+  for (std::size_t l = 0; l < g.size(); ++l) {
+    // One noise for all working distances near the goal, pooled over them (more frames: a steadier std).
+    double squares = 0;
+    int n = 0, groups = 0;
+    for (const LevelAccumulator& a : g[l])
+      if (a.n > 0) squares += a.squaredDeviations(), n += a.n, ++groups;
+    const double sd = n > groups ? std::sqrt(squares / (n - groups)) : 0.0;
+    DesiredView::LevelSharpness& ls = levels[l];
+    const LevelAccumulator &m2 = g[l][0], &m1 = g[l][1], &z = g[l][2], &p1 = g[l][3], &p2 = g[l][4];
+    ls.G_plus = p1.mean(), ls.G_minus = m1.mean();
+    ls.G_plus_std = ls.G_minus_std = sd;
+    ls.frames_plus = p1.n, ls.frames_minus = m1.n;
+    ls.noise_dof = n - groups;
+    if (m2.n > 0 && z.n > 0 && p2.n > 0) {
+      // D(W0) = G(W0 + wobble) - G(W0 - wobble); dD/dW ~ (D(W + wobble) - D(W - wobble)) / (2 wobble).
+      ls.response = (p2.mean() - 2 * z.mean() + m2.mean()) / (2 * wobble);
+      ls.response_std = sd * std::sqrt(1.0 / p2.n + 4.0 / z.n + 1.0 / m2.n) / (2 * wobble);
+    }
+  }
+  return levels;
+}
+
+// A response at least kMinResponseSnr of its own std (setDesired uses it; a gain error within about 25 %).
+bool responseMeasured(const DesiredView::LevelSharpness& ls) {
+  return ls.response < 0 && ls.response_std > 0 && -ls.response > kMinResponseSnr * ls.response_std;
+}
+// The std of one pair's f^ (each frame's G scatter through the measured response), and of the goal f^*
+// (from the G means at +- wobble).
+double pairDepthStd(const DesiredView::LevelSharpness& ls) {
+  return std::hypot(ls.G_plus_std, ls.G_minus_std) / std::abs(ls.response);
+}
+double goalDepthStd(const DesiredView::LevelSharpness& ls) {
+  return pairDepthStd(ls) / std::sqrt(2.0) *
+         std::sqrt(1.0 / std::max(1, ls.frames_plus) + 1.0 / std::max(1, ls.frames_minus));
+}
+
+// Which of the response's frames the level setDesired would pick still needs (acquireDesired's rounds).
+struct ResponseNeed {
+  bool noise = true;     // all five working distances: the pair std may still matter to the loop
+  bool response = true;  // W +- 2 wobble and W
+  bool goal = true;      // W +- wobble
+};
+ResponseNeed responseNeed(const LevelAccumulators& g, double wobble, const HybridServoOptions& o) {
+  const std::vector<DesiredView::LevelSharpness> levels = levelSharpness(g, wobble);
+  const int last = static_cast<int>(levels.size()) - 1;
+  int best = -1;
+  double best_std = std::numeric_limits<double>::infinity();
+  for (int l = o.adapt_depth_level ? 0 : o.depth_level; l <= (o.adapt_depth_level ? last : o.depth_level);
+       ++l) {
+    if (l > last) break;
+    const DesiredView::LevelSharpness& ls = levels[static_cast<std::size_t>(l)];
+    if (responseMeasured(ls) && pairDepthStd(ls) < best_std) best = l, best_std = pairDepthStd(ls);
+  }
+  ResponseNeed need;
+  if (best < 0) {
+    // Before the first round the references already give the frames at +- wobble.
+    const bool scanned = std::any_of(levels.begin(), levels.end(),
+                                     [](const DesiredView::LevelSharpness& ls) { return ls.response != 0; });
+    if (!scanned) need.noise = need.goal = false;
+    return need;
+  }
+  const DesiredView::LevelSharpness& ls = levels[static_cast<std::size_t>(best)];
+  // A more precise pair std changes the loop's depth band only where the band widens with it: k std of
+  // the running mean above converge_depth. The mean over weights a(1 - a)^i of pairs whose neighbours
+  // share a frame has the std s sqrt(a), and the weight set from the noise keeps it at the target down to
+  // depth_min_filter: the band widens from s = converge_depth / (k sqrt(a_min)). Below that, by two std of
+  // the std's own uncertainty (1 / sqrt(2 dof) relative), the std only sets the weight.
+  const double upper = best_std * (1 + 2 / std::sqrt(2.0 * std::max(1, ls.noise_dof)));
+  const double a_min = o.depth_filter > 0 ? o.depth_filter : o.depth_min_filter;
+  need.noise = o.converge_k > 0 && upper * o.converge_k * std::sqrt(a_min) > o.converge_depth;
+  need.response = -ls.response < o.response_stop_snr * ls.response_std;
+  need.goal = goalDepthStd(ls) > o.response_stop_goal_std;
+  return need;
+}
+
+PoseStd poseStd(const Vector6d& sd) {
+  PoseStd p;
+  p.x_m = sd(0), p.y_m = sd(1), p.z_m = sd(2);
+  p.rx_deg = rad2deg(sd(3)), p.ry_deg = rad2deg(sd(4)), p.rz_deg = rad2deg(sd(5));
+  return p;
+}
+
 // Sets W back after the wobble, a second time if the first attempt fails (one lost command on the link):
 // a run must not end with the SEM defocused by the wobble. The status of the last attempt.
 Status restoreWorkingDistance(Microscope& sem, double W) {
@@ -129,7 +262,14 @@ Status acquireDesired(Microscope& sem, const HybridServoOptions& options, int fr
   options.validate();
   const double W = sem.workingDistance(), wobble = options.wobble;
   WobbleMeter meter(options.depth_level, options.depth_far_level, options.depth_far_smoothing);
+  // The candidate depth levels' G on every frame, per working distance W + j wobble (j = -2 .. 2; index
+  // j + 2), for the level choice, the goal f^* and the noise of f^ (setDesired).
+  const int candidate_levels = std::min(kMaxAdaptedDepthLevel, options.depth_far_level) + 1;
+  LevelGradientEnergy level_G(candidate_levels);
+  LevelAccumulators g(static_cast<std::size_t>(candidate_levels));
+  auto measureLevels = [&](const Frame& f, int j) { level_G.add(asMat(f.image), j, &g); };
   Status result;
+  // W +- wobble: the references (images and sharpness).
   for (int side : {+1, -1}) {
     Status s = sem.setWorkingDistance(W + side * wobble);
     if (!s) {
@@ -146,6 +286,7 @@ Status acquireDesired(Microscope& sem, const HybridServoOptions& options, int fr
         break;
       }
       const WobbleSample w = meter.measure(asMat(f.image));
+      measureLevels(f, side);
       mean.G += w.G / frames, mean.G_far += w.G_far / frames,
           mean.dG_dvariance_far += w.dG_dvariance_far / frames;
       cv::Mat img;
@@ -160,12 +301,37 @@ Status acquireDesired(Microscope& sem, const HybridServoOptions& options, int fr
     (side > 0 ? out->image_plus : out->image_minus) = acc;
     (side > 0 ? out->plus : out->minus) = mean;
   }
+  // W + j wobble, j = 2 .. -2: the response of each level's pair difference to the working distance (a
+  // second difference of G: on a faint texture it needs more frames than the references), and more frames
+  // at +- wobble for f^*. In rounds of one frame per working distance, while the chosen level needs them.
+  const bool response = result && options.measure_depth_response && frames > 1;
+  int response_frames = 0;
+  for (int round = 0; response && result && round < options.depth_response_frames; ++round) {
+    ResponseNeed need;
+    if (options.adaptive_response_frames) need = responseNeed(g, wobble, options);
+    if (!need.noise && !need.response && !need.goal) break;
+    for (int j = 2; j >= -2; --j) {
+      if (!need.noise && !(std::abs(j) == 1 ? need.goal : need.response)) continue;
+      Status s = sem.setWorkingDistance(W + j * wobble);
+      Frame f;
+      if (s) s = sem.acquire(&f);
+      if (!s) {
+        result = s;
+        break;
+      }
+      measureLevels(f, j);
+      ++response_frames;
+    }
+  }
   const Status restore_wd = restoreWorkingDistance(sem, W);
   if (!result) return result;
   if (!restore_wd) return restore_wd;
   out->working_distance = W;
   out->wobble = wobble;
   out->cMs = cMs;
+  const std::vector<DesiredView::LevelSharpness> levels = levelSharpness(g, wobble);
+  out->levels = frames > 1 ? levels : std::vector<DesiredView::LevelSharpness>();
+  out->response_frames = response_frames;
   return Status::ok();
 }
 
@@ -176,6 +342,10 @@ DepthFeatureOptions HybridServoOptions::depthFeature() const {
   o.far_smoothing = depth_far_smoothing;
   o.far_switch = far_switch;
   o.filter = depth_filter;
+  o.min_filter = depth_min_filter;
+  // The running mean's std that makes k std equal to the tolerance: the tolerance then stays the band
+  // wherever the noise allows it.
+  o.filter_target_std = converge_depth / (converge_k > 0 ? converge_k : 2.0);
   return o;
 }
 
@@ -206,12 +376,99 @@ void HybridServo::setDesired(const DesiredView& d) {
   for (const PyramidStage& p : options_.pyramid) levels.push_back({p.level, p.smoothing_sigma, p.gradient});
   try {
     photometric_ = PhotometricPyramidFeature(d.image_plus, d.image_minus, camera_, plane, levels);
-    depth_ =
-        DepthFeature(d.image_plus, d.image_minus, d.plus, d.minus, d.wobble, beam_, options_.depthFeature());
+    depth_ = makeDepthFeature(d);
   } catch (const Error& e) {
     photometric_ = PhotometricPyramidFeature();
     throw Error(std::string("HybridServo::setDesired: ") + e.what());
   }
+}
+
+DepthFeature HybridServo::makeDepthFeature(const DesiredView& d) {
+  DepthFeatureOptions o = options_.depthFeature();
+  depth_level_ = o.level;
+  // Without the desired frames' measures the loop's own frame-to-frame noise of f^ includes the motion
+  // and the model's gain error: the tolerance alone applies to the depth, as before.
+  depth_std_known_ = false;
+  depth_unmeasured_ = false;
+  goal_depth_std_ = 0;
+  if (d.levels.empty() || static_cast<int>(d.levels.size()) <= o.level) {
+    return DepthFeature(d.image_plus, d.image_minus, d.plus, d.minus, d.wobble, beam_, o);
+  }
+  // The f^ of each candidate level, its noise predicted from the desired frames' scatter; the least noisy
+  // one (on a fine texture level 0 keeps the signal, on a coarse or low-contrast one binning averages the
+  // noise away first).
+  DepthFeature best;
+  double best_std = std::numeric_limits<double>::infinity();
+  const int last = options_.adapt_depth_level ? static_cast<int>(d.levels.size()) - 1 : o.level;
+  for (int l = options_.adapt_depth_level ? 0 : o.level; l <= last; ++l) {
+    const DesiredView::LevelSharpness& ls = d.levels[static_cast<std::size_t>(l)];
+    DepthFeatureOptions ol = o;
+    ol.level = l;
+    WobbleSample p = d.plus, m = d.minus;
+    p.G = ls.G_plus, m.G = ls.G_minus;
+    if (!(p.G > 0 && m.G > 0)) continue;
+    DepthFeature f;
+    try {
+      f = DepthFeature(d.image_plus, d.image_minus, p, m, d.wobble, beam_, ol);
+    } catch (const Error&) {
+      continue;  // no texture at this level
+    }
+    // The measured response where it is measured well (4 std of its own: a gain error within about 25 %;
+    // at 2 std a low-contrast start converged 13 um off, the response's error scaling the estimate), against
+    // the model's, which the noise inflates 2 .. 250x on the bank's textures at level 0.
+    const bool measured = responseMeasured(ls);
+    if (measured) f.setMeasuredResponse(ls.response);
+    const double sd = f.predictedPairStd(ls.G_plus_std, ls.G_minus_std);
+    // A level whose response is not measured is not a candidate: its predicted noise is on the model's scale.
+    if (measured && std::isfinite(sd) && sd < best_std) {
+      best_std = sd, best = std::move(f), depth_level_ = l;
+      goal_depth_std_ = goalDepthStd(ls);
+    }
+  }
+  if (!std::isfinite(best_std)) {
+    // No level's response stands out of its noise (a faint texture): the configured level and the model.
+    depth_level_ = o.level;
+    // Its noise is then on the model's scale, whose slope the noise inflates by an unknown factor: the stop
+    // rule does not widen the depth band (depth_std_known_ false). Nor can it trust the estimate inside the
+    // tolerance: on the low-contrast texture (model 9x too steep) runs declared convergence 10 .. 14 um off
+    // once the photometric bands were right. The depth is not measurable there: no convergence.
+    depth_unmeasured_ = true;
+    return DepthFeature(d.image_plus, d.image_minus, d.plus, d.minus, d.wobble, beam_, o);
+  }
+  depth_std_known_ = goal_depth_std_ <= options_.max_goal_depth_std;
+  best.setPriorErrorStd(best_std);
+  best.preferPrior(true);
+  return best;
+}
+
+Vector6d HybridServo::photometricStepStd(int rung, double axis_depth) const {
+  // The LM step delta = -A^-1 g with A = H + mu diag H, g = J^T e: for white noise of variance s^2 in e,
+  // Cov(g) = s^2 H, so Cov(delta) = s^2 A^-1 H A^-1 on the rung's DoFs. s^2 is the residual's mean square:
+  // near the goal the current frame's noise plus the averaged desired frames' (1/8 of it with 8 frames), so
+  // slightly above the frame-to-frame scatter.
+  const FeatureEquations& ph = photometric_eq_;
+  Vector6d sd = Vector6d::Zero();
+  if (ph.count < 1) return sd;
+  const Matrix6d T = HybridLaw::pointToOrigin(axis_depth);
+  const Matrix6d H = T.transpose() * ph.JtJ * T;
+  const std::array<bool, 6>& mask = options_.pyramid[static_cast<std::size_t>(rung)].dofs;
+  const double mu = law_.mu();
+  Matrix6d A = Matrix6d::Identity(), Hm = Matrix6d::Zero();
+  Vector6d scale = Vector6d::Ones();
+  for (int r = 0; r < 6; ++r) {
+    if (!mask[r]) continue;
+    for (int c = 0; c < 6; ++c)
+      if (mask[c]) A(r, c) = Hm(r, c) = H(r, c);
+    A(r, r) += mu * H(r, r);
+    if (!(A(r, r) > 0)) return Vector6d::Constant(std::numeric_limits<double>::infinity());
+    scale(r) = 1.0 / std::sqrt(A(r, r));  // Jacobi scaling: metres and radians differ by the lever arm
+  }
+  const Matrix6d As = scale.asDiagonal() * A * scale.asDiagonal();
+  const Matrix6d Ainv = scale.asDiagonal() * As.inverse() * scale.asDiagonal();
+  const double s2 = ph.squared_error / static_cast<double>(ph.count);
+  const Matrix6d C = s2 * Ainv * Hm * Ainv;
+  for (int i = 0; i < 6; ++i) sd(i) = mask[i] ? std::sqrt(std::max(0.0, C(i, i))) : 0.0;
+  return sd;
 }
 
 bool HybridServo::frameLost(const cv::Mat& image, std::string* why) const {
@@ -253,6 +510,9 @@ void HybridServo::fineStep(const cv::Mat& frame, int parity, int rung, const Sta
   out->desired_focus_error = depth_.desiredFocusError();
   out->mu = law_.mu();
   out->pose = pose;
+  out->step_std = photometricStepStd(rung, in.axis_depth);
+  out->filtered_depth_error = depth_.filteredValid() ? depth_.filteredError() : 0.0;
+  if (in.depth) out->step_std(2) = depth_.filteredStd();
 }
 
 Status HybridServo::applyCommand(const Vector6d& xi_in, const StagePose& pose, ServoIteration* it,
@@ -347,6 +607,7 @@ std::string registrationDistrust(const CoarseRegistration& reg, const CoarseRegi
 ServoSummary HybridServo::run(const std::function<void(const ServoIteration&)>& on_iteration) {
   if (photometric_.empty()) throw Error("HybridServo::run: setDesired() first");
   ServoSummary summary;
+  summary.depth_level = depth_level_;
   // Room for every iteration's record, so that the loop does not grow the history.
   summary.history.reserve(static_cast<std::size_t>(options_.max_iterations));
   frame_time_ = sem_.frameTime();
@@ -539,15 +800,23 @@ ServoSummary HybridServo::run(const std::function<void(const ServoIteration&)>& 
                                 &summary.jacobian_singular_values, &summary.photometric_singular_values);
     }
     const double pix = std::ldexp(1.0, ps.level) / camera_.px;
+    // Each DoF within its tolerance or, where the estimate is noisier than that, within k predicted std.
+    const double k = options_.converge_k;
+    auto within = [&](double value, double tolerance, double sd) {
+      return std::abs(value) < std::max(tolerance, k * sd);
+    };
     const bool depth_ok =
-        options_.law != ServoLaw::kHybrid ||
-        (depth_.filteredValid() && std::abs(depth_.filteredError()) < options_.converge_depth);
+        options_.law != ServoLaw::kHybrid || (!depth_unmeasured_ && depth_.filteredValid() &&
+                                              within(depth_.filteredError(), options_.converge_depth,
+                                                     depth_std_known_ ? depth_.filteredStd() : 0.0));
     if (finest) {
-      const bool small = std::abs(it.step(0)) < options_.converge_translation &&
-                         std::abs(it.step(1)) < options_.converge_translation &&
-                         std::abs(it.step(5)) < options_.converge_rotation_z &&
-                         std::abs(it.step(3)) < options_.converge_rotation_xy &&
-                         std::abs(it.step(4)) < options_.converge_rotation_xy && depth_ok;
+      summary.final_pose_std = poseStd(it.step_std);
+      summary.final_pose_std.z_m = std::hypot(it.step_std(2), goal_depth_std_);
+      const bool small = within(it.step(0), options_.converge_translation, it.step_std(0)) &&
+                         within(it.step(1), options_.converge_translation, it.step_std(1)) &&
+                         within(it.step(5), options_.converge_rotation_z, it.step_std(5)) &&
+                         within(it.step(3), options_.converge_rotation_xy, it.step_std(3)) &&
+                         within(it.step(4), options_.converge_rotation_xy, it.step_std(4)) && depth_ok;
       converged_count = small ? converged_count + 1 : 0;
       if (converged_count >= options_.converge_consecutive) {
         summary.history.push_back(it);
@@ -577,7 +846,10 @@ ServoSummary HybridServo::run(const std::function<void(const ServoIteration&)>& 
     parity = -parity;
   }
   return finish(StopReason::kIterationBudget,
-                "no convergence within " + std::to_string(options_.max_iterations) + " iterations");
+                "no convergence within " + std::to_string(options_.max_iterations) + " iterations" +
+                    (depth_unmeasured_ && options_.law == ServoLaw::kHybrid
+                         ? " (the depth response to the focus was not measurable on the desired view)"
+                         : ""));
 }
 
 }  // namespace semvs
