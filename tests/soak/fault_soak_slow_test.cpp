@@ -187,6 +187,10 @@ void servoEpisode(const Scene& base, const std::shared_ptr<const SampleTexture>&
   Simulation sim = makeSimulation(scene, texture, so);
   HybridServoOptions options;
   options.max_iterations = 200;
+  // The faults strike the run, not the desired view (taken before the faulty microscope is in place): the
+  // depth response's scan of up to 120 more frames per episode would double the soak's cost and test
+  // nothing more here; the servo then takes the beam model's slope, as it does for a view without one.
+  options.measure_depth_response = false;
   DesiredView view;
   Status st = acquireDesired(*sim.sem, options, 4, sim.sampleInSem(sim.clock->now()), &view);
   if (!st) throw Error("acquireDesired: " + st.toString());
