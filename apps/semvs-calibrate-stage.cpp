@@ -70,14 +70,21 @@ class RestoreDevices {
   RestoreDevices(semvs::Stage& stage, semvs::Microscope& sem, const semvs::StagePose& q0)
       : stage_(stage), sem_(sem), q0_(q0), wd_(sem.workingDistance()) {}
   ~RestoreDevices() {
-    if (!done_) restore();
+    if (done_) return;
+    // Unwinding: the error or the interrupt that ends the run is the one reported; a throw from here would
+    // end the process (std::terminate) without it.
+    try {
+      restore();
+    } catch (const Error&) {
+    }
   }
   RestoreDevices(const RestoreDevices&) = delete;
   RestoreDevices& operator=(const RestoreDevices&) = delete;
   // Throws semvs::Error if the stage or the SEM refuse.
   void restore() {
     done_ = true;
-    const semvs::Status moved = stage_.move(q0_);
+    // After Ctrl-C the stop is the operator's: no motion command follows it (docs/stage.md, "Threads").
+    const semvs::Status moved = semvs::cli::interrupted() ? semvs::Status() : stage_.move(q0_);
     const semvs::Status stopped = stage_.stop();
     const semvs::Status wd = sem_.setWorkingDistance(wd_);
     if (!moved) throw Error("restoring the stage to " + q0_.toString() + ": " + moved.toString());

@@ -6,6 +6,8 @@
 // any output is committed: the OutputSet removes its temporaries as the exception unwinds, cli::run() prints
 // one line and returns 128 + the signal (130 for SIGINT, 143 for SIGTERM). A second signal ends the process
 // at once, with the same exit code, after unlinking the temporaries (OutputSet::unlinkTemporariesNow()).
+// The same signal again from the same process within 1 s is not a second signal but a copy of the first:
+// timeout(1) signals the tool and then its process group.
 
 #include "semvs/devices/forwarding_microscope.hpp"
 

@@ -2,13 +2,14 @@
 // known warps is tracked within the tracker's synthetic targets, a jump beyond the tracker's search is
 // re-acquired by the coarse registration and a blank frame is reported lost, both said so in the CSV and
 // counted in the JSON; SIGINT ends the run with no output written.
-#include "test_support.hpp"
+#include "cli_test_support.hpp"
 
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include <signal.h>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
@@ -53,17 +54,9 @@ double num(const std::map<std::string, std::string>& row, const std::string& nam
   return it == row.end() ? NAN : std::stod(it->second);
 }
 
-std::string sceneCopy(const std::string& dir) {
-  std::string text = test::readFile(test::dataPath("scenes/default.yaml"));
-  const std::string relative = "../textures/gold.png";
-  text.replace(text.find(relative), relative.size(), test::dataPath("textures/gold.png"));
-  test::writeFile(dir + "/scene.yaml", text);
-  return dir + "/scene.yaml";
-}
-
 TEST(TrackCli, EveryBadArgumentIsOneLineNamingItAndExit2) {
   const std::string dir = test::scratchDirectory("TrackCliBad");
-  const std::string scene = sceneCopy(dir);
+  const std::string scene = test::sceneCopy(dir);
   const std::string out = " --output " + dir + "/t.csv";
   cv::imwrite(dir + "/one_0000.png", cv::Mat(64, 64, CV_8U, cv::Scalar(128)));
   test::writeFile(dir + "/curve.csv", "working_distance_m,sharpness\n");
@@ -178,7 +171,7 @@ TEST(TrackCli, ImageSequenceOfKnownWarpsIsTrackedAJumpReacquiredAndABlankFrameLo
 // the microscope's pixel size; the sample at rest stays where it was.
 TEST(TrackCli, DevicePluginRunHasThePoseFromTheMicroscopeAndNoTruth) {
   const std::string dir = test::scratchDirectory("TrackCliDevices");
-  test::writeFile(dir + "/devices.yaml", "scene: " + sceneCopy(dir) + "\n");
+  test::writeFile(dir + "/devices.yaml", "scene: " + test::sceneCopy(dir) + "\n");
   const std::string plugin =
       std::string(SEMVS_BINARY_DIR) + "/tests/devices/plugins/semvs_test_sim_devices.so";
   const test::CommandResult r =
@@ -198,28 +191,51 @@ TEST(TrackCli, DevicePluginRunHasThePoseFromTheMicroscopeAndNoTruth) {
   EXPECT_EQ(nlohmann::json::parse(test::readFile(dir + "/t.json"))["source"], "devices");
 }
 
-// DISABLED_: holds a defect found at the merge. In 2 of 3 runs on the project's machine the tool exits 130
-// after `timeout -s INT` without its "interrupted by SIGINT ... no outputs written" line (outputs and
-// temporaries are absent, as they should be); the other run passes. Not yet understood: the signal may reach
-// the tool where its handler does not report (see apps/semvs-track.cpp, the frame loop), or a default
-// disposition is still in place there. interrupt_cli_test's way (signal after a progress line) is the fix to
-// try.
-TEST(TrackCli, DISABLED_SigintStopsTheRunWithNoOutputWritten) {
-  const std::string dir = test::scratchDirectory("TrackCliSigint");
-  const std::string scene = sceneCopy(dir);
-  // timeout sends SIGINT after 3 s, well inside the 100000 frames asked for; --preserve-status keeps the
-  // tool's own exit code.
-  const test::CommandResult r =
-      test::runCommand("timeout --preserve-status -s INT 3 " + test::app("semvs-track") + " --scene " +
-                       scene + " --motion rotate:axis=z,speed_deg=1 --frames 100000 --output " + dir +
-                       "/t.csv --json " + dir + "/t.json");
-  EXPECT_EQ(r.exit_code, 130) << r.err;
-  EXPECT_NE(r.err.find("semvs-track: interrupted by SIGINT"), std::string::npos) << r.err;
-  EXPECT_NE(r.err.find("no outputs written"), std::string::npos) << r.err;
+// No output and no temporary left in `dir` by an interrupted run.
+void expectNothingWritten(const std::string& dir) {
   EXPECT_FALSE(fs::exists(dir + "/t.csv"));
   EXPECT_FALSE(fs::exists(dir + "/t.json"));
   for (const auto& e : fs::directory_iterator(dir))
     EXPECT_EQ(e.path().filename().string().find(".tmp"), std::string::npos) << e.path();
+}
+
+// As under `timeout -s INT`: SIGINT to the tool, then to its process group, so the tool takes it twice. The
+// copy was taken for an operator's second signal, which ends the process at once: exit 130 without the line.
+// The signal goes after the first frame's progress line, once the handlers exist (before cli::run installs
+// them SIGINT's default action ends the tool, with no line).
+TEST(TrackCli, SigintStopsTheRunWithNoOutputWritten) {
+  const std::string dir = test::scratchDirectory("TrackCliSigint");
+  const std::string scene = test::sceneCopy(dir);
+  const test::SignalledRun r = test::runAndSignalAsTimeout(
+      dir,
+      {test::app("semvs-track"), "--scene", scene, "--motion", "rotate:axis=z,speed_deg=1", "--frames",
+       "100000", "--output", dir + "/t.csv", "--json", dir + "/t.json"},
+      "semvs-track: 1 of 100000 (frame)", SIGINT);
+  ASSERT_TRUE(r.exited) << r.err;
+  EXPECT_EQ(r.exit_code, 130) << r.err;
+  EXPECT_EQ(
+      test::lastLine(r.err).rfind("semvs-track: interrupted by SIGINT: tracking: stopped by request", 0), 0u)
+      << r.err;
+  EXPECT_NE(r.err.find("no outputs written"), std::string::npos) << r.err;
+  expectNothingWritten(dir);
+}
+
+// In the start-up's focus sweep (--depth), before the first tracked frame: the same line, "during the focus
+// sweep".
+TEST(TrackCli, SigintInTheFocusSweepStopsTheRunWithNoOutputWritten) {
+  const std::string dir = test::scratchDirectory("TrackCliSigintSweep");
+  const std::string scene = test::sceneCopy(dir);
+  const test::SignalledRun r =
+      test::runAndSignalAsTimeout(dir,
+                                  {test::app("semvs-track"), "--scene", scene, "--depth", "--frames",
+                                   "100000", "--output", dir + "/t.csv", "--json", dir + "/t.json"},
+                                  "semvs-track: 1 of 33 (focus sweep)", SIGINT);
+  ASSERT_TRUE(r.exited) << r.err;
+  EXPECT_EQ(r.exit_code, 130) << r.err;
+  EXPECT_EQ(test::lastLine(r.err),
+            "semvs-track: interrupted by SIGINT: during the focus sweep; no outputs written")
+      << r.err;
+  expectNothingWritten(dir);
 }
 
 }  // namespace
