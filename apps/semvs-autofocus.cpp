@@ -167,10 +167,7 @@ int main(int argc, char** argv) {
     semvs::cli::declareSceneInputs(outputs, scene_file, scene);
     semvs::cli::declareRunOutputs(outputs, {json_out, log_out, plots_dir},
                                   {std::begin(kPlotFiles), std::end(kPlotFiles)});
-    if (devices.fromPlugin()) {
-      outputs.addInput(devices.plugin, "--devices");
-      outputs.addInput(devices.config, "--device-config");
-    }
+    semvs::cli::declareDeviceInputs(outputs, devices);
     if (!beam_out.empty()) outputs.addOutput(beam_out, "--beam-output");
     outputs.check();
     semvs::Simulation sim;

@@ -154,10 +154,7 @@ int main(int argc, char** argv) {
     outputs.addInput(camera_file, "--camera");
     outputs.addInput(pattern_file, "--pattern");
     if (!scene_file.empty()) outputs.addInput(scene_file, "--scene");
-    if (devices.fromPlugin()) {
-      outputs.addInput(devices.plugin, "--devices");
-      outputs.addInput(devices.config, "--device-config");
-    }
+    semvs::cli::declareDeviceInputs(outputs, devices);
     outputs.addOutput(output, "--output");
     if (!report.empty()) outputs.addOutput(report, "--report");
     outputs.check();

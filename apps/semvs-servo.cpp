@@ -199,10 +199,7 @@ int main(int argc, char** argv) {
     if (!beam_file.empty()) outputs.addInput(beam_file, "--beam");
     semvs::cli::declareRunOutputs(outputs, {json_out, log_out, plots_dir},
                                   {std::begin(kPlotFiles), std::end(kPlotFiles)});
-    if (devices.fromPlugin()) {
-      outputs.addInput(devices.plugin, "--devices");
-      outputs.addInput(devices.config, "--device-config");
-    }
+    semvs::cli::declareDeviceInputs(outputs, devices);
     outputs.check();
     const std::optional<semvs::CameraModel> file_camera = loadServoCamera(camera_file);
     std::optional<semvs::StageCalibrationFile> file_stage;

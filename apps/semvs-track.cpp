@@ -415,10 +415,7 @@ int main(int argc, char** argv) {
       scene = semvs::loadScene(scene_file);
       semvs::cli::declareSceneInputs(outputs, scene_file, *scene);
     }
-    if (devices.fromPlugin()) {
-      outputs.addInput(devices.plugin, "--devices");
-      outputs.addInput(devices.config, "--device-config");
-    }
+    semvs::cli::declareDeviceInputs(outputs, devices);
     if (!camera_file.empty()) outputs.addInput(camera_file, "--camera");
     if (!focus_curve_file.empty()) outputs.addInput(focus_curve_file, "--focus-curve");
     // The sequence: its first index and the frames in it (up to --frames after the first).

@@ -23,4 +23,10 @@ LoadedDevices openDevices(const DeviceOptions& options) {
   return loadDevicePlugin(options.plugin, options.config);
 }
 
+void declareDeviceInputs(OutputSet& outputs, const DeviceOptions& options) {
+  if (!options.fromPlugin()) return;
+  outputs.addInput(options.plugin, "--devices");
+  outputs.addInput(options.config, "--device-config");
+}
+
 }  // namespace semvs::cli

@@ -3,6 +3,7 @@
 // "Plugins"). Without them a tool uses the simulated pair of its --scene.
 
 #include "semvs/devices/plugin.hpp"
+#include "semvs/io/output_set.hpp"
 
 #include <CLI/CLI.hpp>
 
@@ -21,5 +22,7 @@ CLI::Option* addDeviceOptions(CLI::App& app, DeviceOptions* options);
 
 // The plugin's devices. Throws semvs::UsageError, one line naming the plugin or the config (exit 2).
 LoadedDevices openDevices(const DeviceOptions& options);
+// With --devices: the plugin and its config are inputs of `outputs` (no output may be one of them).
+void declareDeviceInputs(OutputSet& outputs, const DeviceOptions& options);
 
 }  // namespace semvs::cli

@@ -1,9 +1,8 @@
 // semvs-calibrate-stage's command line and semvs-autofocus --beam-output: usage errors are one line and exit
 // 2, nothing is written on a failure, and the beam file written is the one loadBeamModel reads.
-#include "semvs/calibration/calibration_io.hpp"
+#include "cli_test_support.hpp"
 #include "semvs/calibration/stage_calibration_file.hpp"
 #include "semvs/io/scene.hpp"
-#include "test_support.hpp"
 
 #include <gtest/gtest.h>
 
@@ -16,43 +15,33 @@ class CalibrateStageCli : public ::testing::Test {
  protected:
   void SetUp() override { dir_ = test::scratchDirectory("CalibrateStageCli"); }
   std::string camera(CameraModelKind kind) {
-    CalibrationFile f;
-    f.model = kind;
-    f.width = 1024, f.height = 768;
-    f.px = f.py = kind == CameraModelKind::kParallel ? 8.97e6 : 1.8e5;
-    f.u0 = 511.5, f.v0 = 383.5, f.rms_px = 0.1;
-    const std::string path = dir_ + "/calib_" + toString(kind) + ".yaml";
-    saveCalibrationYaml(f, path);
-    return path;
+    const double px = kind == CameraModelKind::kParallel ? 8.97e6 : 1.8e5;
+    return test::writeCalibration(dir_ + "/calib_" + toString(kind) + ".yaml", kind, 1024, 768, px, px);
   }
   test::CommandResult tool(const std::string& args) {
     return test::runCommand("timeout 300 " + test::app("semvs-calibrate-stage") + " --pattern " +
                             test::dataPath("patterns/chessboard_9x7_5um.yaml") + " " + args);
   }
-  void expectOneLine(const test::CommandResult& r, int code, const std::string& must_contain) {
-    EXPECT_EQ(r.exit_code, code) << r.err;
-    EXPECT_EQ(test::lineCount(r.err), 1) << r.err;
-    EXPECT_NE(r.err.find(must_contain), std::string::npos) << "expected: " << must_contain << "\n" << r.err;
-  }
   std::string dir_;
 };
 
 TEST_F(CalibrateStageCli, NeitherSceneNorDevicesIsAUsageError) {
-  expectOneLine(tool("--camera " + camera(CameraModelKind::kParallel) + " --output " + dir_ + "/s.yaml"), 2,
-                "one of --scene or --devices");
+  test::expectOneLine(
+      tool("--camera " + camera(CameraModelKind::kParallel) + " --output " + dir_ + "/s.yaml"), 2,
+      "one of --scene or --devices");
   EXPECT_FALSE(std::filesystem::exists(dir_ + "/s.yaml"));
 }
 
 TEST_F(CalibrateStageCli, ViewsOutsideTheirRangeAreAUsageError) {
-  expectOneLine(tool("--scene " + test::dataPath("scenes/default.yaml") + " --camera " +
-                     camera(CameraModelKind::kParallel) + " --views 3 --output " + dir_ + "/s.yaml"),
-                2, "--views");
+  test::expectOneLine(tool("--scene " + test::dataPath("scenes/default.yaml") + " --camera " +
+                           camera(CameraModelKind::kParallel) + " --views 3 --output " + dir_ + "/s.yaml"),
+                      2, "--views");
 }
 
 TEST_F(CalibrateStageCli, APerspectiveCameraIsAUsageErrorAndNothingIsWritten) {
-  expectOneLine(tool("--scene " + test::dataPath("scenes/default.yaml") + " --camera " +
-                     camera(CameraModelKind::kPerspective) + " --output " + dir_ + "/s.yaml"),
-                2, "parallel");
+  test::expectOneLine(tool("--scene " + test::dataPath("scenes/default.yaml") + " --camera " +
+                           camera(CameraModelKind::kPerspective) + " --output " + dir_ + "/s.yaml"),
+                      2, "parallel");
   EXPECT_FALSE(std::filesystem::exists(dir_ + "/s.yaml"));
 }
 
@@ -62,7 +51,7 @@ TEST_F(CalibrateStageCli, APoseOutsideTheTravelIsRefusedBeforeAnyMoveAndNothingI
       tool("--scene " + test::dataPath("scenes/default.yaml") + " --camera " +
            camera(CameraModelKind::kParallel) + " --rotation 10 --output " + dir_ + "/s.yaml");
   if (r.exit_code == 0) GTEST_SKIP() << "the plan fits the travel: " << r.err;
-  expectOneLine(r, 1, "outside the stage's travel");
+  test::expectOneLine(r, 1, "outside the stage's travel");
   EXPECT_FALSE(std::filesystem::exists(dir_ + "/s.yaml"));
 }
 
@@ -83,7 +72,7 @@ TEST_F(CalibrateStageCli, BeamOutputWithAnotherMethodIsAUsageError) {
   const test::CommandResult r = test::runCommand("timeout 300 " + test::app("semvs-autofocus") + " --scene " +
                                                  test::dataPath("scenes/default.yaml") +
                                                  " --method fit --beam-output " + dir_ + "/b.yaml");
-  expectOneLine(r, 2, "--beam-output needs --method sweep");
+  test::expectOneLine(r, 2, "--beam-output needs --method sweep");
   EXPECT_FALSE(std::filesystem::exists(dir_ + "/b.yaml"));
 }
 

@@ -1,7 +1,7 @@
 // What the tools accept as input: only regular files (a FIFO, a directory or a device is refused at once, as
 // a usage error), numbers that are finite and within their documented bounds, no empty paths, image headers
 // checked before decoding; each refusal one line on stderr naming the file or the option.
-#include "test_support.hpp"
+#include "cli_test_support.hpp"
 
 #include <opencv2/imgcodecs.hpp>
 
@@ -28,13 +28,6 @@ test::CommandResult runTool(const std::string& tool, const std::string& args, co
   return test::runCommand("cd " + cwd + " && timeout 30 " + test::app(tool) + " " + args);
 }
 
-void expectOneLine(const test::CommandResult& r, int code, const std::string& must_contain,
-                   const std::string& args) {
-  EXPECT_EQ(r.exit_code, code) << args << "\n" << r.err;
-  EXPECT_EQ(test::lineCount(r.err), 1) << args << "\n" << r.err;
-  EXPECT_NE(r.err.find(must_contain), std::string::npos) << args << "\n" << r.err;
-}
-
 TEST(InputsCli, FifoAsSceneIsRefusedAtOnceAsUsage) {
   const std::string dir = test::scratchDirectory("InputsCliFifo");
   const std::string fifo = dir + "/scene.yaml";
@@ -44,7 +37,7 @@ TEST(InputsCli, FifoAsSceneIsRefusedAtOnceAsUsage) {
                              (tool == std::string("semvs-simulate")    ? " --frame " + dir + "/f.png"
                               : tool == std::string("semvs-autofocus") ? " --method fit"
                                                                        : "");
-    expectOneLine(runTool(tool, args), 2, fifo + ": is a FIFO (named pipe)", args);
+    test::expectOneLine(runTool(tool, args), 2, fifo + ": is a FIFO (named pipe)", args);
   }
 }
 
@@ -52,16 +45,16 @@ TEST(InputsCli, DirectoryAsSceneIsRefusedAsUsage) {
   const std::string dir = test::scratchDirectory("InputsCliDirectory");
   const std::string args = "--scene " + dir + " --frame " + dir + "/f.png";
   const test::CommandResult r = runTool("semvs-simulate", args);
-  expectOneLine(r, 2, dir + ": is a directory, expected a scene file", args);
+  test::expectOneLine(r, 2, dir + ": is a directory, expected a scene file", args);
   EXPECT_EQ(r.err.find("basic_filebuf"), std::string::npos) << r.err;
 }
 
 TEST(InputsCli, DevZeroAsPatternIsRefusedAsUsage) {
   const std::string dir = test::scratchDirectory("InputsCliDevZero");
   std::string args = "--scene " + defaultScene() + " --calibration-set 2 --pattern /dev/zero --out " + dir;
-  expectOneLine(runTool("semvs-simulate", args), 2, "/dev/zero: is a device", args);
+  test::expectOneLine(runTool("semvs-simulate", args), 2, "/dev/zero: is a device", args);
   args = "--pattern /dev/zero --model parallel --output " + dir + "/c.yaml " + kGrid + "1.pgm";
-  expectOneLine(runTool("semvs-calibrate", args), 2, "/dev/zero: is a device", args);
+  test::expectOneLine(runTool("semvs-calibrate", args), 2, "/dev/zero: is a device", args);
 }
 
 TEST(InputsCli, NanAndInfiniteNumbersAreUsageErrors) {
@@ -70,17 +63,17 @@ TEST(InputsCli, NanAndInfiniteNumbersAreUsageErrors) {
     const std::string args = "--pattern " + test::dataPath("patterns/chessboard_9x7_5um.yaml") +
                              " --model parallel --magnification " + value + " --output " + dir + "/c.yaml " +
                              kGrid + "1.pgm";
-    expectOneLine(runTool("semvs-calibrate", args), 2, "--magnification", args);
+    test::expectOneLine(runTool("semvs-calibrate", args), 2, "--magnification", args);
   }
   const std::string args = "--scene " + defaultScene() + " --method fit --initial-defocus nan";
-  expectOneLine(runTool("semvs-autofocus", args), 2, "--initial-defocus", args);
+  test::expectOneLine(runTool("semvs-autofocus", args), 2, "--initial-defocus", args);
 }
 
 TEST(InputsCli, FramesBeyondTheBudgetAreUsageErrors) {
   for (const char* method : {"dynamic", "fit"}) {
     for (const char* frames : {"100000000", "2147483647"}) {
       const std::string args = "--scene " + defaultScene() + " --method " + method + " --frames " + frames;
-      expectOneLine(runTool("semvs-autofocus", args), 2, "--frames", args);
+      test::expectOneLine(runTool("semvs-autofocus", args), 2, "--frames", args);
     }
   }
 }
@@ -102,7 +95,7 @@ TEST(InputsCli, EmptyOutputPathsAreUsageErrors) {
   };
   for (const Case& c : cases) {
     const test::CommandResult r = runTool(c.tool, c.args, dir);  // "" would mean dir itself
-    expectOneLine(r, 2, c.option, c.args);
+    test::expectOneLine(r, 2, c.option, c.args);
     EXPECT_NE(r.err.find("empty"), std::string::npos) << r.err;
   }
   EXPECT_TRUE(fs::is_empty(dir));
@@ -118,7 +111,8 @@ TEST(InputsCli, SceneBeyondTheRenderBudgetFailsFastNamingTheKey) {
   text.replace(text.find("../textures"), 11, test::dataPath("textures"));
   std::ofstream(dir + "/scene.yaml") << text;
   const std::string args = "--scene " + dir + "/scene.yaml --frame " + dir + "/f.png";
-  expectOneLine(runTool("semvs-simulate", args), 1, "scene.yaml: key 'sem.aperture': the beam blur", args);
+  test::expectOneLine(runTool("semvs-simulate", args), 1, "scene.yaml: key 'sem.aperture': the beam blur",
+                      args);
   EXPECT_FALSE(fs::exists(dir + "/f.png"));
 }
 
@@ -170,7 +164,7 @@ TEST(InputsCli, UnreachableDesiredPoseNamesItsKey) {
   std::ofstream(dir + "/scene.yaml") << text;
   const std::string args = "--scene " + dir + "/scene.yaml";
   const test::CommandResult r = runTool("semvs-servo", args);
-  expectOneLine(r, 1, "scene.yaml: key 'stage.desired_pose'", args);
+  test::expectOneLine(r, 1, "scene.yaml: key 'stage.desired_pose'", args);
   EXPECT_EQ(r.err.find("initial_pose"), std::string::npos) << r.err;
 }
 
@@ -215,7 +209,7 @@ TEST(InputsCli, ChessboardOfTwoColumnsIsRefusedInOneLineNamingTheKey) {
   const std::string args = "--pattern " + dir + "/board.yaml --model perspective --output " + dir +
                            "/c.yaml " + kGrid + "1.pgm " + kGrid + "2.pgm";
   const test::CommandResult r = runTool("semvs-calibrate", args);
-  expectOneLine(r, 1, "board.yaml': key 'cols': expected an integer in [3, 200]", args);
+  test::expectOneLine(r, 1, "board.yaml': key 'cols': expected an integer in [3, 200]", args);
   expectOnlyOwnLines(r, "semvs-calibrate");
 }
 
@@ -235,7 +229,7 @@ TEST(InputsCli, MotionWithAKeyTwiceOrBeyondTheStageIsAUsageError) {
     const std::string args =
         "--scene " + defaultScene() + " --method dynamic --frames 2 --motion '" + c.motion + "'";
     const test::CommandResult r = runTool("semvs-autofocus", args);
-    expectOneLine(r, 2, "--motion", args);
+    test::expectOneLine(r, 2, "--motion", args);
     EXPECT_NE(r.err.find(c.must_contain), std::string::npos) << args << "\n" << r.err;
   }
 }

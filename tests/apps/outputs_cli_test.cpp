@@ -1,7 +1,7 @@
 // The tools' outputs never destroy anything (docs/outputs.md): an output onto a device node or a FIFO, or
 // onto one of the run's inputs, is refused with exit 2 and one line naming it; a run whose later output
 // fails leaves the earlier ones as they were; a focus sweep is checked whole before its first frame.
-#include "test_support.hpp"
+#include "cli_test_support.hpp"
 
 #include <gtest/gtest.h>
 
@@ -18,25 +18,14 @@ namespace {
 
 namespace fs = std::filesystem;
 
-// A copy of the default scene in `dir`, its texture named by absolute path.
-std::string writeScene(const std::string& dir, const std::string& name = "scene.yaml") {
-  std::string text = test::readFile(test::dataPath("scenes/default.yaml"));
-  const std::string relative = "../textures/gold.png";
-  text.replace(text.find(relative), relative.size(), test::dataPath("textures/gold.png"));
-  test::writeFile(dir + "/" + name, text);
-  return dir + "/" + name;
-}
-
 // Exit 2 with one line on stderr that contains `what`.
 void expectRefused(const test::CommandResult& r, const std::string& what) {
-  EXPECT_EQ(r.exit_code, 2) << r.err;
-  EXPECT_EQ(test::lineCount(r.err), 1) << r.err;
-  EXPECT_NE(r.err.find(what), std::string::npos) << "expected '" << what << "' in: " << r.err;
+  test::expectOneLine(r, 2, what);
 }
 
 TEST(OutputsCli, ServoLogOntoTheSceneIsRefusedAndTheSceneKept) {
   const std::string dir = test::scratchDirectory("OutputsServoScene");
-  const std::string scene = writeScene(dir);
+  const std::string scene = test::sceneCopy(dir);
   const std::string before = test::readFile(scene);
   const test::CommandResult r = test::runCommand(test::app("semvs-servo") + " --scene " + scene + " --log " +
                                                  scene + " --max-iterations 2");
@@ -46,7 +35,7 @@ TEST(OutputsCli, ServoLogOntoTheSceneIsRefusedAndTheSceneKept) {
 
 TEST(OutputsCli, ServoFailingJsonLeavesTheLogAndPlotsUnwritten) {
   const std::string dir = test::scratchDirectory("OutputsServoAllOrNothing");
-  const std::string scene = writeScene(dir);
+  const std::string scene = test::sceneCopy(dir);
   test::writeFile(dir + "/run.csv", "old log\n");
   const test::CommandResult r = test::runCommand(test::app("semvs-servo") + " --scene " + scene + " --log " +
                                                  dir + "/run.csv --plots " + dir + "/plots --json " + dir +
@@ -117,7 +106,7 @@ TEST(OutputsCli, JsonOntoAFifoIsRefusedAndStaysAFifo) {
   const std::string fifo = dir + "/af.json";
   ASSERT_EQ(::mkfifo(fifo.c_str(), 0666), 0);
   const test::CommandResult r = test::runCommand(test::app("semvs-autofocus") + " --scene " +
-                                                 writeScene(dir) + " --method fit --json " + fifo);
+                                                 test::sceneCopy(dir) + " --method fit --json " + fifo);
   expectRefused(r, "--json '" + fifo + "' exists and is a FIFO");
   EXPECT_TRUE(fs::is_fifo(fifo));
 }
@@ -128,7 +117,7 @@ TEST(OutputsCli, FrameOntoACharacterDeviceIsRefusedAndStaysADevice) {
   const std::string node = dir + "/null.png";  // the same device as /dev/null
   ASSERT_EQ(::mknod(node.c_str(), S_IFCHR | 0666, makedev(1, 3)), 0);
   const test::CommandResult r =
-      test::runCommand(test::app("semvs-simulate") + " --scene " + writeScene(dir) + " --frame " + node);
+      test::runCommand(test::app("semvs-simulate") + " --scene " + test::sceneCopy(dir) + " --frame " + node);
   expectRefused(r, "--frame '" + node + "' exists and is a character device");
   EXPECT_TRUE(fs::is_character_file(node));
 }
@@ -137,7 +126,7 @@ TEST(OutputsCli, AutofocusFailingLogLeavesTheOldJsonUntouched) {
   const std::string dir = test::scratchDirectory("OutputsAutofocus");
   test::writeFile(dir + "/af.json", "old json\n");
   const test::CommandResult r =
-      test::runCommand(test::app("semvs-autofocus") + " --scene " + writeScene(dir) +
+      test::runCommand(test::app("semvs-autofocus") + " --scene " + test::sceneCopy(dir) +
                        " --method fit --json " + dir + "/af.json --log " + dir + "/no_such_dir/af.csv");
   expectRefused(r, "--log '" + dir + "/no_such_dir/af.csv': directory");
   EXPECT_EQ(test::readFile(dir + "/af.json"), "old json\n");
@@ -146,8 +135,9 @@ TEST(OutputsCli, AutofocusFailingLogLeavesTheOldJsonUntouched) {
 // 4.9 mm to 60 mm in 5 mm steps: the 11th working distance, 54.9 mm, is past the microscope's 50 mm.
 TEST(OutputsCli, FocusSweepRangeIsRefusedBeforeAnyFrameIsWritten) {
   const std::string dir = test::scratchDirectory("OutputsSweepRange");
-  const test::CommandResult r = test::runCommand(test::app("semvs-simulate") + " --scene " + writeScene(dir) +
-                                                 " --focus-sweep 4.9e-3:60e-3:5e-3 --out " + dir + "/sweep");
+  const test::CommandResult r =
+      test::runCommand(test::app("semvs-simulate") + " --scene " + test::sceneCopy(dir) +
+                       " --focus-sweep 4.9e-3:60e-3:5e-3 --out " + dir + "/sweep");
   // The range is refused at parse time (TO = 60 mm is beyond every SEM's working distance), so no frame
   // exists.
   expectRefused(r, "--focus-sweep: FROM and TO must be working distances in [0.001, 0.05] m");
@@ -157,7 +147,7 @@ TEST(OutputsCli, FocusSweepRangeIsRefusedBeforeAnyFrameIsWritten) {
 // --out is the scene's directory and the scene is called sweep.csv: the sweep would write over it.
 TEST(OutputsCli, FileInAnOutputDirectoryThatIsAnInputIsRefused) {
   const std::string dir = test::scratchDirectory("OutputsSweepInput");
-  const std::string scene = writeScene(dir, "sweep.csv");
+  const std::string scene = test::sceneCopy(dir, "sweep.csv");
   const std::string before = test::readFile(scene);
   const test::CommandResult r = test::runCommand(test::app("semvs-simulate") + " --scene " + scene +
                                                  " --focus-sweep 4.99e-3:5.01e-3:20e-6 --out " + dir);
@@ -170,8 +160,9 @@ TEST(OutputsCli, FileInAnOutputDirectoryThatIsAnInputIsRefused) {
 TEST(OutputsCli, ServoPlotsUnderARegularFileAreRefusedBeforeTheRun) {
   const std::string dir = test::scratchDirectory("OutputsServoPlotsUnderFile");
   test::writeFile(dir + "/notes.txt", "notes");
-  const test::CommandResult r = test::runCommand(test::app("semvs-servo") + " --scene " + writeScene(dir) +
-                                                 " --plots " + dir + "/notes.txt/plots --max-iterations 2");
+  const test::CommandResult r =
+      test::runCommand(test::app("semvs-servo") + " --scene " + test::sceneCopy(dir) + " --plots " + dir +
+                       "/notes.txt/plots --max-iterations 2");
   expectRefused(r, "'" + dir + "/notes.txt' is a regular file, not a directory");
   EXPECT_EQ(r.out, "");  // no iteration ran
   EXPECT_EQ(test::readFile(dir + "/notes.txt"), "notes");
@@ -180,7 +171,7 @@ TEST(OutputsCli, ServoPlotsUnderARegularFileAreRefusedBeforeTheRun) {
 TEST(OutputsCli, AutofocusJsonAndPlotsAtOnePathAreRefusedBeforeTheRun) {
   const std::string dir = test::scratchDirectory("OutputsAutofocusSamePath");
   const test::CommandResult r =
-      test::runCommand(test::app("semvs-autofocus") + " --scene " + writeScene(dir) +
+      test::runCommand(test::app("semvs-autofocus") + " --scene " + test::sceneCopy(dir) +
                        " --method fit --json " + dir + "/out --plots " + dir + "/out");
   expectRefused(r, "--json '" + dir + "/out' is a file and --plots '" + dir + "/out' a directory");
   EXPECT_EQ(r.out, "");
@@ -189,8 +180,8 @@ TEST(OutputsCli, AutofocusJsonAndPlotsAtOnePathAreRefusedBeforeTheRun) {
 
 TEST(OutputsCli, SimulateFrameWithAnExtensionOpenCVCannotWriteIsRefusedBeforeRendering) {
   const std::string dir = test::scratchDirectory("OutputsFrameExtension");
-  const test::CommandResult r = test::runCommand(test::app("semvs-simulate") + " --scene " + writeScene(dir) +
-                                                 " --frame " + dir + "/frame.xyz");
+  const test::CommandResult r = test::runCommand(test::app("semvs-simulate") + " --scene " +
+                                                 test::sceneCopy(dir) + " --frame " + dir + "/frame.xyz");
   expectRefused(r, "--frame '" + dir + "/frame.xyz': expected an image file name ending in .png");
   EXPECT_FALSE(fs::exists(dir + "/frame.xyz"));
 }
@@ -199,8 +190,9 @@ TEST(OutputsCli, ServoLogInADirectoryThatRefusesNewFilesIsRefusedBeforeTheRun) {
   if (!fs::is_directory("/sys") || ::open("/sys/.semvs", O_WRONLY | O_CREAT | O_EXCL, 0600) >= 0)
     GTEST_SKIP() << "needs a /sys that refuses new files";
   const std::string dir = test::scratchDirectory("OutputsServoUnwritable");
-  const test::CommandResult r = test::runCommand(test::app("semvs-servo") + " --scene " + writeScene(dir) +
-                                                 " --log /sys/semvs_run.csv --max-iterations 2");
+  const test::CommandResult r =
+      test::runCommand(test::app("semvs-servo") + " --scene " + test::sceneCopy(dir) +
+                       " --log /sys/semvs_run.csv --max-iterations 2");
   expectRefused(r, "--log '/sys/semvs_run.csv': cannot write in directory '/sys'");
   EXPECT_EQ(r.out, "");
 }
@@ -209,7 +201,7 @@ TEST(OutputsCli, JsonOntoADanglingSymlinkIsRefusedAndTheLinkKept) {
   const std::string dir = test::scratchDirectory("OutputsDanglingLink");
   fs::create_symlink("gone.json", dir + "/af.json");
   const test::CommandResult r =
-      test::runCommand(test::app("semvs-autofocus") + " --scene " + writeScene(dir) +
+      test::runCommand(test::app("semvs-autofocus") + " --scene " + test::sceneCopy(dir) +
                        " --method fit --json " + dir + "/af.json");
   expectRefused(r, "is a symlink to 'gone.json', which does not exist");
   EXPECT_TRUE(fs::is_symlink(dir + "/af.json"));

@@ -1,9 +1,8 @@
 // semvs-servo --camera FILE: the servo's model of the SEM camera from a calibration file. A calib.yaml with
 // the scene's own intrinsics gives the run the scene gives; a camera for other frames, or a perspective one,
 // is one line on stderr and exit 2; a bad file is one line naming it and exit 1.
-#include "semvs/calibration/calibration_io.hpp"
+#include "cli_test_support.hpp"
 #include "semvs/io/scene.hpp"
-#include "test_support.hpp"
 
 #include <nlohmann/json.hpp>
 
@@ -23,24 +22,12 @@ class ServoCameraCli : public ::testing::Test {
   // calib.yaml with the scene's own intrinsics (what the servo takes from the scene), at `width` x `height`.
   std::string sceneCalibration(unsigned width, unsigned height,
                                CameraModelKind kind = CameraModelKind::kParallel, double px_scale = 1) {
-    CalibrationFile f;
-    f.model = kind;
-    f.width = width, f.height = height;
-    f.px = px_scale * scene_.sem.pxPerMetre(), f.py = scene_.sem.pyPerMetre();
-    f.u0 = (width - 1) / 2.0, f.v0 = (height - 1) / 2.0;
-    f.rms_px = 0.1;
-    const std::string path = dir_ + "/calib" + std::to_string(files_++) + ".yaml";
-    saveCalibrationYaml(f, path);
-    return path;
+    return test::writeCalibration(dir_ + "/calib" + std::to_string(files_++) + ".yaml", kind, width, height,
+                                  px_scale * scene_.sem.pxPerMetre(), scene_.sem.pyPerMetre());
   }
   test::CommandResult servo(const std::string& args) {
     return test::runCommand("timeout 300 " + test::app("semvs-servo") + " --scene " +
                             test::dataPath("scenes/default.yaml") + " " + args);
-  }
-  void expectOneLine(const test::CommandResult& r, int code, const std::string& must_contain) {
-    EXPECT_EQ(r.exit_code, code) << r.err;
-    EXPECT_EQ(test::lineCount(r.err), 1) << r.err;
-    EXPECT_NE(r.err.find(must_contain), std::string::npos) << "expected: " << must_contain << "\n" << r.err;
   }
   std::string dir_;
   Scene scene_;
@@ -88,23 +75,23 @@ TEST_F(ServoCameraCli, OtherIntrinsicsInTheFileChangeTheRun) {
 
 TEST_F(ServoCameraCli, CameraForOtherFramesIsUsage) {
   const std::string calib = sceneCalibration(640, 480);
-  expectOneLine(servo("--camera " + calib), 2,
-                calib + ": the camera is for 640x480 images, the microscope's frames are 1024x768");
+  test::expectOneLine(servo("--camera " + calib), 2,
+                      calib + ": the camera is for 640x480 images, the microscope's frames are 1024x768");
 }
 
 TEST_F(ServoCameraCli, PerspectiveCameraIsUsage) {
   const std::string calib = sceneCalibration(1024, 768, CameraModelKind::kPerspective);
-  expectOneLine(servo("--camera " + calib), 2, calib + ": a perspective camera");
+  test::expectOneLine(servo("--camera " + calib), 2, calib + ": a perspective camera");
 }
 
 TEST_F(ServoCameraCli, BadCameraFileIsOneLineNamingIt) {
   const std::string path = dir_ + "/bad.yaml";
   test::writeFile(path, "model: parallel\n");
-  expectOneLine(servo("--camera " + path), 1, path + ": ");
+  test::expectOneLine(servo("--camera " + path), 1, path + ": ");
 }
 
 TEST_F(ServoCameraCli, MissingCameraFileIsUsage) {
-  expectOneLine(servo("--camera " + dir_ + "/none.yaml"), 2, dir_ + "/none.yaml");
+  test::expectOneLine(servo("--camera " + dir_ + "/none.yaml"), 2, dir_ + "/none.yaml");
 }
 
 }  // namespace

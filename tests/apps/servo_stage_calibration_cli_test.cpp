@@ -1,11 +1,11 @@
 // semvs-servo --stage-calibration FILE --beam FILE: the servo's cMf and beam from a lab's files. Files
 // written from the simulator's truth give the run the simulator's truth gives; a bad file is one line naming
 // it and the key, exit 1; a missing one exit 2.
+#include "cli_test_support.hpp"
 #include "semvs/calibration/stage_calibration_file.hpp"
 #include "semvs/devices/sim/beam_from_settings.hpp"
 #include "semvs/devices/sim/simulation.hpp"
 #include "semvs/io/scene.hpp"
-#include "test_support.hpp"
 
 #include <nlohmann/json.hpp>
 
@@ -25,12 +25,7 @@ class ServoStageCalibrationCli : public ::testing::Test {
                             test::dataPath("scenes/default.yaml") + " " + args);
   }
   std::string truthStageFile() {
-    StageCalibrationFile f;
-    f.sem_from_stage_base = toStagePose(semFromStageBase(scene_));
-    f.views = 1;
-    const std::string path = dir_ + "/stage.yaml";
-    saveStageCalibration(f, path);
-    return path;
+    return test::writeStageCalibration(dir_ + "/stage.yaml", toStagePose(semFromStageBase(scene_)), 1);
   }
   std::string truthBeamFile() {
     const BeamModel b = beamModelFromSettings(scene_.sem);
@@ -89,17 +84,12 @@ TEST_F(ServoStageCalibrationCli, ABadStageFileIsOneLineNamingTheKeyExit1) {
       path,
       "sem_from_stage_base: [0, 0, .nan, 180, 0, 0]\nsem_from_stage_base_std: [0, 0, 0, 0, 0, 0]\n"
       "views: 3\nrms_px: 0.1\n");
-  const test::CommandResult r = servo("--max-iterations 5 --stage-calibration " + path);
-  EXPECT_EQ(r.exit_code, 1) << r.err;
-  EXPECT_EQ(test::lineCount(r.err), 1) << r.err;
-  EXPECT_NE(r.err.find(path + ": key sem_from_stage_base[z] is not finite"), std::string::npos) << r.err;
+  test::expectOneLine(servo("--max-iterations 5 --stage-calibration " + path), 1,
+                      path + ": key sem_from_stage_base[z] is not finite");
 }
 
 TEST_F(ServoStageCalibrationCli, AMissingBeamFileIsAUsageErrorExit2) {
-  const test::CommandResult r = servo("--max-iterations 5 --beam " + dir_ + "/none.yaml");
-  EXPECT_EQ(r.exit_code, 2) << r.err;
-  EXPECT_EQ(test::lineCount(r.err), 1) << r.err;
-  EXPECT_NE(r.err.find("--beam"), std::string::npos) << r.err;
+  test::expectOneLine(servo("--max-iterations 5 --beam " + dir_ + "/none.yaml"), 2, "--beam");
 }
 
 }  // namespace

@@ -2,11 +2,9 @@
 // along each; rotated about the stage base's origin) and a camera whose px is 3 % off: the servo still
 // converges, within the servo's tolerances of the true desired pose, from 5 seeded starts in its test box
 // (docs/servo.md).
-#include "semvs/calibration/calibration_io.hpp"
-#include "semvs/calibration/stage_calibration_file.hpp"
+#include "cli_test_support.hpp"
 #include "semvs/devices/sim/simulation.hpp"
 #include "semvs/io/scene.hpp"
-#include "test_support.hpp"
 
 #include <nlohmann/json.hpp>
 
@@ -26,19 +24,10 @@ TEST(ServoStageCalibrationRegression, ConvergesFromFiveStartsWithCmf2DegAnd20umO
   vpHomogeneousMatrix off = semFromStageBase(scene) * toHomogeneous({0, 0, 0, 2.0, 2.0, 2.0});
   for (int i = 0; i < 3; ++i) off[i][3] += 20e-6;
   const StagePose cMf = toStagePose(off);
-  StageCalibrationFile sf;
-  sf.sem_from_stage_base = cMf;
-  sf.views = 12;
-  const std::string stage = dir + "/stage.yaml";
-  saveStageCalibration(sf, stage);
-  CalibrationFile cf;
-  cf.model = CameraModelKind::kParallel;
-  cf.width = scene.sem.width, cf.height = scene.sem.height;
-  cf.px = 1.03 * scene.sem.pxPerMetre(), cf.py = scene.sem.pyPerMetre();
-  cf.u0 = (cf.width - 1) / 2.0, cf.v0 = (cf.height - 1) / 2.0;
-  cf.rms_px = 0.1;
-  const std::string camera = dir + "/calib.yaml";
-  saveCalibrationYaml(cf, camera);
+  const std::string stage = test::writeStageCalibration(dir + "/stage.yaml", cMf, 12);
+  const std::string camera =
+      test::writeCalibration(dir + "/calib.yaml", CameraModelKind::kParallel, scene.sem.width,
+                             scene.sem.height, 1.03 * scene.sem.pxPerMetre(), scene.sem.pyPerMetre());
 
   // The servo's test box around the desired pose (docs/servo.md).
   std::mt19937_64 rng(2024);

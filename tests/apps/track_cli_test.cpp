@@ -89,10 +89,7 @@ TEST(TrackCli, EveryBadArgumentIsOneLineNamingItAndExit2) {
       {"--scene " + scene + " --bogus" + out, "--bogus"},
   };
   for (const auto& [args, named] : cases) {
-    const test::CommandResult r = track(args);
-    EXPECT_EQ(r.exit_code, 2) << args << "\n" << r.err;
-    EXPECT_EQ(test::lineCount(r.err), 1) << args << "\n" << r.err;
-    EXPECT_NE(r.err.find(named), std::string::npos) << args << "\n" << r.err;
+    test::expectOneLine(track(args), 2, named, args);
     EXPECT_FALSE(fs::exists(dir + "/t.csv")) << args;
   }
 }

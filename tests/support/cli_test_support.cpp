@@ -48,6 +48,14 @@ std::string writeCalibration(const std::string& path, CameraModelKind kind, unsi
   return path;
 }
 
+std::string writeStageCalibration(const std::string& path, const StagePose& cMf, int views) {
+  StageCalibrationFile f;
+  f.sem_from_stage_base = cMf;
+  f.views = views;
+  saveStageCalibration(f, path);
+  return path;
+}
+
 void expectOneLine(const CommandResult& r, int code, const std::string& must_contain,
                    const std::string& context) {
   EXPECT_EQ(r.exit_code, code) << context << "\n" << r.err;

@@ -3,6 +3,7 @@
 // writes, a calib.yaml, the one-line error check, and a tool run that is signalled once it is under way.
 
 #include "semvs/calibration/calibration_io.hpp"
+#include "semvs/calibration/stage_calibration_file.hpp"
 #include "test_support.hpp"
 
 #include <sys/types.h>
@@ -20,6 +21,9 @@ std::string sceneCopy(const std::string& dir, const std::string& name = "scene.y
 // Returns `path`.
 std::string writeCalibration(const std::string& path, CameraModelKind kind, unsigned width, unsigned height,
                              double px, double py);
+
+// A stage.yaml at `path` with the stage base `cMf` (sem_from_stage_base) from `views` views. Returns `path`.
+std::string writeStageCalibration(const std::string& path, const StagePose& cMf, int views);
 
 // The tool ended with `code` and one line on stderr that contains `must_contain`; `context` (the arguments)
 // is printed with a failure.
