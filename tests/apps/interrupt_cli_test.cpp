@@ -1,7 +1,8 @@
 // Ctrl-C and SIGTERM in the tools (docs/outputs.md, "Interrupting a tool"): a tool signalled in the middle
 // of its run stops the stage (the loop ends "stopped by request"), commits no output, leaves no temporary
 // behind, prints one line and exits with 128 + the signal; a second signal ends it at once, temporaries
-// removed all the same.
+// removed all the same. The copy timeout(1) sends to the tool's process group is no second signal; the same
+// signal from another process is.
 #include "cli_test_support.hpp"
 
 #include <gtest/gtest.h>

@@ -49,11 +49,7 @@ TEST_F(ServoCameraCli, SceneIntrinsicsFromAFileGiveTheSameRun) {
   EXPECT_EQ(jb["camera_source"], calib);
   EXPECT_EQ(ja["camera"], jb["camera"]);
   EXPECT_EQ(ja["iterations"].get<int>(), 5);
-  for (nlohmann::json* j : {&ja, &jb}) {
-    j->erase("camera_source");
-    j->erase("wall_time_s");
-  }
-  EXPECT_EQ(ja, jb) << ja.dump(1) << "\n" << jb.dump(1);
+  test::expectSameSummaryBut(ja, jb, {"camera_source"});
   // The printed iterations too.
   EXPECT_EQ(ra.out, rb.out);
 }

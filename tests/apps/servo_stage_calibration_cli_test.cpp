@@ -57,12 +57,7 @@ TEST_F(ServoStageCalibrationCli, TruthFilesGiveTheSameRunAsTheSimulatorsTruth) {
   EXPECT_EQ(jb["stage_calibration_source"], stage);
   EXPECT_EQ(jb["beam_source"], beam);
   EXPECT_EQ(ja["iterations"].get<int>(), 5);
-  for (nlohmann::json* j : {&ja, &jb}) {
-    j->erase("stage_calibration_source");
-    j->erase("beam_source");
-    j->erase("wall_time_s");
-  }
-  EXPECT_EQ(ja, jb) << ja.dump(1) << "\n" << jb.dump(1);
+  test::expectSameSummaryBut(ja, jb, {"stage_calibration_source", "beam_source"});
   EXPECT_EQ(ra.out, rb.out);
 }
 

@@ -65,6 +65,14 @@ void expectOneLine(const CommandResult& r, int code, const std::string& must_con
                                                          << r.err;
 }
 
+void expectSameSummaryBut(nlohmann::json a, nlohmann::json b, const std::vector<std::string>& differing) {
+  for (nlohmann::json* j : {&a, &b}) {
+    for (const std::string& key : differing) j->erase(key);
+    j->erase("wall_time_s");
+  }
+  EXPECT_EQ(a, b) << a.dump(1) << "\n" << b.dump(1);
+}
+
 std::string lastLine(const std::string& s) {
   const size_t end = s.size() && s.back() == '\n' ? s.size() - 1 : s.size();
   const size_t start = s.rfind('\n', end == 0 ? 0 : end - 1);

@@ -6,6 +6,8 @@
 #include "semvs/calibration/stage_calibration_file.hpp"
 #include "test_support.hpp"
 
+#include <nlohmann/json.hpp>
+
 #include <sys/types.h>
 #include <functional>
 #include <string>
@@ -29,6 +31,9 @@ std::string writeStageCalibration(const std::string& path, const StagePose& cMf,
 // is printed with a failure.
 void expectOneLine(const CommandResult& r, int code, const std::string& must_contain,
                    const std::string& context = "");
+
+// Two runs' JSON summaries equal but for the keys in `differing` and wall_time_s.
+void expectSameSummaryBut(nlohmann::json a, nlohmann::json b, const std::vector<std::string>& differing);
 
 // The last line of `text`, without its '\n'.
 std::string lastLine(const std::string& text);
