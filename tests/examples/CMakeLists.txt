@@ -17,6 +17,11 @@ if(TARGET lab_servo_regression_test)
     SEMVS_LAB_SERVO_BUILD="sh ${build_example}"
     SEMVS_LAB_SERVO="${work_dir}/build/lab_servo"
     SEMVS_TEST_PLUGIN="$<TARGET_FILE:semvs_test_sim_devices>")
-  add_dependencies(lab_servo_regression_test semvs_test_sim_devices semvs-simulate semvs-calibrate
-    semvs-calibrate-stage semvs-autofocus)
+  # Only those that exist: a build without the tools (SEMVS_BUILD_APPS=OFF, as the TSan pass) still
+  # configures; the test then cannot run, and is not run there.
+  foreach(needed semvs_test_sim_devices semvs-simulate semvs-calibrate semvs-calibrate-stage semvs-autofocus)
+    if(TARGET ${needed})
+      add_dependencies(lab_servo_regression_test ${needed})
+    endif()
+  endforeach()
 endif()
