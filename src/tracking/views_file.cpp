@@ -14,6 +14,12 @@
 namespace semvs {
 namespace {
 
+std::string knownList(const std::set<std::string>& known) {
+  std::string list;
+  for (const auto& k : known) list += (list.empty() ? "" : ", ") + k;
+  return list;
+}
+
 // Reads one camera entry; every message starts with "FILE: cameras[i]." and the key.
 class Entry {
  public:
@@ -50,12 +56,13 @@ class Entry {
   }
   void checkKeys(const std::set<std::string>& known) const {
     for (const auto& kv : node_) {
-      const std::string key = kv.first.as<std::string>();
-      if (!known.count(key)) {
-        std::string list;
-        for (const auto& k : known) list += (list.empty() ? "" : ", ") + k;
-        throw Error(where_ + echoed(key) + ": unknown key (known: " + list + ")");
-      }
+      // A list or a map as a key ("? [a]: 1") has no name to compare: refused as such, not converted.
+      if (!kv.first.IsScalar())
+        throw Error(where_ + "?: expected a key that is a name, got a list or a map (known: " +
+                    knownList(known) + ")");
+      const std::string key = kv.first.Scalar();
+      if (!known.count(key))
+        throw Error(where_ + echoed(key) + ": unknown key (known: " + knownList(known) + ")");
     }
   }
   const YAML::Node& node() const { return node_; }

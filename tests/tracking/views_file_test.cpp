@@ -157,5 +157,15 @@ TEST(ViewsFile, ControlCharactersOfTheInputStayOutOfTheOneLineMessage) {
   EXPECT_EQ(yaml.find_first_of("\r\n"), std::string::npos) << yaml;
 }
 
+// A list or a map as a key (a fuzzer's finding) was converted to a string and escaped the loader as a
+// yaml-cpp exception that names no file.
+TEST(ViewsFile, AKeyThatIsAListIsRefusedNamingTheFile) {
+  EXPECT_EQ(errorIn("? [a]\n: 1\ncameras: []\n").rfind("views.yaml: ?: expected a key that is a name", 0), 0u)
+      << errorIn("? [a]\n: 1\ncameras: []\n");
+  EXPECT_EQ(errorIn(withLine("    v0: 300\n", "    v0: 300\n    ? {k: 1}\n    : 3\n"))
+                .rfind("views.yaml: cameras[1].?: expected a key that is a name", 0),
+            0u);
+}
+
 }  // namespace
 }  // namespace semvs
