@@ -17,7 +17,15 @@ file(REMOVE_RECURSE ${SEMVS_LAYERS_DIR})
 # Settings shared by every library target of the project (the module libraries): one place to add
 # compile options or definitions for all of them.
 function(semvs_module_defaults target)
-  semvs_target_defaults(${target})  # warnings and the precompiled header (cmake/SemvsTargetDefaults.cmake)
+  # Warnings and the precompiled header (cmake/SemvsTargetDefaults.cmake). The modules share core's: the
+  # header holds third-party headers only and every module compiles with the same flags, so one header
+  # serves the ten instead of ten copies of it (each about 11 s of CPU per build; -Winvalid-pch would say
+  # if a module's flags ever made GCC set it aside).
+  if(target STREQUAL "semvs_core")
+    semvs_target_defaults(${target})
+  else()
+    semvs_target_defaults(${target} PCH_FROM semvs_core)
+  endif()
   set_target_properties(${target} PROPERTIES
     VERSION ${PROJECT_VERSION}
     SOVERSION ${PROJECT_VERSION_MAJOR}
