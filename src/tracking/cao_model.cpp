@@ -68,12 +68,18 @@ class Reader {
     return v;
   }
 
-  double real(const std::string& expected) {
+  // A finite number within +-limit (a part's coordinates: kMaxCoordinate).
+  double real(const std::string& expected, double limit) {
     const Token& t = take(expected);
     char* end = nullptr;
     const double v = std::strtod(t.text.c_str(), &end);
     if (end == t.text.c_str() || *end != '\0' || !std::isfinite(v)) {
       fail(t.line, "expected " + expected + " (a finite number), got '" + cut(t.text) + "'");
+    }
+    if (std::abs(v) > limit) {
+      std::ostringstream bound;
+      bound << limit;
+      fail(t.line, "expected " + expected + " within +-" + bound.str() + " m, got '" + cut(t.text) + "'");
     }
     return v;
   }
@@ -95,6 +101,9 @@ class Reader {
 };
 
 constexpr long kMaxCount = 1000000;
+// A part a microscope sees is far smaller than a kilometre; the bound keeps every product of coordinates the
+// tracker forms (the radius, the face normals, squared distances) finite, which 1e160 m would not.
+constexpr double kMaxCoordinate = 1e3;
 
 // The points of a face given by lines, in order: the lines must chain into one closed loop.
 std::vector<int> chainLines(const std::vector<std::array<int, 2>>& lines, const std::vector<int>& ids) {
@@ -171,7 +180,8 @@ CaoModel parseCaoModel(const std::string& text, const std::string& name) {
   const long num_points = in.integer("the number of points", 0, kMaxCount);
   for (long i = 0; i < num_points; ++i) {
     Eigen::Vector3d p;
-    for (int k = 0; k < 3; ++k) p[k] = in.real("point " + std::to_string(i) + "'s coordinates");
+    for (int k = 0; k < 3; ++k)
+      p[k] = in.real("point " + std::to_string(i) + "'s coordinates", kMaxCoordinate);
     model.points.push_back(p);
   }
   const auto pointIndex = [&](const std::string& what) {

@@ -75,6 +75,9 @@ INSTANTIATE_TEST_SUITE_P(
         Malformed{"V1\n2\n0 0 0\n1 x 0\n",
                   "bad.cao:4: expected point 1's coordinates (a finite number), got 'x'"},
         Malformed{"V1\n2\n0 0 0\n1 0\n", "bad.cao:4: unexpected end of file, expected point 1's coordinates"},
+        // Finite, but its radius (a squared distance) would not be: a fuzzer's input.
+        Malformed{"V1\n2\n0 0 2e160\n1 0 0\n",
+                  "bad.cao:3: expected point 0's coordinates within +-1000 m, got '2e160'"},
         Malformed{"V1\n2\n0 0 0\n1 0 0\n1\n0 2\n",
                   "bad.cao:6: expected line 0 (a point index) in [0, 1], got 2"},
         Malformed{"V1\n2\n0 0 0\n1 0 0\n1\n1 1\n", "bad.cao:6: line 0 joins point 1 to itself"},
