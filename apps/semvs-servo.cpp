@@ -260,10 +260,9 @@ int main(int argc, char** argv) {
     if (sim.sem) sim.sem->renderNoiseFree(sim.sampleInSem(sim.clock->now()), &start_clean);
     const double sim_t0 = sim.clock ? sim.clock->now() : 0.0;
 
-    const semvs::PhotometricCamera camera = semvs::PhotometricCamera::from(camera_model);
     // A signal also ends the scans (interrupt.hpp): the servo stops at its next frame or stage command.
     semvs::cli::InterruptibleMicroscope sem(*microscope);
-    semvs::HybridServo servo(sem, *stage, model_cMf, camera, beam, options);
+    semvs::HybridServo servo(sem, *stage, model_cMf, camera_model, beam, options);
     servo.setDesired(desired);
     std::vector<Row> rows;
     const semvs::ServoSummary summary = servo.run([&](const semvs::ServoIteration& it) {

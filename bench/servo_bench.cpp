@@ -94,7 +94,7 @@ struct Fixture {
   Frame frame_plus, frame_minus;
   StagePose pose;
   vpImage<unsigned char> desired8;
-  PhotometricCamera camera;
+  CameraModel camera;
 
   Fixture() {
     Scene scene = loadScene(std::string(SEMVS_DATA_DIR) + "/scenes/default.yaml");
@@ -104,7 +104,7 @@ struct Fixture {
     DesiredView d;
     Status st = acquireDesired(*sim.sem, o, 8, sim.sampleInSem(sim.clock->now()), &d);
     if (!st) throw Error(st.toString());
-    camera = {scene.sem.pxPerMetre(), scene.sem.pyPerMetre(), sim.sem->u0(), sim.sem->v0()};
+    camera = sim.sem->parallelCamera();
     servo = std::make_unique<HybridServo>(*sim.sem, *sim.stage, sim.cMf, camera,
                                           beamModelFromSettings(scene.sem), o);
     servo->setDesired(d);

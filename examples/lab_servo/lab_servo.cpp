@@ -147,8 +147,7 @@ int run(const Arguments& a) {
     std::getline(std::cin, line);
   }
 
-  semvs::HybridServo servo(sem, stage, stage_file.cMf(), semvs::PhotometricCamera::from(camera), beam,
-                           options);
+  semvs::HybridServo servo(sem, stage, stage_file.cMf(), camera, beam, options);
   servo.setDesired(desired);
   const semvs::ServoSummary summary = servo.run(printIteration);
   std::printf("%s\n", summary.brief().c_str());

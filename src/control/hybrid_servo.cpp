@@ -350,8 +350,7 @@ DepthFeatureOptions HybridServoOptions::depthFeature() const {
 }
 
 HybridServo::HybridServo(Microscope& sem, Stage& stage, const vpHomogeneousMatrix& cMf,
-                         const PhotometricCamera& camera, const BeamModel& beam,
-                         const HybridServoOptions& options)
+                         const CameraModel& camera, const BeamModel& beam, const HybridServoOptions& options)
     : sem_(sem),
       stage_(stage),
       cMf_(cMf),
@@ -363,6 +362,11 @@ HybridServo::HybridServo(Microscope& sem, Stage& stage, const vpHomogeneousMatri
       applied_(6) {
   options_.validate();
   beam_.validate();
+  camera_.validate();
+  // The hybrid law's photometric rows and its depth are those of a parallel projection.
+  if (camera_.kind != CameraModelKind::kParallel)
+    throw Error("HybridServo: the camera must be parallel (the servo's law), not " +
+                std::string(toString(camera_.kind)));
 }
 
 void HybridServo::setDesired(const DesiredView& d) {
@@ -370,8 +374,13 @@ void HybridServo::setDesired(const DesiredView& d) {
     throw Error("HybridServo::setDesired: needs the two desired images, of the same size");
   if (!(d.wobble > 0) || !(d.working_distance > 0))
     throw Error("HybridServo::setDesired: wobble and working_distance must be positive");
+  if (static_cast<unsigned>(d.image_plus.cols) != camera_.width ||
+      static_cast<unsigned>(d.image_plus.rows) != camera_.height)
+    throw Error("HybridServo::setDesired: the camera describes " + std::to_string(camera_.width) + "x" +
+                std::to_string(camera_.height) + " images, the desired frames are " +
+                std::to_string(d.image_plus.cols) + "x" + std::to_string(d.image_plus.rows));
   desired_ = d;
-  const DepthPlane plane = DepthPlane::fromPose(d.cMs, PhotometricModel::kParallel);
+  const DepthPlane plane = DepthPlane::fromPose(d.cMs, CameraModelKind::kParallel);
   std::vector<PhotometricLevel> levels;
   for (const PyramidStage& p : options_.pyramid) levels.push_back({p.level, p.smoothing_sigma, p.gradient});
   try {

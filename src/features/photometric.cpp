@@ -135,35 +135,24 @@ double derivativeY(const cv::Mat& image, int row, int col) {
   return derivativeAlongColumn(image.ptr<float>(row) + col, static_cast<std::ptrdiff_t>(image.step1()));
 }
 
-PhotometricCamera PhotometricCamera::from(const CameraModel& model) {
-  model.validate();
-  return {model.px, model.py, model.u0, model.v0};
-}
-
-PhotometricCamera PhotometricCamera::atLevel(int level) const {
-  // cv::pyrDown keeps the even samples of its blur: level-L column j is level-0 column 2^L j.
-  const double s = std::ldexp(1.0, -level);
-  return {px * s, py * s, u0 * s, v0 * s};
-}
-
-DepthPlane DepthPlane::constant(double Z, PhotometricModel model) {
+DepthPlane DepthPlane::constant(double Z, CameraModelKind kind) {
   if (!(Z > 0)) throw Error("DepthPlane::constant: Z must be positive");
-  return model == PhotometricModel::kParallel ? DepthPlane{Z, 0, 0} : DepthPlane{1.0 / Z, 0, 0};
+  return kind == CameraModelKind::kParallel ? DepthPlane{Z, 0, 0} : DepthPlane{1.0 / Z, 0, 0};
 }
 
-DepthPlane DepthPlane::fromPose(const vpHomogeneousMatrix& cMs, PhotometricModel model) {
+DepthPlane DepthPlane::fromPose(const vpHomogeneousMatrix& cMs, CameraModelKind kind) {
   // Plane n . X = d with n the sample's z axis in c and d = n . t.
   const double nx = cMs[0][2], ny = cMs[1][2], nz = cMs[2][2];
   const double d = nx * cMs[0][3] + ny * cMs[1][3] + nz * cMs[2][3];
   if (std::abs(nz) < 1e-6) throw Error("DepthPlane::fromPose: the sample plane is seen edge-on");
-  if (model == PhotometricModel::kParallel) return {d / nz, -nx / nz, -ny / nz};
+  if (kind == CameraModelKind::kParallel) return {d / nz, -nx / nz, -ny / nz};
   if (!(std::abs(d) > 0)) throw Error("DepthPlane::fromPose: the plane passes through the projection centre");
   return {nz / d, nx / d, ny / d};
 }
 
-double DepthPlane::depth(double x, double y, PhotometricModel model) const {
+double DepthPlane::depth(double x, double y, CameraModelKind kind) const {
   const double v = a + b * x + c * y;
-  return model == PhotometricModel::kParallel ? v : 1.0 / v;
+  return kind == CameraModelKind::kParallel ? v : 1.0 / v;
 }
 
 void PhotometricOptions::validate() const {
@@ -177,12 +166,17 @@ double FeatureEquations::rmsError() const {
   return count > 0 ? std::sqrt(squared_error / static_cast<double>(count)) : 0.0;
 }
 
-PhotometricReference::PhotometricReference(const cv::Mat& desired, const PhotometricCamera& camera,
+PhotometricReference::PhotometricReference(const cv::Mat& desired, const CameraModel& camera,
                                            const DepthPlane& plane, const PhotometricOptions& options)
     : options_(options), camera_(camera), plane_(plane) {
   options_.validate();
   checkImage(desired, "desired");
-  if (!(camera.px > 0 && camera.py > 0)) throw Error("PhotometricReference: px and py must be positive");
+  camera.validate();
+  if (static_cast<unsigned>(desired.cols) != camera.width ||
+      static_cast<unsigned>(desired.rows) != camera.height)
+    throw Error("PhotometricReference: the camera describes " + std::to_string(camera.width) + "x" +
+                std::to_string(camera.height) + " images, the desired image is " +
+                std::to_string(desired.cols) + "x" + std::to_string(desired.rows));
   const int b = options_.border;
   const cv::Rect inner(b, b, desired.cols - 2 * b, desired.rows - 2 * b);
   if (inner.width <= 0 || inner.height <= 0)
@@ -222,7 +216,7 @@ PhotometricReference::PhotometricReference(const cv::Mat& desired, const Photome
 
   // J^T J of the desired gradient, once (the current image does not enter it).
   PhotometricNormalEquations eq;
-  if (options_.model == PhotometricModel::kParallel) {
+  if (camera_.kind == CameraModelKind::kParallel) {
     GradientSource saved = options_.gradient;
     options_.gradient = GradientSource::kDesired;
     accumulateParallelGeneric(desired_, &eq);
@@ -262,7 +256,7 @@ const cv::Mat& PhotometricReference::prepare(const cv::Mat& current) const {
 void PhotometricReference::accumulate(const cv::Mat& current, PhotometricNormalEquations* out) const {
   if (empty()) throw Error("PhotometricReference::accumulate: no desired image");
   const cv::Mat& cur = prepare(current);
-  if (options_.model == PhotometricModel::kPerspective) {
+  if (camera_.kind == CameraModelKind::kPerspective) {
     accumulatePerspective(cur, out);
   } else if (options_.gradient == GradientSource::kDesired) {
     accumulateDesiredGradient(cur, out);
@@ -451,7 +445,7 @@ void PhotometricReference::interaction(const cv::Mat& current, vpMatrix* L, vpCo
       if (options_.gradient == GradientSource::kMean) Ix = 0.5 * (cx + dx), Iy = 0.5 * (cy + dy);
       const double x = xs_[j];
       double* r = (*L)[k];
-      if (options_.model == PhotometricModel::kParallel) {
+      if (camera_.kind == CameraModelKind::kParallel) {
         const double Z = plane_.a + plane_.b * x + plane_.c * y;
         r[0] = Ix, r[1] = Iy, r[2] = 0, r[3] = -Iy * Z, r[4] = Ix * Z, r[5] = Iy * x - Ix * y;
       } else {

@@ -25,18 +25,21 @@ cv::Mat referenceLevel(const cv::Mat& image, int level) {
 }  // namespace
 
 PhotometricPyramidFeature::PhotometricPyramidFeature(const cv::Mat& desired_plus,
-                                                     const cv::Mat& desired_minus,
-                                                     const PhotometricCamera& camera, const DepthPlane& plane,
+                                                     const cv::Mat& desired_minus, const CameraModel& camera,
+                                                     const DepthPlane& plane,
                                                      const std::vector<PhotometricLevel>& levels) {
   if (levels.empty()) throw Error("PhotometricPyramidFeature: needs at least one level");
+  // The rows of the hybrid law's feature are the parallel ones (the SEM at servo magnifications).
+  if (camera.kind != CameraModelKind::kParallel)
+    throw Error("PhotometricPyramidFeature: the camera must be parallel, not " +
+                std::string(toString(camera.kind)));
   int depth = 1;
   for (const PhotometricLevel& l : levels) {
     PhotometricOptions po;
-    po.model = PhotometricModel::kParallel;
     po.gradient = l.gradient;
     po.smoothing_sigma = l.smoothing_sigma;
     po.border = std::max(4, 10 >> l.level);
-    const PhotometricCamera cam = camera.atLevel(l.level);
+    const CameraModel cam = camera.atLevel(l.level);
     Rung r;
     r.level = l;
     r.plus = PhotometricReference(referenceLevel(desired_plus, l.level), cam, plane, po);

@@ -134,8 +134,7 @@ struct ServoAllocation : ::testing::Test {
     HybridServoOptions o;
     DesiredView d;
     ASSERT_TRUE(acquireDesired(*sim.sem, o, 2, sim.sampleInSem(sim.clock->now()), &d).isOk());
-    const PhotometricCamera camera{scene.sem.pxPerMetre(), scene.sem.pyPerMetre(), sim.sem->u0(),
-                                   sim.sem->v0()};
+    const CameraModel camera = sim.sem->parallelCamera();
     servo = std::make_unique<HybridServo>(*sim.sem, *sim.stage, sim.cMf, camera,
                                           beamModelFromSettings(scene.sem), o);
     servo->setDesired(d);

@@ -44,7 +44,7 @@ inline ScenarioResult runFromStart(Simulation& sim, const Scene& s, const Desire
                                    const MicroscopeWrapper& wrap, const StageWrapper& wrap_stage) {
   ScenarioResult r;
   r.initial_focus_error = sim.sem->focusError(sim.clock->now());
-  const PhotometricCamera cam{s.sem.pxPerMetre(), s.sem.pyPerMetre(), sim.sem->u0(), sim.sem->v0()};
+  const CameraModel cam = sim.sem->parallelCamera();
   std::unique_ptr<Microscope> wrapped = wrap ? wrap(*sim.sem) : nullptr;
   Microscope& sem = wrapped ? *wrapped : *sim.sem;
   std::unique_ptr<Stage> wrapped_stage = wrap_stage ? wrap_stage(*sim.stage) : nullptr;

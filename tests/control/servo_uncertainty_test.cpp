@@ -53,8 +53,7 @@ struct ServoUncertainty : ::testing::Test {
     sim = makeSimulation(scene);
     HybridServoOptions o;
     ASSERT_TRUE(acquireDesired(*sim.sem, o, 8, sim.sampleInSem(sim.clock->now()), &desired).isOk());
-    const PhotometricCamera camera{scene.sem.pxPerMetre(), scene.sem.pyPerMetre(), sim.sem->u0(),
-                                   sim.sem->v0()};
+    const CameraModel camera = sim.sem->parallelCamera();
     servo = std::make_unique<HybridServo>(*sim.sem, *sim.stage, sim.cMf, camera,
                                           beamModelFromSettings(scene.sem), o);
     servo->setDesired(desired);

@@ -131,7 +131,7 @@ TEST(ConcurrencyRegression, PollingThePoseDuringAServoRunIsSafeAndConsistent) {
   StagePose start = scene.stage.desired_pose;
   start.x += 20e-6, start.y -= 15e-6, start.z += 30e-6, start.rz_deg += 3;
   ASSERT_TRUE(sim.stage->move(start));
-  const PhotometricCamera cam{scene.sem.pxPerMetre(), scene.sem.pyPerMetre(), sim.sem->u0(), sim.sem->v0()};
+  const CameraModel cam = sim.sem->parallelCamera();
   HybridServo servo(*sim.sem, *sim.stage, sim.cMf, cam, beamModelFromSettings(scene.sem), options);
   servo.setDesired(desired);
   Poller poller(sim.clock, sim.stage, sim.sem);
@@ -320,7 +320,7 @@ TEST(ConcurrencyRegression, StopFromAnotherThreadDuringAServoRegistrationMoveEnd
   ASSERT_TRUE(sim.stage->move(start));
   CommandLog log(*sim.stage);
   sim.stage_clock->arm([&log] { log.stopNow(); });  // the registration move's wait
-  const PhotometricCamera cam{scene.sem.pxPerMetre(), scene.sem.pyPerMetre(), sim.sem->u0(), sim.sem->v0()};
+  const CameraModel cam = sim.sem->parallelCamera();
   HybridServo servo(*sim.sem, log, sim.cMf, cam, beamModelFromSettings(scene.sem), options);
   servo.setDesired(desired);
   const ServoSummary summary = servo.run();
@@ -347,7 +347,7 @@ TEST(ConcurrencyRegression, StopFromAnotherThreadDuringServoVelocityControlEndsT
   start.x += 4e-6, start.y -= 3e-6, start.z += 20e-6;
   ASSERT_TRUE(sim.stage->move(start));
   CommandLog log(*sim.stage);
-  const PhotometricCamera cam{scene.sem.pxPerMetre(), scene.sem.pyPerMetre(), sim.sem->u0(), sim.sem->v0()};
+  const CameraModel cam = sim.sem->parallelCamera();
   HybridServo servo(*sim.sem, log, sim.cMf, cam, beamModelFromSettings(scene.sem), options);
   servo.setDesired(desired);
   // After the 6th command the stage moves under velocity control; the operator stops it.

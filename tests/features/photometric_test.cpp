@@ -33,6 +33,14 @@ cv::Mat texture(int w, int h, unsigned seed, double finest_sigma = 1.2) {
   return acc;
 }
 
+// The library's camera model for an image: the given kind and intrinsics, the image's size.
+CameraModel cameraFor(const cv::Mat& image, CameraModelKind kind, double px, double py, double u0,
+                      double v0) {
+  return {kind, px, py, u0, v0, {}, static_cast<unsigned>(image.cols), static_cast<unsigned>(image.rows)};
+}
+constexpr CameraModelKind kParallel = CameraModelKind::kParallel;
+constexpr CameraModelKind kPerspective = CameraModelKind::kPerspective;
+
 cv::Mat toU8(const cv::Mat& f) {
   cv::Mat u;
   f.convertTo(u, CV_8U);
@@ -55,9 +63,9 @@ TEST(PhotometricFeature, PerspectiveRowsEqualViSPLuminance) {
   s.interaction(Lv);
 
   PhotometricOptions o;
-  o.model = PhotometricModel::kPerspective;
   o.border = 10;
-  PhotometricReference ref(img, {870, 860, 81.5, 58.25}, DepthPlane::constant(Z, o.model), o);
+  PhotometricReference ref(img, cameraFor(img, kPerspective, 870, 860, 81.5, 58.25),
+                           DepthPlane::constant(Z, kPerspective), o);
   vpMatrix L;
   vpColVector e;
   ref.interaction(img, &L, &e);
@@ -83,12 +91,11 @@ TEST(PhotometricFeature, FusedNormalEquationsMatchExplicitMatrix) {
   const cv::Mat cur8 = toU8(cur);
   // A tilted plane (parallel model): Z affine in x, y.
   vpHomogeneousMatrix cMs(2e-6, -1e-6, 5e-3, vpMath::rad(4), vpMath::rad(-3), vpMath::rad(10));
-  for (auto model : {PhotometricModel::kParallel, PhotometricModel::kPerspective}) {
+  for (auto model : {kParallel, kPerspective}) {
     for (auto src : {GradientSource::kDesired, GradientSource::kCurrent, GradientSource::kMean}) {
       for (int masked = 0; masked < 4; ++masked) {
         const double smooth = masked & 1 ? 1.5 : 0.0;
         PhotometricOptions o;
-        o.model = model;
         o.gradient = src;
         o.smoothing_sigma = smooth;
         o.roi = cv::Rect(5, 8, 170, 120);
@@ -96,10 +103,9 @@ TEST(PhotometricFeature, FusedNormalEquationsMatchExplicitMatrix) {
           o.mask = cv::Mat(des.size(), CV_8U, cv::Scalar(1));
           o.mask(cv::Rect(40, 40, 30, 20)).setTo(0);
         }
-        const PhotometricCamera cam = model == PhotometricModel::kParallel
-                                          ? PhotometricCamera{8.97e6, 8.95e6, 99.5, 74.5}
-                                          : PhotometricCamera{900, 905, 99.5, 74.5};
         cv::Mat d8 = toU8(des);
+        const CameraModel cam = model == kParallel ? cameraFor(d8, model, 8.97e6, 8.95e6, 99.5, 74.5)
+                                                   : cameraFor(d8, model, 900, 905, 99.5, 74.5);
         PhotometricReference ref(d8, cam, DepthPlane::fromPose(cMs, model), o);
         PhotometricNormalEquations eq;
         ref.accumulate(cur8, &eq);
@@ -146,11 +152,11 @@ TEST(PhotometricFeature, ParallelRowsPredictTheImageChangeOfASampleMotion) {
   auto render = [&](const vpHomogeneousMatrix& cMs) {
     // For each pixel, intersect the viewing line (x, y, Z) with the plane and evaluate the texture there.
     const vpHomogeneousMatrix sMc = cMs.inverse();
-    const DepthPlane p = DepthPlane::fromPose(cMs, PhotometricModel::kParallel);
+    const DepthPlane p = DepthPlane::fromPose(cMs, kParallel);
     cv::Mat out(H, W, CV_32F);
     for (int i = 0; i < H; ++i)
       for (int j = 0; j < W; ++j) {
-        const double x = (j - u0) / px, y = (i - v0) / px, Z = p.depth(x, y, PhotometricModel::kParallel);
+        const double x = (j - u0) / px, y = (i - v0) / px, Z = p.depth(x, y, kParallel);
         const vpColVector sX = sMc * vpColVector({x, y, Z, 1});
         double v = 128;
         for (const Wave& w : waves) v += w.amp * std::cos(w.kx * sX[0] + w.ky * sX[1] + w.phase);
@@ -162,7 +168,8 @@ TEST(PhotometricFeature, ParallelRowsPredictTheImageChangeOfASampleMotion) {
   const cv::Mat I0 = render(cMs);
   PhotometricOptions o;
   o.gradient = GradientSource::kDesired;
-  PhotometricReference ref(I0, {px, px, u0, v0}, DepthPlane::fromPose(cMs, o.model), o);
+  PhotometricReference ref(I0, cameraFor(I0, kParallel, px, px, u0, v0), DepthPlane::fromPose(cMs, kParallel),
+                           o);
   const double dt = 1;
   // Small motions: 0.1 px translations, 0.05 px rotations at the field's edge (about c's origin).
   const double lin = 0.1 / px, ang_z = 0.05 / (W / 2.0), ang_xy = lin / 5e-3;
@@ -192,13 +199,13 @@ TEST(PhotometricFeature, ParallelRowsPredictTheImageChangeOfASampleMotion) {
 
 TEST(PhotometricFeature, DepthPlaneOfAPose) {
   const vpHomogeneousMatrix cMs(1e-6, 2e-6, 5e-3, vpMath::rad(5), vpMath::rad(-2), vpMath::rad(30));
-  const DepthPlane p = DepthPlane::fromPose(cMs, PhotometricModel::kParallel);
+  const DepthPlane p = DepthPlane::fromPose(cMs, kParallel);
   // A point of the plane: sX = (a, b, 0) -> cX; its (x, y) must give its Z.
   const vpColVector sX({20e-6, -13e-6, 0, 1});
   const vpColVector cX = cMs * sX;
-  EXPECT_NEAR(p.depth(cX[0], cX[1], PhotometricModel::kParallel), cX[2], 1e-15);
-  const DepthPlane q = DepthPlane::fromPose(cMs, PhotometricModel::kPerspective);
-  EXPECT_NEAR(q.depth(cX[0] / cX[2], cX[1] / cX[2], PhotometricModel::kPerspective), cX[2], 1e-15);
+  EXPECT_NEAR(p.depth(cX[0], cX[1], kParallel), cX[2], 1e-15);
+  const DepthPlane q = DepthPlane::fromPose(cMs, kPerspective);
+  EXPECT_NEAR(q.depth(cX[0] / cX[2], cX[1] / cX[2], kPerspective), cX[2], 1e-15);
 }
 
 TEST(PhotometricFeature, OptionsAreChecked) {
@@ -210,13 +217,15 @@ TEST(PhotometricFeature, OptionsAreChecked) {
   EXPECT_THROW(o.validate(), Error);
   o.smoothing_sigma = 0;
   const cv::Mat small = toU8(texture(18, 18, 1));
-  EXPECT_THROW(PhotometricReference(small, {1, 1, 0, 0}, DepthPlane{}, o), Error);  // smaller than 2 borders
+  EXPECT_THROW(PhotometricReference(small, cameraFor(small, kParallel, 1, 1, 0, 0), DepthPlane{}, o),
+               Error);  // smaller than 2 borders
   const cv::Mat img = toU8(texture(40, 30, 1));
-  PhotometricReference ref(img, {1, 1, 0, 0}, DepthPlane{}, o);
+  const CameraModel cam = cameraFor(img, kParallel, 1, 1, 0, 0);
+  PhotometricReference ref(img, cam, DepthPlane{}, o);
   PhotometricNormalEquations eq;
   EXPECT_THROW(ref.accumulate(small, &eq), Error);  // size differs from the desired image's
   o.mask = cv::Mat(10, 10, CV_8U, cv::Scalar(1));
-  EXPECT_THROW(PhotometricReference(img, {1, 1, 0, 0}, DepthPlane{}, o), Error);  // mask of another size
+  EXPECT_THROW(PhotometricReference(img, cam, DepthPlane{}, o), Error);  // mask of another size
 }
 
 // The pyramid feature on a rung is the reference of that level applied to the frame's pyrDown levels, and
@@ -224,8 +233,8 @@ TEST(PhotometricFeature, OptionsAreChecked) {
 // of a displacement +-h in x (parallel model: the image moves by -px h) changes e^T e by 2 (J^T e)_x h.
 TEST(PhotometricFeature, PyramidFeatureNormalEquationsMatchTheLevelAndTheNumericDerivative) {
   const cv::Mat des = texture(400, 300, 7, 8.0);
-  const PhotometricCamera cam{8.97e6, 8.95e6, 199.5, 149.5};
-  const DepthPlane plane = DepthPlane::constant(5e-3, PhotometricModel::kParallel);
+  const CameraModel cam = cameraFor(des, kParallel, 8.97e6, 8.95e6, 199.5, 149.5);
+  const DepthPlane plane = DepthPlane::constant(5e-3, kParallel);
   PhotometricPyramidFeature feature(des, des, cam, plane, {{1, 0.0, GradientSource::kCurrent}});
   auto shifted = [&](double du) {
     cv::Mat out;

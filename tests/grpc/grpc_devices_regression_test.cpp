@@ -266,10 +266,11 @@ TEST_F(GrpcDevices, KillingTheServerStopsTheCommandStreamWithinOneFrameTime) {
                   .isOk());
   ASSERT_TRUE(stage.move(scene.stage.initial_pose).isOk());
   const double frame_time = sem.frameTime();
-  HybridServo servo(
-      sem, stage, cMf,
-      {scene.sem.pxPerMetre(), scene.sem.pyPerMetre(), (sem.width() - 1) / 2.0, (sem.height() - 1) / 2.0},
-      beamModelFromSettings(scene.sem), options);
+  CameraModel camera;  // the scene's parallel camera, for the remote microscope's frames
+  camera.px = scene.sem.pxPerMetre(), camera.py = scene.sem.pyPerMetre();
+  camera.u0 = (sem.width() - 1) / 2.0, camera.v0 = (sem.height() - 1) / 2.0;
+  camera.width = sem.width(), camera.height = sem.height();
+  HybridServo servo(sem, stage, cMf, camera, beamModelFromSettings(scene.sem), options);
   servo.setDesired(desired);
 
   // Killed once the loop has sent 10 velocity commands, 30 ms after the 10th (the next call is then in

@@ -201,7 +201,7 @@ void servoEpisode(const Scene& base, const std::shared_ptr<const SampleTexture>&
     return sim.stage->currentPose();
   });
   FaultyMicroscope sem(sim, stage, randomFaults(rng, 60));
-  const PhotometricCamera cam{scene.sem.pxPerMetre(), scene.sem.pyPerMetre(), sim.sem->u0(), sim.sem->v0()};
+  const CameraModel cam = sim.sem->parallelCamera();
   HybridServo servo(sem, stage, sim.cMf, cam, beamModelFromSettings(scene.sem), options);
   servo.setDesired(view);
   const ServoSummary s = servo.run();

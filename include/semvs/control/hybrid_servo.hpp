@@ -269,9 +269,10 @@ struct ServoSummary {
 
 class HybridServo {
  public:
-  // cMf: the stage base in the SEM frame; camera: level-0 intrinsics of the SEM image; beam: the SEM's
-  // defocus model at its settings.
-  HybridServo(Microscope& sem, Stage& stage, const vpHomogeneousMatrix& cMf, const PhotometricCamera& camera,
+  // cMf: the stage base in the SEM frame; camera: the SEM's camera model, parallel, of the frames' size (a
+  // calib.yaml through loadCameraModel, or the simulator's); beam: the SEM's defocus model at its settings.
+  // Throws semvs::Error for a perspective or invalid camera.
+  HybridServo(Microscope& sem, Stage& stage, const vpHomogeneousMatrix& cMf, const CameraModel& camera,
               const BeamModel& beam, const HybridServoOptions& options = {});
 
   // Prepares the references of every rung (allocates; done once).
@@ -304,7 +305,7 @@ class HybridServo {
   Microscope& sem_;
   Stage& stage_;
   vpHomogeneousMatrix cMf_;
-  PhotometricCamera camera_;
+  CameraModel camera_;
   BeamModel beam_;
   HybridServoOptions options_;
   DesiredView desired_;

@@ -24,41 +24,24 @@
 
 namespace semvs {
 
-enum class PhotometricModel { kParallel, kPerspective };
-
 // Which image's gradient the interaction uses. kDesired keeps J^T J constant (Collewet's choice, and the
 // fastest: only J^T e is recomputed); kMean is the ESM-like average, which has a wider convergence domain;
 // kCurrent is the textbook current-image interaction.
 enum class GradientSource { kDesired, kCurrent, kMean };
-
-// Intrinsics of the image the feature is measured on: u = u0 + px x, v = v0 + py y, with u the column of a
-// pixel centre (as ViSP's vpPixelMeterConversion). Parallel: px, py in pixels per metre; perspective: in
-// pixels per unit normalized coordinate.
-struct PhotometricCamera {
-  double px = 1, py = 1, u0 = 0, v0 = 0;
-  // The intrinsics of the library's camera model (camera/camera_model.hpp). The feature has no distortion
-  // term: the servo compares images taken through the same distortion, so it moves the error's zero only
-  // through the interaction, which distortion bends by the k r^2, skew and spiral terms (docs/camera.md).
-  static PhotometricCamera from(const CameraModel& model);
-  // The same camera on the image of pyramid level `level` (cv::pyrDown halves the size each level; a
-  // level-L pixel centre j sits at 2^L j on level 0, as CameraModel::atLevel).
-  PhotometricCamera atLevel(int level) const;
-};
 
 // Depth of the sample plane seen through each pixel, affine in x, y:
 //   parallel:    Z = a + b x + c y
 //   perspective: 1/Z = a + b x + c y
 struct DepthPlane {
   double a = 1, b = 0, c = 0;
-  static DepthPlane constant(double Z, PhotometricModel model);
+  static DepthPlane constant(double Z, CameraModelKind kind);
   // The plane z_s = 0 of a sample at pose cMs (frame s in the SEM frame c). Throws semvs::Error if the
   // plane is seen edge-on.
-  static DepthPlane fromPose(const vpHomogeneousMatrix& cMs, PhotometricModel model);
-  double depth(double x, double y, PhotometricModel model) const;
+  static DepthPlane fromPose(const vpHomogeneousMatrix& cMs, CameraModelKind kind);
+  double depth(double x, double y, CameraModelKind kind) const;
 };
 
 struct PhotometricOptions {
-  PhotometricModel model = PhotometricModel::kParallel;
   GradientSource gradient = GradientSource::kDesired;
   // Pixels skipped on each side (ViSP's vpFeatureLuminance uses 10). At least 3 for the 7-tap filter.
   int border = 10;
@@ -92,8 +75,12 @@ using PhotometricNormalEquations = FeatureEquations;
 class PhotometricReference {
  public:
   PhotometricReference() = default;
-  // `desired` is CV_8U or CV_32F single channel. Throws semvs::Error on misuse.
-  PhotometricReference(const cv::Mat& desired, const PhotometricCamera& camera, const DepthPlane& plane,
+  // `desired` is CV_8U or CV_32F single channel, of the camera's image size; the camera's kind chooses the
+  // parallel or perspective rows (x, y in metres or normalized). The feature has no distortion term: the
+  // servo compares images taken through the same distortion, so it moves the error's zero only through the
+  // interaction, which distortion bends by the k r^2, skew and spiral terms (docs/camera.md). Throws
+  // semvs::Error on misuse (an invalid camera, or one of another image size, named).
+  PhotometricReference(const cv::Mat& desired, const CameraModel& camera, const DepthPlane& plane,
                        const PhotometricOptions& options);
 
   // Fills `out` for the current image (same size and type rules as the desired). Does not allocate once
@@ -108,7 +95,7 @@ class PhotometricReference {
   void interaction(const cv::Mat& current, vpMatrix* L, vpColVector* e) const;
 
   const PhotometricOptions& options() const { return options_; }
-  const PhotometricCamera& camera() const { return camera_; }
+  const CameraModel& camera() const { return camera_; }
   const DepthPlane& plane() const { return plane_; }
   const cv::Rect& region() const { return region_; }
   const cv::Mat& desiredImage() const { return desired_; }  // CV_32F, smoothed if asked
@@ -121,7 +108,7 @@ class PhotometricReference {
   void accumulatePerspective(const cv::Mat& cur, PhotometricNormalEquations* out) const;
 
   PhotometricOptions options_;
-  PhotometricCamera camera_;
+  CameraModel camera_;
   DepthPlane plane_;
   cv::Rect region_;
   cv::Mat desired_;              // CV_32F full image (smoothed)

@@ -23,10 +23,10 @@ struct PhotometricLevel {
 class PhotometricPyramidFeature {
  public:
   PhotometricPyramidFeature() = default;
-  // desired_plus/minus: CV_32F level-0 references; camera: level-0 intrinsics; plane: the desired sample
-  // plane (parallel model). Allocates the references of every rung.
+  // desired_plus/minus: CV_32F level-0 references; camera: the level-0 camera, parallel, of the
+  // references' size; plane: the desired sample plane. Allocates the references of every rung.
   PhotometricPyramidFeature(const cv::Mat& desired_plus, const cv::Mat& desired_minus,
-                            const PhotometricCamera& camera, const DepthPlane& plane,
+                            const CameraModel& camera, const DepthPlane& plane,
                             const std::vector<PhotometricLevel>& levels);
 
   // The normal equations of e = I - I* on `rung` for a CV_8U level-0 frame scanned at parity +1 (W +

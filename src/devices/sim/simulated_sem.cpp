@@ -413,5 +413,15 @@ double SimulatedSem::v0() const {
 double SimulatedSem::projectionCentreZ() const {
   return impl_->W0 - impl_->s.perspective_distance;
 }
+CameraModel SimulatedSem::parallelCamera() const {
+  std::lock_guard<std::mutex> lock(impl_->mutex);  // the magnification may change from another thread
+  const SemSettings& s = impl_->s;
+  if (s.projection != ProjectionKind::kParallel)
+    throw Error("SimulatedSem::parallelCamera: the scene's projection is perspective");
+  CameraModel m;  // parallel, no distortion: the renderer's
+  m.px = s.pxPerMetre(), m.py = s.pyPerMetre(), m.u0 = (s.width - 1) / 2.0, m.v0 = (s.height - 1) / 2.0;
+  m.width = s.width, m.height = s.height;
+  return m;
+}
 
 }  // namespace semvs

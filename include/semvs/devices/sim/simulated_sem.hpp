@@ -8,6 +8,7 @@
 // Microscope. Threads: every method may be called from any thread (one mutex; a query waits while acquire()
 // renders), except settings(), whose reference only the thread that changes the settings may read.
 
+#include "semvs/camera/camera_model.hpp"
 #include "semvs/core/clock.hpp"
 #include "semvs/devices/microscope.hpp"
 #include "semvs/devices/sim/sample_texture.hpp"
@@ -86,6 +87,10 @@ class SimulatedSem : public Microscope {
   double u0() const;
   double v0() const;
   double projectionCentreZ() const;
+  // That projection as the library's camera model, at the current magnification, for a parallel scene:
+  // the truth a program gives the servo or a tracker in place of a calibration. Throws semvs::Error for a
+  // perspective scene (its camera frame is not the SEM frame of the parallel model).
+  CameraModel parallelCamera() const;
 
  private:
   struct Impl;
