@@ -10,20 +10,10 @@
 
 #include <gtest/gtest.h>
 
-#include <functional>
 #include <string>
 
 namespace semvs {
 namespace {
-
-std::string messageOf(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const Error& e) {
-    return e.what();
-  }
-  return "(no error)";
-}
 
 class HybridServoCamera : public ::testing::Test {
  protected:
@@ -52,7 +42,7 @@ TEST_F(HybridServoCamera, APerspectiveCameraIsRefusedNamingTheParallelLaw) {
   c.kind = CameraModelKind::kPerspective;
   c.px = c.py = 4000;
   const std::string m =
-      messageOf([&] { HybridServo(*sim.sem, *sim.stage, sim.cMf, c, beamModelFromSettings(scene.sem)); });
+      test::errorOf([&] { HybridServo(*sim.sem, *sim.stage, sim.cMf, c, beamModelFromSettings(scene.sem)); });
   EXPECT_NE(m.find("parallel"), std::string::npos) << m;
 }
 
@@ -69,7 +59,7 @@ TEST_F(HybridServoCamera, ACameraForOtherFramesIsRefusedWhenTheDesiredViewIsSet)
   CameraModel c = sim.sem->parallelCamera();
   c.width *= 2, c.height *= 2;
   HybridServo servo(*sim.sem, *sim.stage, sim.cMf, c, beamModelFromSettings(scene.sem), o);
-  const std::string m = messageOf([&] { servo.setDesired(d); });
+  const std::string m = test::errorOf([&] { servo.setDesired(d); });
   EXPECT_NE(
       m.find(std::to_string(c.width) + "x" + std::to_string(c.height) + " images, the desired frames are " +
              std::to_string(sim.sem->width()) + "x" + std::to_string(sim.sem->height())),

@@ -10,9 +10,10 @@
 
 #include <opencv2/core.hpp>
 
+#include "test_support.hpp"
+
 #include <gtest/gtest.h>
 
-#include <functional>
 #include <string>
 
 namespace semvs {
@@ -30,18 +31,9 @@ CameraModel camera(CameraModelKind kind, unsigned w, unsigned h) {
       h};
 }
 
-std::string messageOf(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const Error& e) {
-    return e.what();
-  }
-  return "(no error)";
-}
-
 TEST(PhotometricCamera, ACameraOfAnotherImageSizeIsRefusedNamingBothSizes) {
   const cv::Mat img = noiseImage(64, 48);
-  const std::string m = messageOf([&] {
+  const std::string m = test::errorOf([&] {
     PhotometricReference(img, camera(CameraModelKind::kParallel, 1024, 768), DepthPlane{},
                          PhotometricOptions{});
   });
@@ -76,7 +68,7 @@ TEST(PhotometricCamera, TheCameraKindChoosesParallelOrPerspectiveRows) {
 TEST(PhotometricCamera, ThePyramidFeatureRefusesAPerspectiveCamera) {
   cv::Mat img;
   noiseImage(64, 48).convertTo(img, CV_32F);
-  const std::string m = messageOf([&] {
+  const std::string m = test::errorOf([&] {
     PhotometricPyramidFeature(img, img, camera(CameraModelKind::kPerspective, 64, 48), DepthPlane{},
                               {{0, 0.0, GradientSource::kDesired}});
   });
