@@ -477,6 +477,8 @@ int main(int argc, char** argv) {
     int next_image = 0;
     auto acquire = [&](semvs::Frame* frame) -> semvs::Status {
       if (microscope) return microscope->acquire(frame);
+      // As InterruptibleMicroscope's acquire(): the loop ends with "stopped by request" at the next frame.
+      if (semvs::cli::interrupted()) return semvs::cli::interruptedStatus();
       const cv::Mat image = semvs::readInputImage(sequencePath(images, first_index + next_image),
                                                   cv::IMREAD_GRAYSCALE, "--images");
       frame->image.resize(image.rows, image.cols);
@@ -667,7 +669,8 @@ int main(int argc, char** argv) {
     if (stage && moving) stage->stop();
     if (microscope && depth) microscope->setWorkingDistance(w0);
     semvs::cli::checkInterrupted(std::string("tracking: ") + semvs::toString(stop) + " after " +
-                                 std::to_string(rows.size() - 1) + " frames; stage stopped");
+                                 std::to_string(rows.size() - 1) + " frames" +
+                                 (stage ? "; stage stopped" : ""));
 
     nlohmann::json out;
     out["source"] = microscope ? (sim.sem ? "scene" : "devices") : "images";

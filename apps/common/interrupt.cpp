@@ -132,11 +132,9 @@ std::string signalName(int sig) {
   return "signal " + std::to_string(sig);
 }
 
-namespace {
 Status interruptedStatus() {
   return Status(StatusCode::kStopped, "interrupted by " + signalName(interruptSignal()));
 }
-}  // namespace
 
 Status InterruptibleMicroscope::acquire(Frame* frame) {
   if (interrupted()) return interruptedStatus();

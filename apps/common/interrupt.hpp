@@ -33,6 +33,9 @@ class Interrupted : public std::runtime_error {
 // Throws Interrupted with `what` (what the tool was doing, the loop's stop reason) if a signal came.
 void checkInterrupted(const std::string& what);
 
+// What a frame source answers once a signal came: StatusCode::kStopped, "interrupted by SIGINT".
+Status interruptedStatus();
+
 // Runs `action` on the watcher thread when the first signal comes, while this object lives. If a signal
 // already came, the constructor throws Interrupted instead (the action would run on the tool's own thread).
 class OnInterrupt {
