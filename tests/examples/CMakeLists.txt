@@ -1,16 +1,10 @@
 # examples/lab_servo built out of tree against the installed package, as a lab builds it, and run on the test
 # plugin with the calibration tools' files (lab_servo_regression_test.cpp).
 set(work_dir ${CMAKE_CURRENT_BINARY_DIR}/lab_servo)
-string(TOUPPER "${CMAKE_BUILD_TYPE}" build_type_upper)
 set(build_example ${CMAKE_CURRENT_BINARY_DIR}/build_lab_servo.sh)
-file(GENERATE OUTPUT ${build_example} CONTENT
-"#!/bin/sh
-exec '${CMAKE_COMMAND}' '-DSEMVS_BINARY_DIR=${PROJECT_BINARY_DIR}' \\
-  '-DEXAMPLE_SOURCE_DIR=${PROJECT_SOURCE_DIR}/examples/lab_servo' '-DWORK_DIR=${work_dir}' \\
-  '-DGENERATOR=${CMAKE_GENERATOR}' '-DCXX_COMPILER=${CMAKE_CXX_COMPILER}' '-DBUILD_TYPE=${CMAKE_BUILD_TYPE}' \\
-  '-DCXX_FLAGS=${CMAKE_CXX_FLAGS}' '-DCXX_FLAGS_CONFIG=${CMAKE_CXX_FLAGS_${build_type_upper}}' \\
-  '-DEXE_LINKER_FLAGS=${CMAKE_EXE_LINKER_FLAGS}' -P '${CMAKE_CURRENT_SOURCE_DIR}/build_lab_servo.cmake'
-")
+include(${PROJECT_SOURCE_DIR}/tests/support/build_against_install.cmake)
+semvs_build_against_install(SCRIPT ${build_example} NAME examples/lab_servo
+  SOURCE_DIR ${PROJECT_SOURCE_DIR}/examples/lab_servo WORK_DIR ${work_dir} LINKER_FLAGS EXE EXPECT lab_servo)
 if(TARGET lab_servo_regression_test)
   # The test builds the example itself (the locked script) before its first run.
   target_compile_definitions(lab_servo_regression_test PRIVATE

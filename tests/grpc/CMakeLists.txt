@@ -7,17 +7,11 @@ if(NOT TARGET semvs-device-server)
   return()
 endif()
 set(work_dir ${CMAKE_CURRENT_BINARY_DIR}/example)
-string(TOUPPER "${CMAKE_BUILD_TYPE}" build_type_upper)
 set(build_example ${CMAKE_CURRENT_BINARY_DIR}/build_example.sh)
-file(GENERATE OUTPUT ${build_example} CONTENT
-"#!/bin/sh
-exec '${CMAKE_COMMAND}' '-DSEMVS_BINARY_DIR=${PROJECT_BINARY_DIR}' \\
-  '-DEXAMPLE_SOURCE_DIR=${PROJECT_SOURCE_DIR}/examples/grpc-devices' '-DWORK_DIR=${work_dir}' \\
-  '-DGENERATOR=${CMAKE_GENERATOR}' '-DCXX_COMPILER=${CMAKE_CXX_COMPILER}' '-DBUILD_TYPE=${CMAKE_BUILD_TYPE}' \\
-  '-DCXX_FLAGS=${CMAKE_CXX_FLAGS}' '-DCXX_FLAGS_CONFIG=${CMAKE_CXX_FLAGS_${build_type_upper}}' \\
-  '-DSHARED_LINKER_FLAGS=${CMAKE_SHARED_LINKER_FLAGS}' '-DMODULE_LINKER_FLAGS=${CMAKE_MODULE_LINKER_FLAGS}' \\
-  -P '${CMAKE_CURRENT_SOURCE_DIR}/build_example.cmake'
-")
+include(${PROJECT_SOURCE_DIR}/tests/support/build_against_install.cmake)
+semvs_build_against_install(SCRIPT ${build_example} NAME examples/grpc-devices
+  SOURCE_DIR ${PROJECT_SOURCE_DIR}/examples/grpc-devices WORK_DIR ${work_dir} LINKER_FLAGS SHARED MODULE
+  EXPECT semvs_grpc_devices.so)
 add_test(NAME grpc.example_plugin_builds_against_the_installed_package COMMAND sh ${build_example})
 set_tests_properties(grpc.example_plugin_builds_against_the_installed_package PROPERTIES LABELS unit TIMEOUT 900)
 if(TARGET grpc_devices_regression_test)
