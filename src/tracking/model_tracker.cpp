@@ -106,12 +106,15 @@ bool searchEdge(const cv::Mat& image, const ModelTrackerOptions& o, ModelControl
   for (int i = 1; i + 1 < 2 * R + 1; ++i) {
     const double g = std::abs(grad[i]);
     if (g < o.min_gradient || g < std::abs(grad[i - 1]) || g < std::abs(grad[i + 1])) continue;
+    const double k = (i - R) / static_cast<double>(R);
+    double score = g * (1 - 0.25 * k * k);
     if (cp.reference_gradient != 0) {
       const double ratio = grad[i] / cp.reference_gradient;
       if (ratio < 1 - o.contrast_tolerance || ratio > 1 + o.contrast_tolerance) continue;
+      // The candidate most like the edge seen before wins, not the strongest (ViSP's likelihood test):
+      // a texture or silhouette edge within the tolerance but stronger does not capture the point.
+      score = 1 / (std::abs(1 - ratio) + 1e-3) * (1 - 0.25 * k * k);
     }
-    const double k = (i - R) / static_cast<double>(R);
-    const double score = g * (1 - 0.25 * k * k);
     if (score > best_score) {
       best_score = score;
       best = i;
@@ -238,6 +241,8 @@ void ModelTrackerOptions::validate() const {
   check(std::isfinite(corner_margin_px) && corner_margin_px >= 0, "corner_margin_px", "a margin >= 0");
   check(std::isfinite(face_angle_deg) && face_angle_deg > 0 && face_angle_deg <= 90, "face_angle_deg",
         "an angle in (0, 90] deg");
+  check(std::isfinite(face_appear_deg) && face_appear_deg > 0 && face_appear_deg <= face_angle_deg,
+        "face_appear_deg", "an angle in (0, face_angle_deg] deg");
   check(std::isfinite(near_clipping_m) && near_clipping_m > 0, "near_clipping_m", "a positive distance");
   check(max_iterations >= 1 && max_iterations <= 1000, "max_iterations", "an integer in [1, 1000]");
   check(std::isfinite(convergence_step) && convergence_step > 0, "convergence_step", "a positive step");
@@ -275,7 +280,9 @@ ModelTracker::ModelTracker(CaoModel model, std::vector<TrackingCamera> cameras, 
 }
 
 std::vector<ModelControlPoint> ModelTracker::visibleControlPoints(int view, const vpHomogeneousMatrix& wMo,
-                                                                  int width, int height) const {
+                                                                  int width, int height,
+                                                                  const std::vector<bool>* was_visible,
+                                                                  std::vector<bool>* visible_faces) const {
   const TrackingCamera& cam = cameras_[view];
   const Eigen::Matrix4d cMo = toEigen(cam.cMw * wMo);
   const Eigen::Matrix3d R = cMo.topLeftCorner<3, 3>();
@@ -290,10 +297,13 @@ std::vector<ModelControlPoint> ModelTracker::visibleControlPoints(int view, cons
     if (perspective) in_front[i] = cP[i].z() > o.near_clipping_m;
   }
 
-  // Back-face culling: a face is kept when its outward normal is within face_angle_deg of the direction
-  // to the camera (from the face's centroid for a perspective view, -z for a parallel one).
-  const double cos_limit = std::cos(o.face_angle_deg * 3.14159265358979323846 / 180);
+  // Back-face culling: a face is kept when its outward normal is within the disappear angle (seen in the
+  // previous cycle, or no previous cycle to go by) or the appear angle (not seen) of the direction to the
+  // camera, from the face's centroid for a perspective view, -z for a parallel one.
+  const double cos_disappear = std::cos(o.face_angle_deg * 3.14159265358979323846 / 180);
+  const double cos_appear = std::cos(o.face_appear_deg * 3.14159265358979323846 / 180);
   const int num_faces = static_cast<int>(model_.faces.size());
+  const bool history = was_visible != nullptr && static_cast<int>(was_visible->size()) == num_faces;
   std::vector<bool> visible(num_faces, false);
   std::vector<Eigen::Vector3d> normal(num_faces);
   std::vector<double> plane_d(num_faces);
@@ -311,6 +321,7 @@ std::vector<ModelControlPoint> ModelTracker::visibleControlPoints(int view, cons
     plane_d[f] = normal[f].dot(cP[face[0]]);
     const Eigen::Vector3d to_camera =
         perspective ? Eigen::Vector3d(-centroid.normalized()) : Eigen::Vector3d(0, 0, -1);
+    const double cos_limit = !history || (*was_visible)[f] ? cos_disappear : cos_appear;
     visible[f] = front && normal[f].dot(to_camera) > cos_limit;
     if (visible[f]) {
       for (int p : face) polygon[f].push_back(projectPoint(cam.model, cP[p]));
@@ -367,6 +378,7 @@ std::vector<ModelControlPoint> ModelTracker::visibleControlPoints(int view, cons
       if (!hidden) points.push_back(cp);
     }
   }
+  if (visible_faces != nullptr) *visible_faces = visible;
   return points;
 }
 
@@ -414,12 +426,13 @@ ModelTrackResult ModelTracker::track(const std::vector<cv::Mat>& images, const v
   const double radius = std::max(model_.radius(), 1e-12);
   for (std::size_t v = 0; v < cameras_.size(); ++v) {
     ModelViewTrack& view = result.views[v];
-    view.points = visibleControlPoints(static_cast<int>(v), wMo_prior, images[v].cols, images[v].rows);
+    const bool history = previous != nullptr && previous->views.size() == cameras_.size();
+    view.points =
+        visibleControlPoints(static_cast<int>(v), wMo_prior, images[v].cols, images[v].rows,
+                             history ? &previous->views[v].visible_faces : nullptr, &view.visible_faces);
     cVw[v] = twistTransform(cameras_[v].cMw);
     step_m[v] = 0.01 * radius;
-    if (previous != nullptr && previous->views.size() == cameras_.size()) {
-      setReferenceGradients(model_, previous->views[v], view.points);
-    }
+    if (history) setReferenceGradients(model_, previous->views[v], view.points);
     std::vector<bool> edge_seen(model_.edges.size(), false);
     for (auto& cp : view.points) {
       edge_seen[cp.edge] = true;

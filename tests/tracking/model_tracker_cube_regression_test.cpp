@@ -10,6 +10,7 @@
 #include <visp3/mbt/vpMbEdgeTracker.h>
 
 #include <gtest/gtest.h>
+#include <opencv2/imgproc.hpp>
 
 #include <algorithm>
 #include <cmath>
@@ -39,7 +40,32 @@ struct FrameComparison {
   bool ok = false;  // ModelTracker's status
   double translation_m = 0;
   double rotation_deg = 0;
+  // How far the model's visible edges at each tracker's pose lie from the image's edges (mean distance
+  // to the nearest Canny edge pixel, each point's distance capped at 5 px): a measure of the fit that
+  // belongs to neither tracker.
+  double edge_distance_px = 0;
+  double visp_edge_distance_px = 0;
 };
+
+// The mean distance of the control points `tracker` samples at pose cMo (every face within its disappear
+// angle, no history) to the nearest Canny edge (thresholds 30 and 90 grey levels) of the frame.
+double edgeDistance(const ModelTracker& tracker, const cv::Mat& distance, const vpHomogeneousMatrix& cMo) {
+  const auto points = tracker.visibleControlPoints(0, cMo, distance.cols, distance.rows);
+  double sum = 0;
+  for (const auto& cp : points) {
+    const float d = distance.at<float>(static_cast<int>(std::lround(cp.uv.y())),
+                                       static_cast<int>(std::lround(cp.uv.x())));
+    sum += std::min(5.0, static_cast<double>(d));
+  }
+  return points.empty() ? 5.0 : sum / static_cast<double>(points.size());
+}
+
+cv::Mat distanceToEdges(const cv::Mat& frame) {
+  cv::Mat edges, distance;
+  cv::Canny(frame, edges, 30, 90);
+  cv::distanceTransform(255 - edges, distance, cv::DIST_L2, 3);
+  return distance;
+}
 
 // Both trackers over the whole sequence, once per test program.
 const std::vector<FrameComparison>& runSequence() {
@@ -57,6 +83,7 @@ const std::vector<FrameComparison>& runSequence() {
     ModelTrackerOptions options;
     options.sample_step_px = 4;
     options.search_range_px = 7;
+    options.face_appear_deg = 65;  // and its faces' angle_appear (angle_disappear 75 is the default)
     const ModelTracker tracker(loadCaoModel(kDir + "cube.cao"),
                                {TrackingCamera{PerspectiveProjection::fromVisp(cam), vpHomogeneousMatrix()}},
                                options);
@@ -77,8 +104,14 @@ const std::vector<FrameComparison>& runSequence() {
       c.ok = r.ok();
       c.translation_m = (cMo.getTranslationVector() - cMo_visp.getTranslationVector()).frobeniusNorm();
       c.rotation_deg = vpMath::deg(vpThetaUVector((cMo * cMo_visp.inverse()).getRotationMatrix()).getTheta());
-      std::printf("frame %3d: %s, |dt| %.3f mm, dr %.3f deg, %d points, rms %.2f px\n", i, toString(r.status),
-                  c.translation_m * 1e3, c.rotation_deg, r.matched, r.residual_rms_px);
+      const cv::Mat distance = distanceToEdges(frame);
+      c.edge_distance_px = edgeDistance(tracker, distance, cMo);
+      c.visp_edge_distance_px = edgeDistance(tracker, distance, cMo_visp);
+      std::printf(
+          "frame %3d: %s, |dt| %.3f mm, dr %.3f deg, %d points, rms %.2f px, edge distance %.2f px (ViSP "
+          "%.2f px)\n",
+          i, toString(r.status), c.translation_m * 1e3, c.rotation_deg, r.matched, r.residual_rms_px,
+          c.edge_distance_px, c.visp_edge_distance_px);
       out.push_back(c);
     }
     return out;
@@ -112,6 +145,31 @@ void expectFramesAgree(std::size_t count) {
 
 TEST(ModelTrackerCube, DISABLED_EveryFrameTrackedWithin2mmAnd1degOfVispEdgeTracker) {
   expectFramesAgree(218);
+}
+
+// Where the two trackers disagree, which pose fits the images? On every frame ModelTracker's model edges
+// lie no farther from the image's edges than ViSP's do, within 0.1 px, and nearer over the whole
+// sequence (0.38 against 0.60 px; on frames 180 .. 217, where ViSP's pose leaves the cube, 0.47 against
+// 1.07 px).
+TEST(ModelTrackerCube, EveryFrameModelEdgesAsCloseToTheImageEdgesAsVispEdgeTrackersWithin0p1px) {
+  const auto& frames = runSequence();
+  ASSERT_EQ(frames.size(), 218u);
+  double sum = 0, visp_sum = 0, worst_excess = -1e9;
+  std::size_t worst = 0;
+  for (std::size_t i = 0; i < frames.size(); ++i) {
+    const FrameComparison& c = frames[i];
+    EXPECT_LE(c.edge_distance_px, c.visp_edge_distance_px + 0.1) << "frame " << i;
+    sum += c.edge_distance_px;
+    visp_sum += c.visp_edge_distance_px;
+    if (c.edge_distance_px - c.visp_edge_distance_px > worst_excess) {
+      worst_excess = c.edge_distance_px - c.visp_edge_distance_px;
+      worst = i;
+    }
+  }
+  const double n = static_cast<double>(frames.size());
+  std::printf("mean edge distance %.3f px (ViSP %.3f px); largest excess over ViSP %.3f px, frame %zu\n",
+              sum / n, visp_sum / n, worst_excess, worst);
+  EXPECT_LT(sum, visp_sum);
 }
 
 // What is reached: the first second of the sequence (25 frames at 25 Hz).

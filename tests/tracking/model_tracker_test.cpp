@@ -10,6 +10,8 @@
 
 #include <visp3/core/vpExponentialMap.h>
 
+#include <opencv2/imgproc.hpp>
+
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -134,6 +136,107 @@ TEST(ModelTracker, EdgesBehindAnotherFaceAreHiddenByTheDepthTest) {
   EXPECT_EQ(hidden.first, 0);
   EXPECT_GT(hidden.second, 0);
   EXPECT_GT(countSmall(aside).first, 0);
+}
+
+// The frontal box rotated about x: one side face turns to the camera, its normal at 90 - tilt deg from the
+// line of sight. Returns that face's visibility with the given history (null: no previous cycle).
+bool sideFaceVisible(double tilt_deg, const std::vector<bool>* was_visible, int* points = nullptr,
+                     double appear_deg = 65) {
+  const CaoModel m = box(1e-3, 1e-3, 1e-3);
+  ModelTrackerOptions options;
+  options.face_appear_deg = appear_deg;
+  const ModelTracker tracker(m, {telecentric(0, 0, kPxPerM)}, options);
+  const vpHomogeneousMatrix wMo(0, 0, 0, vpMath::rad(tilt_deg), 0, 0);
+  // The camera looks down -z of w: the side face whose rotated normal has the largest +z component.
+  int side = -1;
+  double best = -2;
+  for (int f = 0; f < static_cast<int>(m.faces.size()); ++f) {
+    const Eigen::Vector3d n = m.faceNormal(f);
+    if (std::abs(n.z()) > 0.5) continue;  // the top and bottom faces
+    const double nz = std::sin(vpMath::rad(tilt_deg)) * n.y();
+    if (nz > best) {
+      best = nz;
+      side = f;
+    }
+  }
+  EXPECT_NEAR(vpMath::deg(std::acos(best)), 90 - tilt_deg, 1e-9);
+  std::vector<bool> visible;
+  const auto cps = tracker.visibleControlPoints(0, wMo, 640, 480, was_visible, &visible);
+  if (points != nullptr) *points = static_cast<int>(cps.size());
+  EXPECT_EQ(visible.size(), m.faces.size());
+  return visible.at(side);
+}
+
+// 65 deg to appear (ViSP's cube.xml), 75 to disappear: a face at 70 deg keeps the state it had in the
+// previous cycle; at 60 deg it appears and at 80 deg it disappears whatever that state; with no previous
+// cycle every face within 75 deg is seen. Its far edge brings control points only while it is visible.
+// With the default appear angle (75 deg, no hysteresis) the face at 70 deg is seen whatever its history.
+TEST(ModelTracker, FaceVisibilityHasHysteresisBetweenTheAppearAndDisappearAngles) {
+  const std::vector<bool> none(6, false), all(6, true);
+  int shown = 0, hidden = 0;
+  EXPECT_TRUE(sideFaceVisible(20, &all, &shown));     // 70 deg, was visible: stays
+  EXPECT_FALSE(sideFaceVisible(20, &none, &hidden));  // 70 deg, was hidden: stays hidden
+  EXPECT_GT(shown, hidden);
+  EXPECT_TRUE(sideFaceVisible(20, nullptr));
+  EXPECT_TRUE(sideFaceVisible(30, &none));  // 60 deg: appears
+  EXPECT_FALSE(sideFaceVisible(10, &all));  // 80 deg: disappears
+  EXPECT_FALSE(sideFaceVisible(10, nullptr));
+  // A history of the wrong size (another model) is no history.
+  const std::vector<bool> wrong(3, false);
+  EXPECT_TRUE(sideFaceVisible(20, &wrong));
+  EXPECT_TRUE(sideFaceVisible(20, &none, nullptr, ModelTrackerOptions().face_appear_deg));
+}
+
+TEST(ModelTrackerOptions, AppearAngleBeyondTheDisappearAngleIsRefused) {
+  ModelTrackerOptions o;
+  o.face_appear_deg = 80;
+  EXPECT_EQ(test::errorOf([&] { o.validate(); }),
+            "model tracker option face_appear_deg: expected an angle in (0, face_angle_deg] deg");
+  o.face_appear_deg = o.face_angle_deg;
+  EXPECT_NO_THROW(o.validate());
+}
+
+// A square plate facing a perspective camera: each edge is a step of 40 grey levels; in the second image a
+// stronger step of the same polarity (52 grey levels, within the contrast tolerance of the first) runs
+// 4 px outside it. Given the first cycle's result, every point must stay on the edge whose contrast it
+// saw there, not jump to the stronger one.
+TEST(ModelTracker, WithAPreviousCycleTheEdgeOfTheSameContrastWinsOverAStrongerOne) {
+  const CaoModel m = box(0.05, 0.05, 0.01);
+  const PerspectiveProjection cam(800, 800, 320, 240);
+  const ModelTracker tracker(m, {TrackingCamera{cam, vpHomogeneousMatrix()}});
+  const vpHomogeneousMatrix wMo(0.002, -0.001, 0.3, 0, 0, 0);
+  // The plate's near face (z = -5 mm in o) is the one facing the camera.
+  std::vector<cv::Point> corners;
+  for (const auto& X : m.points) {
+    if (X.z() > 0) continue;
+    const Eigen::Vector2d uv = projectPoint(cam, Eigen::Vector3d(X.x() + 0.002, X.y() - 0.001, X.z() + 0.3));
+    corners.emplace_back(static_cast<int>(std::lround(uv.x())), static_cast<int>(std::lround(uv.y())));
+  }
+  const cv::Rect inner = cv::boundingRect(corners);
+  const cv::Rect ring(inner.x - 4, inner.y - 4, inner.width + 8, inner.height + 8);
+  const auto image = [&](int outside) {
+    cv::Mat I(480, 640, CV_8UC1, cv::Scalar(outside));
+    cv::rectangle(I, ring, cv::Scalar(100), cv::FILLED);
+    cv::rectangle(I, inner, cv::Scalar(60), cv::FILLED);
+    cv::GaussianBlur(I, I, cv::Size(0, 0), 1.0);
+    return I;
+  };
+  const ModelTrackResult first = tracker.track({image(100)}, wMo);
+  ASSERT_GT(first.matched, 60) << first.summary();
+  const ModelTrackResult second = tracker.track({image(152)}, first.wMo, &first);
+  int checked = 0;
+  for (const auto& cp : second.views[0].points) {
+    if (!cp.matched || cp.reference_gradient == 0) continue;
+    ++checked;
+    EXPECT_LT(std::abs(cp.offset_px), 1.5) << "edge " << cp.edge << " at " << cp.uv.transpose();
+    EXPECT_NEAR(cp.gradient / cp.reference_gradient, 1, 0.1);
+  }
+  EXPECT_GT(checked, 60);
+  // Without the previous cycle the stronger step 4 px outside is taken.
+  const ModelTrackResult fresh = tracker.track({image(152)}, first.wMo);
+  int outer = 0;
+  for (const auto& cp : fresh.views[0].points) outer += cp.matched && std::abs(cp.offset_px) > 3;
+  EXPECT_GT(outer, 60);
 }
 
 TEST(ModelTracker, WrongNumberOrTypeOfImagesIsRefusedInOneLine) {

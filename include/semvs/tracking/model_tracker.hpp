@@ -41,8 +41,16 @@ struct ModelTrackerOptions {
   // With the previous cycle's result, an edge must keep its polarity and its contrast within this fraction
   // of the one found there (ViSP's mu1 = mu2 = 0.5 of the moving edges).
   double contrast_tolerance = 0.5;
-  double corner_margin_px = 4;     // no control point this close to an edge's ends (corners are ambiguous)
-  double face_angle_deg = 75;      // a face is visible when its normal is within this of the line of sight
+  double corner_margin_px = 4;  // no control point this close to an edge's ends (corners are ambiguous)
+  // Face visibility with hysteresis (ViSP's angle_appear / angle_disappear): a face seen in the previous
+  // cycle stays visible while its normal is within face_angle_deg of the line of sight, one not seen there
+  // becomes visible only within face_appear_deg, so that a face near the limit does not flicker in and out
+  // from cycle to cycle. Without a previous result every face within face_angle_deg is visible (unlike
+  // ViSP, which starts from its appear angle: the first cycle uses all the edges it can). The default
+  // appear angle equals the disappear angle (no hysteresis): ViSP's 65 deg would keep a face that turns
+  // from 78 to 72 deg out of the simulated SEM trajectory, whose scatter test then fails on ry.
+  double face_angle_deg = 75;      // the disappear angle
+  double face_appear_deg = 75;     // the appear angle, <= face_angle_deg (ViSP's cube.xml: 65)
   double near_clipping_m = 1e-6;   // perspective views: points nearer than this are not used
   int max_iterations = 30;         // Gauss-Newton iterations per cycle
   double convergence_step = 1e-6;  // stop when |(dt / model radius, d theta [rad])| is below
@@ -70,6 +78,7 @@ struct ModelControlPoint {
 
 struct ModelViewTrack {
   std::vector<ModelControlPoint> points;  // every visible control point of this view
+  std::vector<bool> visible_faces;        // per CaoModel face, at the prior pose (the next cycle's history)
   int visible_edges = 0;
   int matched = 0;
   double residual_rms_px = 0;  // weighted, over the matched points
@@ -122,8 +131,12 @@ class ModelTracker {
                          const ModelTrackResult* previous = nullptr) const;
 
   // The control points camera `view` sees at pose wMo (visibility and sampling only, no image needed).
+  // was_visible: the faces visible in the previous cycle (null or empty: none, every face must appear);
+  // visible_faces, when not null, receives the faces found visible.
   std::vector<ModelControlPoint> visibleControlPoints(int view, const vpHomogeneousMatrix& wMo, int width,
-                                                      int height) const;
+                                                      int height,
+                                                      const std::vector<bool>* was_visible = nullptr,
+                                                      std::vector<bool>* visible_faces = nullptr) const;
 
  private:
   CaoModel model_;
