@@ -76,27 +76,48 @@ const CubeSequence& cubeSequence() {
 }
 
 // One benchmark iteration is one frame; the sequence restarts from its first frame and pose at the end.
-void BM_CubeSequenceModelTracker(benchmark::State& state) {
+// cube_config: the configuration of model_tracker_cube_regression_test (cube.xml's step, range and appear
+// angle, and the previous cycle's result), else the default options without the previous result.
+void cubeSequenceModelTracker(benchmark::State& state, bool cube_config) {
   const CubeSequence& seq = cubeSequence();
   vpMbEdgeTracker config;
   config.loadConfigFile(kDir + "cube.xml", false);
   vpCameraParameters cam;
   config.getCameraParameters(cam);
+  ModelTrackerOptions options;
+  if (cube_config) {
+    options.sample_step_px = 4;
+    options.search_range_px = 7;
+    options.face_appear_deg = 65;
+  }
   const ModelTracker tracker(loadCaoModel(kDir + "cube.cao"),
-                             {TrackingCamera{PerspectiveProjection::fromVisp(cam), vpHomogeneousMatrix()}});
+                             {TrackingCamera{PerspectiveProjection::fromVisp(cam), vpHomogeneousMatrix()}},
+                             options);
   std::size_t i = 0;
   vpHomogeneousMatrix cMo = seq.cMo0;
+  ModelTrackResult r;
   for (auto _ : state) {
     if (i == seq.frames.size()) {
       i = 0;
       cMo = seq.cMo0;
     }
-    cMo = tracker.track({seq.frames[i++]}, cMo).wMo;
+    r = tracker.track({seq.frames[i]}, cMo, cube_config && i > 0 ? &r : nullptr);
+    cMo = r.wMo;
+    ++i;
   }
   state.counters["frames_per_s"] =
       benchmark::Counter(static_cast<double>(state.iterations()), benchmark::Counter::kIsRate);
 }
+
+void BM_CubeSequenceModelTracker(benchmark::State& state) {
+  cubeSequenceModelTracker(state, true);
+}
 BENCHMARK(BM_CubeSequenceModelTracker)->Unit(benchmark::kMicrosecond);
+
+void BM_CubeSequenceModelTrackerDefaults(benchmark::State& state) {
+  cubeSequenceModelTracker(state, false);
+}
+BENCHMARK(BM_CubeSequenceModelTrackerDefaults)->Unit(benchmark::kMicrosecond);
 
 void BM_CubeSequenceVispMbEdgeTracker(benchmark::State& state) {
   const CubeSequence& seq = cubeSequence();

@@ -1,8 +1,11 @@
 // ViSP's mbt/cube sequence (218 frames, 640x480, an 84 mm textured cube, one perspective camera), tracked by
 // ModelTracker and by ViSP 3.5's vpMbEdgeTracker configured from the sequence's cube.xml, in the same run,
 // both from the start pose cube.0.pos. Each frame's pose difference is printed with the worst frame.
-// The target (every frame within 2 mm and 1 deg of ViSP) is not reached yet: the DISABLED_ test holds it;
-// the enabled test holds what is reached (docs/model-tracking.md).
+// The target (every frame within 2 mm and 1 deg of ViSP) is not reached: the DISABLED_ test holds it
+// (145 of 218 frames beyond, the first frame 29 at 2.24 mm, the worst frame 216 at 25.4 mm and 31.0 deg;
+// 9 frames not converged). From frame ~180 it is ViSP's pose that leaves the cube: on every frame
+// ModelTracker's model edges lie as near the image's edges as ViSP's or nearer (the enabled test
+// comparing the two). The enabled tests hold what is reached (docs/model-tracking.md).
 #include "semvs/tracking/model_tracker.hpp"
 
 #include <visp3/core/vpImageConvert.h>
