@@ -77,7 +77,8 @@ const CubeSequence& cubeSequence() {
 
 // One benchmark iteration is one frame; the sequence restarts from its first frame and pose at the end.
 // cube_config: the configuration of model_tracker_cube_regression_test (cube.xml's step, range and appear
-// angle, and the previous cycle's result), else the default options without the previous result.
+// angle, ViSP's contrast choice, and the previous cycle's result), else the default options without the
+// previous result.
 void cubeSequenceModelTracker(benchmark::State& state, bool cube_config) {
   const CubeSequence& seq = cubeSequence();
   vpMbEdgeTracker config;
@@ -89,6 +90,7 @@ void cubeSequenceModelTracker(benchmark::State& state, bool cube_config) {
     options.sample_step_px = 4;
     options.search_range_px = 7;
     options.face_appear_deg = 65;
+    options.prefer_similar_contrast = true;
   }
   const ModelTracker tracker(loadCaoModel(kDir + "cube.cao"),
                              {TrackingCamera{PerspectiveProjection::fromVisp(cam), vpHomogeneousMatrix()}},

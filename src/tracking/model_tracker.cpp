@@ -113,7 +113,7 @@ bool searchEdge(const cv::Mat& image, const ModelTrackerOptions& o, ModelControl
       if (ratio < 1 - o.contrast_tolerance || ratio > 1 + o.contrast_tolerance) continue;
       // The candidate most like the edge seen before wins, not the strongest (ViSP's likelihood test):
       // a texture or silhouette edge within the tolerance but stronger does not capture the point.
-      score = 1 / (std::abs(1 - ratio) + 1e-3) * (1 - 0.25 * k * k);
+      if (o.prefer_similar_contrast) score = 1 / (std::abs(1 - ratio) + 1e-3) * (1 - 0.25 * k * k);
     }
     if (score > best_score) {
       best_score = score;

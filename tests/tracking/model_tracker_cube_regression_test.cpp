@@ -87,6 +87,7 @@ const std::vector<FrameComparison>& runSequence() {
     options.sample_step_px = 4;
     options.search_range_px = 7;
     options.face_appear_deg = 65;  // and its faces' angle_appear (angle_disappear 75 is the default)
+    options.prefer_similar_contrast = true;  // and its moving edges' likelihood test
     const ModelTracker tracker(loadCaoModel(kDir + "cube.cao"),
                                {TrackingCamera{PerspectiveProjection::fromVisp(cam), vpHomogeneousMatrix()}},
                                options);

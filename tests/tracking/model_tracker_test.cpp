@@ -198,12 +198,15 @@ TEST(ModelTrackerOptions, AppearAngleBeyondTheDisappearAngleIsRefused) {
 
 // A square plate facing a perspective camera: each edge is a step of 40 grey levels; in the second image a
 // stronger step of the same polarity (52 grey levels, within the contrast tolerance of the first) runs
-// 4 px outside it. Given the first cycle's result, every point must stay on the edge whose contrast it
-// saw there, not jump to the stronger one.
+// 4 px outside it. Given the first cycle's result and prefer_similar_contrast, every point must stay on
+// the edge whose contrast it saw there, not jump to the stronger one.
 TEST(ModelTracker, WithAPreviousCycleTheEdgeOfTheSameContrastWinsOverAStrongerOne) {
   const CaoModel m = box(0.05, 0.05, 0.01);
   const PerspectiveProjection cam(800, 800, 320, 240);
-  const ModelTracker tracker(m, {TrackingCamera{cam, vpHomogeneousMatrix()}});
+  ModelTrackerOptions options;
+  options.prefer_similar_contrast = true;
+  const ModelTracker tracker(m, {TrackingCamera{cam, vpHomogeneousMatrix()}}, options);
+  const ModelTracker strongest(m, {TrackingCamera{cam, vpHomogeneousMatrix()}});
   const vpHomogeneousMatrix wMo(0.002, -0.001, 0.3, 0, 0, 0);
   // The plate's near face (z = -5 mm in o) is the one facing the camera.
   std::vector<cv::Point> corners;
@@ -232,11 +235,14 @@ TEST(ModelTracker, WithAPreviousCycleTheEdgeOfTheSameContrastWinsOverAStrongerOn
     EXPECT_NEAR(cp.gradient / cp.reference_gradient, 1, 0.1);
   }
   EXPECT_GT(checked, 60);
-  // Without the previous cycle the stronger step 4 px outside is taken.
-  const ModelTrackResult fresh = tracker.track({image(152)}, first.wMo);
-  int outer = 0;
-  for (const auto& cp : fresh.views[0].points) outer += cp.matched && std::abs(cp.offset_px) > 3;
-  EXPECT_GT(outer, 60);
+  // Without the previous cycle, or with the default options, the stronger step 4 px outside is taken.
+  const auto outerPoints = [](const ModelTrackResult& r) {
+    int outer = 0;
+    for (const auto& cp : r.views[0].points) outer += cp.matched && std::abs(cp.offset_px) > 3;
+    return outer;
+  };
+  EXPECT_GT(outerPoints(tracker.track({image(152)}, first.wMo)), 60);
+  EXPECT_GT(outerPoints(strongest.track({image(152)}, first.wMo, &first)), 60);
 }
 
 TEST(ModelTracker, WrongNumberOrTypeOfImagesIsRefusedInOneLine) {

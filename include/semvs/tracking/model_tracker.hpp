@@ -41,6 +41,10 @@ struct ModelTrackerOptions {
   // With the previous cycle's result, an edge must keep its polarity and its contrast within this fraction
   // of the one found there (ViSP's mu1 = mu2 = 0.5 of the moving edges).
   double contrast_tolerance = 0.5;
+  // Among the candidates within that tolerance, take the one whose contrast is nearest the previous one
+  // (ViSP's vpMeSite::track) instead of the strongest. Off by default: on the simulated SEM trajectory it
+  // leaves one frame of 40 not converged in 30 iterations.
+  bool prefer_similar_contrast = false;
   double corner_margin_px = 4;  // no control point this close to an edge's ends (corners are ambiguous)
   // Face visibility with hysteresis (ViSP's angle_appear / angle_disappear): a face seen in the previous
   // cycle stays visible while its normal is within face_angle_deg of the line of sight, one not seen there
