@@ -135,8 +135,9 @@ class ModelTracker {
                          const ModelTrackResult* previous = nullptr) const;
 
   // The control points camera `view` sees at pose wMo (visibility and sampling only, no image needed).
-  // was_visible: the faces visible in the previous cycle (null or empty: none, every face must appear);
-  // visible_faces, when not null, receives the faces found visible.
+  // was_visible: the faces visible in the previous cycle (null, or not one entry per face: no history,
+  // every face within face_angle_deg is visible); visible_faces, when not null, receives the faces found
+  // visible.
   std::vector<ModelControlPoint> visibleControlPoints(int view, const vpHomogeneousMatrix& wMo, int width,
                                                       int height,
                                                       const std::vector<bool>* was_visible = nullptr,
