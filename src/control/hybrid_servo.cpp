@@ -374,11 +374,6 @@ void HybridServo::setDesired(const DesiredView& d) {
     throw Error("HybridServo::setDesired: needs the two desired images, of the same size");
   if (!(d.wobble > 0) || !(d.working_distance > 0))
     throw Error("HybridServo::setDesired: wobble and working_distance must be positive");
-  if (static_cast<unsigned>(d.image_plus.cols) != camera_.width ||
-      static_cast<unsigned>(d.image_plus.rows) != camera_.height)
-    throw Error("HybridServo::setDesired: the camera describes " + std::to_string(camera_.width) + "x" +
-                std::to_string(camera_.height) + " images, the desired frames are " +
-                std::to_string(d.image_plus.cols) + "x" + std::to_string(d.image_plus.rows));
   desired_ = d;
   const DepthPlane plane = DepthPlane::fromPose(d.cMs, CameraModelKind::kParallel);
   std::vector<PhotometricLevel> levels;

@@ -33,6 +33,12 @@ PhotometricPyramidFeature::PhotometricPyramidFeature(const cv::Mat& desired_plus
   if (camera.kind != CameraModelKind::kParallel)
     throw Error("PhotometricPyramidFeature: the camera must be parallel, not " +
                 std::string(toString(camera.kind)));
+  // Checked on level 0, so that the message names the frames' size, not a coarse rung's.
+  if (static_cast<unsigned>(desired_plus.cols) != camera.width ||
+      static_cast<unsigned>(desired_plus.rows) != camera.height)
+    throw Error("PhotometricPyramidFeature: the camera describes " + std::to_string(camera.width) + "x" +
+                std::to_string(camera.height) + " images, the desired frames are " +
+                std::to_string(desired_plus.cols) + "x" + std::to_string(desired_plus.rows));
   int depth = 1;
   for (const PhotometricLevel& l : levels) {
     PhotometricOptions po;

@@ -107,13 +107,14 @@ bool searchEdge(const cv::Mat& image, const ModelTrackerOptions& o, ModelControl
     const double g = std::abs(grad[i]);
     if (g < o.min_gradient || g < std::abs(grad[i - 1]) || g < std::abs(grad[i + 1])) continue;
     const double k = (i - R) / static_cast<double>(R);
-    double score = g * (1 - 0.25 * k * k);
+    const double nearness = 1 - 0.25 * k * k;  // a candidate near the predicted edge is preferred
+    double score = g * nearness;
     if (cp.reference_gradient != 0) {
       const double ratio = grad[i] / cp.reference_gradient;
       if (ratio < 1 - o.contrast_tolerance || ratio > 1 + o.contrast_tolerance) continue;
       // The candidate most like the edge seen before wins, not the strongest (ViSP's likelihood test):
       // a texture or silhouette edge within the tolerance but stronger does not capture the point.
-      if (o.prefer_similar_contrast) score = 1 / (std::abs(1 - ratio) + 1e-3) * (1 - 0.25 * k * k);
+      if (o.prefer_similar_contrast) score = nearness / (std::abs(1 - ratio) + 1e-3);
     }
     if (score > best_score) {
       best_score = score;
@@ -424,9 +425,9 @@ ModelTrackResult ModelTracker::track(const std::vector<cv::Mat>& images, const v
   std::vector<Matrix66> cVw(cameras_.size());
   std::vector<double> step_m(cameras_.size());
   const double radius = std::max(model_.radius(), 1e-12);
+  const bool history = previous != nullptr && previous->views.size() == cameras_.size();
   for (std::size_t v = 0; v < cameras_.size(); ++v) {
     ModelViewTrack& view = result.views[v];
-    const bool history = previous != nullptr && previous->views.size() == cameras_.size();
     view.points =
         visibleControlPoints(static_cast<int>(v), wMo_prior, images[v].cols, images[v].rows,
                              history ? &previous->views[v].visible_faces : nullptr, &view.visible_faces);
