@@ -28,6 +28,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <iostream>
@@ -62,6 +63,28 @@ std::vector<semvs::StagePose> planPoses(const semvs::StagePose& q0, int n, uint6
   }
   out.resize(n);
   return out;
+}
+
+// The largest translation amplitude that keeps the pattern in the field, from where it lies in the
+// reference frame: the smallest free margin around the pattern (its outer squares or circles included: one
+// spacing beyond the outermost points), less what a rotation of rot_deg about the image centre moves its
+// farthest point by and a border of 8 pixels the detector needs. Metres; can be negative.
+double translationThatFits(const semvs::PatternDetection& d, const semvs::CameraModel& camera,
+                           const semvs::PatternSpec& spec, double rot_deg) {
+  double u0 = camera.width, u1 = 0, v0 = camera.height, v1 = 0;
+  for (const auto& p : d.points) {
+    u0 = std::min(u0, p.x()), u1 = std::max(u1, p.x());
+    v0 = std::min(v0, p.y()), v1 = std::max(v1, p.y());
+  }
+  const double ex = spec.spacing * camera.px, ey = spec.spacing * camera.py;  // one spacing, pixels
+  u0 -= ex, u1 += ex, v0 -= ey, v1 += ey;
+  const double margin = std::min({u0 / camera.px, (camera.width - 1 - u1) / camera.px, v0 / camera.py,
+                                  (camera.height - 1 - v1) / camera.py});
+  const double cu = 0.5 * (camera.width - 1), cv = 0.5 * (camera.height - 1);
+  const double reach = std::hypot(std::max(std::abs(u0 - cu), std::abs(u1 - cu)) / camera.px,
+                                  std::max(std::abs(v0 - cv), std::abs(v1 - cv)) / camera.py);
+  const double border = 8 / std::min(camera.px, camera.py);
+  return margin - reach * rot_deg * M_PI / 180 - border;
 }
 
 // Puts the stage back at q0 and the SEM at its working distance, whatever ended the run.
@@ -129,7 +152,10 @@ int main(int argc, char** argv) {
   app.add_option("--seed", seed, "seed of the random poses after the first seven");
   app.add_option("--rotation", rotation_deg, "rotation amplitude about each axis, degrees (0.1 to 10)")
       ->check(semvs::cli::finiteIn(0.1, 10));
-  app.add_option("--translation", translation, "translation amplitude along each axis, metres (1e-6 to 1e-3)")
+  app.add_option(
+         "--translation", translation,
+         "translation amplitude along each axis, metres (1e-6 to 1e-3; default 20e-6, or less where the "
+         "pattern would leave the field)")
       ->check(semvs::cli::finiteIn(1e-6, 1e-3));
   app.add_option("--output", output, "stage.yaml: sem_from_stage_base and its std")
       ->required()
@@ -185,14 +211,19 @@ int main(int argc, char** argv) {
     semvs::Status st = stage->getPose(&q0);
     if (!st) throw Error("reading the stage pose: " + st.toString());
     // Every pose is checked before the first move, so that a refused one leaves the stage untouched.
-    const std::vector<semvs::StagePose> poses = planPoses(q0, views, seed, rotation_deg, translation);
-    for (size_t i = 0; i < poses.size(); ++i) {
-      const semvs::Status inside = stage->limits().check(poses[i]);
-      if (!inside || !stage->isPoseReachable(poses[i]))
-        throw Error("view " + std::to_string(i) + " at " + poses[i].toString() +
-                    " is outside the stage's travel" + (inside ? "" : " (" + inside.toString() + ")") +
-                    "; use a smaller --rotation or --translation, or start nearer the middle of the travel");
-    }
+    auto plan = [&] {
+      std::vector<semvs::StagePose> poses = planPoses(q0, views, seed, rotation_deg, translation);
+      for (size_t i = 0; i < poses.size(); ++i) {
+        const semvs::Status inside = stage->limits().check(poses[i]);
+        if (!inside || !stage->isPoseReachable(poses[i]))
+          throw Error(
+              "view " + std::to_string(i) + " at " + poses[i].toString() + " is outside the stage's travel" +
+              (inside ? "" : " (" + inside.toString() + ")") +
+              "; use a smaller --rotation or --translation, or start nearer the middle of the travel");
+      }
+      return poses;
+    };
+    std::vector<semvs::StagePose> poses = plan();
     const semvs::cli::OnInterrupt stop_stage("before the calibration started", [stage] { stage->stop(); });
     RestoreDevices restore(*stage, *microscope, q0);
 
@@ -218,6 +249,26 @@ int main(int argc, char** argv) {
       throw Error("setting the working distance to the focus " + std::to_string(curve.peak) +
                   " m: " + st.toString());
     semvs::cli::checkInterrupted("after the autofocus");
+    if (app.count("--translation") == 0) {
+      // The default amplitude, 20 um, made smaller where the pattern leaves less of the field free (a
+      // higher magnification, a pattern off centre): measured on the reference frame, before any move.
+      semvs::Frame frame;
+      st = microscope->acquire(&frame);
+      if (!st) throw Error("the reference frame: " + st.toString());
+      const semvs::PatternDetection d = semvs::detectPattern(semvs::asMat(frame.image), spec);
+      if (!d.found) throw Error("the reference frame at " + q0.toString() + ": " + d.reason);
+      const double fits = translationThatFits(d, camera, spec, rotation_deg);
+      if (fits < 1e-6)
+        throw Error(
+            "the pattern leaves less than 1 um of the field free to move in: use a pattern of a smaller "
+            "spacing, a lower magnification or a smaller --rotation, or centre the pattern");
+      if (fits < translation) {
+        translation = fits;
+        std::cerr << kProgram << ": translation amplitude " << translation * 1e6
+                  << " um, so that the pattern stays in the field (--translation to set it)\n";
+        poses = plan();
+      }
+    }
 
     semvs::StageCalibrationProblem problem;
     problem.camera = camera;

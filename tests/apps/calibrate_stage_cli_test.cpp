@@ -55,6 +55,37 @@ TEST_F(CalibrateStageCli, APoseOutsideTheTravelIsRefusedBeforeAnyMoveAndNothingI
   EXPECT_FALSE(std::filesystem::exists(dir_ + "/s.yaml"));
 }
 
+// The default scene's stage starts at x 12 um, y -8 um: the pattern is off centre and 20 um more along y
+// would take it out of the field (the tool used to stop at view 8, "pattern not found").
+TEST_F(CalibrateStageCli, AnOffCentrePatternGetsASmallerDefaultTranslationAndEveryViewFindsIt) {
+  const std::string out = dir_ + "/stage.yaml";
+  const test::CommandResult r = tool("--scene " + test::dataPath("scenes/default.yaml") + " --camera " +
+                                     camera(CameraModelKind::kParallel) + " --output " + out);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(r.err.find("so that the pattern stays in the field"), std::string::npos) << r.err;
+  EXPECT_EQ(loadStageCalibration(out).views, 12);
+}
+
+// At 2000x the 50 x 40 um board leaves under 4 um of the 57 x 43 um field: refused before any move.
+TEST_F(CalibrateStageCli, APatternThatNearlyFillsTheFieldEndsWithOneErrorLineExit1AndNothingIsWritten) {
+  Scene scene = loadScene(test::dataPath("scenes/default.yaml"));
+  scene.sem.magnification = 2000;
+  scene.stage.initial_pose = StagePose();
+  const std::string scene_file = dir_ + "/scene2000.yaml", out = dir_ + "/stage.yaml";
+  saveScene(scene, scene_file);
+  const test::CommandResult r =
+      tool("--scene " + scene_file + " --camera " +
+           test::writeCalibration(dir_ + "/calib2000.yaml", CameraModelKind::kParallel, 1024, 768, 2 * 8.97e6,
+                                  2 * 8.97e6) +
+           " --output " + out);
+  EXPECT_EQ(r.exit_code, 1) << r.err;
+  // After the autofocus's progress line, the one line of the failure.
+  EXPECT_NE(test::lastLine(r.err).find("error: the pattern leaves less than 1 um of the field free"),
+            std::string::npos)
+      << r.err;
+  EXPECT_FALSE(std::filesystem::exists(out));
+}
+
 TEST_F(CalibrateStageCli, BeamOutputWritesAFileTheLoaderReadsWithAlphaWithinTenPercent) {
   const std::string beam = dir_ + "/beam.yaml";
   const test::CommandResult r =
