@@ -10,6 +10,7 @@
 
 #include <Eigen/Dense>
 
+#include <algorithm>
 #include <cmath>
 #include <sstream>
 
@@ -78,6 +79,10 @@ void BeamFitOptions::validate() const {
     throw Error("beam fit options: need 0 < min_frequency < max_frequency <= 0.5 cycles per pixel");
   if (!(min_signal_to_noise > 0) || !std::isfinite(min_signal_to_noise))
     throw Error("beam fit options: min_signal_to_noise must be positive and finite");
+  if (!(end_sigma >= 0) || !std::isfinite(end_sigma))
+    throw Error("beam fit options: end_sigma must be finite and >= 0 pixels");
+  if (!(max_span >= span) || !std::isfinite(max_span))
+    throw Error("beam fit options: max_span must be finite and >= span");
 }
 
 double relativeBlurVariance(const cv::Mat& ref_a, const cv::Mat& ref_b, const cv::Mat& a, const cv::Mat& b,
@@ -148,13 +153,14 @@ BeamFitResult fitBeamParabola(const std::vector<double>& wd, const std::vector<d
   return r;
 }
 
-BeamFitResult measureBeam(Microscope& microscope, double focus, const BeamFitOptions& o) {
-  o.validate();
+namespace {
+
+BeamFitResult scanAndFit(Microscope& microscope, double focus, double span, const BeamFitOptions& o) {
   std::vector<cv::Mat> a(o.steps), b(o.steps);
   std::vector<double> wd(o.steps);
   BeamFitResult failed;
   for (int i = 0; i < o.steps; ++i) {
-    wd[i] = focus + o.span * (static_cast<double>(i) / (o.steps - 1) - 0.5);
+    wd[i] = focus + span * (static_cast<double>(i) / (o.steps - 1) - 0.5);
     Status st = microscope.setWorkingDistance(wd[i]);
     Frame frame;
     for (int k = 0; k < o.settle_frames && st; ++k) st = microscope.acquire(&frame);
@@ -174,6 +180,30 @@ BeamFitResult measureBeam(Microscope& microscope, double focus, const BeamFitOpt
   BeamFitResult r = fitBeamParabola(wd, dvar, microscope.pixelSizeX());
   if (!back) r.ok = false, r.message = "setting the working distance back to the focus: " + back.toString();
   return r;
+}
+
+}  // namespace
+
+BeamFitResult measureBeam(Microscope& microscope, double focus, const BeamFitOptions& o) {
+  o.validate();
+  BeamFitResult r = scanAndFit(microscope, focus, o.span, o);
+  if (!r.ok || o.end_sigma <= 0) return r;
+  // The PSF sigma at the span's ends by the fitted alpha: 2 alpha (span / 2) / (2.3548 p).
+  const double p = microscope.pixelSizeX();
+  const double end = r.alpha * o.span / (2.3548 * p);
+  if (!(end > 0) || end >= o.end_sigma) return r;
+  const MicroscopeLimits& lim = microscope.limits();
+  double span = std::min(o.max_span, o.span * o.end_sigma / end);
+  span = std::min(span, 2 * std::min(focus - lim.working_distance_min, lim.working_distance_max - focus));
+  if (!(span > 1.2 * o.span)) return r;
+  BeamFitResult wide = scanAndFit(microscope, focus, span, o);
+  if (!wide.ok) return r;
+  std::ostringstream note;
+  note.precision(3);
+  note << " (span widened to " << span * 1e6 << " um: over " << o.span * 1e6 << " um the blur reached sigma "
+       << end << " px only)";
+  wide.message += note.str();
+  return wide;
 }
 
 }  // namespace semvs

@@ -27,7 +27,13 @@ struct BeamFitOptions {
   double min_frequency = 0.02;  // cycles per pixel: the band the spectra are compared over
   double max_frequency = 0.45;
   double min_signal_to_noise = 4;  // a frequency bin is used where the cross spectrum is this far above noise
-  void validate() const;           // throws semvs::Error naming the bad field
+  // The blur the span's ends must reach, PSF sigma in pixels (0: the span as given). Near focus the blur
+  // differences are a small fraction of a pixel's variance and the fit reads alpha low (13 % low at 500x,
+  // where the 50 um span is 0.4 DOF either side); when the first fit's alpha says the ends are sharper than
+  // this, the sweep is repeated over the span that reaches it, at most max_span.
+  double end_sigma = 1.5;
+  double max_span = 400e-6;  // metres
+  void validate() const;     // throws semvs::Error naming the bad field
 };
 
 // sigma_k^2 - sigma_ref^2 (pixels^2) of frame pair k against the reference pair, from their cross spectra.
@@ -49,8 +55,9 @@ BeamFitResult fitBeamParabola(const std::vector<double>& working_distance,
                               const std::vector<double>& variance_difference, double pixel_size);
 
 // Scans two frames at each of options.steps working distances around `focus` (the reference pair at
-// focus), fits alpha, and sets the working distance back to `focus`. A device failure ends it with ok
-// false and the device's message.
+// focus), fits alpha, widens the span once if its ends are sharper than options.end_sigma (within the
+// microscope's working-distance limits), and sets the working distance back to `focus`. A device failure ends
+// it with ok false and the device's message.
 BeamFitResult measureBeam(Microscope& microscope, double focus, const BeamFitOptions& options = {});
 
 }  // namespace semvs
