@@ -20,6 +20,8 @@ void DepthFeatureOptions::validate() const {
   if (!(filter_target_std > 0)) throw Error("DepthFeatureOptions.filter_target_std: must be positive");
   if (!(min_filter > 0 && min_filter <= 1)) throw Error("DepthFeatureOptions.min_filter: must be in (0, 1]");
   if (!(noise_rate > 0 && noise_rate <= 1)) throw Error("DepthFeatureOptions.noise_rate: must be in (0, 1]");
+  if (far_confirm < 1 || far_confirm > 100)
+    throw Error("DepthFeatureOptions.far_confirm: must be in [1, 100]");
 }
 
 DepthFeature::DepthFeature(const cv::Mat& desired_plus, const cv::Mat& desired_minus,
@@ -53,6 +55,7 @@ DepthFeature::DepthFeature(const cv::Mat& desired_plus, const cv::Mat& desired_m
 
 void DepthFeature::reset() {
   last_parity_ = 0;
+  far_run_ = 0;
   have_error_ = have_filtered_ = false;
   change_square_ = 0;
   changes_ = 0;
@@ -96,7 +99,8 @@ double DepthFeature::predictedPairStd(double G_std_plus, double G_std_minus) con
   return std::hypot(G_std_plus, G_std_minus) / std::abs(response());
 }
 
-double DepthFeature::pairError(const WobbleSample& p, const WobbleSample& m, double* focus_error) const {
+void DepthFeature::pairErrors(const WobbleSample& p, const WobbleSample& m, double* focus_error,
+                              double* e_fine, double* e_far) const {
   // Near the goal: the precise estimate. It is linear in f only to first order: far out of focus the frames'
   // slope is much smaller than the desired pair's and it saturates (at f = -66 um it read -18 um), so that
   // f^ - f^* can even cross zero at a false depth. The far estimate takes over beyond far_switch.
@@ -107,10 +111,28 @@ double DepthFeature::pairError(const WobbleSample& p, const WobbleSample& m, dou
   const double ff =
       focusErrorFromWobble(p.G_far, m.G_far, 0.5 * (p.dG_dvariance_far + m.dG_dvariance_far), far_, wobble_);
   *focus_error = f;
-  if (!std::isfinite(f)) return std::numeric_limits<double>::quiet_NaN();
-  const double e_far = ff - desired_far_focus_error_;
-  if (std::isfinite(e_far) && std::abs(e_far) > options_.far_switch) return e_far;
-  return f - desired_focus_error_;
+  *e_fine = f - desired_focus_error_;
+  *e_far = ff - desired_far_focus_error_;
+}
+
+double DepthFeature::pairError(const WobbleSample& p, const WobbleSample& m, double* focus_error) const {
+  double fine = 0, far = 0;
+  pairErrors(p, m, focus_error, &fine, &far);
+  if (!std::isfinite(fine)) return std::numeric_limits<double>::quiet_NaN();
+  if (std::isfinite(far) && std::abs(far) > options_.far_switch) return far;
+  return fine;
+}
+
+// e of a pair for the loop: the far estimate once far_confirm successive pairs agree it is beyond
+// far_switch on the same side (the run counted in far_run_).
+double DepthFeature::confirmedPairError(const WobbleSample& p, const WobbleSample& m, double* focus_error) {
+  double fine = 0, far = 0;
+  pairErrors(p, m, focus_error, &fine, &far);
+  if (!std::isfinite(fine)) return std::numeric_limits<double>::quiet_NaN();
+  const bool beyond = std::isfinite(far) && std::abs(far) > options_.far_switch;
+  const int side = far > 0 ? 1 : -1;
+  far_run_ = !beyond ? 0 : (far_run_ * side > 0 ? far_run_ + side : side);
+  return std::abs(far_run_) >= options_.far_confirm ? far : fine;
 }
 
 bool DepthFeature::update(const cv::Mat& frame, int parity) {
@@ -118,7 +140,8 @@ bool DepthFeature::update(const cv::Mat& frame, int parity) {
   bool paired = false;
   if (last_parity_ == -parity) {
     double f = 0;
-    const double e = parity > 0 ? pairError(sample, last_sample_, &f) : pairError(last_sample_, sample, &f);
+    const double e = parity > 0 ? confirmedPairError(sample, last_sample_, &f)
+                                : confirmedPairError(last_sample_, sample, &f);
     if (std::isfinite(e)) {
       // The weight is the one the noise measured so far sets, before this pair's change enters it: the
       // running mean's std (filteredStd) is then that of the weights actually used.

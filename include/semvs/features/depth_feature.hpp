@@ -17,7 +17,12 @@ struct DepthFeatureOptions {
   int level = 1;               // precise estimate: sharpness on the frame binned 2^level
   int far_level = 2;           // far estimate: binned 2^far_level ...
   double far_smoothing = 1.0;  // ... and smoothed (pixels of that level)
-  double far_switch = 16e-6;   // metres: the far estimate takes over beyond this depth error
+  double far_switch = 16e-6;   // metres: the far estimate takes over beyond this depth error ...
+  // ... when this many successive pairs of update() say so on the same side. One pair's far estimate can
+  // spike past far_switch near the goal (its slope is each pair's own, noisy where the beam's alpha is small:
+  // at 1500x and 7 mm, +16 and +18 um readings at 0.2 and 0.4 um from the goal each moved the stage 2 um);
+  // the precise estimate, saturated but of the right sign far out, drives the pair in between.
+  int far_confirm = 2;
   // Weight of the newest error in the running mean. 0: set from the measured noise of e, so that the
   // running mean's std is filter_target_std (the weight kept in [min_filter, 1]): a noisier sample is
   // averaged over more pairs.
@@ -54,7 +59,8 @@ class DepthFeature {
   // One frame's sharpness measures, apart from the running state (the registration's look-and-move pairs
   // its two frames itself with pairError()).
   WobbleSample measure(const cv::Mat& frame) { return meter_.measure(frame); }
-  // e = f^ - f^* of a pair; *focus_error gets the precise f^ (NaN if the pair has no texture).
+  // e = f^ - f^* of a pair; *focus_error gets the precise f^ (NaN if the pair has no texture). The far
+  // estimate when it says beyond far_switch (one pair: no far_confirm).
   double pairError(const WobbleSample& plus, const WobbleSample& minus, double* focus_error) const;
 
   // The normal equations of e (one sample: J^T J = e_z e_z^T, J^T e = e_z e, e^T e) and as noise the running
@@ -91,8 +97,14 @@ class DepthFeature {
   double wobble_ = 0;
   double desired_focus_error_ = 0, desired_far_focus_error_ = 0, desired_dG_dvariance_ = 0;
   WobbleMeter meter_;
+  // The precise and far estimates of e of a pair (NaN where the pair has no texture).
+  void pairErrors(const WobbleSample& plus, const WobbleSample& minus, double* focus_error, double* e_fine,
+                  double* e_far) const;
+  double confirmedPairError(const WobbleSample& plus, const WobbleSample& minus, double* focus_error);
+
   WobbleSample last_sample_;
   int last_parity_ = 0;
+  int far_run_ = 0;  // successive pairs whose far estimate is beyond far_switch, signed by its side
   bool have_error_ = false, have_filtered_ = false;
   double error_ = 0, filtered_ = 0, focus_error_ = 0;
   double change_square_ = 0;  // running mean of (e - e_previous)^2 (with options_.filter: equations())
