@@ -252,6 +252,8 @@ int main(int argc, char** argv) {
       } else {
         result = semvs::calibrate(problem, options);
       }
+      // Degenerate views or a failed solver: the run failed (exit 1), nothing written.
+      if (!result.ok()) throw Error(result.brief());
     };
     solve();
     semvs::ViewOutliers outliers = semvs::findOutlierViews(result);
@@ -297,9 +299,8 @@ int main(int argc, char** argv) {
           semvs::calibrationReportJson(result, comparison ? &*comparison : nullptr, magnification));
       for (size_t i = 0; i < dropped_reasons.size(); ++i)
         if (!dropped_reasons[i].empty()) j["views"][i]["outlier"] = true;
-      j["outlier_rejection"] = {{"enabled", reject_outliers},
-                                {"factor", outliers.factor},
-                                {"dropped", dropped}};
+      j["outlier_rejection"] = {
+          {"enabled", reject_outliers}, {"factor", outliers.factor}, {"dropped", dropped}};
       outputs.stage(report, j.dump(2) + "\n");
     }
     if (perspective)

@@ -282,6 +282,47 @@ vpHomogeneousMatrix blockToPose(const double* p, double L, const Eigen::Matrix3d
 
 }  // namespace
 
+const char* toString(CalibrationStop stop) {
+  switch (stop) {
+    case CalibrationStop::kConverged:
+      return "converged";
+    case CalibrationStop::kNotConverged:
+      return "not converged";
+    case CalibrationStop::kDegenerateViews:
+      return "degenerate views";
+    case CalibrationStop::kRefinementFailed:
+      return "refinement failed";
+  }
+  return "unknown";
+}
+
+bool CalibrationResult::ok() const {
+  return summary.stop_reason == CalibrationStop::kConverged ||
+         summary.stop_reason == CalibrationStop::kNotConverged;
+}
+
+std::string CalibrationResult::brief() const {
+  if (!ok()) return summary.stop_message;
+  int used = 0;
+  for (const ViewResult& v : views) used += v.used;
+  std::ostringstream os;
+  os.precision(3);
+  os << toString(summary.stop_reason) << ": " << toString(model) << ", rms " << rms_px << " px over " << used
+     << " views (" << summary.iterations << " iterations)";
+  return os.str();
+}
+
+namespace {
+
+// A result that is not a camera: the views do not determine it, or the solver failed.
+CalibrationResult stopped(CalibrationResult r, CalibrationStop why, const std::string& message) {
+  r.summary.stop_reason = why;
+  r.summary.stop_message = message;
+  return r;
+}
+
+}  // namespace
+
 CalibrationResult calibrate(const CalibrationProblem& problem, const CalibrationOptions& options) {
   options.validate();
   problem.validate(3);
@@ -331,13 +372,16 @@ CalibrationResult calibrate(const CalibrationProblem& problem, const Calibration
       for (int i : used) rule.approximate_poses.push_back(options.approximate_poses[i]);
     }
     lin = linearParallel(oX, pts, cx, cy, options.distortion == DistortionModel::kFull, rule);
-    if (!lin.ok) throw Error("calibration: degenerate views for the parallel model: " + lin.message);
+    if (!lin.ok)
+      return stopped(result, CalibrationStop::kDegenerateViews,
+                     "calibration: degenerate views for the parallel model: " + lin.message);
   } else {
     lin = linearPerspective(oX, pts, cx, cy);
     if (!lin.ok) {
       if (!options.allow_parallel_start)
-        throw Error("calibration: degenerate views for the perspective model (" + lin.message +
-                    "); tilt the pattern by different amounts or use the parallel model");
+        return stopped(result, CalibrationStop::kDegenerateViews,
+                       "calibration: degenerate views for the perspective model (" + lin.message +
+                           "); tilt the pattern by different amounts or use the parallel model");
       // Start from the parallel solution seen from far away: px_persp = px_par * Z0, every view at depth Z0.
       CalibrationOptions po = options;
       po.model = CameraModelKind::kParallel;
@@ -345,6 +389,7 @@ CalibrationResult calibrate(const CalibrationProblem& problem, const Calibration
       po.compute_covariance = false;
       po.progress = nullptr;
       const CalibrationResult pr = calibrate(problem, po);
+      if (!pr.ok()) return stopped(result, pr.summary.stop_reason, pr.summary.stop_message);
       const double Z0 = 1000.0;  // in L: about 1000 pattern radii
       LinearCalibration from;
       from.ok = true;
@@ -435,7 +480,10 @@ CalibrationResult calibrate(const CalibrationProblem& problem, const Calibration
   summary.termination = cs.message;
   summary.converged = cs.termination_type == ceres::CONVERGENCE;
   if (cs.termination_type == ceres::FAILURE || !std::isfinite(cs.final_cost))
-    throw Error("calibration: the refinement failed: " + cs.message);
+    return stopped(result, CalibrationStop::kRefinementFailed,
+                   "calibration: the refinement failed: " + cs.message);
+  summary.stop_reason = summary.converged ? CalibrationStop::kConverged : CalibrationStop::kNotConverged;
+  summary.stop_message = summary.termination;
 
   // ---- results in SI ----
   const double px_unit = parallel ? 1.0 / sc.L : 1.0;  // the parallel px, py are per L internally
@@ -577,9 +625,10 @@ CalibrationResult calibrate(const CalibrationProblem& problem, const Calibration
     // exactly frontal view's tilt is seen only at second order.)
     const double rel = std::max(result.relativeStd("px"), result.relativeStd("py"));
     if (options.compute_covariance && summary.covariance_ok && rel > options.degenerate_relative_std)
-      throw Error(
+      return stopped(
+          result, CalibrationStop::kDegenerateViews,
           "calibration: degenerate views for the parallel model: px, py are not determined (relative std " +
-          std::to_string(100 * rel) + " %); tilt the pattern in different directions");
+              std::to_string(100 * rel) + " %); tilt the pattern in different directions");
   }
   if (!parallel && !options.allow_parallel_start) {
     const double rel = std::max(result.relativeStd("px"), result.relativeStd("py"));
@@ -589,7 +638,7 @@ CalibrationResult calibrate(const CalibrationProblem& problem, const Calibration
           << (summary.covariance_ok ? "relative std of px, py " + std::to_string(100 * rel) + " %"
                                     : std::string("rank-deficient covariance"))
           << "); tilt the pattern by different amounts or use the parallel model";
-      if (options.compute_covariance) throw Error(msg.str());
+      if (options.compute_covariance) return stopped(result, CalibrationStop::kDegenerateViews, msg.str());
     }
   }
   summary.solve_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();

@@ -24,18 +24,27 @@ ModelComparison compareModels(const CalibrationProblem& problem, const Calibrati
   po.model = CameraModelKind::kParallel;
   po.degenerate_relative_std = std::numeric_limits<double>::infinity();
   c.parallel = calibrate(problem, po);
+  // A failure is the chosen result's stop reason (calibrator.hpp), not an exception. The parallel fit with
+  // no degeneracy threshold fails only where its linear start does (or the solver): no model then.
+  if (!c.parallel.ok()) {
+    c.reason = "no model: " + c.parallel.brief();
+    return c;
+  }
+  auto parallelFails = [&c](const std::string& why) {
+    c.chosen = CameraModelKind::kParallel;
+    c.parallel.summary.stop_reason = CalibrationStop::kDegenerateViews;
+    c.parallel.summary.stop_message = why;
+    return c;
+  };
 
   CalibrationOptions so = options;
   so.model = CameraModelKind::kPerspective;
   so.allow_parallel_start = true;
   so.compute_covariance = true;
   so.approximate_poses.clear();
-  try {
-    c.perspective = calibrate(problem, so);
-    c.perspective_ok = true;
-  } catch (const Error& e) {
-    c.perspective_failure = e.what();
-  }
+  c.perspective = calibrate(problem, so);
+  c.perspective_ok = c.perspective.ok();
+  if (!c.perspective_ok) c.perspective_failure = c.perspective.brief();
   const double inf = std::numeric_limits<double>::infinity();
   if (!c.perspective_ok) {
     c.focal_relative_std = c.depth_relative_std = inf;
@@ -44,7 +53,7 @@ ModelComparison compareModels(const CalibrationProblem& problem, const Calibrati
     const double rel = std::max(c.parallel.relativeStd("px"), c.parallel.relativeStd("py"));
     if (options.compute_covariance && c.parallel.summary.covariance_ok &&
         rel > options.degenerate_relative_std)
-      throw Error(
+      return parallelFails(
           "calibration: degenerate views for both models: the parallel fit does not determine px, py "
           "(relative std " +
           std::to_string(100 * rel) + " %) and the perspective fit failed");
@@ -90,7 +99,7 @@ ModelComparison compareModels(const CalibrationProblem& problem, const Calibrati
   if (c.chosen == CameraModelKind::kParallel && options.compute_covariance) {
     const double rel = std::max(c.parallel.relativeStd("px"), c.parallel.relativeStd("py"));
     if (c.parallel.summary.covariance_ok && rel > options.degenerate_relative_std)
-      throw Error(
+      return parallelFails(
           "calibration: degenerate views for both models: the parallel fit does not determine px, py "
           "(relative std " +
           std::to_string(100 * rel) + " %) and " + c.reason.substr(10));

@@ -49,18 +49,16 @@ TEST(PerspectiveCalibration, RecoversLowMagnificationCamera) {
   }
 }
 
-TEST(PerspectiveCalibration, AllFrontalViewsAreDegenerate) {
+TEST(PerspectiveCalibration, AllFrontalViewsStopAsDegenerateViewsWithoutThrowing) {
   test::SyntheticOptions so = perspectiveAt(50);
   so.max_tilt_deg = 0;
   const test::SyntheticSet set = test::makeSyntheticSet(so);
   CalibrationOptions opt;
   opt.model = CameraModelKind::kPerspective;
-  try {
-    calibrate(set.problem, opt);
-    FAIL() << "frontal views calibrated a perspective camera";
-  } catch (const Error& e) {
-    EXPECT_NE(std::string(e.what()).find("degenerate views"), std::string::npos) << e.what();
-  }
+  const CalibrationResult r = calibrate(set.problem, opt);
+  EXPECT_FALSE(r.ok()) << "frontal views calibrated a perspective camera: " << r.brief();
+  EXPECT_EQ(r.summary.stop_reason, CalibrationStop::kDegenerateViews);
+  EXPECT_NE(r.brief().find("degenerate views"), std::string::npos) << r.brief();
 }
 
 TEST(ModelSelection, LowMagnificationPerspectiveDataGivesPerspective) {

@@ -117,6 +117,15 @@ TEST(ParallelCalibration, RobustLossResistsOutliers) {
   EXPECT_LT(e, e0);
 }
 
+TEST(ParallelCalibration, TiltedViewsConvergeWithAOneLineBrief) {
+  const test::SyntheticSet set = test::makeSyntheticSet(test::SyntheticOptions{});
+  const CalibrationResult r = calibrate(set.problem, CalibrationOptions{});
+  ASSERT_TRUE(r.ok()) << r.brief();
+  EXPECT_EQ(r.summary.stop_reason, CalibrationStop::kConverged);
+  EXPECT_EQ(r.brief().find("converged: parallel, rms "), 0u) << r.brief();
+  EXPECT_EQ(r.brief().find('\n'), std::string::npos);
+}
+
 TEST(ParallelCalibration, RefusesTooFewViews) {
   test::SyntheticOptions so;
   test::SyntheticSet set = test::makeSyntheticSet(so);

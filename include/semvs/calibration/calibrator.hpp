@@ -61,7 +61,7 @@ struct CalibrationOptions {
 
   // Perspective model only: when Zhang's linear start is degenerate (e.g. all frontal views, or views of a
   // nearly parallel projection), start from this parallel solution instead of failing (model selection
-  // uses this; a direct perspective calibration leaves it empty and fails with "degenerate views").
+  // uses this; a direct perspective calibration leaves it empty and stops with kDegenerateViews).
   bool allow_parallel_start = false;
   // A relative standard deviation of px or py above this means that the views do not determine them:
   // "degenerate views" (for the perspective model also a rank-deficient covariance; not with
@@ -80,7 +80,19 @@ struct CalibrationOptions {
   void validate() const;
 };
 
+// What ended a calibration. Degenerate data and a failed solver are results, not exceptions: calibrate()
+// throws only for invalid input (a malformed problem or options).
+enum class CalibrationStop {
+  kConverged,         // the solver converged
+  kNotConverged,      // the solver stopped on its iteration budget: usable, its rms says how well it fits
+  kDegenerateViews,   // the views do not determine the model (px, py or the linear start)
+  kRefinementFailed,  // the solver failed (non-finite cost)
+};
+const char* toString(CalibrationStop stop);
+
 struct CalibrationSummary {
+  CalibrationStop stop_reason = CalibrationStop::kConverged;
+  std::string stop_message;    // one line: why, and for a failure what to change
   std::string linear_start;    // how the start was obtained (and what it found)
   int iterations = 0;          // Levenberg-Marquardt iterations (successful and not)
   double initial_cost = 0;     // 0.5 * sum of squared residuals (pixels^2) at the linear start
@@ -130,6 +142,11 @@ struct CalibrationResult {
   std::vector<ViewResult> views;                    // same order as the problem's views
   CalibrationSummary summary;
 
+  // The result can be used: converged, or stopped on the budget. Otherwise its fields are not a camera.
+  bool ok() const;
+  // One line: "converged: parallel, rms 0.151 px over 12 views (27 iterations)" or the failure's message.
+  std::string brief() const;
+
   ParallelProjection parallel() const;        // throws semvs::Error if the model is perspective
   PerspectiveProjection perspective() const;  // throws semvs::Error if the model is parallel
   const ParameterEstimate* find(const std::string& name) const;  // intrinsic or distortion term, or null
@@ -139,8 +156,8 @@ struct CalibrationResult {
   double sumSquaredResiduals() const;
 };
 
-// Calibrates the problem's used views. Throws semvs::Error on invalid input, on fewer than 3 usable views,
-// and for a perspective calibration on degenerate views.
+// Calibrates the problem's used views. Throws semvs::Error on invalid input (fewer than 3 usable views
+// included); degenerate views and a failed refinement are the result's stop_reason (ok() false).
 CalibrationResult calibrate(const CalibrationProblem& problem, const CalibrationOptions& options);
 
 // Predicted pixel of an object point in a view of a calibration result.
