@@ -146,5 +146,12 @@ INSTANTIATE_TEST_SUITE_P(Cases, CalibrationChain,
                                            ChainCase{"m1500_px6000_wd7mm", 1500, 6000, 7e-3, 5e-6}),
                          [](const ::testing::TestParamInfo<ChainCase>& info) { return info.param.name; });
 
+// The target missed at 500x (DOF 67 um): 1 of 8 starts within the tolerances. The other 7 stop as converged
+// after 165 iterations 1.4 to 1.8 um off in z (the tolerance 1 um) while the depth's predicted std says less:
+// the depth from sharpness is biased there, and its std does not show it (README.md, known limits).
+INSTANTIATE_TEST_SUITE_P(DISABLED_LowMagnification, CalibrationChain,
+                         ::testing::Values(ChainCase{"m500", 500, 8970, 5e-3, 5e-6}),
+                         [](const ::testing::TestParamInfo<ChainCase>& info) { return info.param.name; });
+
 }  // namespace
 }  // namespace semvs
