@@ -1,7 +1,8 @@
 // One hybrid servo iteration (features + law) on a 1024x768 frame of the simulated SEM, beside ViSP 3.5's
 // photometric example on the same images: vpFeatureLuminance::buildFrom + interaction + the LM step
-// (H = (mu diag(L^T L) + L^T L)^-1, v = -lambda H L^T e). Prints the ratio of the two, and counts heap
-// allocations per iteration (operator new and the C allocator, replaced in this binary).
+// (H = (mu diag(L^T L) + L^T L)^-1, v = -lambda H L^T e), on every rung of the default pyramid. Prints the
+// ratio of each rung to ViSP, and counts heap allocations per iteration (operator new and the C allocator,
+// replaced in this binary).
 #include "semvs/control/hybrid_servo.hpp"
 #include "semvs/devices/sim/beam_from_settings.hpp"
 #include "semvs/devices/sim/simulation.hpp"
@@ -18,6 +19,7 @@
 #include <map>
 #include <memory>
 #include <new>
+#include <string>
 
 namespace {
 std::atomic<long> g_allocations{0};
@@ -130,19 +132,27 @@ Fixture& fixture() {
   return f;
 }
 
+// One iteration on the rung given as the argument (0: the coarsest, level 2 of the default pyramid; the
+// last: the finest, level 0), with the current frames of the finest rung's neighbourhood on every rung.
 void BM_HybridIteration(benchmark::State& state) {
   Fixture& f = fixture();
-  const int finest = static_cast<int>(f.servo->options().pyramid.size()) - 1;
+  const int rung = static_cast<int>(state.range(0));
+  const auto& pyramid = f.servo->options().pyramid;
+  if (rung >= static_cast<int>(pyramid.size())) {
+    state.SkipWithError("no such rung in the default pyramid");
+    return;
+  }
+  state.SetLabel("level " + std::to_string(pyramid[static_cast<std::size_t>(rung)].level));
   const cv::Mat plus = asMat(f.frame_plus.image), minus = asMat(f.frame_minus.image);
   ServoIteration it;
   // Warm up: the first calls size the pyramid buffers.
-  f.servo->fineStep(plus, +1, finest, f.pose, &it);
-  f.servo->fineStep(minus, -1, finest, f.pose, &it);
+  f.servo->fineStep(plus, +1, rung, f.pose, &it);
+  f.servo->fineStep(minus, -1, rung, f.pose, &it);
   long allocs = 0, iters = 0;
   int parity = +1;
   for (auto _ : state) {
     const long before = g_allocations.load();
-    f.servo->fineStep(parity > 0 ? plus : minus, parity, finest, f.pose, &it);
+    f.servo->fineStep(parity > 0 ? plus : minus, parity, rung, f.pose, &it);
     allocs += g_allocations.load() - before;
     ++iters;
     benchmark::DoNotOptimize(it.command.data());
@@ -150,7 +160,7 @@ void BM_HybridIteration(benchmark::State& state) {
   }
   state.counters["allocs_per_iter"] = static_cast<double>(allocs) / std::max(1L, iters);
 }
-BENCHMARK(BM_HybridIteration)->Unit(benchmark::kMillisecond)->MinTime(2.0);
+BENCHMARK(BM_HybridIteration)->ArgName("rung")->DenseRange(0, 2)->Unit(benchmark::kMillisecond)->MinTime(2.0);
 
 void BM_ViSPLuminanceLM(benchmark::State& state) {
   Fixture& f = fixture();
@@ -200,16 +210,16 @@ class RatioReporter : public benchmark::ConsoleReporter {
   }
   void Finalize() override {
     ConsoleReporter::Finalize();
-    const auto a = times_.find("BM_HybridIteration/min_time:2.000");
     const auto b = times_.find("BM_ViSPLuminanceLM/min_time:2.000");
-    if (a != times_.end() && b != times_.end()) {
-      const double ca = cpu_[a->first], cb = cpu_[b->first];
-      std::printf(
-          "semvs hybrid iteration %.3f ms, ViSP buildFrom + interaction + LM step %.1f ms: %.0fx (wall)\n",
-          a->second, b->second, b->second / a->second);
-      std::printf(
-          "semvs hybrid iteration %.3f ms, ViSP buildFrom + interaction + LM step %.1f ms: %.0fx (CPU)\n", ca,
-          cb, cb / ca);
+    if (b == times_.end()) return;
+    const double cb = cpu_[b->first];
+    for (const auto& [name, wall] : times_) {
+      if (name.rfind("BM_HybridIteration/", 0) != 0) continue;
+      const double ca = cpu_[name];
+      std::printf("%s %.3f ms, ViSP buildFrom + interaction + LM step %.1f ms: %.0fx (wall)\n", name.c_str(),
+                  wall, b->second, b->second / wall);
+      std::printf("%s %.3f ms, ViSP buildFrom + interaction + LM step %.1f ms: %.0fx (CPU)\n", name.c_str(),
+                  ca, cb, cb / ca);
     }
   }
 

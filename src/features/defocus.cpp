@@ -226,13 +226,25 @@ SEMVS_CLONES void smoothColumns(const cv::Mat& in, const float* k, int r, cv::Ma
   }
 }
 
+// Both smoothing entry points, named in their messages.
+void smoothWithKernel(const char* who, const cv::Mat& image, const float* kernel, int taps, cv::Mat* tmp,
+                      cv::Mat* out) {
+  if (!tmp || !out || image.empty() || image.type() != CV_32FC1)
+    throw Error(std::string(who) + ": expected a CV_32FC1 image and two buffers");
+  if (!kernel || taps < 1 || taps % 2 == 0)
+    throw Error(std::string(who) + ": expected an odd number of taps");
+  if (out->data == image.data || tmp->data == image.data) throw Error(std::string(who) + ": not in place");
+  const int W = image.cols, H = image.rows;
+  tmp->create(H, W, CV_32F);
+  out->create(H, W, CV_32F);
+  smoothRows(image, kernel, taps / 2, tmp);
+  smoothColumns(*tmp, kernel, taps / 2, out);
+}
+
 }  // namespace
 
 void gaussianSmooth(const cv::Mat& image, double sigma, cv::Mat* tmp, cv::Mat* out) {
-  if (!tmp || !out || image.empty() || image.type() != CV_32FC1)
-    throw Error("gaussianSmooth: expected a CV_32FC1 image and two buffers");
   if (!(sigma > 0)) throw Error("gaussianSmooth: sigma must be positive");
-  if (out->data == image.data || tmp->data == image.data) throw Error("gaussianSmooth: not in place");
   const int r = static_cast<int>(std::ceil(3 * sigma));
   float k[64];
   if (2 * r + 1 > 64) throw Error("gaussianSmooth: sigma too large");
@@ -240,11 +252,11 @@ void gaussianSmooth(const cv::Mat& image, double sigma, cv::Mat* tmp, cv::Mat* o
   for (int i = -r; i <= r; ++i)
     sum += k[i + r] = static_cast<float>(std::exp(-0.5 * i * i / (sigma * sigma)));
   for (int i = 0; i <= 2 * r; ++i) k[i] = static_cast<float>(k[i] / sum);
-  const int W = image.cols, H = image.rows;
-  tmp->create(H, W, CV_32F);
-  out->create(H, W, CV_32F);
-  smoothRows(image, k, r, tmp);
-  smoothColumns(*tmp, k, r, out);
+  smoothWithKernel("gaussianSmooth", image, k, 2 * r + 1, tmp, out);
+}
+
+void separableSmooth(const cv::Mat& image, const float* kernel, int taps, cv::Mat* tmp, cv::Mat* out) {
+  smoothWithKernel("separableSmooth", image, kernel, taps, tmp, out);
 }
 
 WobbleMeter::WobbleMeter(int level, int far_level, double far_smoothing)

@@ -1,11 +1,13 @@
 #include "semvs/features/photometric.hpp"
 
 #include "semvs/core/status.hpp"
+#include "semvs/features/defocus.hpp"
 
 #include <opencv2/imgproc.hpp>
 
 #include <cmath>
 #include <string>
+#include <vector>
 
 namespace semvs {
 namespace {
@@ -121,6 +123,13 @@ void rowMoments(const unsigned char* c, const float* ref, const float* gx, const
   out[0] = fx0, out[1] = fx1, out[2] = fy0, out[3] = fy1, out[4] = fee;
 }
 
+// The kernel cv::GaussianBlur(Size(0, 0), sigma) takes for a float image: 8 sigma + 1 taps, rounded to odd.
+std::vector<float> gaussianBlurKernel(double sigma) {
+  const int taps = cvRound(sigma * 4 * 2 + 1) | 1;
+  const cv::Mat k = cv::getGaussianKernel(taps, sigma, CV_32F);
+  return std::vector<float>(k.ptr<float>(), k.ptr<float>() + taps);
+}
+
 }  // namespace
 
 double derivativeX(const cv::Mat& image, int row, int col) {
@@ -189,10 +198,13 @@ PhotometricReference::PhotometricReference(const cv::Mat& desired, const CameraM
     mask_ = options_.mask(region_).clone();
   }
 
-  desired.convertTo(desired_, CV_32F);
-  if (options_.smoothing_sigma > 0)
-    cv::GaussianBlur(desired_, desired_, cv::Size(0, 0), options_.smoothing_sigma, options_.smoothing_sigma,
-                     cv::BORDER_REFLECT);
+  if (options_.smoothing_sigma > 0) {
+    blur_kernel_ = gaussianBlurKernel(options_.smoothing_sigma);
+    desired.convertTo(as_float_, CV_32F);
+    smooth(as_float_, &blur_rows_, &desired_);
+  } else {
+    desired.convertTo(desired_, CV_32F);
+  }
 
   xs_.resize(region_.width);
   ys_.resize(region_.height);
@@ -230,19 +242,21 @@ PhotometricReference::PhotometricReference(const cv::Mat& desired, const CameraM
   desired_JtJ_ = eq.JtJ;
 }
 
+// The smoothing of both images: a CV_32F image into *out (not in place), *tmp the row pass.
+void PhotometricReference::smooth(const cv::Mat& image, cv::Mat* tmp, cv::Mat* out) const {
+  separableSmooth(image, blur_kernel_.data(), static_cast<int>(blur_kernel_.size()), tmp, out);
+}
+
 const cv::Mat& PhotometricReference::prepare(const cv::Mat& current) const {
   checkImage(current, "current");
   if (current.size() != desired_.size())
     throw Error("photometric feature: the current image's size differs from the desired image's");
   if (options_.smoothing_sigma > 0) {
-    // GaussianBlur into a buffer that keeps its allocation between calls.
     if (current.depth() == CV_32F) {
-      cv::GaussianBlur(current, smoothed_, cv::Size(0, 0), options_.smoothing_sigma, options_.smoothing_sigma,
-                       cv::BORDER_REFLECT);
+      smooth(current, &blur_rows_, &smoothed_);
     } else {
       current.convertTo(as_float_, CV_32F);
-      cv::GaussianBlur(as_float_, smoothed_, cv::Size(0, 0), options_.smoothing_sigma,
-                       options_.smoothing_sigma, cv::BORDER_REFLECT);
+      smooth(as_float_, &blur_rows_, &smoothed_);
     }
     return smoothed_;
   }
@@ -419,9 +433,11 @@ void PhotometricReference::interaction(const cv::Mat& current, vpMatrix* L, vpCo
     throw Error("photometric feature: the current image's size differs from the desired image's");
   cv::Mat cur;
   current.convertTo(cur, CV_32F);
-  if (options_.smoothing_sigma > 0)
-    cv::GaussianBlur(cur, cur, cv::Size(0, 0), options_.smoothing_sigma, options_.smoothing_sigma,
-                     cv::BORDER_REFLECT);
+  if (options_.smoothing_sigma > 0) {
+    cv::Mat rows, smoothed;
+    smooth(cur, &rows, &smoothed);
+    cur = smoothed;
+  }
   long n = 0;
   for (int i = 0; i < region_.height; ++i)
     for (int j = 0; j < region_.width; ++j)

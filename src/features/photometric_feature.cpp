@@ -2,27 +2,98 @@
 
 #include "semvs/core/status.hpp"
 
-#include <opencv2/imgproc.hpp>
+#include <opencv2/core.hpp>
 
 #include <algorithm>
+#include <cstddef>
+#include <vector>
 
 namespace semvs {
 
 namespace {
 
-// A CV_32F reference binned `level` times with cv::pyrDown (as the current frames are).
+// The binomial taps 1 4 6 4 1 in cv::pyrDown's order of evaluation (its float sums round as these do).
+template <class A>
+inline A binomial5(A m2, A m1, A c, A p1, A p2) {
+  return c * 6 + (m1 + p1) * 4 + m2 + p2;
+}
+
+inline unsigned char scaleDown(int sum) {
+  return static_cast<unsigned char>((sum + 128) >> 8);  // the weights sum to 256; half up, as OpenCV
+}
+inline float scaleDown(float sum) {
+  return sum * (1.0f / 256);
+}
+
+// The row pass: out column x from image columns 2x - 2 .. 2x + 2, reflected (101) at both ends.
+template <class T, class A>
+void pyramidRows(const cv::Mat& image, int out_cols, A* rows) {
+  const int w = image.cols;
+  // Columns x in [1, inner_end) have all five taps inside the image.
+  const int inner_end = std::max(1, std::min(out_cols, (w - 1) / 2));
+  for (int i = 0; i < image.rows; ++i) {
+    const T* s = image.ptr<T>(i);
+    A* o = rows + static_cast<std::ptrdiff_t>(i) * out_cols;
+    auto at = [&](int col) {
+      return static_cast<A>(s[cv::borderInterpolate(col, w, cv::BORDER_REFLECT_101)]);
+    };
+    auto edge = [&](int x) {
+      o[x] = binomial5(at(2 * x - 2), at(2 * x - 1), at(2 * x), at(2 * x + 1), at(2 * x + 2));
+    };
+    edge(0);
+    for (int x = 1; x < inner_end; ++x) {
+      const T* c = s + 2 * x;
+      o[x] = binomial5<A>(c[-2], c[-1], c[0], c[1], c[2]);
+    }
+    for (int x = inner_end; x < out_cols; ++x) edge(x);
+  }
+}
+
+// The column pass: out row y from the row pass's rows 2y - 2 .. 2y + 2, reflected (101).
+template <class T, class A>
+void pyramidColumns(const A* rows, int in_rows, cv::Mat* out) {
+  const int w = out->cols;
+  for (int y = 0; y < out->rows; ++y) {
+    const A* r[5];
+    for (int k = 0; k < 5; ++k)
+      r[k] = rows + static_cast<std::ptrdiff_t>(
+                        cv::borderInterpolate(2 * y - 2 + k, in_rows, cv::BORDER_REFLECT_101)) *
+                        w;
+    T* o = out->ptr<T>(y);
+    for (int x = 0; x < w; ++x) o[x] = scaleDown(binomial5(r[0][x], r[1][x], r[2][x], r[3][x], r[4][x]));
+  }
+}
+
+template <class T, class A>
+void pyramidDown(const cv::Mat& image, std::vector<A>* rows, cv::Mat* out) {
+  const int out_cols = (image.cols + 1) / 2, out_rows = (image.rows + 1) / 2, in_rows = image.rows;
+  // resize keeps the capacity: a smaller level after a larger one reuses the buffer.
+  rows->resize(static_cast<std::size_t>(in_rows) * static_cast<std::size_t>(out_cols));
+  pyramidRows<T>(image, out_cols, rows->data());
+  // *out is sized after the row pass, so that it may be the image itself.
+  out->create(out_rows, out_cols, cv::DataType<T>::type);
+  pyramidColumns<T>(rows->data(), in_rows, out);
+}
+
+// A CV_32F reference binned `level` times by the code that bins the current frames.
 cv::Mat referenceLevel(const cv::Mat& image, int level) {
   cv::Mat f;
   image.convertTo(f, CV_32F);
-  for (int l = 0; l < level; ++l) {
-    cv::Mat d;
-    cv::pyrDown(f, d);
-    f = d;
-  }
+  PyramidDownsampler downsampler;
+  for (int l = 0; l < level; ++l) downsampler.apply(f, &f);
   return f;
 }
 
 }  // namespace
+
+void PyramidDownsampler::apply(const cv::Mat& image, cv::Mat* out) {
+  if (!out || image.empty() || image.channels() != 1 || (image.depth() != CV_8U && image.depth() != CV_32F))
+    throw Error("PyramidDownsampler: expected a CV_8U or CV_32F one-channel image and an output");
+  if (image.depth() == CV_8U)
+    pyramidDown<unsigned char>(image, &rows_u8_, out);
+  else
+    pyramidDown<float>(image, &rows_f32_, out);
+}
 
 PhotometricPyramidFeature::PhotometricPyramidFeature(const cv::Mat& desired_plus,
                                                      const cv::Mat& desired_minus, const CameraModel& camera,
@@ -70,10 +141,10 @@ void PhotometricPyramidFeature::buildPyramid(const cv::Mat& frame, int levels) {
   if (static_cast<int>(pyramid_.size()) < levels) pyramid_.resize(static_cast<std::size_t>(levels));
   pyramid_[0] = frame;  // a header: no copy
   for (int l = 1; l < levels; ++l) {
-    // pyrDown into the kept buffer: OpenCV reuses it when the size and type match.
+    // Into the kept buffer, which create() reuses when the size and type match.
     cv::Mat& dst = pyramid_[static_cast<std::size_t>(l)];
     if (dst.data == frame.data) dst = cv::Mat();
-    cv::pyrDown(pyramid_[static_cast<std::size_t>(l - 1)], dst);
+    downsampler_.apply(pyramid_[static_cast<std::size_t>(l - 1)], &dst);
   }
 }
 

@@ -21,6 +21,7 @@
 #include <cstdlib>
 #include <memory>
 #include <new>
+#include <string>
 
 namespace {
 std::atomic<long> g_allocations{0};
@@ -149,23 +150,30 @@ struct ServoAllocation : ::testing::Test {
   }
 };
 
-// The finest rung is where a run spends most of its iterations and what bench/servo_bench times.
-TEST_F(ServoAllocation, FinestRungIterationAllocatesNothing) {
+// Every rung of the default pyramid: the coarse ones (levels 2 and 1, smoothed, the mean gradient) build the
+// frame's pyramid and blur it; the finest is where a run spends most of its iterations and what
+// bench/servo_bench times first.
+TEST_F(ServoAllocation, EveryRungIterationAllocatesNothing) {
   if (!SEMVS_COUNTING_ALLOCATIONS)
     GTEST_SKIP() << "a sanitizer replaces the allocator: counted in the normal build";
   const cv::Mat p = asMat(plus.image), m = asMat(minus.image);
-  const int finest = static_cast<int>(servo->options().pyramid.size()) - 1;
-  ServoIteration it;
-  // Warm-up: the first pair sizes the buffers.
-  servo->fineStep(p, +1, finest, pose, &it);
-  servo->fineStep(m, -1, finest, pose, &it);
-  const long allocations = allocationsOf([&] {
-    servo->fineStep(p, +1, finest, pose, &it);
-    servo->fineStep(m, -1, finest, pose, &it);
-  });
-  EXPECT_EQ(allocations, 0) << "allocations in one wobble pair (two iterations)";
-  EXPECT_TRUE(it.command.allFinite());
-  EXPECT_TRUE(std::isfinite(it.focus_error));
+  const auto& pyramid = servo->options().pyramid;
+  ASSERT_EQ(pyramid.size(), 3u) << "the default pyramid has three rungs";
+  for (int rung = 0; rung < static_cast<int>(pyramid.size()); ++rung) {
+    SCOPED_TRACE("rung " + std::to_string(rung) + ", level " +
+                 std::to_string(pyramid[static_cast<std::size_t>(rung)].level));
+    ServoIteration it;
+    // Warm-up: the first pair on a rung sizes its buffers.
+    servo->fineStep(p, +1, rung, pose, &it);
+    servo->fineStep(m, -1, rung, pose, &it);
+    const long allocations = allocationsOf([&] {
+      servo->fineStep(p, +1, rung, pose, &it);
+      servo->fineStep(m, -1, rung, pose, &it);
+    });
+    EXPECT_EQ(allocations, 0) << "allocations in one wobble pair (two iterations)";
+    EXPECT_TRUE(it.command.allFinite());
+    EXPECT_TRUE(std::isfinite(it.focus_error));
+  }
 }
 
 TEST_F(ServoAllocation, StageLimitPredictionAllocatesNothing) {

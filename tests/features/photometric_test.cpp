@@ -246,13 +246,15 @@ TEST(PhotometricFeature, PyramidFeatureNormalEquationsMatchTheLevelAndTheNumeric
   const cv::Mat cur = shifted(du0);
   FeatureEquations eq;
   feature.compute(cur, +1, 0, &eq);
-  // The level's own reference on the pyrDown images.
+  // The level's own reference on the level's images (binned as cv::pyrDown bins, within float rounding:
+  // photometric_filters_test).
   PhotometricOptions o;
   o.gradient = GradientSource::kCurrent;
   o.border = 5;
   cv::Mat d1, c1;
-  cv::pyrDown(des, d1);
-  cv::pyrDown(cur, c1);
+  PyramidDownsampler down;
+  down.apply(des, &d1);
+  down.apply(cur, &c1);
   PhotometricReference ref(d1, cam.atLevel(1), plane, o);
   FeatureEquations direct;
   ref.accumulate(c1, &direct);

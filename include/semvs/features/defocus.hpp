@@ -58,6 +58,10 @@ void binImage(const cv::Mat& image, int levels, cv::Mat* out);
 // Separable Gaussian smoothing of a CV_32F image (reflected borders) into *out, using *tmp as the
 // intermediate; both buffers are reused, so repeated calls on same-size images do not allocate.
 void gaussianSmooth(const cv::Mat& image, double sigma, cv::Mat* tmp, cv::Mat* out);
+// The same pass with the kernel given: `taps` (odd) weights centred on the pixel, e.g.
+// cv::getGaussianKernel's (the photometric feature's smoothing, equal to cv::GaussianBlur's without its
+// allocations).
+void separableSmooth(const cv::Mat& image, const float* kernel, int taps, cv::Mat* tmp, cv::Mat* out);
 
 // The sharpness measures of one frame that the servo's depth law uses (docs/servo.md):
 //   G      gradient energy of the frame binned 2^level (precise near the goal, slope taken elsewhere)

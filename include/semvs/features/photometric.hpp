@@ -49,7 +49,8 @@ struct PhotometricOptions {
   cv::Rect roi;
   // Optional mask (CV_8U, the image's size, non-zero = used); empty: all pixels of the region.
   cv::Mat mask;
-  // Gaussian pre-smoothing applied to both images before anything else (pixels; 0: none). Widens the
+  // Gaussian pre-smoothing applied to both images before anything else (pixels; 0: none): what
+  // cv::GaussianBlur(image, Size(0, 0), sigma, sigma, BORDER_REFLECT) gives a float image. Widens the
   // convergence domain and lowers the weight of the noise at the price of precision.
   double smoothing_sigma = 0;
 
@@ -103,6 +104,7 @@ class PhotometricReference {
 
  private:
   const cv::Mat& prepare(const cv::Mat& current) const;
+  void smooth(const cv::Mat& image, cv::Mat* tmp, cv::Mat* out) const;
   void accumulateDesiredGradient(const cv::Mat& cur, PhotometricNormalEquations* out) const;
   void accumulateParallelGeneric(const cv::Mat& cur, PhotometricNormalEquations* out) const;
   void accumulatePerspective(const cv::Mat& cur, PhotometricNormalEquations* out) const;
@@ -118,8 +120,12 @@ class PhotometricReference {
   std::vector<float> xs_f_;      // xs_ / xs_scale_ in single precision for the hot loop
   double xs_scale_ = 1;
   Eigen::Matrix<double, 6, 6> desired_JtJ_ = Eigen::Matrix<double, 6, 6>::Zero();
-  mutable cv::Mat smoothed_;  // buffer for the smoothed current image
-  mutable cv::Mat as_float_;  // buffer for a converted current image
+  // cv::GaussianBlur's kernel for a float image at smoothing_sigma, applied by separableSmooth (defocus.hpp)
+  // into the buffers below: the same image, without cv::GaussianBlur's allocations on every call.
+  std::vector<float> blur_kernel_;
+  mutable cv::Mat smoothed_;   // buffer for the smoothed current image
+  mutable cv::Mat blur_rows_;  // buffer for the smoothing's row pass
+  mutable cv::Mat as_float_;   // buffer for a converted current image
 };
 
 // ViSP's 7-tap derivative filter (vpImageFilter::derivativeFilterX/Y), grey levels per pixel, in double

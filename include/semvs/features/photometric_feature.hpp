@@ -12,8 +12,23 @@
 
 namespace semvs {
 
-// One rung: the image pyramid level (cv::pyrDown this many times), the extra smoothing there (pixels of
-// the level) and the gradient the interaction uses.
+// cv::pyrDown(image, *out) (the 5-tap binomial blur with BORDER_REFLECT_101, the even rows and columns kept,
+// the size halved rounding up) into a row buffer that persists between calls: cv::pyrDown allocates its
+// buffers on every call, even into a preallocated *out. CV_8U gives what cv::pyrDown gives (integer sums,
+// rounded as OpenCV rounds them), CV_32F the same within float rounding (the same sums in the same order).
+// Allocates only for an image larger than every one before (or when *out changes size).
+class PyramidDownsampler {
+ public:
+  // image: CV_8U or CV_32F, one channel; *out gets its type. *out may be image.
+  void apply(const cv::Mat& image, cv::Mat* out);
+
+ private:
+  std::vector<int> rows_u8_;     // the row pass of a CV_8U image: image rows x out cols
+  std::vector<float> rows_f32_;  // the same for CV_32F
+};
+
+// One rung: the image pyramid level (PyramidDownsampler, i.e. cv::pyrDown, this many times), the extra
+// smoothing there (pixels of the level) and the gradient the interaction uses.
 struct PhotometricLevel {
   int level = 0;
   double smoothing_sigma = 0;
@@ -49,7 +64,8 @@ class PhotometricPyramidFeature {
   void buildPyramid(const cv::Mat& frame, int levels);
 
   std::vector<Rung> rungs_;
-  std::vector<cv::Mat> pyramid_;  // kept between frames: pyrDown reuses each level's buffer
+  std::vector<cv::Mat> pyramid_;  // kept between frames: each level's buffer is reused
+  PyramidDownsampler downsampler_;
 };
 
 }  // namespace semvs
