@@ -12,7 +12,8 @@ namespace semvs {
 
 namespace {
 
-// The binomial taps 1 4 6 4 1 in cv::pyrDown's order of evaluation (its float sums round as these do).
+// The binomial taps 1 4 6 4 1, summed as cv::pyrDown's scalar code sums them (its SIMD lanes group the
+// float sums otherwise: equal within float rounding).
 template <class A>
 inline A binomial5(A m2, A m1, A c, A p1, A p2) {
   return c * 6 + (m1 + p1) * 4 + m2 + p2;

@@ -15,7 +15,7 @@ namespace semvs {
 // cv::pyrDown(image, *out) (the 5-tap binomial blur with BORDER_REFLECT_101, the even rows and columns kept,
 // the size halved rounding up) into a row buffer that persists between calls: cv::pyrDown allocates its
 // buffers on every call, even into a preallocated *out. CV_8U gives what cv::pyrDown gives (integer sums,
-// rounded as OpenCV rounds them), CV_32F the same within float rounding (the same sums in the same order).
+// rounded as OpenCV rounds them), CV_32F the same within float rounding.
 // Allocates only for an image larger than every one before (or when *out changes size).
 class PyramidDownsampler {
  public:
