@@ -31,7 +31,8 @@ endif()
 include(cmake/SemvsModules.cmake)
 semvs_add_module(core)
 semvs_add_module(camera DEPENDS core)
-semvs_add_module(io DEPENDS core)
+# io: the scene file states its projection as the camera model's kind.
+semvs_add_module(io DEPENDS core camera)
 # devices reads a plugin's configuration file (io) and loads the plugin (libdl).
 semvs_add_module(devices EXCLUDE sim DEPENDS core io)
 semvs_add_module(features DEPENDS core camera)

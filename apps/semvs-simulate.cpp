@@ -185,7 +185,7 @@ int calibrationSet(const semvs::Scene& scene, int n, const std::string& pattern_
   const semvs::SemSettings& s = scene.sem;
   const double u0 = sim.sem->u0(), v0 = sim.sem->v0();
   const auto points = semvs::patternPoints(spec);
-  const bool parallel = s.projection == semvs::ProjectionKind::kParallel;
+  const bool parallel = s.projection == semvs::CameraModelKind::kParallel;
 
   nlohmann::json views = nlohmann::json::array();
   for (int i = 0; i < n; ++i) {

@@ -568,7 +568,7 @@ int main(int argc, char** argv) {
     std::optional<semvs::PartialPoseEstimator> estimator;
     if (camera) estimator.emplace(*camera, c0, Eigen::Vector2d(rect.width, rect.height));
     std::optional<SimTruth> truth;
-    if (sim.sem && scene->sem.projection == semvs::ProjectionKind::kParallel) {
+    if (sim.sem && scene->sem.projection == semvs::CameraModelKind::kParallel) {
       truth.emplace();
       truth->sem = sim.sem.get();
       truth->camera = semvs::ParallelProjection(scene->sem.pxPerMetre(), scene->sem.pyPerMetre(),

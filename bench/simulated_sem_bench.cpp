@@ -3,7 +3,7 @@
 // blur, on one core (cv::setNumThreads(1)).
 //   build-sem/bench/simulated_sem_bench
 
-#include "devices/sim/render_plane.hpp"
+#include "semvs/devices/sim/beam_from_settings.hpp"
 #include "semvs/devices/sim/simulated_sem.hpp"
 
 #include <benchmark/benchmark.h>
@@ -51,10 +51,8 @@ void BM_SimulatedSem_Acquire(benchmark::State& state) {
     sem.acquire(&f);
     benchmark::DoNotOptimize(f.image.bitmap);
   }
-  RenderGeometry g;
-  g.alpha = s.aperture / (2 * sem.workingDistance());
-  g.d0 = 0.5 / s.pxPerMetre();
-  state.counters["sigma_px"] = g.sigmaPixels(state.range(0) * s.depthOfField());
+  state.counters["sigma_px"] =
+      beamModelFromSettings(sem.settings()).sigmaPixels(state.range(0) * s.depthOfField());
 }
 BENCHMARK(BM_SimulatedSem_Acquire)->Arg(0)->Arg(1)->Arg(5)->Unit(benchmark::kMillisecond);
 
@@ -133,10 +131,9 @@ void BM_VispImageSimulator_GaussianBlur(benchmark::State& state) {
   sim.setCameraPosition(vpHomogeneousMatrix(0.3e-6, -0.2e-6, D, 0, 0, 0.1));
   const vpCameraParameters cam(px * D, px * D, 511.5, 383.5);
   SemSettings s;
-  RenderGeometry g;
-  g.alpha = s.aperture / (2 * (kW0 + state.range(0) * s.depthOfField()));
-  g.d0 = 0.5 / s.pxPerMetre();
-  const double sigma = g.sigmaPixels(state.range(0) * s.depthOfField());
+  const double dz = state.range(0) * s.depthOfField();
+  s.working_distance = kW0 + dz;
+  const double sigma = beamModelFromSettings(s).sigmaPixels(dz);
   vpImage<unsigned char> I(768, 1024);
   cv::Mat blurred;
   for (auto _ : state) {

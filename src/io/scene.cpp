@@ -17,10 +17,6 @@
 namespace semvs {
 namespace fs = std::filesystem;
 
-const char* toString(ProjectionKind kind) {
-  return kind == ProjectionKind::kParallel ? "parallel" : "perspective";
-}
-
 namespace {
 
 constexpr double kPi = 3.14159265358979323846;
@@ -260,9 +256,9 @@ Scene parseScene(const YAML::Node& root, const std::string& path) {
   const YAML::Node proj = sem["projection"];
   const std::string p = proj.IsDefined() && proj.IsScalar() ? proj.Scalar() : "";
   if (p == "parallel")
-    s.projection = ProjectionKind::kParallel;
+    s.projection = CameraModelKind::kParallel;
   else if (p == "perspective")
-    s.projection = ProjectionKind::kPerspective;
+    s.projection = CameraModelKind::kPerspective;
   else
     r.fail("sem.projection", "parallel or perspective", proj);
   s.seed = static_cast<uint64_t>(r.integer(sem, "sem", "seed", 0, 0, 0x7fffffffffffffffL, true));

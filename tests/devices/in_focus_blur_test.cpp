@@ -10,7 +10,7 @@
 #include "semvs/devices/sim/simulated_sem.hpp"
 
 #include "semvs/core/pose.hpp"
-#include "devices/sim/render_plane.hpp"
+#include "semvs/features/defocus.hpp"
 
 #include "test_support.hpp"
 
@@ -111,10 +111,10 @@ TEST_P(InFocusBlur, FittedSigmaIsTheBeamModelsWithinFivePercent) {
   SimulatedSem sem(s, tex, std::make_shared<SimulatedClock>(), [](double) { return frontal(); });
   const double dz = c.focus_error_dof * sem.depthOfField();
   ASSERT_TRUE(sem.setWorkingDistance(kW0 + dz).ok());
-  RenderGeometry g;
-  g.px = g.py = s.pxPerMetre();
+  BeamModel g;
+  g.pixel_size = 1 / s.pxPerMetre();
   g.alpha = s.aperture / (2 * (kW0 + dz));
-  g.d0 = 0.5 / s.pxPerMetre();  // the default probe: half a pixel (FWHM)
+  g.probe_size = 0.5 / s.pxPerMetre();  // the default probe: half a pixel (FWHM)
   const double expected = g.sigmaPixels(dz);
   cv::Mat render;
   sem.renderNoiseFree(frontal(), &render);

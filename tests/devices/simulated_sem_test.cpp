@@ -8,6 +8,7 @@
 #include "semvs/camera/parallel_projection.hpp"
 #include "semvs/camera/perspective_projection.hpp"
 #include "semvs/core/pose.hpp"
+#include "semvs/features/defocus.hpp"
 #include "semvs/features/sharpness.hpp"
 
 #include "test_support.hpp"
@@ -248,7 +249,7 @@ TEST(SimulatedSem, ChessboardCornersAgreeWithThePerspectiveModelAtLowMagnificati
   const auto object = patternPoints(spec);
   SemSettings s = quietSettings();
   s.magnification = 100;
-  s.projection = ProjectionKind::kPerspective;
+  s.projection = CameraModelKind::kPerspective;
   s.perspective_distance = 20e-3;
   SimulatedSem sem(s, tex, std::make_shared<SimulatedClock>(), fixed(cMsFor({})));
   const double D = s.perspective_distance;
@@ -338,10 +339,10 @@ TEST(SimulatedSem, BlurOfAFrontalPlaneIsTheBeamDiameter) {
   s.height = 64;
   SimulatedSem sem(s, tex, std::make_shared<SimulatedClock>(), fixed(cMsFor({})));
   const double dof = sem.depthOfField();
-  RenderGeometry g;
-  g.px = g.py = s.pxPerMetre();
+  BeamModel g;  // the beam at kW0 (alpha set per working distance below), probe half a pixel
+  g.pixel_size = 1 / s.pxPerMetre();
   g.alpha = s.aperture / (2 * kW0);
-  g.d0 = 0.5 / s.pxPerMetre();
+  g.probe_size = 0.5 / s.pxPerMetre();
   auto spread = [&](double dz) {
     sem.setWorkingDistance(kW0 + dz);
     cv::Mat img;

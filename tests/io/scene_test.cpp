@@ -49,7 +49,7 @@ TEST_F(SceneFile, LoadsTheIssueExample) {
   EXPECT_DOUBLE_EQ(s.sem.pxPerMetre(), 8970.0 * 1000);
   EXPECT_DOUBLE_EQ(s.sem.working_distance, 5e-3);
   EXPECT_EQ(s.sem.scan_speed, 2);
-  EXPECT_EQ(s.sem.projection, ProjectionKind::kParallel);
+  EXPECT_EQ(s.sem.projection, CameraModelKind::kParallel);
   EXPECT_EQ(s.sample.texture, fs::path(dir_ + "/tex.png").lexically_normal().string());
   EXPECT_DOUBLE_EQ(s.sample.texture_pixel_size, 20e-9);
   EXPECT_DOUBLE_EQ(s.stage.initial_pose.x, 1e-6);

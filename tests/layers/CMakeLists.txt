@@ -26,6 +26,7 @@ semvs_layers_probe(features_cannot_include_io semvs_features semvs/io/scene.hpp 
 semvs_layers_probe(calibration_cannot_include_sim semvs_calibration semvs/devices/sim/sample_texture.hpp reject)
 semvs_layers_probe(devices_cannot_include_sim semvs_devices semvs/devices/sim/simulated_sem.hpp reject)
 semvs_layers_probe(core_cannot_include_camera semvs_core semvs/camera/parallel_projection.hpp reject)
+semvs_layers_probe(camera_cannot_include_io semvs_camera semvs/io/scene.hpp reject)
 semvs_layers_probe(control_cannot_include_autofocus semvs_control semvs/autofocus/focus_probe.hpp reject)
 semvs_layers_probe(apps_cannot_include_renderer semvs semvs/devices/sim/render_plane.hpp reject)
 # What they allow: a module's own headers and those of the modules below it.
@@ -33,6 +34,8 @@ semvs_layers_probe(features_can_include_features semvs_features semvs/features/s
 semvs_layers_probe(features_can_include_camera semvs_features semvs/camera/distortion.hpp accept)
 semvs_layers_probe(sim_can_include_devices semvs_sim semvs/devices/stage.hpp accept)
 semvs_layers_probe(calibration_can_include_pattern_spec semvs_calibration semvs/io/pattern_spec.hpp accept)
+# The scene file states its projection as the camera model's kind.
+semvs_layers_probe(io_can_include_camera semvs_io semvs/camera/camera_model.hpp accept)
 # The two public headers that reached across the layers before the split compile within their own.
 semvs_layers_probe(features_can_include_defocus semvs_features semvs/features/defocus.hpp accept)
 semvs_layers_probe(calibration_can_include_pattern_detection semvs_calibration

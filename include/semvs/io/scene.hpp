@@ -7,6 +7,7 @@
 //   sample: texture (a relative path is relative to the scene file), texture_pixel_size
 //   stage:  initial_pose, desired_pose ([x, y, z] metres, [rx, ry, rz] degrees)
 
+#include "semvs/camera/camera_model.hpp"
 #include "semvs/core/pose.hpp"
 
 #include <cstdint>
@@ -14,9 +15,6 @@
 #include <string>
 
 namespace semvs {
-
-enum class ProjectionKind { kParallel, kPerspective };
-const char* toString(ProjectionKind kind);
 
 struct SemSettings {
   unsigned width = 1024, height = 768;
@@ -27,7 +25,7 @@ struct SemSettings {
   double aperture = 30.0e-6;         // metres (A in DOF = 2 delta WD / (A M))
   double screen_pixel = 1.0e-4;      // metres (delta)
   int scan_speed = 2;                // 1 .. 8, Table 1 of Kudryavtsev et al.
-  ProjectionKind projection = ProjectionKind::kParallel;
+  CameraModelKind projection = CameraModelKind::kParallel;  // the camera model's kind
   uint64_t seed = 1;
 
   // Optional extras (keys of the same names under sem:).

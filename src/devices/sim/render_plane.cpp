@@ -1,5 +1,7 @@
 #include "render_plane.hpp"
 
+#include "semvs/core/status.hpp"
+
 #include <opencv2/core.hpp>
 #include <opencv2/imgproc.hpp>
 
@@ -7,12 +9,11 @@
 
 #include <algorithm>
 #include <cmath>
+#include <sstream>
 
 namespace semvs {
 
 namespace {
-constexpr double kFwhmToSigma = 1.0 / 2.3548200450309493;  // 2 sqrt(2 ln 2)
-
 // NaN (a pixel scale so large that px * py overflows) renders as no blur, anything past the cap as the cap,
 // so that the kernel radius and the grids derived from it stay small integers.
 double boundedSigma(double sigma) {
@@ -20,9 +21,25 @@ double boundedSigma(double sigma) {
 }
 }  // namespace
 
-double RenderGeometry::sigmaPixels(double dz) const {
-  const double beam = 2 * alpha * dz;
-  return std::sqrt(d0 * d0 + beam * beam) * kFwhmToSigma * std::sqrt(px * py);
+CameraModel RenderGeometry::defaultCamera() {
+  CameraModel c;
+  c.px = c.py = 8.97e6;
+  c.u0 = 511.5, c.v0 = 383.5;
+  c.width = 1024, c.height = 768;
+  return c;
+}
+
+void RenderGeometry::validate() const {
+  camera.validate();
+  if (!camera.distortion.isZero()) {
+    std::ostringstream os;
+    os << "RenderGeometry.camera.distortion: the renderer does not apply a distortion, expected none, got "
+       << camera.toString();
+    throw Error(os.str());
+  }
+  beam.validate();
+  if (!std::isfinite(camera_z)) throw Error("RenderGeometry.camera_z: must be finite");
+  if (!std::isfinite(focus_z)) throw Error("RenderGeometry.focus_z: must be finite");
 }
 
 // Pixel (u, v, 1) -> homogeneous sample coordinates (a, b, w) by S; the plane point's depth is
@@ -33,32 +50,32 @@ struct PlaneRenderer::Map {
   double z0 = 0, za = 0, zb = 0;
 
   Map(const RenderGeometry& g, const vpHomogeneousMatrix& cMs) {
+    g.validate();
+    const CameraModel& c = g.camera;
     const Eigen::Vector3d ex(cMs[0][0], cMs[1][0], cMs[2][0]), ey(cMs[0][1], cMs[1][1], cMs[2][1]);
     const Eigen::Vector3d o(cMs[0][3], cMs[1][3], cMs[2][3]);
     za = ex.z();
     zb = ey.z();
-    if (!g.perspective) {
+    if (c.kind == CameraModelKind::kParallel) {
       Eigen::Matrix2d A;
       A << ex.x(), ey.x(), ex.y(), ey.y();
       if (std::abs(A.determinant()) < 1e-9) return;
       const Eigen::Matrix2d Ai = A.inverse();
       // (X, Y) = ((u - u0) / px, (v - v0) / py); (a, b) = Ai ((X, Y) - o.xy)
       Eigen::Matrix3d P;
-      P << 1 / g.px, 0, -g.u0 / g.px - o.x(), 0, 1 / g.py, -g.v0 / g.py - o.y(), 0, 0, 1;
+      P << 1 / c.px, 0, -c.u0 / c.px - o.x(), 0, 1 / c.py, -c.v0 / c.py - o.y(), 0, 0, 1;
       Eigen::Matrix3d Ah = Eigen::Matrix3d::Identity();
       Ah.topLeftCorner<2, 2>() = Ai;
       S = Ah * P;
       z0 = o.z();
     } else {
-      // Pixels per unit of normalized coordinates: the SEM's px on the plane of the reference working
-      // distance (the plane the scene's px_per_m_per_mag refers to); focusing does not move it.
-      const double D = g.reference_z - g.centre_z;
+      // The camera's K on (ex, ey, o) in the camera frame: its origin at the projection centre.
       Eigen::Matrix3d K;
-      K << g.px * D, 0, g.u0, 0, g.py * D, g.v0, 0, 0, 1;
+      K << c.px, 0, c.u0, 0, c.py, c.v0, 0, 0, 1;
       Eigen::Matrix3d B;
       B.col(0) = ex;
       B.col(1) = ey;
-      B.col(2) = o - Eigen::Vector3d(0, 0, g.centre_z);
+      B.col(2) = o - Eigen::Vector3d(0, 0, g.camera_z);
       const Eigen::Matrix3d H = K * B;
       if (std::abs(H.determinant()) < 1e-30) return;
       S = H.inverse();
@@ -214,7 +231,7 @@ void PlaneRenderer::renderUniform(const TexturePyramid& tex, const RenderGeometr
                                   double sigma, int row0, int row1, int col0, int col1, cv::Mat* dst,
                                   double gain, double offset) {
   sigma = boundedSigma(sigma);
-  const double p = 1.0 / std::sqrt(g.px * g.py);
+  const double p = g.beam.pixel_size;
   // Total variance with the pixel's box taken as a Gaussian of the same variance (1/12 px^2).
   const double total = sigma * sigma + 1.0 / 12.0;
   const double ts = std::sqrt(total);
@@ -257,7 +274,7 @@ void PlaneRenderer::renderUniform(const TexturePyramid& tex, const RenderGeometr
   const Eigen::Matrix3d M = T * map.S * G;
   const bool eight_bit = source->depth() == CV_8U;
   const cv::Scalar bg(eight_bit ? 255 * tex.background : tex.background);
-  if (!g.perspective) {
+  if (g.camera.kind == CameraModelKind::kParallel) {
     const cv::Matx23d A(M(0, 0), M(0, 1), M(0, 2), M(1, 0), M(1, 1), M(1, 2));
     cv::warpAffine(*source, low_, A, cv::Size(lw, lh), cv::INTER_LINEAR | cv::WARP_INVERSE_MAP,
                    cv::BORDER_CONSTANT, bg);
@@ -290,59 +307,60 @@ void PlaneRenderer::renderUniform(const TexturePyramid& tex, const RenderGeometr
 
 void PlaneRenderer::render(const TexturePyramid& tex, const RenderGeometry& g, const vpHomogeneousMatrix& cMs,
                            int row0, int row1, cv::Mat* out, double gain, double offset) {
-  if (out->rows != g.height || out->cols != g.width || out->type() != CV_32F)
-    out->create(g.height, g.width, CV_32F);
-  row0 = std::clamp(row0, 0, g.height);
-  row1 = std::clamp(row1, row0, g.height);
+  const int W = g.width(), H = g.height();
+  if (out->rows != H || out->cols != W || out->type() != CV_32F) out->create(H, W, CV_32F);
+  row0 = std::clamp(row0, 0, H);
+  row1 = std::clamp(row1, row0, H);
   if (row1 == row0) return;
   const Map map(g, cMs);
   if (!map.valid) {
-    (*out)(cv::Rect(0, row0, g.width, row1 - row0)).setTo(gain * tex.background + offset);
+    (*out)(cv::Rect(0, row0, W, row1 - row0)).setTo(gain * tex.background + offset);
     return;
   }
   // Sigma over the region, on a coarse grid first: most frames are frontal and need one render.
   double smin = 1e300, smax = 0;
   for (int v = row0;; v = std::min(v + 32, row1 - 1)) {
-    for (int u = 0;; u = std::min(u + 32, g.width - 1)) {
+    for (int u = 0;; u = std::min(u + 32, W - 1)) {
       double z;
       if (map.depthAt(u, v, &z)) {
-        const double s = g.sigmaPixels(z - g.focus_z);
+        const double s = g.beam.sigmaPixels(z - g.focus_z);
         smin = std::min(smin, s);
         smax = std::max(smax, s);
       }
-      if (u == g.width - 1) break;
+      if (u == W - 1) break;
     }
     if (v == row1 - 1) break;
   }
   if (smax == 0) {  // no pixel sees the plane
-    (*out)(cv::Rect(0, row0, g.width, row1 - row0)).setTo(gain * tex.background + offset);
+    (*out)(cv::Rect(0, row0, W, row1 - row0)).setTo(gain * tex.background + offset);
     return;
   }
   smin = boundedSigma(smin);
   smax = boundedSigma(smax);
   if (smax - smin <= 0.005 + 0.01 * smin) {
-    renderUniform(tex, g, map, 0.5 * (smin + smax), row0, row1, 0, g.width, out, gain, offset);
+    renderUniform(tex, g, map, 0.5 * (smin + smax), row0, row1, 0, W, out, gain, offset);
     return;
   }
 
   // A tilted plane: the exact blur per pixel, a ladder of uniform renders, a blend linear in variance. The
   // map holds each pixel's variance (px^2), which is all the blend needs: no square root per pixel.
-  variance_map_.create(g.height, g.width, CV_32F);
+  variance_map_.create(H, W, CV_32F);
   double vmin = 1e300, vmax = 0;
   std::vector<float> row_min(row1 - row0), row_max(row1 - row0);
-  std::vector<float> col_min(g.width, 1e30f), col_max(g.width, 0.0f);
+  std::vector<float> col_min(W, 1e30f), col_max(W, 0.0f);
   // Homogeneous sample coordinates are affine in u along a row: step them instead of a matrix product
   // per pixel.
   const double c0 = map.S(0, 0), c1 = map.S(1, 0), c2 = map.S(2, 0);
-  const double k2a = 2 * g.alpha, fwhm = 2.3548200450309493;
-  const double scale2 = g.px * g.py / (fwhm * fwhm), d0sq = g.d0 * g.d0 * scale2;
-  const float focus_variance = static_cast<float>(g.sigmaPixels(0) * g.sigmaPixels(0));
+  const double k2a = 2 * g.beam.alpha, sigma_pixel = kFwhmToSigma * g.beam.pixel_size;
+  const double scale2 = 1 / (sigma_pixel * sigma_pixel),
+               d0sq = g.beam.probe_size * g.beam.probe_size * scale2;
+  const float focus_variance = static_cast<float>(g.beam.sigmaPixels(0) * g.beam.sigmaPixels(0));
   for (int v = row0; v < row1; ++v) {
     float* s = variance_map_.ptr<float>(v);
     float lo = 1e30f, hi = 0;
     double ha = map.S(0, 1) * v + map.S(0, 2), hb = map.S(1, 1) * v + map.S(1, 2),
            hw = map.S(2, 1) * v + map.S(2, 2);
-    for (int u = 0; u < g.width; ++u, ha += c0, hb += c1, hw += c2) {
+    for (int u = 0; u < W; ++u, ha += c0, hb += c1, hw += c2) {
       if (!(hw > 0)) {
         s[u] = -1.0f;
         continue;
@@ -379,13 +397,13 @@ void PlaneRenderer::render(const TexturePyramid& tex, const RenderGeometry& g, c
         if (first < 0) first = r;
         last = r;
       }
-    for (int u = 0; u < g.width; ++u)
+    for (int u = 0; u < W; ++u)
       if (col_max[u] >= lo2 && col_min[u] <= hi2) {
         if (cfirst < 0) cfirst = u;
         clast = u;
       }
     if (first < 0 || cfirst < 0) continue;
-    ladder_[i].create(g.height, g.width, CV_32F);
+    ladder_[i].create(H, W, CV_32F);
     renderUniform(tex, g, map, levels[i], row0 + first, row0 + last + 1, cfirst, clast + 1, &ladder_[i], 1.0,
                   0.0);
   }
@@ -398,7 +416,7 @@ void PlaneRenderer::render(const TexturePyramid& tex, const RenderGeometry& g, c
     // Rungs skipped for this region (no pixel's variance near them) are never read below.
     for (int r = 0; r <= n; ++r) rung[r] = ladder_[r].empty() ? nullptr : ladder_[r].ptr<float>(v);
     int i = 0;
-    for (int u = 0; u < g.width; ++u) {
+    for (int u = 0; u < W; ++u) {
       if (s[u] < 0) {
         o[u] = static_cast<float>(gain * tex.background + offset);
         continue;

@@ -16,7 +16,9 @@
 // factor sqrt(2) apart (each only over the rows and columns that need it) and blended per pixel, linearly
 // in variance.
 
+#include "semvs/camera/camera_model.hpp"
 #include "semvs/devices/sim/render_pyramid.hpp"
+#include "semvs/features/defocus.hpp"
 
 #include <visp3/core/vpHomogeneousMatrix.h>
 
@@ -26,19 +28,25 @@
 
 namespace semvs {
 
+// What the renderer images through: the library's camera model for pixel <-> sample plane, and beside it
+// the beam and the focus plane. The camera frame is the SEM frame c moved along the optical axis to
+// cZ = camera_z: a parallel camera projects alike from anywhere on the axis (the simulator puts it at 0), a
+// perspective camera has its projection centre there. Poses and depths stay in the SEM frame c.
 struct RenderGeometry {
-  int width = 1024, height = 768;
-  double px = 8.97e6, py = 8.97e6;  // pixels per metre on the focus plane
-  double u0 = 511.5, v0 = 383.5;    // image centre: pixel centres at integer coordinates
-  bool perspective = false;
-  double centre_z = -15e-3;   // perspective: cZ of the projection centre (on the optical axis)
-  double reference_z = 5e-3;  // perspective: px, py hold on the plane cZ = reference_z
-  double focus_z = 5e-3;      // cZ of the focus plane (the working distance)
-  double alpha = 3e-3;        // beam convergence half-angle, radians
-  double d0 = 5.6e-8;         // probe diameter at focus (FWHM), metres
+  CameraModel camera = defaultCamera();
+  double camera_z = 0;  // cZ of the camera frame's origin, metres
+  // sigma = beam.sigmaPixels(cZ - focus_z); beam.pixel_size is the pixel's footprint on the sample (for a
+  // perspective camera the one on its reference plane: the blur's scale does not follow the depth).
+  BeamModel beam = {3e-3, 5.6e-8, 1 / 8.97e6};
+  double focus_z = 5e-3;  // cZ of the focus plane (the working distance)
 
-  // Blur sigma in image pixels at a focus error dz (metres).
-  double sigmaPixels(double dz) const;
+  int width() const { return static_cast<int>(camera.width); }
+  int height() const { return static_cast<int>(camera.height); }
+  // Throws semvs::Error naming the field: the camera's (CameraModel::validate), a distortion (the renderer
+  // does not apply one), the beam's, camera_z or focus_z not finite.
+  void validate() const;
+  // 1024 x 768, parallel, 8.97e6 pixels per metre (the default scene's 1000x), pixel centres at integers.
+  static CameraModel defaultCamera();
 };
 
 class PlaneRenderer {
@@ -50,11 +58,12 @@ class PlaneRenderer {
 
   // Renders rows [row0, row1) of *out (resized to height x width CV_32F if needed; other rows untouched)
   // for the sample pose cMs: gain * grey + offset, grey in [0, 1]. Pixels whose line of sight misses the
-  // plane get the background.
+  // plane get the background. Throws semvs::Error for a geometry RenderGeometry::validate refuses.
   void render(const TexturePyramid& texture, const RenderGeometry& g, const vpHomogeneousMatrix& cMs,
               int row0, int row1, cv::Mat* out, double gain = 1.0, double offset = 0.0);
 
-  // cZ of the plane point seen at pixel (u, v); false if the line of sight misses the plane.
+  // cZ of the plane point seen at pixel (u, v); false if the line of sight misses the plane. Throws as
+  // render().
   static bool depthAt(const RenderGeometry& g, const vpHomogeneousMatrix& cMs, double u, double v,
                       double* cZ);
 

@@ -1,4 +1,5 @@
 #include "semvs/devices/sim/simulated_sem.hpp"
+#include "semvs/devices/sim/beam_from_settings.hpp"
 
 #include "render_noise.hpp"
 #include "render_plane.hpp"
@@ -115,23 +116,35 @@ struct SimulatedSem::Impl {
     double z;
     // The optical axis is the line x = y = 0 under both projections: the pixel (u0, v0).
     const vpHomogeneousMatrix M = drifted(cMs(t), t);
-    return PlaneRenderer::depthAt(g, M, g.u0, g.v0, &z) ? z : std::numeric_limits<double>::quiet_NaN();
+    return PlaneRenderer::depthAt(g, M, g.camera.u0, g.camera.v0, &z)
+               ? z
+               : std::numeric_limits<double>::quiet_NaN();
   }
+
+  // The renderer's projection, pixel centres at integer coordinates. Perspective: the camera frame's origin
+  // at the projection centre cZ = W0 - perspective_distance, its px, py the scene's pixels per metre times
+  // the distance to the plane cZ = W0, so that they hold on that plane (the one px_per_m_per_mag refers to;
+  // focusing does not move it).
+  CameraModel camera() const {
+    CameraModel c;
+    c.kind = s.projection;
+    c.width = s.width;
+    c.height = s.height;
+    c.u0 = (s.width - 1) / 2.0;
+    c.v0 = (s.height - 1) / 2.0;
+    const double D = c.kind == CameraModelKind::kPerspective ? W0 - projectionCentreZ() : 1.0;
+    c.px = s.pxPerMetre() * D;
+    c.py = s.pyPerMetre() * D;
+    return c;
+  }
+  double projectionCentreZ() const { return W0 - s.perspective_distance; }
 
   RenderGeometry geometry() const {
     RenderGeometry g;
-    g.width = static_cast<int>(s.width);
-    g.height = static_cast<int>(s.height);
-    g.px = s.pxPerMetre();
-    g.py = s.pyPerMetre();
-    g.u0 = (s.width - 1) / 2.0;
-    g.v0 = (s.height - 1) / 2.0;
-    g.perspective = s.projection == ProjectionKind::kPerspective;
-    g.reference_z = W0;
-    g.centre_z = W0 - s.perspective_distance;
+    g.camera = camera();
+    g.camera_z = s.projection == CameraModelKind::kPerspective ? projectionCentreZ() : 0.0;
+    g.beam = beamModelFromSettings(s);
     g.focus_z = s.working_distance;
-    g.alpha = s.aperture / (2 * s.working_distance);
-    g.d0 = s.probe_size > 0 ? s.probe_size : 0.5 / std::sqrt(g.px * g.py);
     return g;
   }
 
@@ -158,17 +171,20 @@ struct SimulatedSem::Impl {
   bool samePose(const RenderGeometry& g, const vpHomogeneousMatrix& A, const vpHomogeneousMatrix& B) const {
     const vpHomogeneousMatrix D = A.inverse() * B;
     for (int c = 0; c < 4; ++c) {
-      const double u = (c & 1) ? g.width - 1 : 0, v = (c & 2) ? g.height - 1 : 0;
+      const double u = (c & 1) ? g.width() - 1 : 0, v = (c & 2) ? g.height() - 1 : 0;
       double za, zb;
       const bool ha = PlaneRenderer::depthAt(g, A, u, v, &za), hb = PlaneRenderer::depthAt(g, B, u, v, &zb);
       if (ha != hb) return false;
-      if (ha && std::abs(g.sigmaPixels(za - g.focus_z) - g.sigmaPixels(zb - g.focus_z)) > 1e-3) return false;
+      if (ha && std::abs(g.beam.sigmaPixels(za - g.focus_z) - g.beam.sigmaPixels(zb - g.focus_z)) > 1e-3)
+        return false;
     }
-    const double scale = std::max(g.px, g.py) * std::max(g.width, g.height) / std::min(g.px, g.py);
+    // In pixels per metre on the sample (a perspective camera's px, py are in pixels).
+    const double px = s.pxPerMetre(), py = s.pyPerMetre();
+    const double scale = std::max(px, py) * std::max(g.width(), g.height()) / std::min(px, py);
     double rot = 0;
     for (int i = 0; i < 3; ++i)
       for (int j = 0; j < 3; ++j) rot = std::max(rot, std::abs(D[i][j] - (i == j ? 1.0 : 0.0)));
-    const double trans = std::max(std::abs(D[0][3]), std::abs(D[1][3])) * std::max(g.px, g.py);
+    const double trans = std::max(std::abs(D[0][3]), std::abs(D[1][3])) * std::max(px, py);
     return rot * scale < 0.01 && trans < 0.01;
   }
 
@@ -176,7 +192,7 @@ struct SimulatedSem::Impl {
     const RenderGeometry g = geometry();
     double gain, offset;
     gainOffset(&gain, &offset);
-    const int H = g.height, B = static_cast<int>(poses.size());
+    const int H = g.height(), B = static_cast<int>(poses.size());
     int b = 0;
     while (b < B) {
       int e = b + 1;
@@ -232,7 +248,7 @@ SimulatedSem::SimulatedSem(const SemSettings& settings, std::shared_ptr<const Sa
     }
   positive(settings.aperture, "aperture");
   positive(settings.screen_pixel, "screen_pixel");
-  if (settings.projection == ProjectionKind::kPerspective)
+  if (settings.projection == CameraModelKind::kPerspective)
     positive(settings.perspective_distance, "perspective_distance");
   if (!(settings.probe_size >= 0) || !(settings.noise_scale >= 0) || !(settings.drift_speed >= 0))
     throw Error("SimulatedSem: sem.probe_size, noise_scale and drift_speed must be >= 0");
@@ -411,17 +427,18 @@ double SimulatedSem::v0() const {
   return (impl_->s.height - 1) / 2.0;
 }
 double SimulatedSem::projectionCentreZ() const {
-  return impl_->W0 - impl_->s.perspective_distance;
+  std::lock_guard<std::mutex> lock(impl_->mutex);
+  return impl_->projectionCentreZ();
+}
+CameraModel SimulatedSem::camera() const {
+  std::lock_guard<std::mutex> lock(impl_->mutex);  // the magnification may change from another thread
+  return impl_->camera();
 }
 CameraModel SimulatedSem::parallelCamera() const {
-  std::lock_guard<std::mutex> lock(impl_->mutex);  // the magnification may change from another thread
-  const SemSettings& s = impl_->s;
-  if (s.projection != ProjectionKind::kParallel)
+  std::lock_guard<std::mutex> lock(impl_->mutex);
+  if (impl_->s.projection != CameraModelKind::kParallel)
     throw Error("SimulatedSem::parallelCamera: the scene's projection is perspective");
-  CameraModel m;  // parallel, no distortion: the renderer's
-  m.px = s.pxPerMetre(), m.py = s.pyPerMetre(), m.u0 = (s.width - 1) / 2.0, m.v0 = (s.height - 1) / 2.0;
-  m.width = s.width, m.height = s.height;
-  return m;
+  return impl_->camera();
 }
 
 }  // namespace semvs

@@ -8,7 +8,8 @@
 
 namespace semvs {
 
-// The SEM's model at its settings (probe_size 0 means half a pixel, as the simulator does).
+// The SEM's model at its settings, the one the simulator renders with: pixel_size 1 / sqrt(px py) (the
+// blur is round; the geometric mean of a pixel's sides), probe_size 0 meaning half a pixel.
 BeamModel beamModelFromSettings(const SemSettings& sem);
 
 }  // namespace semvs

@@ -87,9 +87,14 @@ class SimulatedSem : public Microscope {
   double u0() const;
   double v0() const;
   double projectionCentreZ() const;
-  // That projection as the library's camera model, at the current magnification, for a parallel scene:
-  // the truth a program gives the servo or a tracker in place of a calibration. Throws semvs::Error for a
-  // perspective scene (its camera frame is not the SEM frame of the parallel model).
+  // That projection as the library's camera model, at the current magnification: the very model the
+  // renderer images through (no distortion). Parallel: its frame is the SEM frame c, px, py in pixels per
+  // metre. Perspective: its frame is c moved along the axis to the projection centre (a point cX is at
+  // cX - (0, 0, projectionCentreZ()) in it), px, py in pixels: the scene's pixels per metre times
+  // W0 - projectionCentreZ(), so that they hold on the plane cZ = W0.
+  CameraModel camera() const;
+  // camera() for a parallel scene: the truth a program gives the servo or a tracker in place of a
+  // calibration. Throws semvs::Error for a perspective scene (its camera frame is not the SEM frame).
   CameraModel parallelCamera() const;
 
  private:
