@@ -58,6 +58,31 @@ RenderGeometry geometryOf(const SimulatedSem& sem) {
   return g;
 }
 
+// The renderer's geometry before it took a CameraModel, from the scene: px, py in pixels per metre, u0, v0
+// the image centre, a perspective projection centre at cZ = centre_z = W0 - perspective_distance with px, py
+// holding on the plane cZ = reference_z = W0 (so K = diag(px, py) (reference_z - centre_z) applied to
+// cX - (0, 0, centre_z)); blur sigma = sqrt(d0^2 + (2 alpha dz)^2) / 2.3548 sqrt(px py), alpha = A / (2 W),
+// d0 = probe_size or half a pixel 1 / sqrt(px py). Written in RenderGeometry's terms.
+RenderGeometry formerGeometry(const SemSettings& s, double W0) {
+  const double px = s.pxPerMetre(), py = s.pyPerMetre();
+  const bool perspective = s.projection == CameraModelKind::kPerspective;
+  const double centre_z = W0 - s.perspective_distance, reference_z = W0;
+  RenderGeometry g;
+  g.camera.kind = s.projection;
+  g.camera.width = s.width;
+  g.camera.height = s.height;
+  g.camera.u0 = (s.width - 1) / 2.0;
+  g.camera.v0 = (s.height - 1) / 2.0;
+  g.camera.px = perspective ? px * (reference_z - centre_z) : px;
+  g.camera.py = perspective ? py * (reference_z - centre_z) : py;
+  g.camera_z = perspective ? centre_z : 0.0;
+  g.beam.alpha = s.aperture / (2 * s.working_distance);
+  g.beam.pixel_size = 1 / std::sqrt(px * py);
+  g.beam.probe_size = s.probe_size > 0 ? s.probe_size : 0.5 / std::sqrt(px * py);
+  g.focus_z = s.working_distance;
+  return g;
+}
+
 // Black texture with one Gaussian spot (sigma `spot` texels) centred on the sample point (sx, sy).
 std::shared_ptr<const SampleTexture> spotTexture(int side, double texel, double sx, double sy, double spot) {
   cv::Mat img(side, side, CV_32F);
@@ -140,23 +165,32 @@ TEST(RenderCamera, RenderedSpotLandsWhereTheSimulatorsCameraProjectsIt) {
   }
 }
 
-TEST(RenderCamera, SimulatorRendersThroughTheCameraItReturns) {
-  // The frame of the simulator and the renderer's frame for a geometry built from camera(), the beam model
-  // and the focus plane are the same, bit for bit: camera() is the renderer's model, not a copy of it.
-  for (const CameraModelKind kind : {CameraModelKind::kParallel, CameraModelKind::kPerspective}) {
+TEST(RenderCamera, SimulatorFramesAreThoseOfTheFormerGeometryBitForBit) {
+  // The simulator's frames (parallel, perspective, px != py; tilted, so over several rungs of the blur
+  // ladder) are the renderer's for the former geometry, bit for bit, and camera() is its camera.
+  for (const int c : {0, 1, 2}) {
+    const CameraModelKind kind = c == 1 ? CameraModelKind::kPerspective : CameraModelKind::kParallel;
     SemSettings s = quietSettings(kind);
-    s.aperture = 120e-6;  // a tilted frame spans several rungs of the blur ladder
+    if (c == 2) {
+      s.px = 9.4e6;
+      s.py = 8.6e6;
+    }
+    s.aperture = 120e-6;
     const vpHomogeneousMatrix cMs = cMsFor({2e-6, 1e-6, 3e-6, 3, 9, 20});
     const auto tex = loadRasterTexture(test::dataPath("textures/gold.png"), 60e-9 * 1000 / s.magnification);
     SimulatedSem sem(s, tex, std::make_shared<SimulatedClock>(), [cMs](double) { return cMs; });
     ASSERT_TRUE(sem.setWorkingDistance(kW0 + 0.5 * sem.depthOfField()));
+    const RenderGeometry g = formerGeometry(sem.settings(), kW0);
+    EXPECT_EQ(sem.camera().toString(), g.camera.toString());
+    EXPECT_EQ(sem.camera().px, g.camera.px);
+    EXPECT_EQ(sem.camera().py, g.camera.py);
     cv::Mat frame, direct;
     sem.renderNoiseFree(cMs, &frame);
     PlaneRenderer renderer;
-    const RenderGeometry g = geometryOf(sem);
     renderer.render(*tex->pyramid(), g, cMs, 0, g.height(), &direct, 255.0, 0.0);
     ASSERT_EQ(frame.size(), direct.size());
-    EXPECT_EQ(cv::norm(frame, direct, cv::NORM_INF), 0.0) << toString(kind);
+    EXPECT_EQ(cv::norm(frame, direct, cv::NORM_INF), 0.0)
+        << toString(kind) << " px " << s.pxPerMetre() << " py " << s.pyPerMetre();
   }
 }
 
