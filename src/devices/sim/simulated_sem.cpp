@@ -427,8 +427,7 @@ double SimulatedSem::v0() const {
   return (impl_->s.height - 1) / 2.0;
 }
 double SimulatedSem::projectionCentreZ() const {
-  std::lock_guard<std::mutex> lock(impl_->mutex);
-  return impl_->projectionCentreZ();
+  return impl_->projectionCentreZ();  // fixed at construction: no lock (a pose provider may ask)
 }
 CameraModel SimulatedSem::camera() const {
   std::lock_guard<std::mutex> lock(impl_->mutex);  // the magnification may change from another thread
