@@ -111,6 +111,13 @@ DefocusMeasures measureDefocus(const cv::Mat& image, const cv::Rect& roi, int bo
 namespace {
 
 template <class T>
+inline float blockSum(const T* p, int k) {
+  float acc = 0;
+  for (int b = 0; b < k; ++b) acc += static_cast<float>(p[b]);
+  return acc;
+}
+
+template <class T>
 void binImpl(const cv::Mat& image, int k, cv::Mat* out) {
   const int W = image.cols / k, H = image.rows / k;
   out->create(H, W, CV_32F);  // no allocation when *out already has this size and type
@@ -126,15 +133,24 @@ void binImpl(const cv::Mat& image, int k, cv::Mat* out) {
     }
     return;
   }
+  if (k == 1) {  // level 0: a conversion to float (what the general loop gives: 0 + p, times 1)
+    for (int i = 0; i < H; ++i) {
+      const T* p = image.ptr<T>(i);
+      float* o = out->ptr<float>(i);
+      for (int j = 0; j < W; ++j) o[j] = static_cast<float>(p[j]);
+    }
+    return;
+  }
+  // Each output row: the first input row's block sums assigned, the others' added, then scaled; the same
+  // order of float additions as zeroing first (0 + x is x), without the extra pass.
   for (int i = 0; i < H; ++i) {
     float* o = out->ptr<float>(i);
-    for (int j = 0; j < W; ++j) o[j] = 0;
     for (int a = 0; a < k; ++a) {
       const T* p = image.ptr<T>(i * k + a);
-      for (int j = 0; j < W; ++j) {
-        float acc = 0;
-        for (int b = 0; b < k; ++b) acc += static_cast<float>(p[j * k + b]);
-        o[j] += acc;
+      if (a == 0) {
+        for (int j = 0; j < W; ++j) o[j] = blockSum(p + j * k, k);
+      } else {
+        for (int j = 0; j < W; ++j) o[j] += blockSum(p + j * k, k);
       }
     }
     for (int j = 0; j < W; ++j) o[j] *= scale;

@@ -107,6 +107,36 @@ TEST(Defocus, WobbleGivesTheSignedFocusError) {
   EXPECT_TRUE(std::isnan(focusErrorFromWobble(measureDefocus(blank), measureDefocus(blank), b, d)));
 }
 
+// The block mean of binImage, against the plain definition (a zeroed sum of each block's rows' sums, then
+// scaled: the summation order binImage keeps) bit for bit, on 8-bit and float frames, factors 1, 4 and 8;
+// factor 2 within float rounding.
+TEST(Defocus, BinImageIsTheBlockMeanBitForBitAtEveryLevel) {
+  const cv::Mat f = blur(sharpTexture(203, 150, 4), 0.8);
+  cv::Mat u8;
+  f.convertTo(u8, CV_8U);
+  for (const cv::Mat& img : {f, u8}) {
+    for (int level = 0; level <= 3; ++level) {
+      const int k = 1 << level, W = img.cols / k, H = img.rows / k;
+      cv::Mat ref(H, W, CV_32F, cv::Scalar(0)), b;
+      for (int i = 0; i < H; ++i)
+        for (int a = 0; a < k; ++a)
+          for (int j = 0; j < W; ++j) {
+            float acc = 0;
+            for (int c = 0; c < k; ++c)
+              acc += img.depth() == CV_8U ? static_cast<float>(img.at<unsigned char>(i * k + a, j * k + c))
+                                          : img.at<float>(i * k + a, j * k + c);
+            ref.at<float>(i, j) += acc;
+          }
+      ref *= 1.0f / static_cast<float>(k * k);
+      binImage(img, level, &b);
+      ASSERT_EQ(b.size(), ref.size());
+      // Factor 2 has its own vectorizable sum (the four pixels in one expression): float rounding apart.
+      const double bound = k == 2 ? 1e-4 : 0.0;
+      EXPECT_LE(cv::norm(b, ref, cv::NORM_INF), bound) << "level " << level << " depth " << img.depth();
+    }
+  }
+}
+
 TEST(Defocus, SmoothingAndBinningHelpers) {
   const cv::Mat img = blur(sharpTexture(203, 150, 4), 0.8);
   cv::Mat tmp, out, ref;
