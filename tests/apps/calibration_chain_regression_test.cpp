@@ -27,6 +27,9 @@ struct ChainCase {
   double px_per_m_per_mag;
   double working_distance;  // metres
   double pattern_spacing;   // metres: a 9 x 7 chessboard that leaves room in the field to move
+  // Metres per texture pixel; 0: the scene's (60 nm: the gold texture covers 123 um, less than the field
+  // below about 900x, where the rest of the frame is flat grey).
+  double texture_pixel_size = 0;
 };
 
 int startsPerCase() {
@@ -49,6 +52,7 @@ class CalibrationChain : public ::testing::TestWithParam<ChainCase> {
     scene_.sem.magnification = GetParam().magnification;
     scene_.sem.px_per_m_per_mag = GetParam().px_per_m_per_mag;
     scene_.sem.working_distance = GetParam().working_distance;
+    if (GetParam().texture_pixel_size > 0) scene_.sample.texture_pixel_size = GetParam().texture_pixel_size;
     // The stage at its home pose while the lab calibrates: the pattern in the middle of the field.
     scene_.stage.initial_pose = StagePose();
     home_ = dir_ + "/home.yaml";
@@ -146,11 +150,12 @@ INSTANTIATE_TEST_SUITE_P(Cases, CalibrationChain,
                                            ChainCase{"m1500_px6000_wd7mm", 1500, 6000, 7e-3, 5e-6}),
                          [](const ::testing::TestParamInfo<ChainCase>& info) { return info.param.name; });
 
-// The target missed at 500x (DOF 67 um): 1 of 8 starts within the tolerances. The other 7 stop as converged
-// after 165 iterations 1.4 to 1.8 um off in z (the tolerance 1 um) while the depth's predicted std says less:
-// the depth from sharpness is biased there, and its std does not show it (README.md, known limits).
+// The target missed at 500x (DOF 67 um), with the gold texture at 120 nm per pixel so that the sample fills
+// the 228 x 171 um field: 14 of 20 starts within the tolerances; the other 6 stop as converged 1.3 to 3.7 um
+// off in z (tolerance 1 um). At the scene's 60 nm the 123 um sample lies in a flat grey frame: 1 of 8.
+// README.md, known limits.
 INSTANTIATE_TEST_SUITE_P(DISABLED_LowMagnification, CalibrationChain,
-                         ::testing::Values(ChainCase{"m500", 500, 8970, 5e-3, 5e-6}),
+                         ::testing::Values(ChainCase{"m500_texture120nm", 500, 8970, 5e-3, 5e-6, 120e-9}),
                          [](const ::testing::TestParamInfo<ChainCase>& info) { return info.param.name; });
 
 }  // namespace
