@@ -37,36 +37,28 @@ double maxAbsDifference(const cv::Mat& a, const cv::Mat& b) {
 // Even and odd sizes, images smaller than the kernel, and the servo's 1024x768 frame.
 const std::vector<cv::Size> kSizes = {{1024, 768}, {513, 385}, {37, 23}, {6, 5}, {3, 2}, {1, 1}, {2, 7}};
 
-TEST(PyramidDownsampler, EqualsCvPyrDownOnBytesExactly) {
+// PyramidDownsampler against cv::pyrDown on random `type` images of every size in kSizes, within `bound`.
+void expectPyrDownOnEverySize(int type, unsigned seed, double bound) {
   PyramidDownsampler down;
   cv::Mat ours;
-  unsigned seed = 1;
   for (const cv::Size& s : kSizes) {
     SCOPED_TRACE(std::to_string(s.width) + "x" + std::to_string(s.height));
-    const cv::Mat image = randomImage(s.width, s.height, CV_8U, seed++);
+    const cv::Mat image = randomImage(s.width, s.height, type, seed++);
     cv::Mat theirs;
     cv::pyrDown(image, theirs);
     down.apply(image, &ours);
-    ASSERT_EQ(ours.type(), CV_8U);
+    ASSERT_EQ(ours.type(), type);
     ASSERT_EQ(ours.size(), theirs.size());
-    EXPECT_EQ(maxAbsDifference(ours, theirs), 0.0);
+    EXPECT_LE(maxAbsDifference(ours, theirs), bound);
   }
 }
 
+TEST(PyramidDownsampler, EqualsCvPyrDownOnBytesExactly) {
+  expectPyrDownOnEverySize(CV_8U, 1, 0.0);
+}
+
 TEST(PyramidDownsampler, EqualsCvPyrDownOnFloatsWithinFloatRounding) {
-  PyramidDownsampler down;
-  cv::Mat ours;
-  unsigned seed = 11;
-  for (const cv::Size& s : kSizes) {
-    SCOPED_TRACE(std::to_string(s.width) + "x" + std::to_string(s.height));
-    const cv::Mat image = randomImage(s.width, s.height, CV_32F, seed++);
-    cv::Mat theirs;
-    cv::pyrDown(image, theirs);
-    down.apply(image, &ours);
-    ASSERT_EQ(ours.type(), CV_32F);
-    ASSERT_EQ(ours.size(), theirs.size());
-    EXPECT_LE(maxAbsDifference(ours, theirs), kFloatRounding);
-  }
+  expectPyrDownOnEverySize(CV_32F, 11, kFloatRounding);
 }
 
 TEST(PyramidDownsampler, InPlaceEqualsCvPyrDown) {
