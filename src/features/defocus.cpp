@@ -2,9 +2,15 @@
 
 #include "semvs/core/status.hpp"
 
+#include <algorithm>
 #include <cmath>
+#include <cstdint>
 #include <limits>
 #include <string>
+
+#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
+#include <immintrin.h>
+#endif
 
 namespace semvs {
 
@@ -36,21 +42,72 @@ double BeamModel::wobbleVarianceSlope(double delta) const {
 
 namespace {
 
+// Not under ThreadSanitizer: the ifunc resolver would run, instrumented, before the sanitizer is set up.
+#if defined(__GNUC__) && defined(__x86_64__) && !defined(__clang__) && !defined(__SANITIZE_THREAD__)
+#define SEMVS_CLONES __attribute__((target_clones("avx2", "default")))
+#else
+#define SEMVS_CLONES
+#endif
+
+// One row's sum of the squared central differences. Built for AVX2 as well as the baseline, the loader
+// picking the clone the CPU runs (GCC function multi-versioning): the servo's depth feature runs it over
+// every pixel of every level-0 frame.
+// 8-bit frames in integers: the differences fit 16 bits and a row's sum of their squares 31 (2 x 255^2 x
+// 16384 < 2^31), so the sum is exact. GCC 12 does not find the 16-bit multiply-add here, so the AVX2 clone
+// is written out (16 pixels per step) and chosen at run time.
+std::int32_t gradientEnergyRowScalar(const unsigned char* p, std::ptrdiff_t s, int j, int w) {
+  std::int32_t acc = 0;
+  for (; j < w; ++j) {
+    const int ax = p[j + 1] - p[j - 1], ay = p[j + s] - p[j - s];
+    acc += ax * ax + ay * ay;
+  }
+  return acc;
+}
+#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
+#define SEMVS_LOAD16(q) _mm256_cvtepu8_epi16(_mm_loadu_si128(reinterpret_cast<const __m128i*>(q)))
+__attribute__((target("avx2"))) std::int32_t gradientEnergyRowAvx2(const unsigned char* p, std::ptrdiff_t s,
+                                                                   int w) {
+  __m256i acc = _mm256_setzero_si256();
+  int j = 0;
+  for (; j + 16 <= w; j += 16) {
+    const __m256i ax = _mm256_sub_epi16(SEMVS_LOAD16(p + j + 1), SEMVS_LOAD16(p + j - 1));
+    const __m256i ay = _mm256_sub_epi16(SEMVS_LOAD16(p + j + s), SEMVS_LOAD16(p + j - s));
+    acc = _mm256_add_epi32(acc, _mm256_add_epi32(_mm256_madd_epi16(ax, ax), _mm256_madd_epi16(ay, ay)));
+  }
+  __m128i h = _mm_add_epi32(_mm256_castsi256_si128(acc), _mm256_extracti128_si256(acc, 1));
+  h = _mm_add_epi32(h, _mm_shuffle_epi32(h, 0x4e));
+  h = _mm_add_epi32(h, _mm_shuffle_epi32(h, 0xb1));
+  return _mm_cvtsi128_si32(h) + gradientEnergyRowScalar(p, s, j, w);
+}
+#undef SEMVS_LOAD16
+// Asked once, on first use (not in a static initializer, which could run before the CPU model is read).
+bool hasAvx2() {
+  static const bool yes = (__builtin_cpu_init(), __builtin_cpu_supports("avx2"));
+  return yes;
+}
+#endif
+double gradientEnergyRow(const unsigned char* p, std::ptrdiff_t s, int w) {
+#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
+  if (hasAvx2()) return 0.25 * gradientEnergyRowAvx2(p, s, w);  // a quarter: central differences are halves
+#endif
+  return 0.25 * gradientEnergyRowScalar(p, s, 0, w);
+}
+// Float frames in single precision (at most a few thousand terms per row).
+SEMVS_CLONES double gradientEnergyRow(const float* p, std::ptrdiff_t s, int w) {
+  float acc = 0;
+#pragma omp simd reduction(+ : acc)
+  for (int j = 0; j < w; ++j) {
+    const float ax = 0.5f * (p[j + 1] - p[j - 1]), ay = 0.5f * (p[j + s] - p[j - s]);
+    acc += ax * ax + ay * ay;
+  }
+  return acc;
+}
+
 template <class T>
 DefocusMeasures gradientEnergyImpl(const cv::Mat& image, const cv::Rect& r) {
   const auto s = static_cast<std::ptrdiff_t>(image.step1());
-  double g = 0;
-  for (int i = r.y; i < r.y + r.height; ++i) {
-    const T* p = image.ptr<T>(i) + r.x;
-    float acc = 0;  // per row in single precision (at most a few thousand terms), summed in double
-#pragma omp simd reduction(+ : acc)
-    for (int j = 0; j < r.width; ++j) {
-      const float ax = 0.5f * (static_cast<float>(p[j + 1]) - static_cast<float>(p[j - 1]));
-      const float ay = 0.5f * (static_cast<float>(p[j + s]) - static_cast<float>(p[j - s]));
-      acc += ax * ax + ay * ay;
-    }
-    g += acc;
-  }
+  double g = 0;  // the rows' sums, summed in double
+  for (int i = r.y; i < r.y + r.height; ++i) g += gradientEnergyRow(image.ptr<T>(i) + r.x, s, r.width);
   DefocusMeasures m;
   m.count = static_cast<long>(r.area());
   m.gradient_energy = g / static_cast<double>(m.count);
@@ -117,6 +174,71 @@ inline float blockSum(const T* p, int k) {
   return acc;
 }
 
+// An 8-bit frame's block sums are integers below 2^24 (at most 64 x 64 x 255), exact in float whatever the
+// order of the additions, so summing in integers and scaling once gives the float path's block means bit
+// for bit; the column sums run along contiguous memory, which the float path's block-by-block loop does not.
+SEMVS_CLONES void binEightBit(const cv::Mat& image, int k, cv::Mat* out) {
+  const int W = image.cols / k, H = image.rows / k;
+  const float scale = 1.0f / static_cast<float>(k * k);
+  constexpr int kChunk = 1024;  // input columns per pass, a multiple of every factor (powers of two to 64)
+  std::uint32_t col[kChunk];
+  for (int i = 0; i < H; ++i) {
+    float* o = out->ptr<float>(i);
+    for (int x0 = 0; x0 < W * k; x0 += kChunk) {
+      const int n = std::min(kChunk, W * k - x0);
+      const unsigned char* p = image.ptr<unsigned char>(i * k) + x0;
+      for (int x = 0; x < n; ++x) col[x] = p[x];
+      for (int a = 1; a < k; ++a) {
+        p = image.ptr<unsigned char>(i * k + a) + x0;
+        for (int x = 0; x < n; ++x) col[x] += p[x];
+      }
+      float* ob = o + x0 / k;
+      for (int j = 0; j < n / k; ++j) {
+        std::uint32_t sum = 0;
+        for (int b = 0; b < k; ++b) sum += col[j * k + b];
+        ob[j] = scale * static_cast<float>(sum);
+      }
+    }
+  }
+}
+
+#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
+// Factor 4 (the depth feature's far level from level 0), 8 outputs per step: the four rows summed in 16
+// bits, each group's pairs by a multiply-add with ones, the pairs of pairs by a horizontal add, whose
+// 128-bit lanes a permutation puts back in order. Bit for bit binEightBit's values (the same sums, exact,
+// times the same scale).
+#define SEMVS_LOAD16(q) _mm256_cvtepu8_epi16(_mm_loadu_si128(reinterpret_cast<const __m128i*>(q)))
+// 16 columns' four-row sums from column x
+#define SEMVS_COLUMNS(x)                                                                 \
+  _mm256_add_epi16(_mm256_add_epi16(SEMVS_LOAD16(r[0] + (x)), SEMVS_LOAD16(r[1] + (x))), \
+                   _mm256_add_epi16(SEMVS_LOAD16(r[2] + (x)), SEMVS_LOAD16(r[3] + (x))))
+__attribute__((target("avx2"))) void binFourAvx2(const cv::Mat& image, cv::Mat* out) {
+  const int W = image.cols / 4, H = image.rows / 4;
+  const __m256i ones = _mm256_set1_epi16(1);
+  const __m256 scale = _mm256_set1_ps(1.0f / 16);
+  for (int i = 0; i < H; ++i) {
+    const unsigned char* r[4];
+    for (int a = 0; a < 4; ++a) r[a] = image.ptr<unsigned char>(4 * i + a);
+    float* o = out->ptr<float>(i);
+    int j = 0;
+    for (; j + 8 <= W; j += 8) {
+      const __m256i lo = _mm256_madd_epi16(SEMVS_COLUMNS(4 * j), ones);
+      const __m256i hi = _mm256_madd_epi16(SEMVS_COLUMNS(4 * j + 16), ones);
+      const __m256i quads = _mm256_permute4x64_epi64(_mm256_hadd_epi32(lo, hi), 0xd8);
+      _mm256_storeu_ps(o + j, _mm256_mul_ps(_mm256_cvtepi32_ps(quads), scale));
+    }
+    for (; j < W; ++j) {
+      int sum = 0;
+      for (int a = 0; a < 4; ++a)
+        for (int b = 0; b < 4; ++b) sum += r[a][4 * j + b];
+      o[j] = (1.0f / 16) * static_cast<float>(sum);
+    }
+  }
+}
+#undef SEMVS_COLUMNS
+#undef SEMVS_LOAD16
+#endif
+
 template <class T>
 void binImpl(const cv::Mat& image, int k, cv::Mat* out) {
   const int W = image.cols / k, H = image.rows / k;
@@ -167,9 +289,15 @@ void binImage(const cv::Mat& image, int levels, cv::Mat* out) {
   const int k = 1 << levels;
   if (image.cols < k || image.rows < k) throw Error("binImage: the image is smaller than one block");
   if (out->data == image.data) throw Error("binImage: in-place binning is not supported");
-  if (image.depth() == CV_8U)
+  if (image.depth() == CV_8U && k > 1) {
+    out->create(image.rows / k, image.cols / k, CV_32F);  // no allocation when *out has this size and type
+#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
+    if (k == 4 && hasAvx2()) return binFourAvx2(image, out);
+#endif
+    binEightBit(image, k, out);
+  } else if (image.depth() == CV_8U) {
     binImpl<unsigned char>(image, k, out);
-  else
+  } else
     binImpl<float>(image, k, out);
 }
 
@@ -193,13 +321,6 @@ double focusErrorFromWobble(double G_plus, double G_minus, double dG_dvariance, 
 namespace semvs {
 
 namespace {
-
-// Not under ThreadSanitizer: the ifunc resolver would run, instrumented, before the sanitizer is set up.
-#if defined(__GNUC__) && defined(__x86_64__) && !defined(__clang__) && !defined(__SANITIZE_THREAD__)
-#define SEMVS_CLONES __attribute__((target_clones("avx2", "default")))
-#else
-#define SEMVS_CLONES
-#endif
 
 int reflectIndex(int i, int n) {
   while (i < 0 || i >= n) i = i < 0 ? -i - 1 : 2 * n - i - 1;
@@ -284,9 +405,16 @@ WobbleMeter::WobbleMeter(int level, int far_level, double far_smoothing)
 
 WobbleSample WobbleMeter::measure(const cv::Mat& frame) {
   WobbleSample s;
-  binImage(frame, level_, &fine_);
-  s.G = measureDefocus(fine_, cv::Rect(), 3, false).gradient_energy;
-  binImage(fine_, far_level_ - level_, &far_);
+  // At level 0 the frame is measured as it is: its float copy would hold the same values. An 8-bit frame
+  // is binned to the far level in one pass: the block means of block means are the block means, exactly
+  // (power-of-two scales of integer sums), so only a float frame goes through the fine level.
+  if (level_ > 0) binImage(frame, level_, &fine_);
+  const cv::Mat& fine = level_ > 0 ? fine_ : frame;
+  s.G = measureDefocus(fine, cv::Rect(), 3, false).gradient_energy;
+  if (frame.depth() == CV_8U)
+    binImage(frame, far_level_, &far_);
+  else
+    binImage(fine, far_level_ - level_, &far_);
   gaussianSmooth(far_, far_smoothing_, &tmp_, &far_smooth_);
   const int border = 3 + static_cast<int>(std::ceil(3 * far_smoothing_));
   const DefocusMeasures m = measureDefocus(far_smooth_, cv::Rect(), border, true);

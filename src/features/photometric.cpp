@@ -123,6 +123,43 @@ void rowMoments(const unsigned char* c, const float* ref, const float* gx, const
   out[0] = fx0, out[1] = fx1, out[2] = fy0, out[3] = fy1, out[4] = fee;
 }
 
+// The generic pass's row without a mask: the gradient the options name, per unit x and y, into gx, gy
+// (double, as the per-pixel loop computes it), then the fourteen moments in double (J^T J's sums of squares
+// would lose digits in single precision), in loops free of branches that the compiler vectorizes; AVX2
+// clone as rowMoments.
+#if defined(__GNUC__) && defined(__x86_64__) && !defined(__clang__) && !defined(__SANITIZE_THREAD__)
+__attribute__((target_clones("avx2", "default")))
+#endif
+void rowMomentsWithGradient(const float* c, const float* ref, const float* dgx, const float* dgy,
+                            const double* xs, int w, std::ptrdiff_t stride, float px, float py,
+                            GradientSource src, double* gx, double* gy, double* out) {
+  if (src == GradientSource::kDesired) {
+    for (int j = 0; j < w; ++j) gx[j] = dgx[j], gy[j] = dgy[j];
+  } else if (src == GradientSource::kCurrent) {
+    for (int j = 0; j < w; ++j) gx[j] = px * derivativeF(c + j, 1), gy[j] = py * derivativeF(c + j, stride);
+  } else {
+    for (int j = 0; j < w; ++j) {
+      const float cgx = px * derivativeF(c + j, 1), cgy = py * derivativeF(c + j, stride);
+      gx[j] = 0.5 * (cgx + dgx[j]), gy[j] = 0.5 * (cgy + dgy[j]);  // float sums, as the per-pixel loop
+    }
+  }
+  double xx0 = 0, xx1 = 0, xx2 = 0, xy0 = 0, xy1 = 0, xy2 = 0, yy0 = 0, yy1 = 0, yy2 = 0;
+  double ex0 = 0, ex1 = 0, ey0 = 0, ey1 = 0, ee = 0;
+#pragma omp simd reduction(+ : xx0, xx1, xx2, xy0, xy1, xy2, yy0, yy1, yy2, ex0, ex1, ey0, ey1, ee)
+  for (int j = 0; j < w; ++j) {
+    const double gxv = gx[j], gyv = gy[j], x = xs[j], x2 = x * x;
+    const double e = static_cast<double>(c[j]) - ref[j];
+    const double xx = gxv * gxv, xy = gxv * gyv, yy = gyv * gyv;
+    xx0 += xx, xx1 += xx * x, xx2 += xx * x2;
+    xy0 += xy, xy1 += xy * x, xy2 += xy * x2;
+    yy0 += yy, yy1 += yy * x, yy2 += yy * x2;
+    const double a = gxv * e, b = gyv * e;
+    ex0 += a, ex1 += a * x, ey0 += b, ey1 += b * x, ee += e * e;
+  }
+  const double sums[14] = {xx0, xx1, xx2, xy0, xy1, xy2, yy0, yy1, yy2, ex0, ex1, ey0, ey1, ee};
+  for (int k = 0; k < 14; ++k) out[k] = sums[k];
+}
+
 // The kernel cv::GaussianBlur(Size(0, 0), sigma) takes for a float image: 8 sigma + 1 taps, rounded to odd.
 std::vector<float> gaussianBlurKernel(double sigma) {
   const int taps = cvRound(sigma * 4 * 2 + 1) | 1;
@@ -212,6 +249,8 @@ PhotometricReference::PhotometricReference(const cv::Mat& desired, const CameraM
   // x in units of the region's half width for the single-precision loop (well scaled), back in finish.
   xs_scale_ = std::max(1e-300, std::abs(xs_.front()) + std::abs(xs_.back()));
   xs_f_.resize(region_.width);
+  row_gx_.resize(region_.width);
+  row_gy_.resize(region_.width);
   for (int j = 0; j < region_.width; ++j) xs_f_[j] = static_cast<float>(xs_[j] / xs_scale_);
   for (int i = 0; i < region_.height; ++i) ys_[i] = (region_.y + i - camera_.v0) / camera_.py;
 
@@ -344,6 +383,16 @@ void PhotometricReference::accumulateParallelGeneric(const cv::Mat& cur,
     const unsigned char* mk = mask_.empty() ? nullptr : mask_.ptr<unsigned char>(i);
     RowMoments r;
     const float px = static_cast<float>(camera_.px), py = static_cast<float>(camera_.py);
+    if (!mk) {
+      double s[14];
+      rowMomentsWithGradient(c, ref, dgx, dgy, xs_.data(), w, stride, px, py, src, row_gx_.data(),
+                             row_gy_.data(), s);
+      r.xx0 = s[0], r.xx1 = s[1], r.xx2 = s[2], r.xy0 = s[3], r.xy1 = s[4], r.xy2 = s[5];
+      r.yy0 = s[6], r.yy1 = s[7], r.yy2 = s[8], r.ex0 = s[9], r.ex1 = s[10], r.ey0 = s[11], r.ey1 = s[12];
+      r.ee = s[13], r.n = w;
+      m.addRow(r, ys_[i], true);
+      continue;
+    }
     for (int j = 0; j < w; ++j) {
       if (mk && !mk[j]) continue;
       double gxv, gyv;

@@ -108,14 +108,14 @@ TEST(Defocus, WobbleGivesTheSignedFocusError) {
 }
 
 // The block mean of binImage, against the plain definition (a zeroed sum of each block's rows' sums, then
-// scaled: the summation order binImage keeps) bit for bit, on 8-bit and float frames, factors 1, 4 and 8;
-// factor 2 within float rounding.
+// scaled: the summation order binImage keeps) bit for bit, on 8-bit and float frames, factors 1 and 4 to
+// 32 (8-bit frames: integer sums, and factor 4 its own AVX2 pass); factor 2 within float rounding.
 TEST(Defocus, BinImageIsTheBlockMeanBitForBitAtEveryLevel) {
   const cv::Mat f = blur(sharpTexture(203, 150, 4), 0.8);
   cv::Mat u8;
   f.convertTo(u8, CV_8U);
   for (const cv::Mat& img : {f, u8}) {
-    for (int level = 0; level <= 3; ++level) {
+    for (int level = 0; level <= 5; ++level) {
       const int k = 1 << level, W = img.cols / k, H = img.rows / k;
       cv::Mat ref(H, W, CV_32F, cv::Scalar(0)), b;
       for (int i = 0; i < H; ++i)
@@ -134,6 +134,45 @@ TEST(Defocus, BinImageIsTheBlockMeanBitForBitAtEveryLevel) {
       const double bound = k == 2 ? 1e-4 : 0.0;
       EXPECT_LE(cv::norm(b, ref, cv::NORM_INF), bound) << "level " << level << " depth " << img.depth();
     }
+  }
+}
+
+// An 8-bit frame's G is summed in integers: exactly the mean of the squared central differences (against
+// a double-precision sum), on widths that leave every remainder of the 16-pixel steps; its float copy's G
+// (single-precision rows) agrees to float rounding.
+TEST(Defocus, EightBitGradientEnergyIsExactAndItsFloatCopysWithinFloatRounding) {
+  for (int w : {40, 203, 1024, 1031}) {
+    cv::Mat f = blur(sharpTexture(w, 37, 7), 0.7), u8;
+    f.convertTo(u8, CV_8U);
+    double exact = 0;
+    for (int i = 3; i < u8.rows - 3; ++i)
+      for (int j = 3; j < u8.cols - 3; ++j) {
+        const double ax = 0.5 * (u8.at<unsigned char>(i, j + 1) - u8.at<unsigned char>(i, j - 1));
+        const double ay = 0.5 * (u8.at<unsigned char>(i + 1, j) - u8.at<unsigned char>(i - 1, j));
+        exact += ax * ax + ay * ay;
+      }
+    exact /= static_cast<double>((u8.rows - 6) * (u8.cols - 6));
+    EXPECT_EQ(measureDefocus(u8, cv::Rect(), 3, false).gradient_energy, exact) << w;
+    cv::Mat copy;
+    u8.convertTo(copy, CV_32F);
+    EXPECT_NEAR(measureDefocus(copy, cv::Rect(), 3, false).gradient_energy, exact, 1e-6 * exact) << w;
+  }
+}
+
+// WobbleMeter on an 8-bit frame measures it at level 0 directly and bins the far level in one pass: the
+// same sample as the two-step path on the frame's float copy (G to float rounding, the far level's G and
+// slope bit for bit, its block means being exact), at levels 0 and 1.
+TEST(Defocus, WobbleMeterOnAnEightBitFrameMeasuresWhatItsFloatCopyGives) {
+  cv::Mat u8;
+  blur(sharpTexture(517, 389, 8), 0.9).convertTo(u8, CV_8U);
+  cv::Mat copy;
+  u8.convertTo(copy, CV_32F);
+  for (int level : {0, 1}) {
+    WobbleMeter a(level, 2, 1.0), b(level, 2, 1.0);
+    const WobbleSample s8 = a.measure(u8), s32 = b.measure(copy);
+    EXPECT_NEAR(s8.G, s32.G, 1e-6 * s32.G) << level;
+    EXPECT_EQ(s8.G_far, s32.G_far) << level;
+    EXPECT_EQ(s8.dG_dvariance_far, s32.dG_dvariance_far) << level;
   }
 }
 

@@ -197,6 +197,30 @@ TEST(PhotometricFeature, ParallelRowsPredictTheImageChangeOfASampleMotion) {
   }
 }
 
+// The parallel pass with the current or the mean gradient runs a vectorized row without a mask and the
+// per-pixel loop with one: with a mask that keeps every pixel both give the same normal equations, to
+// the reordering of double sums.
+TEST(PhotometricFeature, UnmaskedVectorizedRowsEqualThePerPixelLoopForEveryGradientSource) {
+  const cv::Mat desired = texture(203, 151, 11), current = texture(203, 151, 12);
+  const CameraModel cam = cameraFor(desired, kParallel, 8.97e6, 8.9e6, 101.2, 74.6);
+  const DepthPlane plane{1e-3, 0.08, -0.03};
+  for (GradientSource src : {GradientSource::kCurrent, GradientSource::kMean, GradientSource::kDesired}) {
+    PhotometricOptions plain;
+    plain.gradient = src;
+    plain.smoothing_sigma = 1.0;
+    PhotometricOptions masked = plain;
+    masked.mask = cv::Mat(desired.size(), CV_8UC1, cv::Scalar(255));
+    PhotometricNormalEquations a, b;
+    PhotometricReference(desired, cam, plane, plain).accumulate(current, &a);
+    PhotometricReference(desired, cam, plane, masked).accumulate(current, &b);
+    SCOPED_TRACE(static_cast<int>(src));
+    EXPECT_EQ(a.count, b.count);
+    EXPECT_LE((a.JtJ - b.JtJ).norm(), 1e-12 * b.JtJ.norm());
+    EXPECT_LE((a.Jte - b.Jte).norm(), 1e-12 * b.Jte.norm());
+    EXPECT_NEAR(a.squared_error, b.squared_error, 1e-12 * b.squared_error);
+  }
+}
+
 TEST(PhotometricFeature, DepthPlaneOfAPose) {
   const vpHomogeneousMatrix cMs(1e-6, 2e-6, 5e-3, vpMath::rad(5), vpMath::rad(-2), vpMath::rad(30));
   const DepthPlane p = DepthPlane::fromPose(cMs, kParallel);

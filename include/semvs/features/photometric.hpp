@@ -126,6 +126,8 @@ class PhotometricReference {
   mutable cv::Mat smoothed_;   // buffer for the smoothed current image
   mutable cv::Mat blur_rows_;  // buffer for the smoothing's row pass
   mutable cv::Mat as_float_;   // buffer for a converted current image
+  // One row's gradient of the generic pass (current or mean), in double as the moments take it.
+  mutable std::vector<double> row_gx_, row_gy_;
 };
 
 // ViSP's 7-tap derivative filter (vpImageFilter::derivativeFilterX/Y), grey levels per pixel, in double
