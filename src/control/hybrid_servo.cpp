@@ -114,6 +114,7 @@ void HybridServoOptions::validate() const {
   if (!(depth_far_smoothing > 0 && depth_far_smoothing <= 10))
     bad("depth_far_smoothing: must be in (0, 10] pixels");
   if (!(far_switch > 0)) bad("far_switch: must be positive");
+  if (!(far_switch_k >= 0)) bad("far_switch_k: must be >= 0");
   if (!(wobble > 0)) bad("wobble: must be positive");
   if (depth_level < 0 || depth_level > 4) bad("depth_level: must be in [0, 4]");
   if (!(max_linear_speed > 0) || !(max_angular_speed > 0))
@@ -269,6 +270,7 @@ Status acquireDesired(Microscope& sem, const HybridServoOptions& options, int fr
   LevelAccumulators g(static_cast<std::size_t>(candidate_levels));
   auto measureLevels = [&](const Frame& f, int j) { level_G.add(asMat(f.image), j, &g); };
   Status result;
+  double far_squares = 0;  // squared deviations of G_far from its side's mean, both sides
   // W +- wobble: the references (images and sharpness).
   for (int side : {+1, -1}) {
     Status s = sem.setWorkingDistance(W + side * wobble);
@@ -278,6 +280,7 @@ Status acquireDesired(Microscope& sem, const HybridServoOptions& options, int fr
     }
     cv::Mat acc;
     WobbleSample mean;
+    LevelAccumulator far_G;
     Frame f;
     for (int k = 0; k < frames; ++k) {
       s = sem.acquire(&f);
@@ -287,6 +290,7 @@ Status acquireDesired(Microscope& sem, const HybridServoOptions& options, int fr
       }
       const WobbleSample w = meter.measure(asMat(f.image));
       measureLevels(f, side);
+      far_G.add(w.G_far);
       mean.G += w.G / frames, mean.G_far += w.G_far / frames,
           mean.dG_dvariance_far += w.dG_dvariance_far / frames;
       cv::Mat img;
@@ -298,6 +302,7 @@ Status acquireDesired(Microscope& sem, const HybridServoOptions& options, int fr
     }
     if (!result) break;
     acc /= frames;
+    far_squares += far_G.squaredDeviations();
     (side > 0 ? out->image_plus : out->image_minus) = acc;
     (side > 0 ? out->plus : out->minus) = mean;
   }
@@ -332,6 +337,7 @@ Status acquireDesired(Microscope& sem, const HybridServoOptions& options, int fr
   const std::vector<DesiredView::LevelSharpness> levels = levelSharpness(g, wobble);
   out->levels = frames > 1 ? levels : std::vector<DesiredView::LevelSharpness>();
   out->response_frames = response_frames;
+  out->G_far_std = frames > 1 ? std::sqrt(far_squares / (2 * (frames - 1))) : 0.0;
   return Status::ok();
 }
 
@@ -341,6 +347,7 @@ DepthFeatureOptions HybridServoOptions::depthFeature() const {
   o.far_level = depth_far_level;
   o.far_smoothing = depth_far_smoothing;
   o.far_switch = far_switch;
+  o.far_switch_k = far_switch_k;
   o.filter = depth_filter;
   o.min_filter = depth_min_filter;
   // The running mean's std that makes k std equal to the tolerance: the tolerance then stays the band
@@ -395,8 +402,14 @@ DepthFeature HybridServo::makeDepthFeature(const DesiredView& d) {
   depth_std_known_ = false;
   depth_unmeasured_ = false;
   goal_depth_std_ = 0;
+  // The far estimate's noise at the goal from the references' scatter of G_far: where one far pair scatters
+  // by about far_switch (500x), it may take over only beyond far_switch_k of its std.
+  auto withFarNoise = [&d](DepthFeature f) {
+    if (d.G_far_std > 0) f.setFarErrorStd(f.predictedFarPairStd(d.G_far_std, d.G_far_std));
+    return f;
+  };
   if (d.levels.empty() || static_cast<int>(d.levels.size()) <= o.level) {
-    return DepthFeature(d.image_plus, d.image_minus, d.plus, d.minus, d.wobble, beam_, o);
+    return withFarNoise(DepthFeature(d.image_plus, d.image_minus, d.plus, d.minus, d.wobble, beam_, o));
   }
   // The f^ of each candidate level, its noise predicted from the desired frames' scatter; the least noisy
   // one (on a fine texture level 0 keeps the signal, on a coarse or low-contrast one binning averages the
@@ -437,12 +450,12 @@ DepthFeature HybridServo::makeDepthFeature(const DesiredView& d) {
     // tolerance: on the low-contrast texture (model 9x too steep) runs declared convergence 10 .. 14 um off
     // once the photometric bands were right. The depth is not measurable there: no convergence.
     depth_unmeasured_ = true;
-    return DepthFeature(d.image_plus, d.image_minus, d.plus, d.minus, d.wobble, beam_, o);
+    return withFarNoise(DepthFeature(d.image_plus, d.image_minus, d.plus, d.minus, d.wobble, beam_, o));
   }
   depth_std_known_ = goal_depth_std_ <= options_.max_goal_depth_std;
   best.setPriorErrorStd(best_std);
   best.preferPrior(true);
-  return best;
+  return withFarNoise(std::move(best));
 }
 
 Vector6d HybridServo::photometricStepStd(int rung, double axis_depth) const {

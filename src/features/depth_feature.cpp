@@ -20,6 +20,7 @@ void DepthFeatureOptions::validate() const {
   if (!(filter_target_std > 0)) throw Error("DepthFeatureOptions.filter_target_std: must be positive");
   if (!(min_filter > 0 && min_filter <= 1)) throw Error("DepthFeatureOptions.min_filter: must be in (0, 1]");
   if (!(noise_rate > 0 && noise_rate <= 1)) throw Error("DepthFeatureOptions.noise_rate: must be in (0, 1]");
+  if (!(far_switch_k >= 0)) throw Error("DepthFeatureOptions.far_switch_k: must be >= 0");
   if (far_confirm < 1 || far_confirm > 100)
     throw Error("DepthFeatureOptions.far_confirm: must be in [1, 100]");
 }
@@ -47,8 +48,9 @@ DepthFeature::DepthFeature(const cv::Mat& desired_plus, const cv::Mat& desired_m
   desired_dG_dvariance_ = 0.5 * (measureDefocus(bp).dG_dvariance + measureDefocus(bm).dG_dvariance);
   desired_focus_error_ = focusErrorFromWobble(plus.G, minus.G, desired_dG_dvariance_, fine_, wobble);
   desired_G_plus_ = plus.G, desired_G_minus_ = minus.G;
-  desired_far_focus_error_ = focusErrorFromWobble(
-      plus.G_far, minus.G_far, 0.5 * (plus.dG_dvariance_far + minus.dG_dvariance_far), far_, wobble);
+  desired_far_dG_dvariance_ = 0.5 * (plus.dG_dvariance_far + minus.dG_dvariance_far);
+  desired_far_focus_error_ =
+      focusErrorFromWobble(plus.G_far, minus.G_far, desired_far_dG_dvariance_, far_, wobble);
   if (!std::isfinite(desired_focus_error_) || !std::isfinite(desired_far_focus_error_))
     throw Error("DepthFeature: the desired images have no texture (no sharpness slope)");
 }
@@ -99,11 +101,16 @@ double DepthFeature::predictedPairStd(double G_std_plus, double G_std_minus) con
   return std::hypot(G_std_plus, G_std_minus) / std::abs(response());
 }
 
+double DepthFeature::predictedFarPairStd(double G_far_std_plus, double G_far_std_minus) const {
+  return std::hypot(G_far_std_plus, G_far_std_minus) /
+         std::abs(desired_far_dG_dvariance_ * far_.wobbleVarianceSlope(wobble_));
+}
+
 void DepthFeature::pairErrors(const WobbleSample& p, const WobbleSample& m, double* focus_error,
                               double* e_fine, double* e_far) const {
   // Near the goal: the precise estimate. It is linear in f only to first order: far out of focus the frames'
   // slope is much smaller than the desired pair's and it saturates (at f = -66 um it read -18 um), so that
-  // f^ - f^* can even cross zero at a false depth. The far estimate takes over beyond far_switch.
+  // f^ - f^* can even cross zero at a false depth. The far estimate takes over beyond farSwitch().
   const double f =
       measured_response_ != 0
           ? (p.G > 0 && m.G > 0 ? (p.G - m.G) / measured_response_ : std::numeric_limits<double>::quiet_NaN())
@@ -119,17 +126,17 @@ double DepthFeature::pairError(const WobbleSample& p, const WobbleSample& m, dou
   double fine = 0, far = 0;
   pairErrors(p, m, focus_error, &fine, &far);
   if (!std::isfinite(fine)) return std::numeric_limits<double>::quiet_NaN();
-  if (std::isfinite(far) && std::abs(far) > options_.far_switch) return far;
+  if (std::isfinite(far) && std::abs(far) > farSwitch()) return far;
   return fine;
 }
 
 // e of a pair for the loop: the far estimate once far_confirm successive pairs agree it is beyond
-// far_switch on the same side (the run counted in far_run_).
+// farSwitch() on the same side (the run counted in far_run_).
 double DepthFeature::confirmedPairError(const WobbleSample& p, const WobbleSample& m, double* focus_error) {
   double fine = 0, far = 0;
   pairErrors(p, m, focus_error, &fine, &far);
   if (!std::isfinite(fine)) return std::numeric_limits<double>::quiet_NaN();
-  const bool beyond = std::isfinite(far) && std::abs(far) > options_.far_switch;
+  const bool beyond = std::isfinite(far) && std::abs(far) > farSwitch();
   const int side = far > 0 ? 1 : -1;
   far_run_ = !beyond ? 0 : (far_run_ * side > 0 ? far_run_ + side : side);
   return std::abs(far_run_) >= options_.far_confirm ? far : fine;

@@ -122,6 +122,7 @@ struct HybridServoOptions {
   int depth_far_level = 2;
   double depth_far_smoothing = 1.0;  // pixels of that level
   double far_switch = 16e-6;         // metres
+  double far_switch_k = 4;           // ... or this many far-estimate pair std at the goal, if larger
   int depth_level = 1;  // sharpness measured on the frame binned 2^level x 2^level (noise averaging)
   // true: setDesired picks the level (0 .. depth_far_level, at most 2) whose f^ is least noisy on this
   // sample: the desired frames' scatter of G over the measured response (DesiredView::levels); only levels
@@ -183,6 +184,9 @@ struct DesiredView {
   // frames with them: the noise's share of G, which depends on the blur through clipping, is then the
   // same). Required by setDesired().
   WobbleSample plus, minus;
+  // Frame-to-frame std of G_far over those single frames (pooled over the two sides; 0: not measured): the
+  // noise of the far estimate at the goal, which sets where it may take over (DepthFeature::farSwitch).
+  double G_far_std = 0;
   // Per depth level (index = level, 0 .. 2): the mean and the std over the single frames of G at each side
   // (acquireDesired measures them; empty: the servo uses depth_level and plus / minus, and learns the
   // noise of f^ in the loop).

@@ -11,6 +11,8 @@
 
 #include <opencv2/core/mat.hpp>
 
+#include <algorithm>
+
 namespace semvs {
 
 struct DepthFeatureOptions {
@@ -23,6 +25,12 @@ struct DepthFeatureOptions {
   // at 1500x and 7 mm, +16 and +18 um readings at 0.2 and 0.4 um from the goal each moved the stage 2 um);
   // the precise estimate, saturated but of the right sign far out, drives the pair in between.
   int far_confirm = 2;
+  // The far estimate takes over only beyond far_switch_k times its own pair std at the goal as well
+  // (setFarErrorStd), where that is above far_switch. Where the beam's alpha is small against the far
+  // level's pixel (500x: DOF 67 um, 0.9 um pixels at level 2) one far pair scatters by about as much as
+  // far_switch itself at the goal: its spikes past far_switch were confirmed about once in ten pairs, each
+  // moved the stage by up to 3 um and put 0.8 um into the running mean of the convergence test.
+  double far_switch_k = 4;
   // Weight of the newest error in the running mean. 0: set from the measured noise of e, so that the
   // running mean's std is filter_target_std (the weight kept in [min_filter, 1]): a noisier sample is
   // averaged over more pairs.
@@ -48,6 +56,15 @@ class DepthFeature {
   // The std of e expected before any pair of the run is measured (from the desired frames' scatter:
   // predictedPairStd); 0: unknown (the filter weight is then 1 until a change is measured).
   void setPriorErrorStd(double metres) { prior_error_std_ = metres; }
+  // The std of one pair's far estimate at the goal (predictedFarPairStd of the desired frames' scatter of
+  // G_far); 0: unknown (the switch is far_switch alone).
+  void setFarErrorStd(double metres) { far_error_std_ = metres; }
+  // The depth error beyond which the far estimate takes over: far_switch, or far_switch_k times the far
+  // estimate's pair std where that is larger.
+  double farSwitch() const { return std::max(options_.far_switch, options_.far_switch_k * far_error_std_); }
+  // The std of the far estimate of one pair at the goal from the frame-to-frame std of G_far at each side:
+  // near the goal G_far+ - G_far- is close to 0, so the noise of each pair's own slope hardly enters.
+  double predictedFarPairStd(double G_far_std_plus, double G_far_std_minus) const;
   // The precise estimate from the measured response R = d(G+ - G-)/dW of the desired pose (per metre),
   // f^ = (G+ - G-) / R, instead of the model's slope (dG/dvar of the averaged desired frames times the
   // wobble's variance step, which their noise inflates on a faint texture). f^* is recomputed with it.
@@ -60,7 +77,7 @@ class DepthFeature {
   // its two frames itself with pairError()).
   WobbleSample measure(const cv::Mat& frame) { return meter_.measure(frame); }
   // e = f^ - f^* of a pair; *focus_error gets the precise f^ (NaN if the pair has no texture). The far
-  // estimate when it says beyond far_switch (one pair: no far_confirm).
+  // estimate when it says beyond farSwitch() (one pair: no far_confirm).
   double pairError(const WobbleSample& plus, const WobbleSample& minus, double* focus_error) const;
 
   // The normal equations of e (one sample: J^T J = e_z e_z^T, J^T e = e_z e, e^T e) and as noise the running
@@ -96,6 +113,7 @@ class DepthFeature {
   BeamModel fine_, far_;  // the beam model at the two binned pixel sizes
   double wobble_ = 0;
   double desired_focus_error_ = 0, desired_far_focus_error_ = 0, desired_dG_dvariance_ = 0;
+  double desired_far_dG_dvariance_ = 0;
   WobbleMeter meter_;
   // The precise and far estimates of e of a pair (NaN where the pair has no texture).
   void pairErrors(const WobbleSample& plus, const WobbleSample& minus, double* focus_error, double* e_fine,
@@ -104,7 +122,7 @@ class DepthFeature {
 
   WobbleSample last_sample_;
   int last_parity_ = 0;
-  int far_run_ = 0;  // successive pairs whose far estimate is beyond far_switch, signed by its side
+  int far_run_ = 0;  // successive pairs whose far estimate is beyond farSwitch(), signed by its side
   bool have_error_ = false, have_filtered_ = false;
   double error_ = 0, filtered_ = 0, focus_error_ = 0;
   double change_square_ = 0;  // running mean of (e - e_previous)^2 (with options_.filter: equations())
@@ -112,6 +130,7 @@ class DepthFeature {
   double noise_square_ = 0;  // running mean of (e - e_previous)^2 for errorStd()
   int noise_changes_ = 0;
   double prior_error_std_ = 0;
+  double far_error_std_ = 0;
   bool prefer_prior_ = false;
   double measured_response_ = 0;  // 0: the model's slope
   double desired_G_plus_ = 0, desired_G_minus_ = 0;
