@@ -160,7 +160,7 @@ TEST_F(DepthAt500x, TheFarEstimateDoesNotTakeOverAtTheGoal) {
 
 // The running mean follows the stage: after 40 pairs at stage z + 3 um it reads about 3 um; the stage then
 // moves to the goal, and 2 pairs later the mean reads the goal within 3 of its predicted std. Not met: the
-// mean takes depth_min_filter (0.04) per new pair and keeps the pairs measured elsewhere (it reads 3.2 um
+// mean takes depth_min_filter (0.04) per new pair and keeps the pairs measured elsewhere (it reads 2.9 um
 // there); in a run it holds the pairs of the approach, and one 500x start of 20 (simulator's truth) stopped
 // 1.0 um off with its newest pairs reading 1 to 2 um. Carrying the mean with the stage's measured motion
 // (branch h/h500-motion) meets it and brings the 500x starts to 20 of 20, but on Solvay at 1000x 3 of 20
