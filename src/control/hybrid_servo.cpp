@@ -43,6 +43,9 @@ const char* toString(StopReason r) {
 
 namespace {
 
+// The running mean of the depth error counts as settled when its std is within this factor of its steady
+// std (the first pairs' weights have decayed).
+constexpr double kSettledMeanStd = 1.25;
 // A measured depth response is used when it is at least this many times its own std.
 constexpr double kMinResponseSnr = 4.0;
 
@@ -370,6 +373,7 @@ HybridServo::HybridServo(Microscope& sem, Stage& stage, const vpHomogeneousMatri
   options_.validate();
   beam_.validate();
   camera_.validate();
+  cMf_e_ = toEigen(cMf_);
   // The hybrid law's photometric rows and its depth are those of a parallel projection.
   if (camera_.kind != CameraModelKind::kParallel)
     throw Error("HybridServo: the camera must be parallel (the servo's law), not " +
@@ -382,6 +386,14 @@ void HybridServo::setDesired(const DesiredView& d) {
   if (!(d.wobble > 0) || !(d.working_distance > 0))
     throw Error("HybridServo::setDesired: wobble and working_distance must be positive");
   desired_ = d;
+  {
+    const Eigen::Matrix4d cMs = toEigen(d.cMs);
+    plane_normal_ = cMs.block<3, 1>(0, 2);
+    axis_depth_ = std::abs(plane_normal_.z()) > 1e-6
+                      ? plane_normal_.dot(cMs.block<3, 1>(0, 3)) / plane_normal_.z()
+                      : cMs(2, 3);
+  }
+  have_depth_pose_ = false;
   const DepthPlane plane = DepthPlane::fromPose(d.cMs, CameraModelKind::kParallel);
   std::vector<PhotometricLevel> levels;
   for (const PyramidStage& p : options_.pyramid) levels.push_back({p.level, p.smoothing_sigma, p.gradient});
@@ -495,9 +507,34 @@ bool HybridServo::frameLost(const cv::Mat& image, std::string* why) const {
   return semvs::frameLost(image, check, why);
 }
 
+// The change of the depth along the beam (SEM frame z) of the sample plane where the optical axis meets it,
+// from the stage at `from` to the stage at `to` (the platform's rigid motion through cMf). The plane at
+// `from` is taken to be the desired one: near the goal, where the running mean matters, the difference is of
+// second order.
+double HybridServo::axisDepthChange(const StagePose& from, const StagePose& to) const {
+  auto platform = [this](const StagePose& p) {
+    Eigen::Matrix4d M = Eigen::Matrix4d::Identity();
+    M.topLeftCorner<3, 3>() = rotationFromXyzFixed(deg2rad(p.rx_deg), deg2rad(p.ry_deg), deg2rad(p.rz_deg));
+    M.topRightCorner<3, 1>() = Eigen::Vector3d(p.x, p.y, p.z);
+    return Eigen::Matrix4d(cMf_e_ * M);
+  };
+  const Eigen::Matrix4d a = platform(from), b = platform(to);
+  // The SEM-frame motion T = b a^-1 carries the plane (n, X) to (R n, R X + t).
+  const Eigen::Matrix3d R = b.topLeftCorner<3, 3>() * a.topLeftCorner<3, 3>().transpose();
+  const Eigen::Vector3d t = b.topRightCorner<3, 1>() - R * a.topRightCorner<3, 1>();
+  const Eigen::Vector3d n = R * plane_normal_, X = R * Eigen::Vector3d(0, 0, axis_depth_) + t;
+  if (!(std::abs(n.z()) > 1e-6)) return 0.0;
+  return n.dot(X) / n.z() - axis_depth_;
+}
+
 void HybridServo::fineStep(const cv::Mat& frame, int parity, int rung, const StagePose& pose,
                            ServoIteration* out) {
   if (photometric_.empty()) throw Error("HybridServo::fineStep: setDesired() first");
+  // The running mean of the depth error follows the stage's measured motion since the last frame
+  // (e = f^ - f^* with f = W - cZ: a plane nearer the SEM by d raises e by d) before this frame's pair
+  // enters.
+  if (have_depth_pose_) depth_.shiftFiltered(-axisDepthChange(depth_pose_, pose));
+  depth_pose_ = pose, have_depth_pose_ = true;
   // Features: this frame's sharpness with the previous frame's (the other wobble side) gives the depth
   // error; the photometric normal equations on the rung's level.
   depth_.update(frame, parity);
@@ -630,6 +667,7 @@ ServoSummary HybridServo::run(const std::function<void(const ServoIteration&)>& 
   frame_time_ = sem_.frameTime();
   law_.reset();
   depth_.reset();
+  have_depth_pose_ = false;
   const double W = desired_.working_distance;
   const double delta = desired_.wobble;
   // A velocity command lasts until the next one: whatever throws below (a frame of another size, the caller's
@@ -822,10 +860,15 @@ ServoSummary HybridServo::run(const std::function<void(const ServoIteration&)>& 
     auto within = [&](double value, double tolerance, double sd) {
       return std::abs(value) < std::max(tolerance, k * sd);
     };
+    // The depth band widens with the running mean's steady std (errorStd sqrt(weight)), not with the larger
+    // one of a mean that still holds its first pairs: carried with the stage's motion those are unbiased, but
+    // a band of 2 of their std let Solvay starts stop 1.2 to 1.7 um off after 23 iterations.
     const bool depth_ok =
-        options_.law != ServoLaw::kHybrid || (!depth_unmeasured_ && depth_.filteredValid() &&
-                                              within(depth_.filteredError(), options_.converge_depth,
-                                                     depth_std_known_ ? depth_.filteredStd() : 0.0));
+        options_.law != ServoLaw::kHybrid ||
+        (!depth_unmeasured_ && depth_.filteredValid() &&
+         (!depth_std_known_ || depth_.filteredStd() <= kSettledMeanStd * depth_.steadyFilteredStd()) &&
+         within(depth_.filteredError(), options_.converge_depth,
+                depth_std_known_ ? depth_.steadyFilteredStd() : 0.0));
     if (finest) {
       summary.final_pose_std = poseStd(it.step_std);
       summary.final_pose_std.z_m = std::hypot(it.step_std(2), goal_depth_std_);

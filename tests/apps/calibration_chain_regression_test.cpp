@@ -150,11 +150,11 @@ INSTANTIATE_TEST_SUITE_P(Cases, CalibrationChain,
                                            ChainCase{"m1500_px6000_wd7mm", 1500, 6000, 7e-3, 5e-6}),
                          [](const ::testing::TestParamInfo<ChainCase>& info) { return info.param.name; });
 
-// The target missed at 500x (DOF 67 um), with the gold texture at 120 nm per pixel so that the sample fills
-// the 228 x 171 um field: 14 of 20 starts within the tolerances; the other 6 stop as converged 1.3 to 3.7 um
-// off in z (tolerance 1 um; their predicted z std 0.28 to 0.54 um). At the scene's 60 nm the 123 um sample
-// lies in a flat grey frame: 1 of 8. README.md, known limits.
-INSTANTIATE_TEST_SUITE_P(DISABLED_LowMagnification, CalibrationChain,
+// 500x (DOF 67 um), with the gold texture at 120 nm per pixel so that the sample fills the 228 x 171 um
+// field: 20 of 20 starts within the tolerances (max |z| 0.16 um). It was 14 of 20, the other 6 stopping as
+// converged 1.3 to 3.7 um off in z (the far estimate's spikes at the goal, and the running mean holding the
+// pairs of the approach: docs/servo.md). At the scene's 60 nm the 123 um sample lies in a flat grey frame.
+INSTANTIATE_TEST_SUITE_P(LowMagnification, CalibrationChain,
                          ::testing::Values(ChainCase{"m500_texture120nm", 500, 8970, 5e-3, 5e-6, 120e-9}),
                          [](const ::testing::TestParamInfo<ChainCase>& info) { return info.param.name; });
 

@@ -2,8 +2,7 @@
 // the 228 x 171 um field), where 6 of 20 chain starts used to stop as converged 1.3 to 3.7 um off in z, all
 // on one side, with a predicted z std of 0.28 to 0.54 um (docs/servo.md, "The sign ambiguity of sharpness").
 // The precise estimate is not biased there; the far estimate scatters by about far_switch at the goal (its
-// spikes were confirmed about once in ten pairs); and the running mean holds the pairs of the approach
-// (the disabled test below).
+// spikes were confirmed about once in ten pairs); and the running mean held the pairs of the approach.
 #include "semvs/control/hybrid_servo.hpp"
 #include "semvs/devices/sim/beam_from_settings.hpp"
 #include "semvs/devices/sim/simulation.hpp"
@@ -159,14 +158,10 @@ TEST_F(DepthAt500x, TheFarEstimateDoesNotTakeOverAtTheGoal) {
 }
 
 // The running mean follows the stage: after 40 pairs at stage z + 3 um it reads about 3 um; the stage then
-// moves to the goal, and 2 pairs later the mean reads the goal within 3 of its predicted std. Not met: the
-// mean takes depth_min_filter (0.04) per new pair and keeps the pairs measured elsewhere (it reads 2.9 um
-// there); in a run it holds the pairs of the approach, and one 500x start of 20 (simulator's truth) stopped
-// 1.0 um off with its newest pairs reading 1 to 2 um. Carrying the mean with the stage's measured motion
-// (branch h/h500-motion) meets it and brings the 500x starts to 20 of 20, but on Solvay at 1000x 3 of 20
-// then stop 1.2 to 1.7 um off (20 of 20 without): the stale pairs of the approach had also held back
-// convergence there.
-TEST_F(DepthAt500x, DISABLED_TheRunningMeanFollowsTheStagesMotion) {
+// moves to the goal, and 2 pairs later the mean reads the goal within 3 of its predicted std. Before, it took
+// depth_min_filter (0.04) per new pair and kept the pairs measured elsewhere (2.9 um there); in a run it held
+// the pairs of the approach, and 2 of the 500x chain's 20 starts stopped 1.00 and 1.08 um off.
+TEST_F(DepthAt500x, TheRunningMeanFollowsTheStagesMotion) {
   int parity = +1;
   const std::vector<ServoIteration> off = iterate(41, moveTo(3e-6), &parity);
   const double before = off.back().filtered_depth_error;

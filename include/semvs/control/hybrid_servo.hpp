@@ -309,6 +309,14 @@ class HybridServo {
   Microscope& sem_;
   Stage& stage_;
   vpHomogeneousMatrix cMf_;
+  // The depth along the beam of the desired sample plane where the optical axis meets it, its normal, and
+  // cMf as Eigen (fineStep carries the depth's running mean with the stage's motion, allocation-free).
+  Eigen::Matrix4d cMf_e_ = Eigen::Matrix4d::Identity();
+  Eigen::Vector3d plane_normal_ = Eigen::Vector3d::UnitZ();
+  double axis_depth_ = 0;
+  StagePose depth_pose_;  // the stage pose of the last fineStep (have_depth_pose_)
+  bool have_depth_pose_ = false;
+  double axisDepthChange(const StagePose& from, const StagePose& to) const;
   CameraModel camera_;
   BeamModel beam_;
   HybridServoOptions options_;

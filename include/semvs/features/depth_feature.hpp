@@ -12,6 +12,7 @@
 #include <opencv2/core/mat.hpp>
 
 #include <algorithm>
+#include <cmath>
 
 namespace semvs {
 
@@ -73,6 +74,14 @@ class DepthFeature {
   // Measures a frame scanned at parity +1 (W + wobble) or -1; with the previous frame of the other parity
   // it updates the error. Returns true if this frame completed a pair with a finite estimate.
   bool update(const cv::Mat& frame, int parity);
+  // Carries the running mean along with a known change of the depth error since the last pair (the
+  // stage's measured motion: +d for a displacement d of the camera towards the sample), so that it averages
+  // the pairs as if all were measured at the current pose. Without it the mean holds the pairs of the
+  // approach: at 500x, where one pair scatters by 1 um and the mean's weight stays at min_filter, it read
+  // within its band while the stage was still 1 to 3.7 um off and the newest pairs said so.
+  void shiftFiltered(double de) {
+    if (have_filtered_) filtered_ += de;
+  }
   // One frame's sharpness measures, apart from the running state (the registration's look-and-move pairs
   // its two frames itself with pairError()).
   WobbleSample measure(const cv::Mat& frame) { return meter_.measure(frame); }
@@ -100,6 +109,9 @@ class DepthFeature {
   // neighbours are correlated by 1/2 (the shared frame), give var = s^2 (sum w_i^2 + sum w_i w_(i+1)).
   double filteredStd() const;
   double filterWeight() const;  // the weight the next pair gets in the running mean
+  // The std the running mean settles to at that weight a (weights a (1 - a)^i, neighbours correlated by
+  // 1/2): errorStd() sqrt(a).
+  double steadyFilteredStd() const { return errorStd() * std::sqrt(filterWeight()); }
 
   // The std of f^ of one pair predicted from the per-frame scatter of G on each side (std_plus, std_minus
   // of G over single frames at W + wobble and W - wobble): f^ is linear in G+ - G-.
