@@ -11,6 +11,9 @@
 
 #include <opencv2/core/mat.hpp>
 
+#include <algorithm>
+#include <cmath>
+
 namespace semvs {
 
 struct DepthFeatureOptions {
@@ -23,6 +26,12 @@ struct DepthFeatureOptions {
   // at 1500x and 7 mm, +16 and +18 um readings at 0.2 and 0.4 um from the goal each moved the stage 2 um);
   // the precise estimate, saturated but of the right sign far out, drives the pair in between.
   int far_confirm = 2;
+  // The far estimate takes over only beyond far_switch_k times its own pair std at the goal as well
+  // (setFarErrorStd), where that is above far_switch. Where the beam's alpha is small against the far
+  // level's pixel (500x: DOF 67 um, 0.9 um pixels at level 2) one far pair scatters by about as much as
+  // far_switch itself at the goal: its spikes past far_switch were confirmed about once in ten pairs, each
+  // moved the stage by up to 3 um and put 0.8 um into the running mean of the convergence test.
+  double far_switch_k = 4;
   // Weight of the newest error in the running mean. 0: set from the measured noise of e, so that the
   // running mean's std is filter_target_std (the weight kept in [min_filter, 1]): a noisier sample is
   // averaged over more pairs.
@@ -48,6 +57,15 @@ class DepthFeature {
   // The std of e expected before any pair of the run is measured (from the desired frames' scatter:
   // predictedPairStd); 0: unknown (the filter weight is then 1 until a change is measured).
   void setPriorErrorStd(double metres) { prior_error_std_ = metres; }
+  // The std of one pair's far estimate at the goal (predictedFarPairStd of the desired frames' scatter of
+  // G_far); 0: unknown (the switch is far_switch alone).
+  void setFarErrorStd(double metres) { far_error_std_ = metres; }
+  // The depth error beyond which the far estimate takes over: far_switch, or far_switch_k times the far
+  // estimate's pair std where that is larger.
+  double farSwitch() const { return std::max(options_.far_switch, options_.far_switch_k * far_error_std_); }
+  // The std of the far estimate of one pair at the goal from the frame-to-frame std of G_far at each side:
+  // near the goal G_far+ - G_far- is close to 0, so the noise of each pair's own slope hardly enters.
+  double predictedFarPairStd(double G_far_std_plus, double G_far_std_minus) const;
   // The precise estimate from the measured response R = d(G+ - G-)/dW of the desired pose (per metre),
   // f^ = (G+ - G-) / R, instead of the model's slope (dG/dvar of the averaged desired frames times the
   // wobble's variance step, which their noise inflates on a faint texture). f^* is recomputed with it.
@@ -56,11 +74,19 @@ class DepthFeature {
   // Measures a frame scanned at parity +1 (W + wobble) or -1; with the previous frame of the other parity
   // it updates the error. Returns true if this frame completed a pair with a finite estimate.
   bool update(const cv::Mat& frame, int parity);
+  // Carries the running mean along with a known change of the depth error since the last pair (the
+  // stage's measured motion: +d for a displacement d of the camera towards the sample), so that it averages
+  // the pairs as if all were measured at the current pose. Without it the mean holds the pairs of the
+  // approach: at 500x, where one pair scatters by 1 um and the mean's weight stays at min_filter, it read
+  // within its band while the stage was still 1 to 3.7 um off and the newest pairs said so.
+  void shiftFiltered(double de) {
+    if (have_filtered_) filtered_ += de;
+  }
   // One frame's sharpness measures, apart from the running state (the registration's look-and-move pairs
   // its two frames itself with pairError()).
   WobbleSample measure(const cv::Mat& frame) { return meter_.measure(frame); }
   // e = f^ - f^* of a pair; *focus_error gets the precise f^ (NaN if the pair has no texture). The far
-  // estimate when it says beyond far_switch (one pair: no far_confirm).
+  // estimate when it says beyond farSwitch() (one pair: no far_confirm).
   double pairError(const WobbleSample& plus, const WobbleSample& minus, double* focus_error) const;
 
   // The normal equations of e (one sample: J^T J = e_z e_z^T, J^T e = e_z e, e^T e) and as noise the running
@@ -83,6 +109,9 @@ class DepthFeature {
   // neighbours are correlated by 1/2 (the shared frame), give var = s^2 (sum w_i^2 + sum w_i w_(i+1)).
   double filteredStd() const;
   double filterWeight() const;  // the weight the next pair gets in the running mean
+  // The std the running mean settles to at that weight a (weights a (1 - a)^i, neighbours correlated by
+  // 1/2): errorStd() sqrt(a).
+  double steadyFilteredStd() const { return errorStd() * std::sqrt(filterWeight()); }
 
   // The std of f^ of one pair predicted from the per-frame scatter of G on each side (std_plus, std_minus
   // of G over single frames at W + wobble and W - wobble): f^ is linear in G+ - G-.
@@ -96,6 +125,7 @@ class DepthFeature {
   BeamModel fine_, far_;  // the beam model at the two binned pixel sizes
   double wobble_ = 0;
   double desired_focus_error_ = 0, desired_far_focus_error_ = 0, desired_dG_dvariance_ = 0;
+  double desired_far_dG_dvariance_ = 0;
   WobbleMeter meter_;
   // The precise and far estimates of e of a pair (NaN where the pair has no texture).
   void pairErrors(const WobbleSample& plus, const WobbleSample& minus, double* focus_error, double* e_fine,
@@ -104,7 +134,7 @@ class DepthFeature {
 
   WobbleSample last_sample_;
   int last_parity_ = 0;
-  int far_run_ = 0;  // successive pairs whose far estimate is beyond far_switch, signed by its side
+  int far_run_ = 0;  // successive pairs whose far estimate is beyond farSwitch(), signed by its side
   bool have_error_ = false, have_filtered_ = false;
   double error_ = 0, filtered_ = 0, focus_error_ = 0;
   double change_square_ = 0;  // running mean of (e - e_previous)^2 (with options_.filter: equations())
@@ -112,6 +142,7 @@ class DepthFeature {
   double noise_square_ = 0;  // running mean of (e - e_previous)^2 for errorStd()
   int noise_changes_ = 0;
   double prior_error_std_ = 0;
+  double far_error_std_ = 0;
   bool prefer_prior_ = false;
   double measured_response_ = 0;  // 0: the model's slope
   double desired_G_plus_ = 0, desired_G_minus_ = 0;
