@@ -145,23 +145,26 @@ void expectAllButOneInTwenty(const std::string& name) {
   EXPECT_GE(f->converged_within, kStarts - kStarts / 20) << name << " over " << kStarts << " starts";
 }
 
-// 20/20.
+// Figures of SEMVS_BANK_STARTS=20 on the code that carries the depth's running mean with the stage's motion:
+// 20/20 (median 32 iterations).
 TEST(TextureBankSlow, NineteenOfTwentyWithinTheTolerancesOnGold) {
   expectAllButOneInTwenty("gold");
 }
-// 20/20 (median 45 iterations).
+// 20/20 (median 62.5 iterations).
 TEST(TextureBankSlow, NineteenOfTwentyWithinTheTolerancesOnSolvay) {
   expectAllButOneInTwenty("solvay");
 }
-// 18/20: both misses converged with z just over 1 um.
-TEST(TextureBankSlow, DISABLED_NineteenOfTwentyWithinTheTolerancesOnKlimt) {
+// 19/20 (median 60.5 iterations): the miss converged 1.04 um off in z.
+TEST(TextureBankSlow, NineteenOfTwentyWithinTheTolerancesOnKlimt) {
   expectAllButOneInTwenty("klimt");
 }
-// LOW_FIGURE
+// 0/20: every run ends on the 300-iteration budget, within 15 nm in x, y and 6.3 um in z; no level's depth
+// response is measured above its noise, so no convergence is declared.
 TEST(TextureBankSlow, DISABLED_NineteenOfTwentyWithinTheTolerancesOnLowContrast) {
   expectAllButOneInTwenty("low_contrast");
 }
-// SPARSE_FIGURE
+// 4/20 (median 86.5 iterations): the other 16 declare convergence 1.1 to 3.4 um off in z (within the 10x
+// that NoStageLimitViolationAndNoFalseConvergenceOnAnyTexture allows, outside the 1 um tolerance).
 TEST(TextureBankSlow, DISABLED_NineteenOfTwentyWithinTheTolerancesOnSparse) {
   expectAllButOneInTwenty("sparse");
 }
