@@ -1,7 +1,7 @@
 // The hybrid 6-DoF law on the simulated SEM: 1000x, 1024x768, scan speed 2 noise, desired pose
-// tilted 5 deg. 50 seeded starts in the servo's test box, the photometric-only law against depth, desired
-// poses out of focus on either side (including a start at the mirror depth), and faults that must stop the
-// stage.
+// tilted 5 deg. 50 seeded starts in the servo's test box, 20 at 5000x, the photometric-only law against
+// depth, desired poses out of focus on either side (including a start at the mirror depth), and faults that
+// must stop the stage.
 #include "semvs/devices/forwarding_microscope.hpp"
 #include "semvs/devices/forwarding_stage.hpp"
 #include "servo_scenario.hpp"
@@ -14,6 +14,8 @@
 #include <cmath>
 #include <cstdio>
 #include <memory>
+#include <random>
+#include <vector>
 
 namespace semvs {
 namespace {
@@ -66,6 +68,36 @@ TEST(HybridServoRegression, FiftySeededStartsConverge) {
       good, 0.5 * (iterations[24] + iterations[25]), worst.toString().c_str(),
       *std::min_element(sv_min.begin(), sv_min.end()), *std::max_element(sv_min.begin(), sv_min.end()));
   EXPECT_GE(good, 48);
+  EXPECT_EQ(violations, 0);
+}
+
+// 5000x (field 22.8 x 17.1 um, DOF 6.7 um), the desired pose tilted 5 deg: 20 seeded starts within +-4 um in
+// x, y and +-20 um in z (the desired view inside the field), +-10 deg about the beam, +-3 deg in rx, ry: at
+// least 19 within the tolerances, converged, and no stage-limit intervention.
+TEST(HybridServoRegression, At5000xNineteenOfTwentyStartsInTheFieldConverge) {
+  Scene scene = loadScene(test::dataPath("scenes/gold_5000x.yaml"));
+  ASSERT_EQ(scene.sem.magnification, 5000);
+  scene.stage.desired_pose = StagePose{0, 0, 0, 5.0, 0, 0};
+  std::mt19937_64 gen(5000);
+  std::uniform_real_distribution<double> u(-1, 1);
+  const DesiredView desired = test::acquireScenarioDesired(scene, HybridServoOptions());
+  int good = 0, violations = 0;
+  std::vector<int> iterations;
+  for (int k = 0; k < 20; ++k) {
+    const StagePose& d = scene.stage.desired_pose;
+    scene.stage.initial_pose = {d.x + 4e-6 * u(gen),   d.y + 4e-6 * u(gen),   d.z + 20e-6 * u(gen),
+                                d.rx_deg + 3 * u(gen), d.ry_deg + 3 * u(gen), d.rz_deg + 10 * u(gen)};
+    scene.sem.seed = 500 + k;
+    const test::ScenarioResult r = test::runScenario(scene, HybridServoOptions(), desired);
+    printRun(k, r);
+    iterations.push_back(r.summary.iterations);
+    good += r.summary.converged && test::withinIssueTolerances(r.error);
+    violations += r.summary.stage_limit_violations + r.stage_interventions;
+  }
+  std::sort(iterations.begin(), iterations.end());
+  std::printf("5000x: %d / 20 converged within the tolerances, %d to %d iterations (median %.1f)\n", good,
+              iterations.front(), iterations.back(), 0.5 * (iterations[9] + iterations[10]));
+  EXPECT_GE(good, 19);
   EXPECT_EQ(violations, 0);
 }
 

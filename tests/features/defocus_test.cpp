@@ -12,6 +12,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <vector>
 
 namespace semvs {
 namespace {
@@ -173,6 +174,42 @@ TEST(Defocus, WobbleMeterOnAnEightBitFrameMeasuresWhatItsFloatCopyGives) {
     EXPECT_NEAR(s8.G, s32.G, 1e-6 * s32.G) << level;
     EXPECT_EQ(s8.G_far, s32.G_far) << level;
     EXPECT_EQ(s8.dG_dvariance_far, s32.dG_dvariance_far) << level;
+  }
+}
+
+// separableSmooth sums each pixel's taps in tap order (rows, then columns, borders reflected without the edge
+// pixel repeated twice: OpenCV's BORDER_REFLECT): the AVX2 passes and the generic ones give that sum bit for
+// bit, at widths below, at and above their 8- and 32-pixel steps and with kernels wider than their 64 taps.
+TEST(Defocus, SeparableSmoothIsTheTapOrderSumBitForBit) {
+  auto reflect = [](int i, int n) {
+    while (i < 0 || i >= n) i = i < 0 ? -i - 1 : 2 * n - i - 1;
+    return i;
+  };
+  for (int taps : {3, 9, 13, 67}) {
+    std::vector<float> k(static_cast<std::size_t>(taps));
+    for (int i = 0; i < taps; ++i)
+      k[static_cast<std::size_t>(i)] = 1.0f / static_cast<float>(taps) + 1e-3f * i;
+    const int r = taps / 2;
+    for (int w : {7, 40, 203}) {
+      const cv::Mat img = blur(sharpTexture(w, 37, 9), 0.8);
+      cv::Mat rows(img.size(), CV_32F), ref(img.size(), CV_32F), tmp, out;
+      for (int y = 0; y < img.rows; ++y)
+        for (int x = 0; x < img.cols; ++x) {
+          float a = 0;
+          for (int i = -r; i <= r; ++i)
+            a += k[static_cast<std::size_t>(i + r)] * img.at<float>(y, reflect(x + i, w));
+          rows.at<float>(y, x) = a;
+        }
+      for (int y = 0; y < img.rows; ++y)
+        for (int x = 0; x < img.cols; ++x) {
+          float a = 0;
+          for (int i = -r; i <= r; ++i)
+            a += k[static_cast<std::size_t>(i + r)] * rows.at<float>(reflect(y + i, img.rows), x);
+          ref.at<float>(y, x) = a;
+        }
+      separableSmooth(img, k.data(), taps, &tmp, &out);
+      EXPECT_EQ(cv::norm(out, ref, cv::NORM_INF), 0.0) << taps << " taps, width " << w;
+    }
   }
 }
 
