@@ -1,5 +1,6 @@
 #include "semvs/tracking/model_tracker.hpp"
 
+#include "semvs/core/pose.hpp"
 #include "semvs/core/status.hpp"
 
 #include <visp3/core/vpExponentialMap.h>
@@ -20,14 +21,6 @@ namespace {
 using Matrix26 = Eigen::Matrix<double, 2, 6>;
 using Matrix66 = Eigen::Matrix<double, 6, 6>;
 using Vector6 = Eigen::Matrix<double, 6, 1>;
-
-Eigen::Matrix4d toEigen(const vpHomogeneousMatrix& M) {
-  Eigen::Matrix4d E;
-  for (int r = 0; r < 4; ++r) {
-    for (int c = 0; c < 4; ++c) E(r, c) = M[r][c];
-  }
-  return E;
-}
 
 // d(left perturbation of cMo in c)/d(left perturbation of wMo in w): the twist transform cVw.
 Matrix66 twistTransform(const vpHomogeneousMatrix& cMw) {
@@ -82,7 +75,7 @@ bool searchEdge(const cv::Mat& image, const ModelTrackerOptions& o, ModelControl
   const int R = o.search_range_px;
   const int H = o.mask_half_width_px;
   const double angle = std::atan2(cp.normal.y(), cp.normal.x());
-  const int octant = static_cast<int>(std::lround(angle / (0.25 * 3.14159265358979323846))) & 7;
+  const int octant = static_cast<int>(std::lround(angle / (0.25 * kPi))) & 7;
   static constexpr int kDx[8] = {1, 1, 0, -1, -1, -1, 0, 1};
   static constexpr int kDy[8] = {0, 1, 1, 1, 0, -1, -1, -1};
   const int qx = kDx[octant], qy = kDy[octant];
@@ -257,7 +250,7 @@ std::string ModelTrackResult::summary() const {
   const double sr = std::sqrt(std::max(0.0, covariance.bottomRightCorner<3, 3>().trace() / 3));
   char buf[200];
   std::snprintf(buf, sizeof buf, "%s: %d points, %d iterations, rms %.3g px, 1 sigma t %.3g m, r %.3g deg",
-                toString(status), matched, iterations, residual_rms_px, st, sr * 180 / 3.14159265358979);
+                toString(status), matched, iterations, residual_rms_px, st, rad2deg(sr));
   return buf;
 }
 
@@ -301,8 +294,8 @@ std::vector<ModelControlPoint> ModelTracker::visibleControlPoints(int view, cons
   // Back-face culling: a face is kept when its outward normal is within the disappear angle (seen in the
   // previous cycle, or no previous cycle to go by) or the appear angle (not seen) of the direction to the
   // camera, from the face's centroid for a perspective view, -z for a parallel one.
-  const double cos_disappear = std::cos(o.face_angle_deg * 3.14159265358979323846 / 180);
-  const double cos_appear = std::cos(o.face_appear_deg * 3.14159265358979323846 / 180);
+  const double cos_disappear = std::cos(deg2rad(o.face_angle_deg));
+  const double cos_appear = std::cos(deg2rad(o.face_appear_deg));
   const int num_faces = static_cast<int>(model_.faces.size());
   const bool history = was_visible != nullptr && static_cast<int>(was_visible->size()) == num_faces;
   std::vector<bool> visible(num_faces, false);
