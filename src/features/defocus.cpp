@@ -328,45 +328,20 @@ int reflectIndex(int i, int n) {
 }
 
 #if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
-// The smoothing's AVX2 rows: eight pixels a vector, each pixel's taps summed in a register in tap order,
-// a multiply then an add (no fused multiply-add), so the sums are those of the generic passes below bit for
-// bit, without their load and store of the output row per tap. Chosen at run time (hasAvx2).
-__attribute__((target("avx2"))) void smoothRowInteriorAvx2(const float* p, const float* k, int r, int W,
-                                                           float* o) {
-  int x = r;
-  for (; x + 32 <= W - r; x += 32) {  // four vectors at once: the adds' latency is hidden
-    __m256 a0 = _mm256_setzero_ps(), a1 = a0, a2 = a0, a3 = a0;
-    for (int i = -r; i <= r; ++i) {
-      const __m256 w = _mm256_set1_ps(k[i + r]);
-      const float* q = p + x + i;
-      a0 = _mm256_add_ps(a0, _mm256_mul_ps(w, _mm256_loadu_ps(q)));
-      a1 = _mm256_add_ps(a1, _mm256_mul_ps(w, _mm256_loadu_ps(q + 8)));
-      a2 = _mm256_add_ps(a2, _mm256_mul_ps(w, _mm256_loadu_ps(q + 16)));
-      a3 = _mm256_add_ps(a3, _mm256_mul_ps(w, _mm256_loadu_ps(q + 24)));
-    }
-    _mm256_storeu_ps(o + x, a0), _mm256_storeu_ps(o + x + 8, a1);
-    _mm256_storeu_ps(o + x + 16, a2), _mm256_storeu_ps(o + x + 24, a3);
-  }
-  for (; x + 8 <= W - r; x += 8) {
-    __m256 acc = _mm256_setzero_ps();
-    for (int i = -r; i <= r; ++i)
-      acc = _mm256_add_ps(acc, _mm256_mul_ps(_mm256_set1_ps(k[i + r]), _mm256_loadu_ps(p + x + i)));
-    _mm256_storeu_ps(o + x, acc);
-  }
-  for (; x < W - r; ++x) {
-    float a = 0;
-    for (int i = -r; i <= r; ++i) a += k[i + r] * p[x + i];
-    o[x] = a;
-  }
-}
-__attribute__((target("avx2"))) void smoothColumnRowAvx2(const float* const* rows, const float* k, int taps,
-                                                         int W, float* o) {
+// Both smoothing passes in AVX2: o[x] = sum_i k[i] src[i][x] for x in [0, n), src[i] the tap's row (the
+// column pass) or the row shifted by the tap (the row pass). Eight pixels a vector, four vectors at once
+// (the adds' latency hidden), each pixel's taps summed in a register in tap order, a multiply then an add
+// (no fused multiply-add): the generic passes' sums bit for bit, without their load and store of the output
+// row per tap. Chosen at run time (hasAvx2).
+constexpr int kAvx2MaxTaps = 64;
+__attribute__((target("avx2"))) void weightedRowsAvx2(const float* const* src, const float* k, int taps,
+                                                      int n, float* o) {
   int x = 0;
-  for (; x + 32 <= W; x += 32) {
+  for (; x + 32 <= n; x += 32) {
     __m256 a0 = _mm256_setzero_ps(), a1 = a0, a2 = a0, a3 = a0;
     for (int i = 0; i < taps; ++i) {
       const __m256 w = _mm256_set1_ps(k[i]);
-      const float* q = rows[i] + x;
+      const float* q = src[i] + x;
       a0 = _mm256_add_ps(a0, _mm256_mul_ps(w, _mm256_loadu_ps(q)));
       a1 = _mm256_add_ps(a1, _mm256_mul_ps(w, _mm256_loadu_ps(q + 8)));
       a2 = _mm256_add_ps(a2, _mm256_mul_ps(w, _mm256_loadu_ps(q + 16)));
@@ -375,19 +350,18 @@ __attribute__((target("avx2"))) void smoothColumnRowAvx2(const float* const* row
     _mm256_storeu_ps(o + x, a0), _mm256_storeu_ps(o + x + 8, a1);
     _mm256_storeu_ps(o + x + 16, a2), _mm256_storeu_ps(o + x + 24, a3);
   }
-  for (; x + 8 <= W; x += 8) {
+  for (; x + 8 <= n; x += 8) {
     __m256 acc = _mm256_setzero_ps();
     for (int i = 0; i < taps; ++i)
-      acc = _mm256_add_ps(acc, _mm256_mul_ps(_mm256_set1_ps(k[i]), _mm256_loadu_ps(rows[i] + x)));
+      acc = _mm256_add_ps(acc, _mm256_mul_ps(_mm256_set1_ps(k[i]), _mm256_loadu_ps(src[i] + x)));
     _mm256_storeu_ps(o + x, acc);
   }
-  for (; x < W; ++x) {
+  for (; x < n; ++x) {
     float a = 0;
-    for (int i = 0; i < taps; ++i) a += k[i] * rows[i][x];
+    for (int i = 0; i < taps; ++i) a += k[i] * src[i][x];
     o[x] = a;
   }
 }
-constexpr int kAvx2MaxTaps = 64;
 #endif
 
 // Horizontal pass: taps outside, pixels inside, so the inner loop runs along contiguous memory.
@@ -397,8 +371,10 @@ SEMVS_CLONES void smoothRows(const cv::Mat& in, const float* k, int r, cv::Mat* 
     const float* p = in.ptr<float>(y);
     float* o = out->ptr<float>(y);
 #if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
-    if (hasAvx2()) {
-      smoothRowInteriorAvx2(p, k, r, W, o);
+    if (hasAvx2() && 2 * r + 1 <= kAvx2MaxTaps) {  // the interior, x in [r, W - r): tap i reads p[x - r + i]
+      const float* shifted[kAvx2MaxTaps];
+      for (int i = 0; i <= 2 * r; ++i) shifted[i] = p + i;
+      weightedRowsAvx2(shifted, k, 2 * r + 1, W - 2 * r, o + r);
     } else
 #endif
     {
@@ -427,7 +403,7 @@ SEMVS_CLONES void smoothColumns(const cv::Mat& in, const float* k, int r, cv::Ma
     const float* rows[kAvx2MaxTaps];
     for (int y = 0; y < H; ++y) {
       for (int i = -r; i <= r; ++i) rows[i + r] = in.ptr<float>(reflectIndex(y + i, H));
-      smoothColumnRowAvx2(rows, k, 2 * r + 1, W, out->ptr<float>(y));
+      weightedRowsAvx2(rows, k, 2 * r + 1, W, out->ptr<float>(y));
     }
     return;
   }
