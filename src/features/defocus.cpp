@@ -167,10 +167,9 @@ DefocusMeasures measureDefocus(const cv::Mat& image, const cv::Rect& roi, int bo
 
 namespace {
 
-template <class T>
-inline float blockSum(const T* p, int k) {
+inline float blockSum(const float* p, int k) {
   float acc = 0;
-  for (int b = 0; b < k; ++b) acc += static_cast<float>(p[b]);
+  for (int b = 0; b < k; ++b) acc += p[b];
   return acc;
 }
 
@@ -239,27 +238,16 @@ __attribute__((target("avx2"))) void binFourAvx2(const cv::Mat& image, cv::Mat* 
 #undef SEMVS_LOAD16
 #endif
 
-template <class T>
-void binImpl(const cv::Mat& image, int k, cv::Mat* out) {
-  const int W = image.cols / k, H = image.rows / k;
-  out->create(H, W, CV_32F);  // no allocation when *out already has this size and type
+// Float frames (8-bit ones have their exact integer passes above); *out already sized.
+void binFloat(const cv::Mat& image, int k, cv::Mat* out) {
+  const int W = out->cols, H = out->rows;
   const float scale = 1.0f / static_cast<float>(k * k);
   if (k == 2) {  // the servo's case, kept simple enough to vectorize
     for (int i = 0; i < H; ++i) {
-      const T* p0 = image.ptr<T>(2 * i);
-      const T* p1 = image.ptr<T>(2 * i + 1);
+      const float* p0 = image.ptr<float>(2 * i);
+      const float* p1 = image.ptr<float>(2 * i + 1);
       float* o = out->ptr<float>(i);
-      for (int j = 0; j < W; ++j)
-        o[j] = 0.25f * (static_cast<float>(p0[2 * j]) + static_cast<float>(p0[2 * j + 1]) +
-                        static_cast<float>(p1[2 * j]) + static_cast<float>(p1[2 * j + 1]));
-    }
-    return;
-  }
-  if (k == 1) {  // level 0: a conversion to float (what the general loop gives: 0 + p, times 1)
-    for (int i = 0; i < H; ++i) {
-      const T* p = image.ptr<T>(i);
-      float* o = out->ptr<float>(i);
-      for (int j = 0; j < W; ++j) o[j] = static_cast<float>(p[j]);
+      for (int j = 0; j < W; ++j) o[j] = 0.25f * (p0[2 * j] + p0[2 * j + 1] + p1[2 * j] + p1[2 * j + 1]);
     }
     return;
   }
@@ -268,7 +256,7 @@ void binImpl(const cv::Mat& image, int k, cv::Mat* out) {
   for (int i = 0; i < H; ++i) {
     float* o = out->ptr<float>(i);
     for (int a = 0; a < k; ++a) {
-      const T* p = image.ptr<T>(i * k + a);
+      const float* p = image.ptr<float>(i * k + a);
       if (a == 0) {
         for (int j = 0; j < W; ++j) o[j] = blockSum(p + j * k, k);
       } else {
@@ -289,16 +277,14 @@ void binImage(const cv::Mat& image, int levels, cv::Mat* out) {
   const int k = 1 << levels;
   if (image.cols < k || image.rows < k) throw Error("binImage: the image is smaller than one block");
   if (out->data == image.data) throw Error("binImage: in-place binning is not supported");
-  if (image.depth() == CV_8U && k > 1) {
-    out->create(image.rows / k, image.cols / k, CV_32F);  // no allocation when *out has this size and type
+  // No allocation below when *out already has the output's size and type.
+  if (k == 1) return image.convertTo(*out, CV_32F);  // level 0: an exact conversion (a copy for float)
+  out->create(image.rows / k, image.cols / k, CV_32F);
+  if (image.depth() != CV_8U) return binFloat(image, k, out);
 #if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
-    if (k == 4 && hasAvx2()) return binFourAvx2(image, out);
+  if (k == 4 && hasAvx2()) return binFourAvx2(image, out);
 #endif
-    binEightBit(image, k, out);
-  } else if (image.depth() == CV_8U) {
-    binImpl<unsigned char>(image, k, out);
-  } else
-    binImpl<float>(image, k, out);
+  binEightBit(image, k, out);
 }
 
 double focusErrorFromWobble(const DefocusMeasures& plus, const DefocusMeasures& minus, const BeamModel& beam,
