@@ -132,7 +132,7 @@ __attribute__((target_clones("avx2", "default")))
 #endif
 void rowMomentsWithGradient(const float* c, const float* ref, const float* dgx, const float* dgy,
                             const double* xs, int w, std::ptrdiff_t stride, float px, float py,
-                            GradientSource src, double* gx, double* gy, double* out) {
+                            GradientSource src, double* gx, double* gy, RowMoments* out) {
   if (src == GradientSource::kDesired) {
     for (int j = 0; j < w; ++j) gx[j] = dgx[j], gy[j] = dgy[j];
   } else if (src == GradientSource::kCurrent) {
@@ -156,8 +156,9 @@ void rowMomentsWithGradient(const float* c, const float* ref, const float* dgx, 
     const double a = gxv * e, b = gyv * e;
     ex0 += a, ex1 += a * x, ey0 += b, ey1 += b * x, ee += e * e;
   }
-  const double sums[14] = {xx0, xx1, xx2, xy0, xy1, xy2, yy0, yy1, yy2, ex0, ex1, ey0, ey1, ee};
-  for (int k = 0; k < 14; ++k) out[k] = sums[k];
+  out->xx0 = xx0, out->xx1 = xx1, out->xx2 = xx2, out->xy0 = xy0, out->xy1 = xy1, out->xy2 = xy2;
+  out->yy0 = yy0, out->yy1 = yy1, out->yy2 = yy2, out->ex0 = ex0, out->ex1 = ex1, out->ey0 = ey0;
+  out->ey1 = ey1, out->ee = ee, out->n = w;
 }
 
 // The kernel cv::GaussianBlur(Size(0, 0), sigma) takes for a float image: 8 sigma + 1 taps, rounded to odd.
@@ -384,17 +385,13 @@ void PhotometricReference::accumulateParallelGeneric(const cv::Mat& cur,
     RowMoments r;
     const float px = static_cast<float>(camera_.px), py = static_cast<float>(camera_.py);
     if (!mk) {
-      double s[14];
       rowMomentsWithGradient(c, ref, dgx, dgy, xs_.data(), w, stride, px, py, src, row_gx_.data(),
-                             row_gy_.data(), s);
-      r.xx0 = s[0], r.xx1 = s[1], r.xx2 = s[2], r.xy0 = s[3], r.xy1 = s[4], r.xy2 = s[5];
-      r.yy0 = s[6], r.yy1 = s[7], r.yy2 = s[8], r.ex0 = s[9], r.ex1 = s[10], r.ey0 = s[11], r.ey1 = s[12];
-      r.ee = s[13], r.n = w;
+                             row_gy_.data(), &r);
       m.addRow(r, ys_[i], true);
       continue;
     }
     for (int j = 0; j < w; ++j) {
-      if (mk && !mk[j]) continue;
+      if (!mk[j]) continue;
       double gxv, gyv;
       if (src == GradientSource::kDesired) {
         gxv = dgx[j], gyv = dgy[j];
