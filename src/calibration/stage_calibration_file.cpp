@@ -118,6 +118,10 @@ StageCalibrationFile loadStageCalibration(const std::string& path) {
   if (root["depth_source"]) {
     if (!root["depth_source"].IsScalar()) throw Error(path + ": key depth_source must be a word");
     f.depth_source = root["depth_source"].Scalar();
+    // Printable ASCII only: a control byte or a byte of another encoding does not come back the same
+    // through the YAML writer (found by tests/fuzz/stage_calibration_fuzz.cpp).
+    for (const char c : f.depth_source)
+      if (c < 0x20 || c > 0x7e) throw Error(path + ": key depth_source must be printable ASCII text");
   }
   return f;
 }

@@ -159,6 +159,10 @@ TEST(StageCalibrationFile, BadValuesAreOneLineNamingTheFileAndTheKey) {
        "key views must be a whole number"},
       {"sem_from_stage_base: [0, 0, 0.005, 180, 0, 0]\n" + good_std + "extra: 1\n", "unknown key extra"},
       {good_std, "missing key sem_from_stage_base"},
+      // A control byte and bytes of another encoding (a fuzzer's finding: they did not come back the same).
+      {"sem_from_stage_base: [0, 0, 0.005, 180, 0, 0]\n" + good_std +
+           "depth_source: \"auto\\x1a\\x8bfocus\"\n",
+       "key depth_source must be printable ASCII text"},
   };
   int i = 0;
   for (const auto& [text, expected] : stage_cases) {
