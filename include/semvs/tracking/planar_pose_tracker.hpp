@@ -1,0 +1,94 @@
+#pragma once
+// 6-DoF tracking of a planar sample in the SEM without moving the stage (docs/tracking.md, "6-DoF tracking of
+// a planar sample"; Cui & Marchand, "Visual tracking and pose estimation in SEM", list it as future work).
+//
+// Under parallel projection the image of a plane is an affine image of its texture, so a frame tells the
+// sample's x, y, rz and, once the sample is tilted, rx and ry (a tilt change stretches or shears the image by
+// the sine of the tilt); depth moves nothing and comes from the particle filter (setDepth). Each frame:
+//  1. the template tracker (template_tracker.hpp) registers the template rigidly with its relative blur,
+//  which
+//     moves the last pose in x, y, rz by what the rigid warp moved (the wide convergence of its pyramid);
+//  2. Gauss-Newton on the photometric feature the servo uses (features/photometric.hpp, Collewet and
+//     Marchand): the frame is resampled into the first frame's geometry through the current pose, so that
+//     e = W - I* with the first frame's interaction (constant: inverse compositional), and the camera
+//     displacement d that cancels e updates the pose, cMo <- cMo oMc* exp(d) c*Mo. The rows of x, y, the
+//     tilts and rz are solved (5x5); the rotations turn about the sample point on the optical axis of c*,
+//     where they are least coupled to the translations. The frame or the reference is blurred by the
+//     tracker's relative blur first, as the template tracker's own model does.
+// An SEM scans line by line while the sample moves: a speed of 20 um/s over a 95 ms frame shears the image
+// by 0.02 px per line, which a tilt of 5 deg would read as a ry change of degrees. With `scan_motion` on, the
+// pose is that of the middle of the scan and each line is resampled where the sample was when it was scanned,
+// at the velocity of the last two poses (the first frame is taken with the sample at rest).
+
+#include "semvs/camera/camera_model.hpp"
+#include "semvs/tracking/template_tracker.hpp"
+
+#include <visp3/core/vpHomogeneousMatrix.h>
+
+#include <Eigen/Core>
+#include <opencv2/core/mat.hpp>
+
+#include <memory>
+#include <string>
+
+namespace semvs {
+
+struct PlanarPoseTrackerOptions {
+  TemplateTrackerOptions rigid;  // the first step (and the relative blur)
+  int max_iterations = 20;       // Gauss-Newton steps per frame
+  double convergence_px = 1e-3;  // a step moving every template corner less than this ends them
+  // Gaussian smoothing (px) of the reference and of the resampled frame: the photometric error's domain
+  // and its sensitivity to the scan noise.
+  double smoothing_sigma = 1.0;
+  bool scan_motion = true;  // resample each line at the sample's pose when it was scanned
+  // A step larger than this (px at a template corner) is a divergence: the frame is lost.
+  double max_step_px = 20;
+  void validate() const;  // throws semvs::Error naming the bad field
+};
+
+struct PlanarPoseResult {
+  // DoF order of `covariance`: x, y, z (m), rx, ry, rz (rad), the twist of the sample's pose at c*'s optical
+  // axis; the z row is the depth given to setDepth() (zero when none was given).
+  TrackStatus status = TrackStatus::kLost;
+  vpHomogeneousMatrix cMo;  // the sample in the SEM frame, at the middle of the frame's scan
+  Eigen::Matrix<double, 6, 6> covariance = Eigen::Matrix<double, 6, 6>::Zero();
+  TrackResult rigid;         // what the template tracker found
+  int iterations = 0;        // Gauss-Newton steps
+  double residual_rms = 0;   // grey levels, final photometric error
+  bool depth_given = false;  // z is the one of setDepth() (else the first frame's)
+  bool ok() const { return status == TrackStatus::kTracked || status == TrackStatus::kNotConverged; }
+  std::string summary() const;
+};
+
+class PlanarPoseTracker {
+ public:
+  // camera: the SEM's parallel camera, of the frames' size.
+  explicit PlanarPoseTracker(const CameraModel& camera, const PlanarPoseTrackerOptions& options = {});
+  ~PlanarPoseTracker();
+  PlanarPoseTracker(PlanarPoseTracker&&) noexcept;
+  PlanarPoseTracker& operator=(PlanarPoseTracker&&) noexcept;
+
+  // The first frame (CV_8U, the camera's size, the sample at rest), its scan times, the template's
+  // rectangle, and the sample's pose cMo in it (a lab knows it from the stage: its tilt is what makes rx and
+  // ry visible). Throws semvs::Error on a frame of another size, a plane seen edge-on, or a rectangle the
+  // template tracker refuses.
+  void initialize(const cv::Mat& first, double scan_start, double timestamp, const cv::Rect& rect,
+                  const vpHomogeneousMatrix& cMo);
+
+  // scan_start, timestamp: the frame's scan times (Frame::scan_start, Frame::timestamp), seconds.
+  PlanarPoseResult track(const cv::Mat& frame, double scan_start, double timestamp);
+
+  // The depth of the sample at the template centre along the optical axis (metres, the z of that point in
+  // the SEM frame), e.g. the particle filter's: the pose's z follows it from the next track() on, and its
+  // variance is the covariance's z entry. Parallel projection cannot see z: the images never move it.
+  void setDepth(double z, double z_std);
+
+  const PlanarPoseTrackerOptions& options() const;
+  const TemplateTracker& rigidTracker() const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace semvs
