@@ -105,9 +105,14 @@ void HybridServoOptions::validate() const {
   if (!(depth_filter >= 0 && depth_filter <= 1))
     bad("depth_filter: must be in [0, 1] (0: from the measured noise)");
   if (!(depth_min_filter > 0 && depth_min_filter <= 1)) bad("depth_min_filter: must be in (0, 1]");
+  if (!(depth_least_filter > 0 && depth_least_filter <= depth_min_filter))
+    bad("depth_least_filter: must be in (0, depth_min_filter]");
+  if (!(max_depth_mean_std > 0)) bad("max_depth_mean_std: must be positive");
   if (!(converge_k >= 0)) bad("converge_k: must be >= 0");
   if (depth_response_frames < 2) bad("depth_response_frames: must be >= 2");
   if (!(max_goal_depth_std >= 0)) bad("max_goal_depth_std: must be >= 0");
+  if (max_goal_frames < 1) bad("max_goal_frames: must be >= 1");
+  if (!(extra_goal_depth_std > 0)) bad("extra_goal_depth_std: must be positive");
   if (!(response_stop_snr >= kMinResponseSnr)) bad("response_stop_snr: must be >= 4");
   if (!(response_stop_goal_std > 0)) bad("response_stop_goal_std: must be positive");
   if (!(converge_depth > 0)) bad("converge_depth: must be positive");
@@ -209,6 +214,9 @@ struct ResponseNeed {
   bool noise = true;     // all five working distances: the pair std may still matter to the loop
   bool response = true;  // W +- 2 wobble and W
   bool goal = true;      // W +- wobble
+  // W +- wobble after the depth_response_frames rounds: the goal f^* is still too noisy to converge on
+  // (above extra_goal_depth_std), and fewer than max_goal_frames a side were scanned.
+  bool more_goal = false;
 };
 ResponseNeed responseNeed(const LevelAccumulators& g, double wobble, const HybridServoOptions& o) {
   const std::vector<DesiredView::LevelSharpness> levels = levelSharpness(g, wobble);
@@ -240,6 +248,8 @@ ResponseNeed responseNeed(const LevelAccumulators& g, double wobble, const Hybri
   need.noise = o.converge_k > 0 && upper * o.converge_k * std::sqrt(a_min) > o.converge_depth;
   need.response = -ls.response < o.response_stop_snr * ls.response_std;
   need.goal = goalDepthStd(ls) > o.response_stop_goal_std;
+  need.more_goal = goalDepthStd(ls) > o.extra_goal_depth_std &&
+                   std::min(ls.frames_plus, ls.frames_minus) < o.max_goal_frames;
   return need;
 }
 
@@ -314,9 +324,14 @@ Status acquireDesired(Microscope& sem, const HybridServoOptions& options, int fr
   // at +- wobble for f^*. In rounds of one frame per working distance, while the chosen level needs them.
   const bool response = result && options.measure_depth_response && frames > 1;
   int response_frames = 0;
-  for (int round = 0; response && result && round < options.depth_response_frames; ++round) {
+  // Past those rounds (adaptive_response_frames), W +- wobble alone while the goal f^* is too noisy to
+  // converge on: its std falls as 1 / sqrt(frames), and the loop cannot average it away.
+  for (int round = 0; response && result; ++round) {
+    const bool extra = round >= options.depth_response_frames;
+    if (extra && !options.adaptive_response_frames) break;
     ResponseNeed need;
     if (options.adaptive_response_frames) need = responseNeed(g, wobble, options);
+    if (extra) need.noise = need.response = false, need.goal = need.more_goal;
     if (!need.noise && !need.response && !need.goal) break;
     for (int j = 2; j >= -2; --j) {
       if (!need.noise && !(std::abs(j) == 1 ? need.goal : need.response)) continue;
@@ -356,6 +371,8 @@ DepthFeatureOptions HybridServoOptions::depthFeature() const {
   // The running mean's std that makes k std equal to the tolerance: the tolerance then stays the band
   // wherever the noise allows it.
   o.filter_target_std = converge_depth / (converge_k > 0 ? converge_k : 2.0);
+  o.max_steady_std = max_depth_mean_std;
+  o.least_filter = depth_least_filter;
   return o;
 }
 
@@ -413,6 +430,7 @@ DepthFeature HybridServo::makeDepthFeature(const DesiredView& d) {
   // and the model's gain error: the tolerance alone applies to the depth, as before.
   depth_std_known_ = false;
   depth_unmeasured_ = false;
+  depth_noise_measured_ = false;
   goal_depth_std_ = 0;
   // The far estimate's noise at the goal from the references' scatter of G_far: where one far pair scatters
   // by about far_switch (500x), it may take over only beyond far_switch_k of its std.
@@ -465,6 +483,7 @@ DepthFeature HybridServo::makeDepthFeature(const DesiredView& d) {
     return withFarNoise(DepthFeature(d.image_plus, d.image_minus, d.plus, d.minus, d.wobble, beam_, o));
   }
   depth_std_known_ = goal_depth_std_ <= options_.max_goal_depth_std;
+  depth_noise_measured_ = true;
   best.setPriorErrorStd(best_std);
   best.preferPrior(true);
   return withFarNoise(std::move(best));
@@ -863,9 +882,16 @@ ServoSummary HybridServo::run(const std::function<void(const ServoIteration&)>& 
     // The depth band widens with the running mean's steady std (errorStd sqrt(weight)), not with the larger
     // one of a mean that still holds its first pairs: carried with the stage's motion those are unbiased, but
     // a band of 2 of their std let Solvay starts stop 1.2 to 1.7 um off after 23 iterations.
+    // Where the desired view measured the depth's noise, the depth converges only where the goal f^* and the
+    // running mean are both precise enough (max_goal_depth_std, max_depth_mean_std): on the sparse texture
+    // the band stayed converge_depth over a goal 0.8 um and a mean 0.9 um noisy, and 16 of 20 starts stopped
+    // as converged 1.1 to 3.4 um off.
+    const bool depth_precise =
+        !depth_noise_measured_ ||
+        (depth_std_known_ && depth_.steadyFilteredStd() <= options_.max_depth_mean_std * (1 + 1e-9));
     const bool depth_ok =
         options_.law != ServoLaw::kHybrid ||
-        (!depth_unmeasured_ && depth_.filteredValid() &&
+        (!depth_unmeasured_ && depth_precise && depth_.filteredValid() &&
          (!depth_std_known_ || depth_.filteredStd() <= kSettledMeanStd * depth_.steadyFilteredStd()) &&
          within(depth_.filteredError(), options_.converge_depth,
                 depth_std_known_ ? depth_.steadyFilteredStd() : 0.0));
@@ -909,6 +935,11 @@ ServoSummary HybridServo::run(const std::function<void(const ServoIteration&)>& 
                 "no convergence within " + std::to_string(options_.max_iterations) + " iterations" +
                     (depth_unmeasured_ && options_.law == ServoLaw::kHybrid
                          ? " (the depth response to the focus was not measurable on the desired view)"
+                     : depth_noise_measured_ && options_.law == ServoLaw::kHybrid && !depth_std_known_
+                         ? " (the desired view's goal depth is too noisy to converge on)"
+                     : depth_noise_measured_ && options_.law == ServoLaw::kHybrid &&
+                             depth_.steadyFilteredStd() > options_.max_depth_mean_std * (1 + 1e-9)
+                         ? " (the depth estimate is too noisy to converge on)"
                          : ""));
 }
 

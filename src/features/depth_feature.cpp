@@ -19,6 +19,8 @@ void DepthFeatureOptions::validate() const {
     throw Error("DepthFeatureOptions.filter: must be in [0, 1] (0: from the measured noise)");
   if (!(filter_target_std > 0)) throw Error("DepthFeatureOptions.filter_target_std: must be positive");
   if (!(min_filter > 0 && min_filter <= 1)) throw Error("DepthFeatureOptions.min_filter: must be in (0, 1]");
+  if (!(max_steady_std >= 0)) throw Error("DepthFeatureOptions.max_steady_std: must be >= 0");
+  if (!(least_filter > 0)) throw Error("DepthFeatureOptions.least_filter: must be positive");
   if (!(noise_rate > 0 && noise_rate <= 1)) throw Error("DepthFeatureOptions.noise_rate: must be in (0, 1]");
   if (!(far_switch_k >= 0)) throw Error("DepthFeatureOptions.far_switch_k: must be >= 0");
   if (far_confirm < 1 || far_confirm > 100)
@@ -59,6 +61,7 @@ void DepthFeature::reset() {
   last_parity_ = 0;
   far_run_ = 0;
   have_error_ = have_filtered_ = false;
+  filtered_pairs_ = 0;
   change_square_ = 0;
   changes_ = 0;
   noise_square_ = 0;
@@ -89,7 +92,12 @@ double DepthFeature::filterWeight() const {
   const double s = errorStd();
   if (!(s > 0)) return 1.0;
   const double r = options_.filter_target_std / s;
-  return std::clamp(r * r, options_.min_filter, 1.0);
+  double floor = options_.min_filter;
+  if (options_.max_steady_std > 0) {
+    const double q = options_.max_steady_std / s;
+    floor = std::clamp(q * q, std::min(options_.least_filter, options_.min_filter), options_.min_filter);
+  }
+  return std::clamp(r * r, floor, 1.0);
 }
 
 double DepthFeature::filteredStd() const {
@@ -152,7 +160,16 @@ bool DepthFeature::update(const cv::Mat& frame, int parity) {
     if (std::isfinite(e)) {
       // The weight is the one the noise measured so far sets, before this pair's change enters it: the
       // running mean's std (filteredStd) is then that of the weights actually used.
-      const double a = have_filtered_ ? filterWeight() : 1.0;
+      // Where the weight's floor was lowered below min_filter (max_steady_std), the first 1 / weight pairs
+      // are averaged equally (weight 1 / n): the first pair's weight 1 would otherwise decay only as
+      // (1 - a)^n, and at a weight of 0.01 the mean would need about 260 pairs to settle (filteredStd within
+      // 1.25 of steadyFilteredStd) instead of about 130, more than the loop's budget left after the approach.
+      // Not above min_filter: with the equal start on every sample (and max_steady_std 0.4 um) the bank's
+      // Solvay and Klimt starts stopped earlier and less precisely (19 and 18 of 20 within the tolerances,
+      // against 20 and 19).
+      double a = have_filtered_ ? filterWeight() : 1.0;
+      if (have_filtered_ && options_.filter == 0 && a < options_.min_filter)
+        a = std::max(a, 1.0 / (filtered_pairs_ + 1));
       if (have_error_) {
         const double d2 = (e - error_) * (e - error_);
         const double fixed = options_.filter > 0 ? options_.filter : 0.3;
@@ -167,6 +184,7 @@ bool DepthFeature::update(const cv::Mat& frame, int parity) {
       have_error_ = true;
       filtered_ = have_filtered_ ? (1 - a) * filtered_ + a * e : e;
       have_filtered_ = true;
+      ++filtered_pairs_;
       w_adjacent_ = (1 - a) * (1 - a) * w_adjacent_ + (1 - a) * w_last_ * a;
       w_square_ = (1 - a) * (1 - a) * w_square_ + a * a;
       w_last_ = a;

@@ -115,6 +115,12 @@ struct HybridServoOptions {
   // [depth_min_filter, 1]; docs/servo.md, "Stop rules from the measured uncertainty").
   double depth_filter = 0;
   double depth_min_filter = 0.04;
+  // Where depth_min_filter would hold the running mean's steady std (errorStd sqrt(weight)) above
+  // max_depth_mean_std, the weight's floor is lowered to what brings it there, down to depth_least_filter.
+  // Beyond that the depth does not converge: on the bank's sparse texture one pair scatters by 4.5 um, and
+  // at 0.04 the mean's 0.9 um std let 16 of 20 starts stop as converged 1.1 to 3.4 um off (docs/servo.md).
+  double max_depth_mean_std = 0.5e-6;
+  double depth_least_filter = 0.005;
   double wobble = 8e-6;  // metres of working distance either side of W (<= DOF / 4)
   // Far from the desired depth the precise estimate (slope from the desired pair) saturates; a second
   // one on the frame binned 2^depth_far_level and smoothed, with each pair's own slope, stays monotonic.
@@ -142,9 +148,15 @@ struct HybridServoOptions {
   bool adaptive_response_frames = true;
   double response_stop_snr = 20;
   double response_stop_goal_std = 0.15e-6;  // metres
-  // A level whose goal f^* (from the desired frames' G means) is predicted noisier than this gets no wider
-  // depth band than converge_depth: the loop cannot average that bias away (docs/servo.md).
+  // A level whose goal f^* (from the desired frames' G means) is predicted noisier than this does not
+  // converge in depth: the loop cannot average that bias away (docs/servo.md). Before, its band stayed
+  // converge_depth, and on the sparse texture (f^* std 0.8 .. 1.2 um from 31 frames a side) runs stopped on a
+  // mean within 0.3 um of a goal that was itself 1 .. 2 um off. To reach it, acquireDesired scans more
+  // frames at W +- wobble alone after the depth_response_frames rounds, while its std is above
+  // extra_goal_depth_std, up to max_goal_frames a side.
   double max_goal_depth_std = 0.6e-6;
+  double extra_goal_depth_std = 0.3e-6;
+  int max_goal_frames = 256;
 
   double max_linear_speed = 100e-6;  // m/s, besides the stage's own limits
   double max_angular_speed = 0.05;   // rad/s
@@ -337,6 +349,9 @@ class HybridServo {
   // estimate's scale is unknown, and the loop does not declare convergence.
   bool depth_unmeasured_ = false;
   double goal_depth_std_ = 0;  // metres: the predicted std of f^* (a bias of the whole run)
+  // true: the depth level was chosen on the desired view's measured noise (its goal f^* std and pair std
+  // known): the depth converges only where both allow it (max_goal_depth_std, max_depth_mean_std).
+  bool depth_noise_measured_ = false;
 };
 
 }  // namespace semvs

@@ -38,6 +38,12 @@ struct DepthFeatureOptions {
   double filter = 0;
   double filter_target_std = 0.15e-6;  // metres
   double min_filter = 0.04;
+  // Where min_filter would hold the running mean's steady std (errorStd sqrt(weight)) above this, the
+  // weight's floor is lowered to what brings it there, down to least_filter (max_steady_std 0: min_filter
+  // always). A noisier sample is averaged over more pairs instead of converging on a mean as noisy as the
+  // tolerance; with a floor so lowered the first 1 / weight pairs are averaged equally (update()).
+  double max_steady_std = 0;
+  double least_filter = 0.005;
   // Weight of the newest squared change of e in the running noise estimate (after the first 1/noise_rate
   // changes, which are averaged equally).
   double noise_rate = 0.1;
@@ -136,6 +142,7 @@ class DepthFeature {
   int last_parity_ = 0;
   int far_run_ = 0;  // successive pairs whose far estimate is beyond farSwitch(), signed by its side
   bool have_error_ = false, have_filtered_ = false;
+  int filtered_pairs_ = 0;  // pairs in the running mean
   double error_ = 0, filtered_ = 0, focus_error_ = 0;
   double change_square_ = 0;  // running mean of (e - e_previous)^2 (with options_.filter: equations())
   int changes_ = 0;
