@@ -12,19 +12,34 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <deque>
 #include <sstream>
+#include <vector>
 
 namespace semvs {
 
 namespace {
 
-// The rows of the feature's 6-DoF twist the images carry under parallel projection: all but vz.
-constexpr std::array<int, 5> kSeen = {0, 1, 3, 4, 5};
+// Parameters of one solve: the feature's twist (vx, vy, vz, wx, wy, wz; vz unseen under parallel
+// projection) and the sample's velocity during the scan (vx, vy, m/s).
+constexpr int kParams = 8;
+using Matrix8 = Eigen::Matrix<double, kParams, kParams>;
+using Vector8 = Eigen::Matrix<double, kParams, 1>;
+// What is free: the provisional solve holds the tilts, the final one the velocity.
+constexpr std::array<int, 5> kProvisional = {0, 1, 5, 6, 7};
+constexpr std::array<int, 3> kProvisionalNoScan = {0, 1, 5};  // without the scan model: no velocity
+constexpr std::array<int, 5> kFinal = {0, 1, 3, 4, 5};
 
 vpHomogeneousMatrix translationZ(double z) {
   vpHomogeneousMatrix M;
   M[2][3] = z;
   return M;
+}
+
+Eigen::Vector3d transform(const vpHomogeneousMatrix& M, const Eigen::Vector3d& X) {
+  return {M[0][0] * X.x() + M[0][1] * X.y() + M[0][2] * X.z() + M[0][3],
+          M[1][0] * X.x() + M[1][1] * X.y() + M[1][2] * X.z() + M[1][3],
+          M[2][0] * X.x() + M[2][1] * X.y() + M[2][2] * X.z() + M[2][3]};
 }
 
 // Bilinear interpolation of a CV_32F image, coordinates clamped to its pixel centres.
@@ -39,10 +54,37 @@ double bilinear(const cv::Mat& image, double u, double v) {
   return (1 - fy) * ((1 - fx) * a[0] + fx * a[1]) + fy * ((1 - fx) * b[0] + fx * b[1]);
 }
 
-Eigen::Vector3d transform(const vpHomogeneousMatrix& M, const Eigen::Vector3d& X) {
-  return {M[0][0] * X.x() + M[0][1] * X.y() + M[0][2] * X.z() + M[0][3],
-          M[1][0] * X.x() + M[1][1] * X.y() + M[1][2] * X.z() + M[1][3],
-          M[2][0] * X.x() + M[2][1] * X.y() + M[2][2] * X.z() + M[2][3]};
+// The smallest rotation (SEM frame) that turns the sample normal of `from` onto the one of `to`.
+vpRotationMatrix tiltBetween(const vpHomogeneousMatrix& from, const vpHomogeneousMatrix& to) {
+  const Eigen::Vector3d a(from[0][2], from[1][2], from[2][2]), b(to[0][2], to[1][2], to[2][2]);
+  const Eigen::Vector3d axis = a.cross(b);
+  const double s = axis.norm(), angle = std::atan2(s, a.dot(b));
+  if (s < 1e-15) return vpRotationMatrix();
+  return vpRotationMatrix(vpThetaUVector(axis.x() / s * angle, axis.y() / s * angle, axis.z() / s * angle));
+}
+
+// M turned by R about `point` (SEM frame).
+vpHomogeneousMatrix turnedAbout(const vpHomogeneousMatrix& M, const vpRotationMatrix& R,
+                                const Eigen::Vector3d& point) {
+  vpHomogeneousMatrix turn, to_origin, back;
+  turn.insert(R);
+  to_origin[0][3] = -point.x(), to_origin[1][3] = -point.y(), to_origin[2][3] = -point.z();
+  back[0][3] = point.x(), back[1][3] = point.y(), back[2][3] = point.z();
+  return back * turn * to_origin * M;
+}
+
+// The derivative at t = 0 of the least-squares polynomial (cubic at most, of degree n - 2 for n points)
+// through (t_i, p_i).
+Eigen::Vector2d slopeAtZero(const std::vector<double>& t, const std::vector<Eigen::Vector2d>& p) {
+  const int n = static_cast<int>(t.size()), degree = std::min(3, n - 2 < 1 ? 1 : n - 2);
+  Eigen::MatrixXd A(n, degree + 1);
+  Eigen::MatrixXd b(n, 2);
+  for (int i = 0; i < n; ++i) {
+    for (int j = 0; j <= degree; ++j) A(i, j) = std::pow(t[i], j);
+    b.row(i) = p[i].transpose();
+  }
+  const Eigen::MatrixXd c = A.colPivHouseholderQr().solve(b);
+  return c.row(1).transpose();
 }
 
 }  // namespace
@@ -55,16 +97,21 @@ void PlanarPoseTrackerOptions::validate() const {
   if (max_iterations < 1 || max_iterations > 1000) bad("max_iterations", "must be in [1, 1000]");
   if (!(convergence_px > 0 && convergence_px < 1)) bad("convergence_px", "must be in (0, 1)");
   if (!(smoothing_sigma >= 0 && smoothing_sigma <= 8)) bad("smoothing_sigma", "must be in [0, 8] px");
+  if (smoother_lag < 0 || smoother_lag > 2) bad("smoother_lag", "must be 0, 1 or 2 frames");
+  if (!(velocity_step > 0 && velocity_step < 1)) bad("velocity_step", "must be in (0, 1) m/s");
   if (!(max_step_px > 0 && max_step_px <= 1000)) bad("max_step_px", "must be in (0, 1000] px");
+  if (!(max_residual_ratio > 1)) bad("max_residual_ratio", "must be > 1");
 }
 
 std::string PlanarPoseResult::summary() const {
   const vpTranslationVector t = cMo.getTranslationVector();
   const vpRxyzVector r(cMo.getRotationMatrix());
   std::ostringstream out;
-  out << toString(status) << ": x " << t[0] * 1e6 << " um, y " << t[1] * 1e6 << " um, z " << t[2] * 1e6
-      << " um, rxyz " << r[0] * 180 / M_PI << ", " << r[1] * 180 / M_PI << ", " << r[2] * 180 / M_PI
-      << " deg; " << iterations << " steps, residual " << residual_rms << " grey levels";
+  out << "frame " << frame << (final ? "" : " (provisional)") << ", " << toString(status) << ": x "
+      << t[0] * 1e6 << " um, y " << t[1] * 1e6 << " um, z " << t[2] * 1e6 << " um, rxyz " << r[0] * 180 / M_PI
+      << ", " << r[1] * 180 / M_PI << ", " << r[2] * 180 / M_PI << " deg; velocity " << velocity.x() * 1e6
+      << ", " << velocity.y() * 1e6 << " um/s; " << iterations << " steps, residual " << residual_rms
+      << " grey levels";
   return out.str();
 }
 
@@ -72,22 +119,43 @@ struct PlanarPoseTracker::Impl {
   CameraModel camera;
   PlanarPoseTrackerOptions options;
   TemplateTracker rigid;
-  cv::Rect rect, ext;  // the template, and the region resampled around it (the smoothing's reach)
+  cv::Rect rect;
   Eigen::Vector2d c0;
   // c*: the first frame's camera; c' is c* moved along its axis to the sample plane at the template
-  // centre, the frame whose twist the feature solves (the rotations least coupled to the translations).
+  // centre, the frame whose twist is solved (the rotations least coupled to the translations).
   vpHomogeneousMatrix cpMo, oMcp;
   DepthPlane plane;   // the sample plane in c'
   cv::Mat reference;  // CV_32F first frame
-  PhotometricReference feature;
-  double feature_variance = -1;  // the reference blur the feature was built with (px^2), -1: none yet
-  cv::Mat frame_f32, frame_smoothed, warped, blur_tmp, blur_out, ref_blurred;
-  vpHomogeneousMatrix cMo;  // the last good pose, at the middle of its scan (t_mid)
-  double t_mid = 0;
-  vpColVector velocity = vpColVector(6, 0.0);  // twist of the sample in c (m/s, rad/s): cMo(t) = exp cMo
-  Eigen::Vector3d oCentre;                     // the sample point under the template centre
+  // The reference over the template, smoothed, and the photometric
+  // feature's interaction rows there (features/photometric.hpp), row-major over the rectangle.
+  std::vector<float> ref_values, rows;
+  cv::Mat frame_f32, blur_tmp, ref_blurred;
+  Eigen::Vector3d oCentre;  // the sample point under the template centre
   bool depth_given = false;
   double depth = 0, depth_std = 0;
+
+  struct Frame {
+    int index = 0;
+    cv::Mat smoothed;
+    double scan_start = 0, timestamp = 0, mid = 0;
+    vpColVector twist = vpColVector(6, 0.0);  // of the sample in c during the scan (m/s, rad/s)
+    PlanarPoseResult provisional;
+    vpRotationMatrix corrected;  // the tilt corrections applied to the predictions up to this frame's
+  };
+  std::deque<Frame> pending;             // waiting for their final solve
+  std::vector<double> times;             // mid-scan times of the frames, the reference first
+  std::vector<Eigen::Vector2d> centres;  // their template-centre positions (nan: lost)
+  vpHomogeneousMatrix last_pose;         // the last provisional pose
+  // The final solves' tilt corrections: all of them applied to the predictions so far, and the part of the
+  // last one the next prediction still has to apply (a final solve measures the tilt against a provisional
+  // frame that may not have had the corrections since).
+  vpRotationMatrix corrected, correction;
+  vpColVector last_twist = vpColVector(6, 0.0);
+  double last_mid = 0;
+  double residual_level = 0;  // grey levels: the running mean of the tracked frames' residuals
+  int frames = 0;
+  std::deque<PlanarPoseResult> finals;
+  std::vector<cv::Mat> spare;  // smoothed-frame buffers for reuse
 
   Eigen::Vector2d project(const vpHomogeneousMatrix& M, const Eigen::Vector3d& X) const {
     return camera.project(transform(M, X));
@@ -97,65 +165,181 @@ struct PlanarPoseTracker::Impl {
     const Eigen::Vector2d xy = camera.backProject({u, v});
     return {xy.x(), xy.y(), plane.depth(xy.x(), xy.y(), CameraModelKind::kParallel)};
   }
+  Eigen::Vector2d centreOf(const vpHomogeneousMatrix& M) const { return transform(M, oCentre).head<2>(); }
 
-  void buildFeature(double variance) {
-    const double total = options.smoothing_sigma * options.smoothing_sigma + std::max(variance, 0.0);
-    reference.copyTo(ref_blurred);
-    cv::Mat region = ref_blurred(ext);
-    blurVariance(reference(ext), total, &blur_tmp, &blur_out);
-    blur_out.copyTo(region);
+  void buildFeature() {
+    cv::Mat tmp;
+    blurVariance(reference, options.smoothing_sigma * options.smoothing_sigma, &tmp, &ref_blurred);
     PhotometricOptions o;
     o.gradient = GradientSource::kDesired;
     o.border = 3;
     o.roi = rect;
-    feature = PhotometricReference(ref_blurred, camera, plane, o);
-    feature_variance = variance;
-  }
-
-  // The frame resampled into the first frame's geometry over ext (bilinear in double: cv::remap rounds
-  // positions to 1/32 px, a step the tilts' 0.01 px signal cannot live with; the frame was smoothed before,
-  // so that bilinear resampling blurs it alike at every sub-pixel phase) (the rest of `warped` is unused):
-  // each line where the sample was, at pose M, when the scan reached it (scan_motion), then smoothed.
-  void resample(const vpHomogeneousMatrix& M, double scan_start, double timestamp) {
-    const vpHomogeneousMatrix McP = M * oMcp;
-    const double T = timestamp - scan_start, H = camera.height, mid = 0.5 * (scan_start + timestamp);
-    const bool scan = options.scan_motion && T > 0;
-    const Eigen::Vector3d v(velocity[0], velocity[1], velocity[2]), w(velocity[3], velocity[4], velocity[5]);
-    for (int r = 0; r < ext.height; ++r) {
-      float* out = warped.ptr<float>(ext.y + r) + ext.x;
-      for (int c = 0; c < ext.width; ++c) {
-        const Eigen::Vector3d X = transform(McP, planePoint(ext.x + c, ext.y + r));
-        Eigen::Vector2d u = camera.project(X);
-        if (scan) {
-          // The line v is scanned at scan_start + (v + 1/2) T / H; first order in the motion since mid:
-          // u(tau) = u + tau du, solved for the line it lands on.
-          const Eigen::Vector3d Xdot = v + w.cross(X);
-          const Eigen::Vector2d du = camera.project(X + Xdot) - u;  // affine: the image velocity
-          const double a = T / H, tau0 = scan_start + 0.5 * a - mid;
-          const double line = (u.y() + tau0 * du.y()) / (1 - a * du.y());
-          u += (tau0 + a * line) * du;
-        }
-        out[c] = static_cast<float>(bilinear(frame_smoothed, u.x(), u.y()));
-      }
+    const PhotometricReference feature(ref_blurred, camera, plane, o);
+    vpMatrix L;
+    vpColVector e;
+    feature.interaction(ref_blurred, &L, &e);
+    const cv::Rect region = feature.region();
+    if (region != rect) throw Error("PlanarPoseTracker: the template must lie 3 px inside the frame");
+    rows.resize(static_cast<size_t>(L.getRows()) * 6);
+    ref_values.resize(L.getRows());
+    for (unsigned k = 0; k < L.getRows(); ++k) {
+      for (int j = 0; j < 6; ++j) rows[6 * k + j] = static_cast<float>(L[k][j]);
+      const int y = rect.y + static_cast<int>(k) / rect.width, x = rect.x + static_cast<int>(k) % rect.width;
+      const auto I = [&](int dy, int dx) { return ref_blurred.at<float>(y + dy, x + dx); };
+      ref_values[k] = I(0, 0);
     }
   }
 
-  // The frame with the smoothing and, when it is sharper than the template, the relative blur.
-  void smoothFrame(const cv::Mat& frame, double variance) {
+  void smoothFrame(const cv::Mat& frame, cv::Mat* out) {
     frame.convertTo(frame_f32, CV_32F);
-    const double total = options.smoothing_sigma * options.smoothing_sigma + std::max(-variance, 0.0);
-    blurVariance(frame_f32, total, &blur_tmp, &frame_smoothed);
+    blurVariance(frame_f32, options.smoothing_sigma * options.smoothing_sigma, &blur_tmp, out);
+  }
+
+  // The normal equations of e = W - I* over the template, W the frame resampled into the first frame's
+  // geometry through pose M (bilinear in double: cv::remap rounds positions to 1/32 px, a step the tilts'
+  // 0.01 px signal cannot live with; the frame was smoothed before, so that bilinear resampling blurs it
+  // alike at every sub-pixel phase), each line where the sample was when the scan reached it at `twist`.
+  // Columns 0-5: the feature's rows (the first frame's gradient: constant, inverse compositional);
+  // 6, 7: the velocity, from the same gradient carried through the warp's local Jacobian.
+  void normalEquations(const Frame& f, const vpHomogeneousMatrix& M, const vpColVector& twist, Matrix8* H,
+                       Vector8* g, double* sse) const {
+    const vpHomogeneousMatrix McP = M * oMcp;
+    const double T = f.timestamp - f.scan_start, a = T / camera.height;
+    const bool scan = options.scan_motion && T > 0;
+    const double tau0 = f.scan_start + 0.5 * a - f.mid;
+    const Eigen::Vector3d v(twist[0], twist[1], twist[2]), w(twist[3], twist[4], twist[5]);
+    const Eigen::Vector3d Xc = transform(M, oCentre);
+    // B = A^-T, A = d(frame pixel) / d(first-frame pixel) at the template centre.
+    const Eigen::Vector2d u00 = camera.project(transform(McP, planePoint(c0.x(), c0.y())));
+    Eigen::Matrix2d A;
+    A.col(0) = camera.project(transform(McP, planePoint(c0.x() + 1, c0.y()))) - u00;
+    A.col(1) = camera.project(transform(McP, planePoint(c0.x(), c0.y() + 1))) - u00;
+    const Eigen::Matrix2d B = A.inverse().transpose();
+    H->setZero();
+    g->setZero();
+    *sse = 0;
+    double J[kParams];
+    J[2] = 0;
+    size_t k = 0;
+    for (int r = 0; r < rect.height; ++r)
+      for (int c = 0; c < rect.width; ++c, ++k) {
+        const Eigen::Vector3d X = transform(McP, planePoint(rect.x + c, rect.y + r));
+        Eigen::Vector2d u = camera.project(X);
+        double tau = 0;
+        if (scan) {
+          // The line v is scanned at scan_start + (v + 1/2) T / H; first order in the motion since mid:
+          // u(tau) = u + tau du, solved for the line it lands on.
+          const Eigen::Vector2d du =
+              camera.project(X + v + w.cross(X - Xc)) - u;  // affine: the image velocity
+          const double line = (u.y() + tau0 * du.y()) / (1 - a * du.y());
+          tau = tau0 + a * line;
+          u += tau * du;
+        }
+        const double e = bilinear(f.smoothed, u.x(), u.y()) - ref_values[k];
+        const float* L = &rows[6 * k];
+        J[0] = L[0], J[1] = L[1], J[3] = L[3], J[4] = L[4], J[5] = L[5];
+        const double gu = L[0] / camera.px, gv = L[1] / camera.py;  // grey levels per first-frame pixel
+        J[6] = tau * camera.px * (B(0, 0) * gu + B(0, 1) * gv);
+        J[7] = tau * camera.py * (B(1, 0) * gu + B(1, 1) * gv);
+        for (int i = 0; i < kParams; ++i) {
+          (*g)(i) += J[i] * e;
+          for (int j = i; j < kParams; ++j) (*H)(i, j) += J[i] * J[j];
+        }
+        *sse += e * e;
+      }
+    *H = H->selfadjointView<Eigen::Upper>();
   }
 
   // The largest move of a template corner between two poses, first-frame pixels.
-  double cornerMove(const vpHomogeneousMatrix& A, const vpHomogeneousMatrix& B) const {
+  double cornerMove(const vpHomogeneousMatrix& P, const vpHomogeneousMatrix& Q) const {
     double worst = 0;
     for (int k = 0; k < 4; ++k) {
       const Eigen::Vector3d X = transform(
           oMcp, planePoint(rect.x + (k & 1) * (rect.width - 1), rect.y + (k >> 1) * (rect.height - 1)));
-      worst = std::max(worst, (project(A, X) - project(B, X)).norm());
+      worst = std::max(worst, (project(P, X) - project(Q, X)).norm());
     }
     return worst;
+  }
+
+  // Gauss-Newton on the parameters `free` from pose *M and *twist; fills the result's iterations, residual,
+  // status (kTracked, kNotConverged or kLost on a divergence) and the covariance of the free pose rows.
+  template <size_t N>
+  void solve(const Frame& f, const std::array<int, N>& free, vpHomogeneousMatrix* M, vpColVector* twist,
+             PlanarPoseResult* out) const {
+    Matrix8 H;
+    Vector8 g;
+    double sse = 0;
+    Eigen::Matrix<double, N, N> Hf = Eigen::Matrix<double, N, N>::Identity();
+    bool converged = false;
+    Eigen::Matrix<double, N, 1> previous = Eigen::Matrix<double, N, 1>::Zero();
+    for (int it = 0; it < options.max_iterations; ++it) {
+      normalEquations(f, *M, *twist, &H, &g, &sse);
+      Eigen::Matrix<double, N, 1> gf;
+      for (size_t i = 0; i < N; ++i) {
+        gf(i) = g(free[i]);
+        for (size_t j = 0; j < N; ++j) Hf(i, j) = H(free[i], free[j]);
+      }
+      Eigen::Matrix<double, N, 1> step = -Hf.ldlt().solve(gf);
+      // The first frame's noise inflates J^T J (its gradient is the interaction's), so that each step
+      // falls short by the same fraction and the steps shrink geometrically along one direction: jump to
+      // the limit of that series (Aitken) when two steps in a row agree in direction.
+      const double ratio = previous.norm() > 0 ? step.norm() / previous.norm() : 0.0;
+      const bool aligned = previous.norm() > 0 && step.dot(previous) > 0.95 * step.norm() * previous.norm();
+      previous = step;
+      if (aligned && ratio > 0.2 && ratio < 0.95) step /= 1 - ratio;
+      vpHomogeneousMatrix next;
+      vpColVector next_twist;
+      double move = 0;
+      for (int shrink = 0; shrink < 8; ++shrink) {
+        vpColVector d(6, 0.0);
+        next_twist = *twist;
+        for (size_t i = 0; i < N; ++i) (free[i] < 6 ? d[free[i]] : next_twist[free[i] - 6]) += step(i);
+        next = *M * oMcp * vpExponentialMap::direct(d) * cpMo;
+        // The velocity's share of the step: how far it moves the template's top and bottom lines.
+        const double dv = std::hypot(next_twist[0] - (*twist)[0], next_twist[1] - (*twist)[1]) * camera.px *
+                          (f.timestamp - f.scan_start) * 0.5 * rect.height / camera.height;
+        move = std::max(cornerMove(next, *M), dv);
+        if (!(move > options.max_step_px)) break;
+        step *= 0.5;  // far from the minimum: a shorter step in the same direction
+      }
+      ++out->iterations;
+      if (!std::isfinite(move) || move > options.max_step_px) {
+        out->status = TrackStatus::kLost;
+        return;
+      }
+      *M = next;
+      *twist = next_twist;
+      if (move < options.convergence_px) {
+        converged = true;
+        break;
+      }
+    }
+    const long n = static_cast<long>(ref_values.size());
+    out->residual_rms = std::sqrt(sse / std::max<long>(n, 1));
+    out->status = converged ? TrackStatus::kTracked : TrackStatus::kNotConverged;
+    // The noise from the residual (the smoothed images' residuals are correlated: a lower bound).
+    const Eigen::Matrix<double, N, N> C =
+        (sse / std::max<double>(n - static_cast<long>(N), 1)) * Hf.inverse();
+    out->covariance.setZero();
+    for (size_t i = 0; i < N; ++i)
+      for (size_t j = 0; j < N; ++j)
+        if (free[i] < 6 && free[j] < 6) out->covariance(free[i], free[j]) = C(i, j);
+  }
+
+  // The motion of the sample is a velocity of the template centre's point and a rotation about it (about
+  // the SEM frame's origin, 5 mm away, a rotation rate's error would read as a velocity).
+  vpHomogeneousMatrix predict(const vpHomogeneousMatrix& P, const vpColVector& twist, double dt) const {
+    if (!(dt > 0)) return P;
+    const vpRotationMatrix R(vpThetaUVector(twist[3] * dt, twist[4] * dt, twist[5] * dt));
+    vpHomogeneousMatrix M = turnedAbout(P, R, transform(P, oCentre));
+    for (int i = 0; i < 3; ++i) M[i][3] += twist[i] * dt;
+    return M;
+  }
+  void setRotationRate(const vpHomogeneousMatrix& from, const vpHomogeneousMatrix& to, double dt,
+                       vpColVector* twist) const {
+    if (!(dt > 0)) return;
+    const vpThetaUVector tu(to.getRotationMatrix() * from.getRotationMatrix().inverse());
+    for (int i = 0; i < 3; ++i) (*twist)[3 + i] = tu[i] / dt;
   }
 
   // Moves the prediction in x, y and rz by what moved the rigid warp: where the prediction puts the
@@ -177,9 +361,67 @@ struct PlanarPoseTracker::Impl {
     return back * turn * to_origin * predicted;
   }
 
-  void applyDepth(vpHomogeneousMatrix* M) const {
+  void applyDepth(PlanarPoseResult* r) const {
+    r->depth_given = depth_given;
     if (!depth_given) return;
-    (*M)[2][3] += depth - transform(*M, oCentre).z();
+    r->cMo[2][3] += depth - transform(r->cMo, oCentre).z();
+    r->covariance(2, 2) = depth_std * depth_std;
+  }
+
+  // The velocity of the template centre's point at frame `j` (an index into times) from the positions of
+  // frames first..last, or nan if fewer than three of them were tracked.
+  Eigen::Vector2d positionsVelocity(int j, int first, int last) const {
+    std::vector<double> t;
+    std::vector<Eigen::Vector2d> p;
+    for (int i = std::max(first, 0); i <= std::min<int>(last, static_cast<int>(times.size()) - 1); ++i)
+      if (std::isfinite(centres[i].x()))
+        t.push_back(times[i] - times[j]), p.push_back(centres[i] - centres[j]);
+    if (t.size() < 3) return Eigen::Vector2d::Constant(NAN);
+    return slopeAtZero(t, p);
+  }
+
+  // The final solve of the oldest pending frame, with the positions up to the newest frame.
+  void finalizeOldest() {
+    Frame& f = pending.front();
+    PlanarPoseResult r = f.provisional;
+    r.final = true;
+    if (r.ok()) {
+      const int j = f.index, newest = static_cast<int>(times.size()) - 1;
+      const Eigen::Vector2d own(f.twist[0], f.twist[1]);
+      // Centred, then one-sided sets of positions; the first whose velocity agrees with the shear's.
+      const std::array<std::array<int, 2>, 3> windows = {{{j - 2, j + 2}, {j - 3, j}, {j, j + 3}}};
+      bool found = !options.scan_motion;  // without the scan model the velocity does not matter
+      Eigen::Vector2d velocity = own;
+      for (const auto& win : windows) {
+        if (found) break;
+        if (win[1] > newest) continue;
+        const Eigen::Vector2d v = positionsVelocity(j, win[0], win[1]);
+        if (std::isfinite(v.x()) && (v - own).norm() <= options.velocity_step) {
+          velocity = v, found = true;
+          break;
+        }
+      }
+      vpColVector twist = f.twist;
+      vpHomogeneousMatrix M = r.cMo;
+      if (found) {
+        if (options.scan_motion) twist[0] = velocity.x(), twist[1] = velocity.y();
+        const int provisional_iterations = r.iterations;
+        solve(f, kFinal, &M, &twist, &r);
+        r.iterations += provisional_iterations;
+      }
+      if (r.ok()) {
+        // What this frame needs, less what was applied after its prediction.
+        correction = tiltBetween(f.provisional.cMo, M) * f.corrected * corrected.inverse();
+        corrected = correction * corrected;
+        r.cMo = M;
+        r.velocity = velocity;
+        r.velocity_from_positions = found;
+        applyDepth(&r);
+      }
+    }
+    finals.push_back(r);
+    spare.push_back(f.smoothed);
+    pending.pop_front();
   }
 };
 
@@ -215,22 +457,23 @@ void PlanarPoseTracker::initialize(const cv::Mat& first, double scan_start, doub
   m.rigid.initialize(first, rect);
   m.rect = rect;
   m.c0 = m.rigid.templateCentre();
-  const int margin =
-      3 + static_cast<int>(std::ceil(3 * (m.options.smoothing_sigma + m.options.rigid.max_blur_sigma)));
-  m.ext = cv::Rect(rect.x - margin, rect.y - margin, rect.width + 2 * margin, rect.height + 2 * margin) &
-          cv::Rect(0, 0, first.cols, first.rows);
   const DepthPlane at_c = DepthPlane::fromPose(cMo, CameraModelKind::kParallel);  // throws if edge-on
-  const double axis_depth = at_c.depth(0, 0, CameraModelKind::kParallel);
-  m.cpMo = translationZ(-axis_depth) * cMo;
+  m.cpMo = translationZ(-at_c.depth(0, 0, CameraModelKind::kParallel)) * cMo;
   m.oMcp = m.cpMo.inverse();
   m.plane = DepthPlane::fromPose(m.cpMo, CameraModelKind::kParallel);
   m.oCentre = transform(m.oMcp, m.planePoint(m.c0.x(), m.c0.y()));
   first.convertTo(m.reference, CV_32F);
-  m.warped = cv::Mat::zeros(first.size(), CV_32F);
-  m.buildFeature(0);
-  m.cMo = cMo;
-  m.velocity = vpColVector(6, 0.0);
-  m.t_mid = 0.5 * (scan_start + timestamp);
+  m.buildFeature();
+  m.pending.clear();
+  m.finals.clear();
+  m.frames = 0;
+  m.last_pose = cMo;
+  m.residual_level = 0;
+  m.corrected = m.correction = vpRotationMatrix();
+  m.last_twist = vpColVector(6, 0.0);
+  m.last_mid = 0.5 * (scan_start + timestamp);
+  m.times = {m.last_mid};
+  m.centres = {m.centreOf(cMo)};
 }
 
 void PlanarPoseTracker::setDepth(double z, double z_std) {
@@ -243,84 +486,67 @@ void PlanarPoseTracker::setDepth(double z, double z_std) {
 
 PlanarPoseResult PlanarPoseTracker::track(const cv::Mat& frame, double scan_start, double timestamp) {
   Impl& m = *impl_;
-  if (m.feature.empty()) throw Error("PlanarPoseTracker::track: initialize() first");
+  if (m.rows.empty()) throw Error("PlanarPoseTracker::track: initialize() first");
   if (frame.type() != CV_8UC1 || frame.size() != m.reference.size())
     throw Error("PlanarPoseTracker::track: expected an 8-bit frame of the first frame's size");
-  PlanarPoseResult result;
-  result.rigid = m.rigid.track(frame);
-  const double v = result.rigid.variance_px2;
-  m.smoothFrame(frame, v);
-  const double mid = 0.5 * (scan_start + timestamp);
-  const double dt = mid - m.t_mid;
-  // The prediction: the last pose moved on at the last velocity to this frame's middle.
-  vpHomogeneousMatrix M = m.cMo;
-  if (dt > 0) M = vpExponentialMap::direct(m.velocity, dt) * m.cMo;
-  // A rigid warp cannot follow the shear of a sample moving during the scan, and the template tracker may
-  // call such a frame lost on its residual; its warp still starts the 6-DoF fit, which models the shear.
-  const bool rigid_usable = result.rigid.ok() || result.rigid.status == TrackStatus::kLost;
-  if (rigid_usable) M = m.alignToRigid(M, result.rigid.warp);
+  Impl::Frame f;
+  f.index = ++m.frames;
+  f.scan_start = scan_start, f.timestamp = timestamp, f.mid = 0.5 * (scan_start + timestamp);
+  if (!m.spare.empty()) f.smoothed = m.spare.back(), m.spare.pop_back();
+  PlanarPoseResult& r = f.provisional;
+  r.frame = f.index;
+  r.rigid = m.rigid.track(frame);
+  m.smoothFrame(frame, &f.smoothed);
 
-  const double rebuild = std::max(m.options.rigid.relinearize_variance, 0.25 * std::abs(m.feature_variance));
-  if (std::abs(std::max(v, 0.0) - std::max(m.feature_variance, 0.0)) > rebuild)
-    m.buildFeature(std::max(v, 0.0));
-
-  FeatureEquations eq;
-  bool converged = false, diverged = false;
-  Eigen::Matrix<double, 5, 5> H5 = Eigen::Matrix<double, 5, 5>::Zero();
-  // The velocity the scan model uses is the one from the last pose to this frame's: from the rigid start
-  // first (the shear of a 20 um/s motion is worth degrees of tilt: unmodelled, the first step diverges),
-  // then from the 6-DoF pose, a second pass.
-  const int passes = m.options.scan_motion ? 2 : 1;
-  const vpColVector last_velocity = m.velocity;  // kept if the frame is lost
-  for (int pass = 0; pass < passes && !diverged; ++pass) {
-    if (dt > 0) m.velocity = vpExponentialMap::inverse(M * m.cMo.inverse(), dt);
-    converged = false;
-    for (int it = 0; it < m.options.max_iterations; ++it) {
-      m.resample(M, scan_start, timestamp);
-      m.feature.accumulate(m.warped, &eq);
-      Eigen::Matrix<double, 5, 1> g;
-      for (int i = 0; i < 5; ++i) {
-        g(i) = eq.Jte(kSeen[i]);
-        for (int j = 0; j < 5; ++j) H5(i, j) = eq.JtJ(kSeen[i], kSeen[j]);
-      }
-      const Eigen::Matrix<double, 5, 1> d5 = -H5.ldlt().solve(g);
-      vpColVector d(6, 0.0);
-      for (int i = 0; i < 5; ++i) d[kSeen[i]] = d5(i);
-      const vpHomogeneousMatrix next = M * m.oMcp * vpExponentialMap::direct(d) * m.cpMo;
-      const double step = m.cornerMove(next, M);
-      ++result.iterations;
-      if (!std::isfinite(step) || step > m.options.max_step_px) {
-        diverged = true;
-        break;
-      }
-      M = next;
-      if (step < m.options.convergence_px) {
-        converged = true;
-        break;
-      }
-    }
+  // The prediction: the last pose moved on at the last velocity, with the last final solve's tilt
+  // correction, then moved in x, y, rz as the rigid warp moved. A rigid warp cannot follow the shear of a
+  // sample moving during the scan, and the template tracker may call such a frame lost on its residual;
+  // its warp still starts the fit, which models the shear.
+  const double dt = f.mid - m.last_mid;
+  const vpHomogeneousMatrix P = turnedAbout(m.last_pose, m.correction, transform(m.last_pose, m.oCentre));
+  m.correction = vpRotationMatrix();
+  f.corrected = m.corrected;
+  vpHomogeneousMatrix M = m.predict(P, m.last_twist, dt);
+  const bool rigid_usable = r.rigid.ok() || r.rigid.status == TrackStatus::kLost;
+  if (rigid_usable) M = m.alignToRigid(M, r.rigid.warp);
+  f.twist = m.last_twist;
+  m.setRotationRate(P, M, dt, &f.twist);  // from the rigid start; the velocity is solved
+  if (rigid_usable && m.options.scan_motion) m.solve(f, kProvisional, &M, &f.twist, &r);
+  if (rigid_usable && !m.options.scan_motion) m.solve(f, kProvisionalNoScan, &M, &f.twist, &r);
+  if (!rigid_usable) r.status = r.rigid.status;
+  // Lost when the fit's residual is well above the level of the frames tracked so far (the first tracked
+  // frame's, then their running mean): a match on another part of the sample leaves the texture unexplained.
+  if (r.ok() && m.residual_level > 0 && r.residual_rms > m.options.max_residual_ratio * m.residual_level)
+    r.status = TrackStatus::kLost;
+  if (r.ok())
+    m.residual_level = m.residual_level > 0 ? 0.9 * m.residual_level + 0.1 * r.residual_rms : r.residual_rms;
+  r.cMo = M;
+  if (r.ok()) {
+    r.velocity = Eigen::Vector2d(f.twist[0], f.twist[1]);
+    m.setRotationRate(P, M, dt, &f.twist);
+    m.last_pose = M;
+    m.last_twist = f.twist;
+    m.last_mid = f.mid;
   }
-  result.residual_rms = eq.rmsError();
-  m.applyDepth(&M);
-  result.cMo = M;
-  result.depth_given = m.depth_given;
-  if (diverged || !rigid_usable || !(result.rigid.ok() || converged)) {
-    result.status = diverged || rigid_usable ? TrackStatus::kLost : result.rigid.status;
-    m.velocity = last_velocity;
-    return result;  // the last good pose and velocity stay for the next frame
-  }
-  result.status = converged ? TrackStatus::kTracked : TrackStatus::kNotConverged;
-  // The noise from the residual (the smoothed images' residuals are correlated: this is a lower bound).
-  const double dof = std::max<double>(eq.count - 5, 1);
-  const Eigen::Matrix<double, 5, 5> C5 = (eq.squared_error / dof) * H5.inverse();
-  for (int i = 0; i < 5; ++i)
-    for (int j = 0; j < 5; ++j) result.covariance(kSeen[i], kSeen[j]) = C5(i, j);
-  if (m.depth_given) result.covariance(2, 2) = m.depth_std * m.depth_std;
+  m.applyDepth(&r);
+  m.times.push_back(f.mid);
+  m.centres.push_back(r.ok() ? m.centreOf(M) : Eigen::Vector2d::Constant(NAN));
+  const PlanarPoseResult out = r;
+  m.pending.push_back(std::move(f));
+  while (!m.pending.empty() && m.pending.front().index + m.options.smoother_lag <= m.frames)
+    m.finalizeOldest();
+  return out;
+}
 
-  if (dt > 0) m.velocity = vpExponentialMap::inverse(M * m.cMo.inverse(), dt);
-  m.cMo = M;
-  m.t_mid = mid;
-  return result;
+bool PlanarPoseTracker::popFinal(PlanarPoseResult* out) {
+  if (impl_->finals.empty()) return false;
+  *out = impl_->finals.front();
+  impl_->finals.pop_front();
+  return true;
+}
+
+void PlanarPoseTracker::finish() {
+  while (!impl_->pending.empty()) impl_->finalizeOldest();
 }
 
 }  // namespace semvs

@@ -16,6 +16,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <functional>
+#include <vector>
 
 namespace semvs {
 namespace {
@@ -24,6 +25,7 @@ constexpr double kDeg = M_PI / 180;
 
 struct Rms {
   double x = 0, y = 0, rx = 0, ry = 0, rz = 0;  // m, deg
+  double worst_xy = 0;                          // m, over the frames reported tracked
   int frames = 0, tracked = 0;
 };
 
@@ -50,25 +52,36 @@ Rms runSequence(const char* name, int frames, const std::function<vpColVector(in
                      sem.imagedSamplePose(mid0));
   Rms rms;
   rms.frames = frames;
-  for (int k = 1; k <= frames; ++k) {
-    EXPECT_TRUE(sim.stage->setVelocity(twist(k), TwistFrame::kBase).isOk());
-    EXPECT_TRUE(sem.acquire(&frame).isOk());
-    const cv::Mat im(frame.image.getRows(), frame.image.getCols(), CV_8U, frame.image.bitmap);
-    const PlanarPoseResult r = tracker.track(im, frame.scan_start, frame.timestamp);
-    const vpHomogeneousMatrix truth = sem.imagedSamplePose(0.5 * (frame.scan_start + frame.timestamp));
+  std::vector<vpHomogeneousMatrix> truths(frames + 1);
+  auto score = [&](const PlanarPoseResult& r) {
     if (!r.ok()) {
-      std::printf("%s frame %d: %s\n", name, k, r.summary().c_str());
-      continue;
+      std::printf("%s frame %d: %s\n", name, r.frame, r.summary().c_str());
+      return;
     }
+    const vpHomogeneousMatrix& truth = truths[r.frame];
     ++rms.tracked;
     const vpRxyzVector e(r.cMo.getRotationMatrix() * truth.getRotationMatrix().inverse());
     const double ex = r.cMo[0][3] - truth[0][3], ey = r.cMo[1][3] - truth[1][3];
     if (std::getenv("SEMVS_TRACK_VERBOSE"))
-      std::printf("%s %d: x %.1f y %.1f nm rx %.4f ry %.4f rz %.5f deg, %d steps\n", name, k, ex * 1e9,
-                  ey * 1e9, e[0] / kDeg, e[1] / kDeg, e[2] / kDeg, r.iterations);
+      std::printf(
+          "%s %d: x %.1f y %.1f nm rx %.4f ry %.4f rz %.5f deg, v %.3f %.3f um/s%s, %d steps, rms %.2f\n",
+          name, r.frame, ex * 1e9, ey * 1e9, e[0] / kDeg, e[1] / kDeg, e[2] / kDeg, r.velocity.x() * 1e6,
+          r.velocity.y() * 1e6, r.velocity_from_positions ? "" : " (own)", r.iterations, r.residual_rms);
+    rms.worst_xy = std::max(rms.worst_xy, std::hypot(ex, ey));
     rms.x += ex * ex, rms.y += ey * ey;
     rms.rx += e[0] * e[0], rms.ry += e[1] * e[1], rms.rz += e[2] * e[2];
+  };
+  PlanarPoseResult final_result;
+  for (int k = 1; k <= frames; ++k) {
+    EXPECT_TRUE(sim.stage->setVelocity(twist(k), TwistFrame::kBase).isOk());
+    EXPECT_TRUE(sem.acquire(&frame).isOk());
+    const cv::Mat im(frame.image.getRows(), frame.image.getCols(), CV_8U, frame.image.bitmap);
+    tracker.track(im, frame.scan_start, frame.timestamp);
+    truths[k] = sem.imagedSamplePose(0.5 * (frame.scan_start + frame.timestamp));
+    while (tracker.popFinal(&final_result)) score(final_result);
   }
+  tracker.finish();
+  while (tracker.popFinal(&final_result)) score(final_result);
   const double n = std::max(rms.tracked, 1);
   rms.x = std::sqrt(rms.x / n), rms.y = std::sqrt(rms.y / n);
   rms.rx = std::sqrt(rms.rx / n) / kDeg, rms.ry = std::sqrt(rms.ry / n) / kDeg,
@@ -96,7 +109,7 @@ double sine(int k, double speed) {
 }
 
 // The figures of each sequence are printed; the targets a sequence misses are its DISABLED_ test, which
-// holds the figure measured.
+// holds the figure measured. The final results (popFinal) are scored.
 Rms atRest() {
   return runSequence(
       "at rest", 30, [](int) { return velocity(0, 0, 0); }, true);
@@ -105,32 +118,35 @@ Rms turning() {
   return runSequence(
       "rz 2 deg/s", 40, [](int) { return velocity(0, 0, 2 * kDeg); }, true);
 }
+Rms sineInX() {
+  return runSequence(
+      "x sine 20 um/s", 40, [](int k) { return velocity(sine(k, 20e-6), 0, 0); }, true);
+}
 
-// Measured: x, y 0.7 nm, rz 0.0034 deg, rx 0.049 deg RMS over 30 frames.
-TEST(PlanarPoseTrackerSem, AtRestXyWithin20nmRzWithin0p005degRxWithin0p05degRms) {
-  const Rms r = atRest();
+void expectXyRzRx(const Rms& r) {
   EXPECT_EQ(r.tracked, r.frames);
   EXPECT_LT(std::max(r.x, r.y), 20e-9);
   EXPECT_LT(r.rz, 0.005);
   EXPECT_LT(r.rx, 0.05);
 }
 
-// Target not reached: 0.087 deg. ry shows as a shear, on the x gradient; the first frame's noise, in the
-// reference of every frame, is part of it (the errors share a sign over the sequence).
+// Measured: x, y 0.6 and 0.7 nm, rz 0.0030 deg, rx 0.041 deg RMS over 30 frames.
+TEST(PlanarPoseTrackerSem, AtRestXyWithin20nmRzWithin0p005degRxWithin0p05degRms) {
+  expectXyRzRx(atRest());
+}
+
+// Target not reached: 0.071 deg. ry shows as a shear, on the x gradient; the first frame's noise, in the
+// reference of every frame, is part of it (the errors share a sign over stretches of the sequence).
 TEST(PlanarPoseTrackerSem, DISABLED_AtRestRyWithin0p05degRms) {
   EXPECT_LT(atRest().ry, 0.05);
 }
 
-// Measured: x, y 2.1 and 0.7 nm, rz 0.0025 deg, rx 0.037 deg RMS over 40 frames.
+// Measured: x, y 2.1 and 0.6 nm, rz 0.0024 deg, rx 0.039 deg RMS over 40 frames.
 TEST(PlanarPoseTrackerSem, TurningAt2DegPerSecondXyWithin20nmRzWithin0p005degRxWithin0p05degRms) {
-  const Rms r = turning();
-  EXPECT_EQ(r.tracked, r.frames);
-  EXPECT_LT(std::max(r.x, r.y), 20e-9);
-  EXPECT_LT(r.rz, 0.005);
-  EXPECT_LT(r.rx, 0.05);
+  expectXyRzRx(turning());
 }
 
-// Target not reached: 0.059 deg.
+// Target not reached: 0.058 deg.
 TEST(PlanarPoseTrackerSem, DISABLED_TurningAt2DegPerSecondRyWithin0p05degRms) {
   EXPECT_LT(turning().ry, 0.05);
 }
@@ -143,31 +159,48 @@ TEST(PlanarPoseTrackerSem, TurningWithoutTheScanModelXIsOverTwiceAsFarOff) {
   EXPECT_GT(without.x, 2 * turning().x);
 }
 
+// A translating sample: the velocity during each scan from the positions on both sides (the tilts of a
+// frame are final two frames later). Measured: x, y 4.4 and 0.8 nm, rz 0.0022 deg, rx 0.033 deg RMS over 40
+// frames (with the velocity of the last two poses only: ry 3.1 deg, x 21 nm).
+TEST(PlanarPoseTrackerSem, SineAt20umPerSecondInXXyWithin20nmRzWithin0p005degRxWithin0p05degRms) {
+  expectXyRzRx(sineInX());
+}
+
+// Target not reached: 0.32 deg, an error that follows the velocity (about 0.012 deg per um/s, 0.7 % of the
+// shear a velocity gives at this tilt): not explained.
+TEST(PlanarPoseTrackerSem, DISABLED_SineAt20umPerSecondInXRyWithin0p05degRms) {
+  EXPECT_LT(sineInX().ry, 0.05);
+}
+
 void expectTargets(const Rms& r) {
-  EXPECT_EQ(r.tracked, r.frames);
-  EXPECT_LT(std::max(r.x, r.y), 20e-9);
-  EXPECT_LT(r.rz, 0.005);
-  EXPECT_LT(std::max(r.rx, r.ry), 0.05);
+  expectXyRzRx(r);
+  EXPECT_LT(r.ry, 0.05);
 }
 
-// Targets not reached while the sample translates (docs/tracking.md, "The scan and the tilts"): at 5 deg of
-// tilt the shear of the line-by-line scan and a ry change are the same image, so the scan model needs the
-// velocity during the scan to 0.03 um/s, and the last two poses give it only for a constant velocity.
-// Measured: the sine, 39 of 40 frames, ry 3.1 deg, rx 0.30 deg, x 21 nm RMS; the triangles lose the
-// sample at the first frame of motion (the velocity of the last two poses is half the real one there).
-TEST(PlanarPoseTrackerSem, DISABLED_SineAt20umPerSecondInXWithinAllTargets) {
-  expectTargets(runSequence(
-      "x sine 20 um/s", 40, [](int k) { return velocity(sine(k, 20e-6), 0, 0); }, true));
+Rms triangleInX() {
+  return runSequence(
+      "x 20 um/s", 40, [](int k) { return velocity(triangle(k, 20e-6), 0, 0); }, true);
 }
 
+// Targets not reached: the sample reverses at 20 um/s between two frames (0.22 s), which puts the template
+// 80 px from the template tracker's constant-velocity prediction, beyond its 48 px search: it loses the
+// sample at the first reversal (measured: 5 of 40 frames tracked, in x and in y).
 TEST(PlanarPoseTrackerSem, DISABLED_TriangleAt20umPerSecondInXWithinAllTargets) {
-  expectTargets(runSequence(
-      "x 20 um/s", 40, [](int k) { return velocity(triangle(k, 20e-6), 0, 0); }, true));
+  expectTargets(triangleInX());
 }
 
 TEST(PlanarPoseTrackerSem, DISABLED_TriangleAt20umPerSecondInYWithinAllTargets) {
   expectTargets(runSequence(
       "y 20 um/s", 40, [](int k) { return velocity(0, triangle(k, 20e-6), 0); }, true));
+}
+
+// What it does do there: it says so. No frame off the sample is reported tracked (the residual against
+// the level of the frames tracked before): every frame reported tracked is within 0.1 um (measured: the 5
+// before the reversal, within 28 nm, the first frame of the motion the worst, its velocity a step from 0).
+TEST(PlanarPoseTrackerSem, AfterAReversalItLosesTheSampleAndReportsNoFrameOffItTracked) {
+  const Rms r = triangleInX();
+  EXPECT_GE(r.tracked, 4);
+  EXPECT_LT(r.worst_xy, 0.1e-6);
 }
 
 }  // namespace

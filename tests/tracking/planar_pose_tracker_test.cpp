@@ -69,7 +69,11 @@ PoseError trackOnce(const Rig& rig, const vpHomogeneousMatrix& cMs1, PlanarPoseR
   o.scan_motion = false;  // one pose per render
   PlanarPoseTracker tracker(rig.sim.sem->parallelCamera(), o);
   tracker.initialize(render8(*rig.sim.sem, rig.cMs0), 0, 0.1, rig.rect, rig.cMs0);
-  const PlanarPoseResult r = tracker.track(render8(*rig.sim.sem, cMs1), 1, 1.1);
+  tracker.track(render8(*rig.sim.sem, cMs1), 1, 1.1);
+  tracker.finish();
+  PlanarPoseResult r;
+  EXPECT_TRUE(tracker.popFinal(&r));
+  EXPECT_TRUE(r.final);
   if (out) *out = r;
   EXPECT_TRUE(r.ok()) << r.summary();
   return errorOf(r.cMo, cMs1);
@@ -94,7 +98,7 @@ TEST(PlanarPoseTracker, RecoversATranslationAndTurnOfATiltedSampleWithin1nmAnd0p
     EXPECT_LT(std::abs(e.rx_deg), 0.02);
     EXPECT_LT(std::abs(e.ry_deg), 0.02);
     EXPECT_LT(std::abs(e.rz_deg), 0.0005);
-    EXPECT_LE(r.iterations, 6);
+    EXPECT_LE(r.iterations, 12);  // both solves
   }
 }
 
@@ -107,7 +111,10 @@ TEST(PlanarPoseTracker, SetDepthMovesOnlyZAndGivesItsVariance) {
   const double z = rig.cMs0[2][3] + 7e-6;
   tracker.setDepth(z, 0.5e-6);
   const vpHomogeneousMatrix truth = moved(rig.cMs0, 0.3e-6, 0, 0, 0, 0.2);
-  const PlanarPoseResult r = tracker.track(render8(*rig.sim.sem, truth), 1, 1.1);
+  tracker.track(render8(*rig.sim.sem, truth), 1, 1.1);
+  tracker.finish();
+  PlanarPoseResult r;
+  ASSERT_TRUE(tracker.popFinal(&r));
   ASSERT_TRUE(r.ok()) << r.summary();
   // The template centre's sample point sits at the given depth.
   const Eigen::Vector2d c0 = tracker.rigidTracker().templateCentre();

@@ -5,20 +5,27 @@
 // Under parallel projection the image of a plane is an affine image of its texture, so a frame tells the
 // sample's x, y, rz and, once the sample is tilted, rx and ry (a tilt change stretches or shears the image by
 // the sine of the tilt); depth moves nothing and comes from the particle filter (setDepth). Each frame:
-//  1. the template tracker (template_tracker.hpp) registers the template rigidly with its relative blur,
-//  which
-//     moves the last pose in x, y, rz by what the rigid warp moved (the wide convergence of its pyramid);
+//  1. the template tracker (template_tracker.hpp) registers the template rigidly, which moves the last pose
+//     in x, y, rz by what the rigid warp moved (the wide convergence of its pyramid);
 //  2. Gauss-Newton on the photometric feature the servo uses (features/photometric.hpp, Collewet and
 //     Marchand): the frame is resampled into the first frame's geometry through the current pose, so that
 //     e = W - I* with the first frame's interaction (constant: inverse compositional), and the camera
-//     displacement d that cancels e updates the pose, cMo <- cMo oMc* exp(d) c*Mo. The rows of x, y, the
-//     tilts and rz are solved (5x5); the rotations turn about the sample point on the optical axis of c*,
-//     where they are least coupled to the translations. The frame or the reference is blurred by the
-//     tracker's relative blur first, as the template tracker's own model does.
-// An SEM scans line by line while the sample moves: a speed of 20 um/s over a 95 ms frame shears the image
-// by 0.02 px per line, which a tilt of 5 deg would read as a ry change of degrees. With `scan_motion` on, the
-// pose is that of the middle of the scan and each line is resampled where the sample was when it was scanned,
-// at the velocity of the last two poses (the first frame is taken with the sample at rest).
+//     displacement d that cancels e updates the pose, cMo <- cMo oMc* exp(d) c*Mo. The rotations turn about
+//     the sample point on the optical axis of c*, where they are least coupled to the translations.
+// No relative blur is modelled: the focus is taken as constant. (The template tracker's own blur reads the
+// shear of a moving sample as blur, 3 px at 20 um/s, and a blur parameter in this fit made it unstable.)
+// An SEM scans line by line while the sample moves: each line is resampled where the sample was when it
+// was scanned (the pose is the one of the middle of the scan). At a tilt of 5 deg the shear a translation
+// gives the scan and a change of ry are the same image, and so are the stretch and rx for a motion along y:
+// at 1000x a velocity error of 1 um/s reads as 1.7 deg. So each frame is solved twice:
+//  - at once, for x, y, rz and the velocity during the scan, the tilts held at their prediction (the
+//    provisional result, from track());
+//  - `smoother_lag` frames later, for x, y, rx, ry, rz with the velocity of the sample's positions over
+//    the frames on both sides (a cubic through five positions, which are known to nanometres), the final
+//    result (popFinal()). Where that velocity and the one of the frame's own shear disagree by more than
+//    `velocity_step` (the velocity stepped, the positions' cubic cannot follow), a one-sided set of
+//    positions is taken, and if none agrees the frame's own velocity, its tilts held.
+// The first frame is taken with the sample at rest.
 
 #include "semvs/camera/camera_model.hpp"
 #include "semvs/tracking/template_tracker.hpp"
@@ -35,27 +42,36 @@ namespace semvs {
 
 struct PlanarPoseTrackerOptions {
   TemplateTrackerOptions rigid;  // the first step (and the relative blur)
-  int max_iterations = 20;       // Gauss-Newton steps per frame
+  int max_iterations = 20;       // Gauss-Newton steps per solve
   double convergence_px = 1e-3;  // a step moving every template corner less than this ends them
-  // Gaussian smoothing (px) of the reference and of the resampled frame: the photometric error's domain
-  // and its sensitivity to the scan noise.
+  // Gaussian smoothing (px) of the reference and of the frame: the photometric error's domain and its
+  // sensitivity to the scan noise.
   double smoothing_sigma = 1.0;
-  bool scan_motion = true;  // resample each line at the sample's pose when it was scanned
+  bool scan_motion = true;      // resample each line at the sample's pose when it was scanned
+  int smoother_lag = 2;         // frames between a frame and its final result (0: positions before it only)
+  double velocity_step = 2e-6;  // m/s: the positions' velocity against the frame's own (see above)
   // A step larger than this (px at a template corner) is a divergence: the frame is lost.
   double max_step_px = 20;
+  // Lost when the residual exceeds this times the running mean of the tracked frames' residuals.
+  double max_residual_ratio = 2;
   void validate() const;  // throws semvs::Error naming the bad field
 };
 
 struct PlanarPoseResult {
-  // DoF order of `covariance`: x, y, z (m), rx, ry, rz (rad), the twist of the sample's pose at c*'s optical
-  // axis; the z row is the depth given to setDepth() (zero when none was given).
+  // DoF order of `covariance`: x, y, z (m), rx, ry, rz (rad), the twist of the sample's pose at the first
+  // camera's optical axis; the z entry is the depth given to setDepth() (zero when none was given). Rows
+  // of parameters held (the provisional tilts) are zero.
+  int frame = 0;  // 1 for the first frame after the reference
+  bool final = false;
   TrackStatus status = TrackStatus::kLost;
   vpHomogeneousMatrix cMo;  // the sample in the SEM frame, at the middle of the frame's scan
   Eigen::Matrix<double, 6, 6> covariance = Eigen::Matrix<double, 6, 6>::Zero();
-  TrackResult rigid;         // what the template tracker found
-  int iterations = 0;        // Gauss-Newton steps
-  double residual_rms = 0;   // grey levels, final photometric error
-  bool depth_given = false;  // z is the one of setDepth() (else the first frame's)
+  Eigen::Vector2d velocity = Eigen::Vector2d::Zero();  // of the template centre's sample point, m/s
+  bool velocity_from_positions = false;  // final: the positions' velocity (else the frame's own shear)
+  TrackResult rigid;                     // what the template tracker found
+  int iterations = 0;                    // Gauss-Newton steps
+  double residual_rms = 0;               // grey levels, final photometric error
+  bool depth_given = false;              // z is the one of setDepth() (else the first frame's)
   bool ok() const { return status == TrackStatus::kTracked || status == TrackStatus::kNotConverged; }
   std::string summary() const;
 };
@@ -75,8 +91,13 @@ class PlanarPoseTracker {
   void initialize(const cv::Mat& first, double scan_start, double timestamp, const cv::Rect& rect,
                   const vpHomogeneousMatrix& cMo);
 
-  // scan_start, timestamp: the frame's scan times (Frame::scan_start, Frame::timestamp), seconds.
+  // scan_start, timestamp: the frame's scan times (Frame::scan_start, Frame::timestamp), seconds. Returns the
+  // provisional result of this frame (its tilts held at their prediction).
   PlanarPoseResult track(const cv::Mat& frame, double scan_start, double timestamp);
+  // The next final result, in frame order (smoother_lag frames behind track(); all of them after finish()).
+  bool popFinal(PlanarPoseResult* out);
+  // No more frames: the frames still waiting for later positions are solved with those there are.
+  void finish();
 
   // The depth of the sample at the template centre along the optical axis (metres, the z of that point in
   // the SEM frame), e.g. the particle filter's: the pose's z follows it from the next track() on, and its
