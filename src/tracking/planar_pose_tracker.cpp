@@ -29,6 +29,7 @@ using Vector8 = Eigen::Matrix<double, kParams, 1>;
 constexpr std::array<int, 5> kProvisional = {0, 1, 5, 6, 7};
 constexpr std::array<int, 3> kProvisionalNoScan = {0, 1, 5};  // without the scan model: no velocity
 constexpr std::array<int, 5> kFinal = {0, 1, 3, 4, 5};
+constexpr std::array<int, 3> kFinalTiltsHeld = {0, 1, 5};  // a sample too little tilted to show them
 
 vpHomogeneousMatrix translationZ(double z) {
   vpHomogeneousMatrix M;
@@ -101,6 +102,7 @@ void PlanarPoseTrackerOptions::validate() const {
   if (!(velocity_step > 0 && velocity_step < 1)) bad("velocity_step", "must be in (0, 1) m/s");
   if (!(max_step_px > 0 && max_step_px <= 1000)) bad("max_step_px", "must be in (0, 1000] px");
   if (!(max_residual_ratio > 1)) bad("max_residual_ratio", "must be > 1");
+  if (!(min_tilt_deg >= 0 && min_tilt_deg < 90)) bad("min_tilt_deg", "must be in [0, 90) deg");
 }
 
 std::string PlanarPoseResult::summary() const {
@@ -152,7 +154,8 @@ struct PlanarPoseTracker::Impl {
   vpRotationMatrix corrected, correction;
   vpColVector last_twist = vpColVector(6, 0.0);
   double last_mid = 0;
-  double residual_level = 0;  // grey levels: the running mean of the tracked frames' residuals
+  double residual_level = 0;  // grey levels: the running mean of the converged frames' residuals
+  bool tilts_seen = true;     // the sample is tilted enough for rx, ry to show (min_tilt_deg)
   int frames = 0;
   std::deque<PlanarPoseResult> finals;
   std::vector<cv::Mat> spare;  // smoothed-frame buffers for reuse
@@ -250,6 +253,18 @@ struct PlanarPoseTracker::Impl {
     *H = H->selfadjointView<Eigen::Upper>();
   }
 
+  // Whether the template's corners under pose M lie in the frame (the resampling clamps to the border).
+  bool templateInside(const vpHomogeneousMatrix& M) const {
+    for (int k = 0; k < 4; ++k) {
+      const Eigen::Vector2d u =
+          project(M, transform(oMcp, planePoint(rect.x + (k & 1) * (rect.width - 1),
+                                                rect.y + (k >> 1) * (rect.height - 1))));
+      if (!(u.x() >= 0 && u.y() >= 0 && u.x() <= camera.width - 1.0 && u.y() <= camera.height - 1.0))
+        return false;
+    }
+    return true;
+  }
+
   // The largest move of a template corner between two poses, first-frame pixels.
   double cornerMove(const vpHomogeneousMatrix& P, const vpHomogeneousMatrix& Q) const {
     double worst = 0;
@@ -317,9 +332,13 @@ struct PlanarPoseTracker::Impl {
     const long n = static_cast<long>(ref_values.size());
     out->residual_rms = std::sqrt(sse / std::max<long>(n, 1));
     out->status = converged ? TrackStatus::kTracked : TrackStatus::kNotConverged;
-    // The noise from the residual (the smoothed images' residuals are correlated: a lower bound).
+    // The noise from the residual. The smoothing correlates neighbouring residuals: white noise through a
+    // Gaussian of std s is one independent sample per 4 pi s^2 pixels, so the count is divided by that
+    // (still a lower bound: the scan noise is correlated along the lines, and a renderer's or a sample's
+    // own misfit is not noise).
+    const double area = std::max(1.0, 4 * M_PI * options.smoothing_sigma * options.smoothing_sigma);
     const Eigen::Matrix<double, N, N> C =
-        (sse / std::max<double>(n - static_cast<long>(N), 1)) * Hf.inverse();
+        (area * sse / std::max<double>(n - static_cast<long>(N), 1)) * Hf.inverse();
     out->covariance.setZero();
     for (size_t i = 0; i < N; ++i)
       for (size_t j = 0; j < N; ++j)
@@ -406,7 +425,8 @@ struct PlanarPoseTracker::Impl {
       if (found) {
         if (options.scan_motion) twist[0] = velocity.x(), twist[1] = velocity.y();
         const int provisional_iterations = r.iterations;
-        solve(f, kFinal, &M, &twist, &r);
+        if (tilts_seen) solve(f, kFinal, &M, &twist, &r);
+        if (!tilts_seen) solve(f, kFinalTiltsHeld, &M, &twist, &r);
         r.iterations += provisional_iterations;
       }
       if (r.ok()) {
@@ -416,6 +436,7 @@ struct PlanarPoseTracker::Impl {
         r.cMo = M;
         r.velocity = velocity;
         r.velocity_from_positions = found;
+        r.tilts_held = !tilts_seen || !found;
         applyDepth(&r);
       }
     }
@@ -457,11 +478,14 @@ void PlanarPoseTracker::initialize(const cv::Mat& first, double scan_start, doub
   m.rigid.initialize(first, rect);
   m.rect = rect;
   m.c0 = m.rigid.templateCentre();
+  if (!std::isfinite(scan_start) || !std::isfinite(timestamp) || timestamp < scan_start)
+    throw Error("PlanarPoseTracker::initialize: expected finite scan times, scan_start <= timestamp");
   const DepthPlane at_c = DepthPlane::fromPose(cMo, CameraModelKind::kParallel);  // throws if edge-on
   m.cpMo = translationZ(-at_c.depth(0, 0, CameraModelKind::kParallel)) * cMo;
   m.oMcp = m.cpMo.inverse();
   m.plane = DepthPlane::fromPose(m.cpMo, CameraModelKind::kParallel);
   m.oCentre = transform(m.oMcp, m.planePoint(m.c0.x(), m.c0.y()));
+  m.tilts_seen = std::acos(std::min(1.0, std::abs(cMo[2][2]))) >= m.options.min_tilt_deg * M_PI / 180;
   first.convertTo(m.reference, CV_32F);
   m.buildFeature();
   m.pending.clear();
@@ -489,6 +513,11 @@ PlanarPoseResult PlanarPoseTracker::track(const cv::Mat& frame, double scan_star
   if (m.rows.empty()) throw Error("PlanarPoseTracker::track: initialize() first");
   if (frame.type() != CV_8UC1 || frame.size() != m.reference.size())
     throw Error("PlanarPoseTracker::track: expected an 8-bit frame of the first frame's size");
+  if (!std::isfinite(scan_start) || !std::isfinite(timestamp) || timestamp < scan_start ||
+      !(0.5 * (scan_start + timestamp) > m.times.back()))
+    throw Error(
+        "PlanarPoseTracker::track: expected finite scan times, scan_start <= timestamp, the scan's "
+        "middle after the last frame's");
   Impl::Frame f;
   f.index = ++m.frames;
   f.scan_start = scan_start, f.timestamp = timestamp, f.mid = 0.5 * (scan_start + timestamp);
@@ -514,11 +543,16 @@ PlanarPoseResult PlanarPoseTracker::track(const cv::Mat& frame, double scan_star
   if (rigid_usable && m.options.scan_motion) m.solve(f, kProvisional, &M, &f.twist, &r);
   if (rigid_usable && !m.options.scan_motion) m.solve(f, kProvisionalNoScan, &M, &f.twist, &r);
   if (!rigid_usable) r.status = r.rigid.status;
-  // Lost when the fit's residual is well above the level of the frames tracked so far (the first tracked
-  // frame's, then their running mean): a match on another part of the sample leaves the texture unexplained.
+  // Lost when the fit's residual is well above the level of the frames converged so far (the first one's,
+  // then their running mean): a match on another part of the sample leaves the texture unexplained. Until a
+  // frame has set that level, a frame is kept only if both the template tracker and the fit converged (a
+  // blank frame or another sample runs the fit to its last step).
   if (r.ok() && m.residual_level > 0 && r.residual_rms > m.options.max_residual_ratio * m.residual_level)
     r.status = TrackStatus::kLost;
-  if (r.ok())
+  if (r.ok() && m.residual_level == 0 && !(r.status == TrackStatus::kTracked && r.rigid.ok()))
+    r.status = TrackStatus::kLost;
+  if (r.ok() && !m.templateInside(M)) r.status = TrackStatus::kLeftImage;
+  if (r.status == TrackStatus::kTracked)
     m.residual_level = m.residual_level > 0 ? 0.9 * m.residual_level + 0.1 * r.residual_rms : r.residual_rms;
   r.cMo = M;
   if (r.ok()) {

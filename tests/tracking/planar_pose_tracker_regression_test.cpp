@@ -16,6 +16,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <functional>
+#include <utility>
 #include <vector>
 
 namespace semvs {
@@ -24,8 +25,9 @@ namespace {
 constexpr double kDeg = M_PI / 180;
 
 struct Rms {
-  double x = 0, y = 0, rx = 0, ry = 0, rz = 0;  // m, deg
-  double worst_xy = 0;                          // m, over the frames reported tracked
+  double x = 0, y = 0, rx = 0, ry = 0, rz = 0;                 // m, deg
+  double worst_xy = 0;                                         // m, over the frames reported tracked
+  double predicted_x = 0, predicted_rx = 0, predicted_ry = 0;  // RMS of the predicted std (m, deg)
   int frames = 0, tracked = 0;
 };
 
@@ -68,6 +70,8 @@ Rms runSequence(const char* name, int frames, const std::function<vpColVector(in
           name, r.frame, ex * 1e9, ey * 1e9, e[0] / kDeg, e[1] / kDeg, e[2] / kDeg, r.velocity.x() * 1e6,
           r.velocity.y() * 1e6, r.velocity_from_positions ? "" : " (own)", r.iterations, r.residual_rms);
     rms.worst_xy = std::max(rms.worst_xy, std::hypot(ex, ey));
+    rms.predicted_x += r.covariance(0, 0), rms.predicted_rx += r.covariance(3, 3);
+    rms.predicted_ry += r.covariance(4, 4);
     rms.x += ex * ex, rms.y += ey * ey;
     rms.rx += e[0] * e[0], rms.ry += e[1] * e[1], rms.rz += e[2] * e[2];
   };
@@ -84,11 +88,16 @@ Rms runSequence(const char* name, int frames, const std::function<vpColVector(in
   while (tracker.popFinal(&final_result)) score(final_result);
   const double n = std::max(rms.tracked, 1);
   rms.x = std::sqrt(rms.x / n), rms.y = std::sqrt(rms.y / n);
+  rms.predicted_x = std::sqrt(rms.predicted_x / n);
+  rms.predicted_rx = std::sqrt(rms.predicted_rx / n) / kDeg,
+  rms.predicted_ry = std::sqrt(rms.predicted_ry / n) / kDeg;
   rms.rx = std::sqrt(rms.rx / n) / kDeg, rms.ry = std::sqrt(rms.ry / n) / kDeg,
   rms.rz = std::sqrt(rms.rz / n) / kDeg;
   std::printf("%s%s, %d of %d frames: rms x %.1f nm, y %.1f nm, rx %.4f deg, ry %.4f deg, rz %.5f deg\n",
               name, scan_motion ? "" : " (no scan model)", rms.tracked, frames, rms.x * 1e9, rms.y * 1e9,
               rms.rx, rms.ry, rms.rz);
+  std::printf("%s: predicted std x %.2f nm, rx %.4f deg, ry %.4f deg\n", name, rms.predicted_x * 1e9,
+              rms.predicted_rx, rms.predicted_ry);
   return rms;
 }
 
@@ -133,6 +142,18 @@ void expectXyRzRx(const Rms& r) {
 // Measured: x, y 0.6 and 0.7 nm, rz 0.0030 deg, rx 0.041 deg RMS over 30 frames.
 TEST(PlanarPoseTrackerSem, AtRestXyWithin20nmRzWithin0p005degRxWithin0p05degRms) {
   expectXyRzRx(atRest());
+}
+
+// The predicted std (the residual's noise, counted once per smoothing area) against the scatter: measured
+// rx 0.041 / 0.059, ry 0.071 / 0.074, x 0.6 / 1.1 nm.
+TEST(PlanarPoseTrackerSem, AtRestTheMeasuredRmsIsWithinAFactor2OfThePredictedStd) {
+  const Rms r = atRest();
+  for (const auto& [measured, predicted] :
+       {std::pair{r.rx, r.predicted_rx}, std::pair{r.ry, r.predicted_ry},
+        std::pair{std::hypot(r.x, r.y) / std::sqrt(2.0), r.predicted_x}}) {
+    EXPECT_GT(measured, 0.5 * predicted);
+    EXPECT_LT(measured, 2 * predicted);
+  }
 }
 
 // Target not reached: 0.071 deg. ry shows as a shear, on the x gradient; the first frame's noise, in the

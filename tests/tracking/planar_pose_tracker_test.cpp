@@ -136,6 +136,44 @@ TEST(PlanarPoseTracker, RefusesAFrameOfAnotherSizeAndBadOptions) {
   PlanarPoseTrackerOptions o;
   o.max_iterations = 0;
   EXPECT_THROW(PlanarPoseTracker(rig.sim.sem->parallelCamera(), o), Error);
+  const cv::Mat first = render8(*rig.sim.sem, rig.cMs0);
+  EXPECT_THROW(tracker.initialize(first, NAN, 0.1, rig.rect, rig.cMs0), Error);
+  tracker.initialize(first, 0, 0.1, rig.rect, rig.cMs0);
+  EXPECT_THROW(tracker.track(first, NAN, 1.1), Error);
+  EXPECT_THROW(tracker.track(first, 1.1, 1.0), Error);  // the scan ends before it starts
+  EXPECT_THROW(tracker.track(first, -1, -0.9), Error);  // before the first frame
+}
+
+// A first frame with nothing of the sample in it (blank, another sample) runs the fit to its last step:
+// it is reported lost, not "not converged", and the next good frame is tracked.
+TEST(PlanarPoseTracker, AFirstFrameWithoutTheSampleIsLostAndTheNextGoodOneTracked) {
+  const Rig rig = makeRig();
+  PlanarPoseTrackerOptions o;
+  o.scan_motion = false;
+  PlanarPoseTracker tracker(rig.sim.sem->parallelCamera(), o);
+  tracker.initialize(render8(*rig.sim.sem, rig.cMs0), 0, 0.1, rig.rect, rig.cMs0);
+  const cv::Mat blank(rig.sim.sem->height(), rig.sim.sem->width(), CV_8U, cv::Scalar(0));
+  EXPECT_FALSE(tracker.track(blank, 1, 1.1).ok());
+  const vpHomogeneousMatrix truth = moved(rig.cMs0, 0.3e-6, 0, 0, 0, 0.2);
+  const PlanarPoseResult r = tracker.track(render8(*rig.sim.sem, truth), 2, 2.1);
+  ASSERT_TRUE(r.ok()) << r.summary();
+  EXPECT_LT(std::abs(errorOf(r.cMo, truth).x), 1e-9);
+}
+
+// An untilted sample shows no rx, ry: they are held (and said so), x, y, rz solved, the covariance finite.
+TEST(PlanarPoseTracker, AnUntiltedSampleHoldsItsTiltsAndSolvesXYRz) {
+  Scene scene = loadScene(test::dataPath("scenes/default.yaml"));
+  scene.sem.noise_scale = 0;
+  scene.stage.initial_pose = StagePose{0, 0, 0, 0, 0, 0};
+  Rig rig{makeSimulation(scene), {}};
+  rig.cMs0 = rig.sim.sampleInSem(0);
+  PlanarPoseResult r;
+  const PoseError e = trackOnce(rig, moved(rig.cMs0, 0.5e-6, -0.3e-6, 0, 0, 0.3), &r);
+  EXPECT_TRUE(r.tilts_held);
+  EXPECT_LT(std::abs(e.x), 1e-9);
+  EXPECT_LT(std::abs(e.y), 1e-9);
+  EXPECT_LT(std::abs(e.rz_deg), 0.0005);
+  for (int i = 0; i < 6; ++i) EXPECT_TRUE(std::isfinite(r.covariance(i, i)) && r.covariance(i, i) >= 0);
 }
 
 }  // namespace

@@ -52,8 +52,11 @@ struct PlanarPoseTrackerOptions {
   double velocity_step = 2e-6;  // m/s: the positions' velocity against the frame's own (see above)
   // A step larger than this (px at a template corner) is a divergence: the frame is lost.
   double max_step_px = 20;
-  // Lost when the residual exceeds this times the running mean of the tracked frames' residuals.
+  // Lost when the residual exceeds this times the running mean of the converged frames' residuals.
   double max_residual_ratio = 2;
+  // Below this tilt of the sample (from the pose given to initialize()) rx and ry do not show: they are
+  // held at the first frame's (tilts_held), x, y, rz solved alone. At 0 the fit is singular in them.
+  double min_tilt_deg = 1;
   void validate() const;  // throws semvs::Error naming the bad field
 };
 
@@ -68,10 +71,12 @@ struct PlanarPoseResult {
   Eigen::Matrix<double, 6, 6> covariance = Eigen::Matrix<double, 6, 6>::Zero();
   Eigen::Vector2d velocity = Eigen::Vector2d::Zero();  // of the template centre's sample point, m/s
   bool velocity_from_positions = false;  // final: the positions' velocity (else the frame's own shear)
-  TrackResult rigid;                     // what the template tracker found
-  int iterations = 0;                    // Gauss-Newton steps
-  double residual_rms = 0;               // grey levels, final photometric error
-  bool depth_given = false;              // z is the one of setDepth() (else the first frame's)
+  bool tilts_held =
+      true;            // rx, ry are the prediction's, not solved (provisional, too little tilt, no velocity)
+  TrackResult rigid;   // what the template tracker found
+  int iterations = 0;  // Gauss-Newton steps
+  double residual_rms = 0;   // grey levels, final photometric error
+  bool depth_given = false;  // z is the one of setDepth() (else the first frame's)
   bool ok() const { return status == TrackStatus::kTracked || status == TrackStatus::kNotConverged; }
   std::string summary() const;
 };
@@ -91,8 +96,10 @@ class PlanarPoseTracker {
   void initialize(const cv::Mat& first, double scan_start, double timestamp, const cv::Rect& rect,
                   const vpHomogeneousMatrix& cMo);
 
-  // scan_start, timestamp: the frame's scan times (Frame::scan_start, Frame::timestamp), seconds. Returns the
-  // provisional result of this frame (its tilts held at their prediction).
+  // scan_start, timestamp: the frame's scan times (Frame::scan_start, Frame::timestamp), seconds; the scan's
+  // middle must come after the last frame's (else semvs::Error). Returns the provisional result of this frame
+  // (its tilts held at their prediction). Until one frame has converged, a frame is kept only if both the
+  // template tracker and the fit converged.
   PlanarPoseResult track(const cv::Mat& frame, double scan_start, double timestamp);
   // The next final result, in frame order (smoother_lag frames behind track(); all of them after finish()).
   bool popFinal(PlanarPoseResult* out);
