@@ -545,12 +545,12 @@ PlanarPoseResult PlanarPoseTracker::track(const cv::Mat& frame, double scan_star
   if (!rigid_usable) r.status = r.rigid.status;
   // Lost when the fit's residual is well above the level of the frames converged so far (the first one's,
   // then their running mean): a match on another part of the sample leaves the texture unexplained. Until a
-  // frame has set that level, a frame is kept only if both the template tracker and the fit converged (a
-  // blank frame or another sample runs the fit to its last step).
+  // frame has set that level, a frame is kept only if the fit converged: on a blank frame or another sample
+  // it runs to its last step. (Not on the template tracker's own status: it calls frames of a photograph or
+  // of the sparse sample lost that this fit explains to the noise.)
   if (r.ok() && m.residual_level > 0 && r.residual_rms > m.options.max_residual_ratio * m.residual_level)
     r.status = TrackStatus::kLost;
-  if (r.ok() && m.residual_level == 0 && !(r.status == TrackStatus::kTracked && r.rigid.ok()))
-    r.status = TrackStatus::kLost;
+  if (r.ok() && m.residual_level == 0 && r.status != TrackStatus::kTracked) r.status = TrackStatus::kLost;
   if (r.ok() && !m.templateInside(M)) r.status = TrackStatus::kLeftImage;
   if (r.status == TrackStatus::kTracked)
     m.residual_level = m.residual_level > 0 ? 0.9 * m.residual_level + 0.1 * r.residual_rms : r.residual_rms;

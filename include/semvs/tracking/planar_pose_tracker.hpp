@@ -98,8 +98,8 @@ class PlanarPoseTracker {
 
   // scan_start, timestamp: the frame's scan times (Frame::scan_start, Frame::timestamp), seconds; the scan's
   // middle must come after the last frame's (else semvs::Error). Returns the provisional result of this frame
-  // (its tilts held at their prediction). Until one frame has converged, a frame is kept only if both the
-  // template tracker and the fit converged.
+  // (its tilts held at their prediction). Until one frame has converged, a frame is kept only if the fit
+  // converged.
   PlanarPoseResult track(const cv::Mat& frame, double scan_start, double timestamp);
   // The next final result, in frame order (smoother_lag frames behind track(); all of them after finish()).
   bool popFinal(PlanarPoseResult* out);
