@@ -7,7 +7,6 @@
 
 #include <Eigen/Cholesky>
 #include <Eigen/Dense>
-#include <opencv2/imgproc.hpp>
 
 #include <algorithm>
 #include <array>
