@@ -108,13 +108,15 @@ int main(int argc, char** argv) {
                  "metres: start with the working distance this far from the sample's focus (within the "
                  "SEM's working distances, 1 to 50 mm)")
       ->check(semvs::cli::finiteIn(-49e-3, 49e-3));
-  app.add_option("--motion", motion_text,
-                 "sample motion: none, sine:axis=z,max_speed=10e-6,period=20 or rotate:axis=x,speed_deg=0.2"
-                 "[,pivot=x;y;z]; each key once; max_speed (m/s) and speed_deg (deg/s) within the stage's "
-                 "speed limits (1e-3 m/s, 10 deg/s for the simulated stage), a sine's peak acceleration "
-                 "max_speed 2 pi / period within its acceleration limit (1e-2 m/s^2) and its stroke "
-                 "max_speed period / pi within its travel along the axis, period (s) at least two frames, "
-                 "pivot within 1 m");
+  app.add_option(
+      "--motion", motion_text,
+      "sample motion: none, sine:axis=z,max_speed=10e-6,period=20, rotate:axis=x,speed_deg=0.2"
+      "[,pivot=x;y;z], ramp:axis=x|y|z|rz,speed=V (m/s; deg/s for rz), or a sum joined by '+' "
+      "(one pivot at most); each key once; max_speed (m/s) and speed_deg (deg/s) within the stage's "
+      "speed limits (1e-3 m/s, 10 deg/s for the simulated stage), a sine's peak acceleration "
+      "max_speed 2 pi / period within its acceleration limit (1e-2 m/s^2) and its stroke "
+      "max_speed period / pi within its travel along the axis, period (s) at least two frames, "
+      "a ramp within its travel over the run (dynamic: --frames), pivot within 1 m");
   app.add_option("--frames", frames,
                  "dynamic: frames to run (default 200); static: frame budget (default "
                  "per method); at most 100000 (about 7 min at 4 ms a 1024 x 768 frame)")
@@ -183,7 +185,10 @@ int main(int argc, char** argv) {
     // Before anything moves: a motion the stage cannot follow is the command line's mistake (--motion is
     // refused with a plugin, so the stage here is the simulator's).
     if (sim.stage) {
-      if (const semvs::Status st = motion.check(sim.stage->limits(), sem.frameTime()); !st) {
+      // The dynamic method's run is --frames long; a static one ends when it converges (its budget bounds
+      // it).
+      const double duration = (dynamic ? (frames > 0 ? frames : 200) : 0) * sem.frameTime();
+      if (const semvs::Status st = motion.check(sim.stage->limits(), sem.frameTime(), duration); !st) {
         semvs::cli::printError(kProgram, "--motion '" + semvs::echoed(motion_text) + "': " + st.message());
         return semvs::cli::kExitUsage;
       }

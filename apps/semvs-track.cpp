@@ -1,9 +1,10 @@
 // semvs-track: the defocus-aware template tracker (tracking/template_tracker.hpp) as a lab tool. Frames come
 // from the simulated SEM of a scene (optionally on a moving sample), from a device plugin, or from an image
-// sequence; per frame it writes the warp, the relative blur, the partial pose (X, Y, theta_z) with its std,
-// and with --depth the sample's depth from the particle filter (tracking/particle_filter_depth.hpp). A lost
-// frame is re-acquired with the coarse registration of the whole frame against the first one. Under
-// --scene the simulator's ground truth is written beside the estimate (docs/tracking.md, "semvs-track").
+// sequence; per frame it writes the warp, the relative blur, the partial pose (x, y, rz) with its std,
+// with --dof 6 also the tilts of a planar sample (tracking/planar_pose_tracker.hpp), and with --depth the
+// sample's depth from the particle filter (tracking/particle_filter_depth.hpp). A lost frame is re-acquired
+// with the coarse registration of the whole frame against the first one. Under --scene the simulator's
+// ground truth is written beside the estimate (docs/tracking.md, "semvs-track").
 #include "cli.hpp"
 #include "devices.hpp"
 #include "interrupt.hpp"
@@ -13,6 +14,7 @@
 #include "semvs/control/coarse_registration.hpp"
 #include "semvs/core/status.hpp"
 #include "semvs/devices/sample_motion.hpp"
+#include "semvs/devices/sim/beam_from_settings.hpp"
 #include "semvs/devices/sim/simulation.hpp"
 #include "semvs/features/frame_check.hpp"
 #include "semvs/features/sharpness.hpp"
@@ -24,15 +26,21 @@
 #include "semvs/tracking/focus_curve_fit.hpp"
 #include "semvs/tracking/partial_pose.hpp"
 #include "semvs/tracking/particle_filter_depth.hpp"
+#include "semvs/tracking/planar_pose_tracker.hpp"
 #include "semvs/tracking/template_tracker.hpp"
 
+#include <glob.h>
+#include <visp3/core/vpPoseVector.h>
+#include <visp3/core/vpRxyzVector.h>
 #include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <ctime>
 #include <filesystem>
 #include <iostream>
 #include <memory>
@@ -73,6 +81,55 @@ std::string sequencePath(const std::string& pattern, int index) {
   return buf;
 }
 
+// The process's CPU time, ms: the tracking's cost on a machine other work shares (the wall time then
+// counts the waits for a core).
+double processCpuMs() {
+  timespec ts{};
+  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+  return ts.tv_sec * 1e3 + ts.tv_nsec * 1e-6;
+}
+
+bool isGlob(const std::string& pattern) {
+  return pattern.find_first_of("*?[") != std::string::npos;
+}
+
+// The frames of --images: a glob's regular files in name order, or a printf pattern's from index 0 (or 1
+// if there is no 0) to the first missing index; at most `limit`.
+std::vector<std::string> listImages(const std::string& pattern, int limit) {
+  namespace fs = std::filesystem;
+  std::vector<std::string> paths;
+  if (isGlob(pattern)) {
+    glob_t g{};
+    const int rc = ::glob(pattern.c_str(), GLOB_ERR, nullptr, &g);
+    for (size_t i = 0; rc == 0 && i < g.gl_pathc && static_cast<int>(paths.size()) < limit; ++i)
+      if (fs::is_regular_file(g.gl_pathv[i])) paths.emplace_back(g.gl_pathv[i]);  // glob sorts the names
+    globfree(&g);
+    return paths;
+  }
+  const int first = fs::exists(sequencePath(pattern, 0)) ? 0 : 1;
+  while (static_cast<int>(paths.size()) < limit &&
+         fs::exists(sequencePath(pattern, first + static_cast<int>(paths.size()))))
+    paths.push_back(sequencePath(pattern, first + static_cast<int>(paths.size())));
+  return paths;
+}
+
+// --init-pose FILE: ViSP's .pos, the sample's pose in the SEM frame as tx ty tz (m) tux tuy tuz (rad).
+vpHomogeneousMatrix loadPoseFile(const std::string& path) {
+  std::istringstream in(semvs::readInputFile(path, semvs::kMaxTextFileBytes, "initial pose"));
+  vpPoseVector p;
+  for (int i = 0; i < 6; ++i) {
+    std::string word;
+    char* end = nullptr;
+    if (!(in >> word) || (p[i] = std::strtod(word.c_str(), &end), *end != '\0') || !std::isfinite(p[i]))
+      throw Error(
+          path + ": expected six finite numbers tx ty tz tux tuy tuz (ViSP .pos: metres, radians), " +
+          (word.empty() ? std::string("found ") + std::to_string(i) : "got '" + semvs::echoed(word) + "'"));
+  }
+  if (std::string more; in >> more)
+    throw Error(path + ": expected six numbers (ViSP .pos), found more: '" + semvs::echoed(more) + "'");
+  return vpHomogeneousMatrix(p);
+}
+
 // --template x,y,w,h: four integers.
 std::optional<cv::Rect> parseRect(const std::string& text) {
   int x = 0, y = 0, w = 0, h = 0;
@@ -89,10 +146,10 @@ void checkTemplateRect(const cv::Rect& r, int width, int height, const std::stri
                      std::to_string(width) + "x" + std::to_string(height) + " frame");
 }
 
-// A centred square of a quarter of the shorter side.
+// The centred half of the frame: half its width and half its height.
 cv::Rect defaultTemplate(int width, int height) {
-  const int side = std::max(8, std::min(width, height) / 4);
-  return {(width - side) / 2, (height - side) / 2, side, side};
+  const int w = std::max(8, width / 2), h = std::max(8, height / 2);
+  return {(width - w) / 2, (height - h) / 2, w, h};
 }
 
 // ---------------------------------------------------------------------------------------------------------
@@ -163,6 +220,16 @@ struct SimTruth {
 
 // ---------------------------------------------------------------------------------------------------------
 
+// The 6-DoF pose relative to the first frame: the sample origin's displacement in the SEM frame and the
+// rotation R R0^T as x-y-z angles (the 6-DoF columns; estimate and truth alike).
+struct RelativePose {
+  double x = NAN, y = NAN, rx = NAN, ry = NAN, rz = NAN;  // m, deg
+};
+RelativePose relativePose(const vpHomogeneousMatrix& cMo, const vpHomogeneousMatrix& cMo0) {
+  const vpRxyzVector r(cMo.getRotationMatrix() * cMo0.getRotationMatrix().inverse());
+  return {cMo[0][3] - cMo0[0][3], cMo[1][3] - cMo0[1][3], r[0] / kDeg, r[1] / kDeg, r[2] / kDeg};
+}
+
 struct Row {
   int frame = 0;
   double t = 0;
@@ -171,9 +238,15 @@ struct Row {
   std::string blank;  // why the frame holds no texture (blank, saturated); "" when it was tracked
   semvs::PartialPose pose;
   double wd = NAN, z = NAN, z_std = NAN;
+  double ms = 0, cpu_ms = 0;  // the tracking's wall and CPU time for this frame (not the scan)
+  // --dof 6: the planar tracker's final result, relative to the first frame, with its std (m, deg).
+  bool six_done = false;
+  RelativePose six, six_std;
+  bool tilts_held = true;
   semvs::TemplateWarp truth;
   semvs::PartialPose truth_pose;
-  double truth_z = NAN;
+  double truth_z = NAN, truth_sigma = NAN;
+  RelativePose truth_six;
 };
 
 std::string fmt(const char* f, double v) {
@@ -182,90 +255,170 @@ std::string fmt(const char* f, double v) {
   return buf;
 }
 
-void writeCsv(semvs::OutputSet& outputs, const std::string& path, const std::vector<Row>& rows, bool depth,
-              bool truth) {
+std::string statusOf(const Row& w) {
+  if (w.frame == 0) return "template";
+  if (!w.blank.empty()) return "no texture";
+  return w.lost && w.r.ok() ? "lost (6-DoF fit)" : toString(w.r.status);
+}
+
+struct CsvColumns {
+  bool depth = false, six = false, truth = false, truth_depth = false;
+};
+
+// The columns of docs/tracking.md: the documented first thirteen, then the std, the 6-DoF and the truth.
+void writeCsv(semvs::OutputSet& outputs, const std::string& path, const std::vector<Row>& rows,
+              const CsvColumns& c) {
   std::ostringstream out;
-  out << "frame,time_s,status,lost,reacquired,theta_deg,tx_px,ty_px,sigma_px,theta_std_deg,tx_std_px,"
-         "ty_std_px,sigma_std_px,confidence,X_m,X_std_m,Y_m,Y_std_m,theta_z_deg,theta_z_std_deg";
-  if (depth) out << ",working_distance_m,Z_m,Z_std_m";
-  if (truth) out << ",true_theta_deg,true_tx_px,true_ty_px,true_X_m,true_Y_m,true_theta_z_deg";
-  if (truth && depth) out << ",true_Z_m";
+  out << "frame,time_s,tx_px,ty_px,theta_deg,sigma_px,x_m,y_m,rz_deg,z_m,z_std_m,confidence,status,lost,"
+         "reacquired,tx_std_px,ty_std_px,theta_std_deg,sigma_std_px,x_std_m,y_std_m,rz_std_deg";
+  if (c.depth) out << ",working_distance_m";
+  if (c.six) out << ",rx_deg,ry_deg,rx_std_deg,ry_std_deg,tilts_held";
+  if (c.truth) out << ",true_tx_px,true_ty_px,true_theta_deg,true_sigma_px,true_x_m,true_y_m,true_rz_deg";
+  if (c.truth && c.six) out << ",true_rx_deg,true_ry_deg";
+  if (c.truth_depth) out << ",true_z_m";
   out << "\n";
   using semvs::TrackResult;
   for (const Row& w : rows) {
     const auto& C = w.r.covariance;
     const auto& P = w.pose.covariance;
-    out << w.frame << "," << fmt("%.6f", w.t) << ","
-        << (w.frame == 0       ? "template"
-            : !w.blank.empty() ? "no texture"
-                               : toString(w.r.status))
-        << "," << w.lost << "," << w.reacquired << "," << fmt("%.6f", w.r.warp.theta / kDeg) << ","
-        << fmt("%.5f", w.r.warp.tx) << "," << fmt("%.5f", w.r.warp.ty) << "," << fmt("%.4f", w.r.sigma_px)
-        << "," << fmt("%.3e", std::sqrt(C(TrackResult::kTheta, TrackResult::kTheta)) / kDeg) << ","
+    // --dof 6 reports the planar tracker's x, y, rz; --dof 4 the partial pose's.
+    const double x = c.six ? w.six.x : w.pose.X, y = c.six ? w.six.y : w.pose.Y,
+                 rz = c.six ? w.six.rz : w.pose.theta_z_deg;
+    const double x_std = c.six ? w.six_std.x : std::sqrt(P(0, 0)),
+                 y_std = c.six ? w.six_std.y : std::sqrt(P(1, 1)),
+                 rz_std = c.six ? w.six_std.rz : std::sqrt(P(2, 2));
+    out << w.frame << "," << fmt("%.6f", w.t) << "," << fmt("%.5f", w.r.warp.tx) << ","
+        << fmt("%.5f", w.r.warp.ty) << "," << fmt("%.6f", w.r.warp.theta / kDeg) << ","
+        << fmt("%.4f", w.r.sigma_px) << "," << fmt("%.6e", x) << "," << fmt("%.6e", y) << ","
+        << fmt("%.6f", rz) << "," << fmt("%.9e", w.z) << "," << fmt("%.3e", w.z_std) << ","
+        << fmt("%.4f", w.r.confidence) << "," << statusOf(w) << "," << w.lost << "," << w.reacquired << ","
         << fmt("%.3e", std::sqrt(C(TrackResult::kTx, TrackResult::kTx))) << ","
         << fmt("%.3e", std::sqrt(C(TrackResult::kTy, TrackResult::kTy))) << ","
-        << fmt("%.3e", w.r.sigma_std_px) << "," << fmt("%.4f", w.r.confidence) << "," << fmt("%.6e", w.pose.X)
-        << "," << fmt("%.3e", std::sqrt(P(0, 0))) << "," << fmt("%.6e", w.pose.Y) << ","
-        << fmt("%.3e", std::sqrt(P(1, 1))) << "," << fmt("%.6f", w.pose.theta_z_deg) << ","
-        << fmt("%.3e", std::sqrt(P(2, 2)));
-    if (depth) out << "," << fmt("%.9e", w.wd) << "," << fmt("%.9e", w.z) << "," << fmt("%.3e", w.z_std);
-    if (truth)
-      out << "," << fmt("%.6f", w.truth.theta / kDeg) << "," << fmt("%.5f", w.truth.tx) << ","
-          << fmt("%.5f", w.truth.ty) << "," << fmt("%.6e", w.truth_pose.X) << ","
-          << fmt("%.6e", w.truth_pose.Y) << "," << fmt("%.6f", w.truth_pose.theta_z_deg);
-    if (truth && depth) out << "," << fmt("%.9e", w.truth_z);
+        << fmt("%.3e", std::sqrt(C(TrackResult::kTheta, TrackResult::kTheta)) / kDeg) << ","
+        << fmt("%.3e", w.r.sigma_std_px) << "," << fmt("%.3e", x_std) << "," << fmt("%.3e", y_std) << ","
+        << fmt("%.3e", rz_std);
+    if (c.depth) out << "," << fmt("%.9e", w.wd);
+    if (c.six)
+      out << "," << fmt("%.6f", w.six.rx) << "," << fmt("%.6f", w.six.ry) << "," << fmt("%.3e", w.six_std.rx)
+          << "," << fmt("%.3e", w.six_std.ry) << "," << w.tilts_held;
+    if (c.truth) {
+      const double tx = c.six ? w.truth_six.x : w.truth_pose.X, ty = c.six ? w.truth_six.y : w.truth_pose.Y,
+                   trz = c.six ? w.truth_six.rz : w.truth_pose.theta_z_deg;
+      out << "," << fmt("%.5f", w.truth.tx) << "," << fmt("%.5f", w.truth.ty) << ","
+          << fmt("%.6f", w.truth.theta / kDeg) << "," << fmt("%.4f", w.truth_sigma) << "," << fmt("%.6e", tx)
+          << "," << fmt("%.6e", ty) << "," << fmt("%.6f", trz);
+    }
+    if (c.truth && c.six) out << "," << fmt("%.6f", w.truth_six.rx) << "," << fmt("%.6f", w.truth_six.ry);
+    if (c.truth_depth) out << "," << fmt("%.9e", w.truth_z);
     out << "\n";
   }
   outputs.stage(path, out.str());
 }
 
-// X, Y (um), theta_z (deg) and Z (um, from its first value) against time, one panel each, stacked.
-void writePlot(semvs::OutputSet& outputs, const std::string& path, const std::vector<Row>& rows, bool depth,
-               bool truth) {
-  struct Panel {
-    const char* name;
-    const char* unit;
-    std::function<double(const Row&)> value, true_value;
-  };
-  const double z0 = rows.empty() ? 0.0 : rows.front().z;
-  const double tz0 = rows.empty() ? 0.0 : rows.front().truth_z;
-  std::vector<Panel> panels = {{"X", "um", [](const Row& w) { return w.pose.X * 1e6; },
-                                [](const Row& w) { return w.truth_pose.X * 1e6; }},
-                               {"Y", "um", [](const Row& w) { return w.pose.Y * 1e6; },
-                                [](const Row& w) { return w.truth_pose.Y * 1e6; }},
-                               {"theta_z", "deg", [](const Row& w) { return w.pose.theta_z_deg; },
-                                [](const Row& w) { return w.truth_pose.theta_z_deg; }}};
-  if (depth)
+// One plotted quantity: its value and its truth per row (nan: none).
+struct Panel {
+  std::string name, unit;
+  std::function<double(const Row&)> value, true_value;
+};
+
+// x, y (um), rz (deg), with --dof 6 rx, ry (deg), and Z (um, from its first value).
+std::vector<Panel> panelsFor(const std::vector<Row>& rows, const CsvColumns& c) {
+  const bool six = c.six;
+  std::vector<Panel> panels = {
+      {"x", "um", [six](const Row& w) { return (six ? w.six.x : w.pose.X) * 1e6; },
+       [six](const Row& w) { return (six ? w.truth_six.x : w.truth_pose.X) * 1e6; }},
+      {"y", "um", [six](const Row& w) { return (six ? w.six.y : w.pose.Y) * 1e6; },
+       [six](const Row& w) { return (six ? w.truth_six.y : w.truth_pose.Y) * 1e6; }},
+      {"rz", "deg", [six](const Row& w) { return six ? w.six.rz : w.pose.theta_z_deg; },
+       [six](const Row& w) { return six ? w.truth_six.rz : w.truth_pose.theta_z_deg; }}};
+  if (six) {
+    panels.push_back(
+        {"rx", "deg", [](const Row& w) { return w.six.rx; }, [](const Row& w) { return w.truth_six.rx; }});
+    panels.push_back(
+        {"ry", "deg", [](const Row& w) { return w.six.ry; }, [](const Row& w) { return w.truth_six.ry; }});
+  }
+  if (c.depth) {
+    const double z0 = rows.empty() ? 0.0 : rows.front().z;
+    const double tz0 = rows.empty() ? 0.0 : rows.front().truth_z;
     panels.push_back({"Z - Z(0)", "um", [z0](const Row& w) { return (w.z - z0) * 1e6; },
                       [z0, tz0](const Row& w) { return (w.truth_z - tz0) * 1e6; }});
+  }
+  return panels;
+}
+
+// The panels stacked, against time: the estimate, the truth (if any) and the lost frames as points; with
+// `errors` the estimate minus the truth instead.
+cv::Mat stackedPlot(const std::vector<Row>& rows, const std::vector<Panel>& panels, bool truth, bool errors) {
   std::vector<cv::Mat> images;
   for (const Panel& p : panels) {
-    semvs::PlotSeries est{std::string(p.name) + " tracked", {}, {}},
-        gt{std::string(p.name) + " true", {}, {}};
+    semvs::PlotSeries est{p.name + (errors ? " error" : " tracked"), {}, {}}, gt{p.name + " true", {}, {}};
     semvs::PlotSeries lost{"lost frames", {}, {}};
     lost.markers = true;
     lost.line = false;
     for (const Row& w : rows) {
+      const double v = errors ? p.value(w) - p.true_value(w) : p.value(w);
+      if (!std::isfinite(v)) continue;
       if (w.lost) {
-        lost.x.push_back(w.t), lost.y.push_back(p.value(w));
+        lost.x.push_back(w.t), lost.y.push_back(v);
         continue;
       }
-      est.x.push_back(w.t), est.y.push_back(p.value(w));
-      if (truth) gt.x.push_back(w.t), gt.y.push_back(p.true_value(w));
+      est.x.push_back(w.t), est.y.push_back(v);
+      if (truth && !errors) gt.x.push_back(w.t), gt.y.push_back(p.true_value(w));
     }
     std::vector<semvs::PlotSeries> series{est};
-    if (truth) series.push_back(gt);
+    if (truth && !errors) series.push_back(gt);
     if (!lost.x.empty()) series.push_back(lost);
     semvs::PlotOptions o;
-    o.title = std::string(p.name) + " against time" + (truth ? " (simulator's ground truth)" : "");
+    o.title = p.name + (errors ? " error against the simulator's truth" : " against time") +
+              (truth && !errors ? " (simulator's ground truth)" : "");
     o.x_label = "time (s)";
     o.y_label = p.unit;
     o.height = 360;
+    if (errors) o.h_lines = {0.0};
     images.push_back(semvs::renderPlot(series, o));
   }
   cv::Mat stacked;
   cv::vconcat(images, stacked);
-  outputs.stageImage(path, stacked);
+  return stacked;
+}
+
+// The depth from the particle filter with its +-1 std band, and the truth when there is one.
+void depthPlot(semvs::OutputSet& outputs, const std::string& path, const std::vector<Row>& rows, bool truth) {
+  semvs::PlotSeries z{"Z (particle filter)", {}, {}}, lo{"Z - std", {}, {}}, hi{"Z + std", {}, {}},
+      gt{"Z true", {}, {}};
+  lo.color = hi.color = cv::Scalar(200, 200, 200);
+  for (const Row& w : rows) {
+    if (!std::isfinite(w.z)) continue;
+    z.x.push_back(w.t), z.y.push_back(w.z * 1e6);
+    lo.x.push_back(w.t), lo.y.push_back((w.z - w.z_std) * 1e6);
+    hi.x.push_back(w.t), hi.y.push_back((w.z + w.z_std) * 1e6);
+    if (truth) gt.x.push_back(w.t), gt.y.push_back(w.truth_z * 1e6);
+  }
+  std::vector<semvs::PlotSeries> series{lo, hi, z};
+  if (truth) series.push_back(gt);
+  semvs::PlotOptions o;
+  o.title = "depth (focus distance) with its std";
+  o.x_label = "time (s)";
+  o.y_label = "um";
+  semvs::savePlot(outputs, path, series, o);
+}
+
+// What --plots DIR holds.
+std::vector<std::string> plotFiles(const CsvColumns& c) {
+  std::vector<std::string> files{"trajectory.png"};
+  if (c.truth) files.push_back("errors.png");
+  if (c.depth) files.push_back("depth.png");
+  return files;
+}
+
+void writePlots(semvs::OutputSet& outputs, const std::string& plot_file, const std::string& plots_dir,
+                const std::vector<Row>& rows, const CsvColumns& c) {
+  const std::vector<Panel> panels = panelsFor(rows, c);
+  if (!plot_file.empty()) outputs.stageImage(plot_file, stackedPlot(rows, panels, c.truth, false));
+  if (plots_dir.empty()) return;
+  outputs.stageImage(plots_dir + "/trajectory.png", stackedPlot(rows, panels, c.truth, false));
+  if (c.truth) outputs.stageImage(plots_dir + "/errors.png", stackedPlot(rows, panels, true, true));
+  if (c.depth) depthPlot(outputs, plots_dir + "/depth.png", rows, c.truth_depth);
 }
 
 // The warp that puts the template where the coarse registration of the whole frame against the first says:
@@ -310,15 +463,76 @@ semvs::FocusCurveFit loadFocusCurve(const std::string& path) {
   }
 }
 
+// The JSON's errors against the simulator's truth, over the frames tracked (docs/tracking.md).
+void addTruthErrors(nlohmann::json& out, const std::vector<Row>& rows, const CsvColumns& c) {
+  double se_t = 0, max_t = 0, se_r = 0, se_s = 0, se_x = 0, se_y = 0, se_rz = 0, se_z = 0, se_rx = 0,
+         se_ry = 0;
+  int n = 0, n_sigma = 0, n_six = 0;
+  for (const Row& w : rows) {
+    if (w.frame == 0 || w.lost) continue;
+    ++n;
+    const double et = std::hypot(w.r.warp.tx - w.truth.tx, w.r.warp.ty - w.truth.ty);
+    se_t += et * et, max_t = std::max(max_t, et);
+    se_r += std::pow((w.r.warp.theta - w.truth.theta) / kDeg, 2);
+    // Where the blur exceeds 0.5 px: below, the relative blur is not observable above the noise.
+    if (std::abs(w.truth_sigma) > 0.5) se_s += std::pow(w.r.sigma_px - w.truth_sigma, 2), ++n_sigma;
+    se_x += std::pow(w.pose.X - w.truth_pose.X, 2), se_y += std::pow(w.pose.Y - w.truth_pose.Y, 2);
+    se_rz += std::pow(w.pose.theta_z_deg - w.truth_pose.theta_z_deg, 2);
+    if (c.depth) se_z += std::pow(w.z - w.truth_z, 2);
+    if (c.six && w.six_done) {
+      se_rx += std::pow(w.six.rx - w.truth_six.rx, 2), se_ry += std::pow(w.six.ry - w.truth_six.ry, 2);
+      ++n_six;
+    }
+  }
+  if (n == 0) return;
+  out["rms_translation_px"] = std::sqrt(se_t / n);
+  out["max_translation_px"] = max_t;
+  out["rms_rotation_deg"] = std::sqrt(se_r / n);
+  out["rms_sigma_px"] = n_sigma ? nlohmann::json(std::sqrt(se_s / n_sigma)) : nlohmann::json();
+  out["sigma_frames"] = n_sigma;
+  out["rms_X_m"] = std::sqrt(se_x / n), out["rms_Y_m"] = std::sqrt(se_y / n);
+  out["rms_theta_z_deg"] = std::sqrt(se_rz / n);
+  if (c.depth) out["rms_depth_m"] = std::sqrt(se_z / n);
+  if (c.six && n_six) {
+    double sx = 0, sy = 0, srz = 0;
+    for (const Row& w : rows)
+      if (w.frame > 0 && !w.lost && w.six_done)
+        sx += std::pow(w.six.x - w.truth_six.x, 2), sy += std::pow(w.six.y - w.truth_six.y, 2),
+            srz += std::pow(w.six.rz - w.truth_six.rz, 2);
+    out["six_dof"] = {{"rms_x_m", std::sqrt(sx / n_six)},       {"rms_y_m", std::sqrt(sy / n_six)},
+                      {"rms_rx_deg", std::sqrt(se_rx / n_six)}, {"rms_ry_deg", std::sqrt(se_ry / n_six)},
+                      {"rms_rz_deg", std::sqrt(srz / n_six)},   {"frames", n_six}};
+  }
+}
+
+// A final result of the planar tracker into its frame's row (row_of: the row of each frame it was given,
+// which skips the blank frames); a final fit that failed makes the row lost.
+void storeFinal(std::vector<Row>& rows, const std::vector<int>& row_of, const semvs::PlanarPoseResult& f,
+                const vpHomogeneousMatrix& cMo0) {
+  if (f.frame <= 0 || f.frame >= static_cast<int>(row_of.size())) return;
+  Row& w = rows[row_of[f.frame]];
+  if (!f.ok()) {
+    w.lost = true;
+    return;
+  }
+  w.six_done = true;
+  w.six = relativePose(f.cMo, cMo0);
+  w.six_std = {std::sqrt(f.covariance(0, 0)), std::sqrt(f.covariance(1, 1)),
+               std::sqrt(f.covariance(3, 3)) / kDeg, std::sqrt(f.covariance(4, 4)) / kDeg,
+               std::sqrt(f.covariance(5, 5)) / kDeg};
+  w.tilts_held = f.tilts_held;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
   CLI::App app{
       "Tracks a template of the sample frame after frame: warp, relative blur, partial pose "
-      "(X, Y, theta_z) and, with --depth, the depth from the particle filter.",
+      "(x, y, rz), with --dof 6 the tilts of a planar sample, and with --depth the depth from the particle "
+      "filter.",
       kProgram};
   std::string scene_file, motion_text = "none", images, camera_file, template_text, focus_curve_file;
-  std::string csv_out, json_out, plot_out;
+  std::string csv_out, json_out, plot_out, plots_dir, dof_text = "4", init_pose_file;
   int frames = 0;
   bool depth = false, no_blur = false;
   double dof_option = 0, frame_period = 1;
@@ -328,26 +542,35 @@ int main(int argc, char** argv) {
                                ->check(semvs::cli::inputFile("scene"));
   CLI::Option* motion_opt =
       app.add_option("--motion", motion_text,
-                     "with --scene, the sample's motion during the run, as semvs-autofocus's: none, "
-                     "sine:axis=x,max_speed=10e-6,period=20 or rotate:axis=z,speed_deg=2[,pivot=x;y;z]");
+                     "with --scene, the sample's motion during the run: none, "
+                     "sine:axis=x,max_speed=10e-6,period=20, rotate:axis=z,speed_deg=2[,pivot=x;y;z], "
+                     "ramp:axis=x|y|z|rz,speed=V (m/s, rz deg/s), or a sum of these joined by '+'");
   CLI::Option* images_opt =
       app.add_option("--images", images,
-                     "an image sequence, a printf pattern with one integer conversion "
-                     "('DIR/frame_%04d.png'), read from index 0 (or 1 if there is no 0) to the first missing "
-                     "index")
+                     "an image sequence: a glob ('DIR/*.png', read in name order) or a printf pattern with "
+                     "one integer conversion ('DIR/frame_%04d.png', read from index 0 or 1 to the first "
+                     "missing index)")
           ->check(semvs::cli::nonEmptyPath());
   app.add_option("--camera", camera_file,
                  "the SEM camera model (a calib.yaml of semvs-calibrate or a ViSP camera XML, parallel; "
                  "docs/camera.md); default: the scene's, or the microscope's pixel size and image centre; "
-                 "with --images and no --camera X and Y are not given (nan)")
+                 "with --images and no --camera x and y are not given (nan)")
       ->check(semvs::cli::inputFile("camera"));
   app.add_option("--template", template_text,
-                 "x,y,w,h: the template's rectangle in the first frame, pixels (default: a centred square of "
-                 "a quarter of the shorter side)");
+                 "x,y,w,h: the template's rectangle in the first frame, pixels (default: the centred half "
+                 "of the frame, half its width and half its height)");
   app.add_option("--frames", frames,
                  "frames to track after the first (default 100; images: all), at most "
                  "100000")
       ->check(CLI::Range(1, 100000));
+  app.add_option("--dof", dof_text,
+                 "4: x, y, rz and the relative blur (default); 6: also rx, ry of a planar sample "
+                 "(tracking/planar_pose_tracker.hpp), which needs its pose in the first frame (--init-pose, "
+                 "or the scene's)");
+  app.add_option("--init-pose", init_pose_file,
+                 "with --dof 6: the sample's pose in the SEM frame at the first frame, ViSP's .pos (tx ty tz "
+                 "in m, tux tuy tuz in rad); default with --scene: the simulator's")
+      ->check(semvs::cli::inputFile("initial pose"));
   app.add_flag("--depth", depth,
                "estimate the depth Z by the particle filter: the focus curve from a sweep on the template at "
                "start (with a microscope) or from --focus-curve; the frames are then scanned with a focus "
@@ -360,17 +583,19 @@ int main(int argc, char** argv) {
                  "with --depth: a sweep as CSV 'working_distance_m,sharpness' per line, instead of sweeping "
                  "(required with --images)")
       ->check(semvs::cli::inputFile("focus curve"));
-  app.add_option("--dof", dof_option,
+  app.add_option("--depth-of-field", dof_option,
                  "with --depth and --devices: the depth of field, metres (sets the sweep, +-4 DOF in DOF/4 "
                  "steps, the wobble and the prior); default with --scene: the scene's")
       ->check(semvs::cli::finiteIn(1e-9, 1e-2));
   app.add_option("--frame-period", frame_period, "with --images: seconds between frames (default 1)")
       ->check(semvs::cli::finiteIn(1e-6, 1e6));
-  app.add_option("--output", csv_out, "the per-frame track as CSV (docs/tracking.md gives the columns)")
-      ->required()
+  app.add_option("--log,--output", csv_out, "the per-frame track as CSV (docs/tracking.md gives the columns)")
       ->check(semvs::cli::nonEmptyPath());
   app.add_option("--json", json_out, "the summary as JSON")->check(semvs::cli::nonEmptyPath());
-  app.add_option("--plot", plot_out, "X, Y, theta_z (and Z) against time, PNG")
+  app.add_option("--plot", plot_out, "the trajectory's panels stacked against time, one PNG")
+      ->check(semvs::cli::nonEmptyPath());
+  app.add_option("--plots", plots_dir,
+                 "a directory for trajectory.png, errors.png (with a scene) and depth.png (with --depth)")
       ->check(semvs::cli::nonEmptyPath());
   semvs::cli::DeviceOptions devices;
   CLI::Option* devices_opt = semvs::cli::addDeviceOptions(app, &devices);
@@ -389,17 +614,28 @@ int main(int argc, char** argv) {
   };
   if (scene_file.empty() && images.empty() && !devices.fromPlugin())
     return usage("expected a frame source: --scene, --devices with --device-config, or --images");
-  if (!images.empty() && !validSequencePattern(images))
+  if (!images.empty() && !isGlob(images) && !validSequencePattern(images))
     return usage("--images '" + semvs::echoed(images) +
-                 "': expected a pattern with exactly one integer conversion such as %04d");
+                 "': expected a glob such as 'DIR/*.png' or a pattern with exactly one integer conversion "
+                 "such as %04d");
+  if (dof_text != "4" && dof_text != "6")
+    return usage("--dof '" + semvs::echoed(dof_text) +
+                 "': expected 4 or 6 (the degrees of freedom; the depth of field is --depth-of-field)");
+  const bool six = dof_text == "6";
+  if (!init_pose_file.empty() && !six) return usage("--init-pose: only with --dof 6");
+  if (six && init_pose_file.empty() && scene_file.empty())
+    return usage(
+        "--dof 6: needs --init-pose (the sample's pose in the first frame; its tilt makes rx and ry "
+        "visible)");
+  if (six && no_blur) return usage("--no-blur: only with --dof 4 (--dof 6 models no blur)");
   std::optional<cv::Rect> rect_option;
   if (!template_text.empty() && !(rect_option = parseRect(template_text)))
     return usage("--template '" + semvs::echoed(template_text) + "': expected x,y,w,h (four integers)");
   if (!focus_curve_file.empty() && !depth) return usage("--focus-curve: needs --depth");
   if (depth && !images.empty() && focus_curve_file.empty())
     return usage("--depth with --images: needs --focus-curve (no microscope to sweep)");
-  if (depth && devices.fromPlugin() && focus_curve_file.empty() && !app.count("--dof"))
-    return usage("--depth with --devices: needs --dof (the sweep's range and the wobble)");
+  if (depth && devices.fromPlugin() && focus_curve_file.empty() && !app.count("--depth-of-field"))
+    return usage("--depth with --devices: needs --depth-of-field (the sweep's range and the wobble)");
   if (app.count("--frame-period") && images.empty()) return usage("--frame-period: only with --images");
   semvs::SampleMotion motion;
   try {
@@ -418,23 +654,27 @@ int main(int argc, char** argv) {
     semvs::cli::declareDeviceInputs(outputs, devices);
     if (!camera_file.empty()) outputs.addInput(camera_file, "--camera");
     if (!focus_curve_file.empty()) outputs.addInput(focus_curve_file, "--focus-curve");
-    // The sequence: its first index and the frames in it (up to --frames after the first).
-    int first_index = 0, sequence_frames = 0;
+    if (!init_pose_file.empty()) outputs.addInput(init_pose_file, "--init-pose");
+    // The sequence: up to --frames after the first.
+    std::vector<std::string> sequence;
     if (!images.empty()) {
-      namespace fs = std::filesystem;
-      if (!fs::exists(sequencePath(images, 0))) first_index = 1;
-      const int limit = frames > 0 ? frames + 1 : 100001;
-      while (sequence_frames < limit && fs::exists(sequencePath(images, first_index + sequence_frames))) {
-        outputs.addInput(sequencePath(images, first_index + sequence_frames), "--images");
-        ++sequence_frames;
-      }
-      if (sequence_frames < 2)
+      sequence = listImages(images, frames > 0 ? frames + 1 : 100001);
+      for (const std::string& path : sequence) outputs.addInput(path, "--images");
+      if (sequence.size() < 2)
         throw UsageError("--images '" + semvs::echoed(images) + "': expected at least two frames, found " +
-                         std::to_string(sequence_frames) + " (from index 0 or 1)");
+                         std::to_string(sequence.size()) +
+                         (isGlob(images) ? " regular files" : " (from index 0 or 1)"));
     }
-    outputs.addOutput(csv_out, "--output");
+    const CsvColumns columns{depth, six, scene && scene->sem.projection == semvs::CameraModelKind::kParallel,
+                             scene.has_value() && depth};
+    if (!csv_out.empty()) outputs.addOutput(csv_out, "--log");
     if (!json_out.empty()) outputs.addOutput(json_out, "--json");
     if (!plot_out.empty()) outputs.addImageOutput(plot_out, "--plot");
+    if (!plots_dir.empty()) {
+      outputs.addOutputDirectory(plots_dir, "--plots");
+      for (const std::string& name : plotFiles(columns))
+        outputs.addImageOutput(plots_dir + "/" + name, "--plots");
+    }
     outputs.check();
     const semvs::FocusCurveFit file_fit =
         focus_curve_file.empty() ? semvs::FocusCurveFit{} : loadFocusCurve(focus_curve_file);
@@ -444,6 +684,8 @@ int main(int argc, char** argv) {
       if (file_camera->kind != semvs::CameraModelKind::kParallel)
         throw UsageError(camera_file + ": a perspective camera; the partial pose needs the parallel model");
     }
+    const std::optional<vpHomogeneousMatrix> file_pose =
+        init_pose_file.empty() ? std::nullopt : std::optional(loadPoseFile(init_pose_file));
 
     semvs::Simulation sim;
     semvs::LoadedDevices lab;
@@ -452,10 +694,16 @@ int main(int argc, char** argv) {
     else if (scene)
       sim = semvs::makeSimulation(*scene);
     semvs::Microscope* sem = lab.microscope ? lab.microscope.get() : sim.sem.get();
+    const int total = sem ? (frames > 0 ? frames : 100) : static_cast<int>(sequence.size()) - 1;
     if (sim.stage) {
-      if (const semvs::Status st = motion.check(sim.stage->limits(), sem->frameTime()); !st)
+      if (const semvs::Status st =
+              motion.check(sim.stage->limits(), sem->frameTime(), total * sem->frameTime());
+          !st)
         throw UsageError("--motion '" + semvs::echoed(motion_text) + "': " + st.message());
     }
+    if (six && sim.sem && scene->sem.projection != semvs::CameraModelKind::kParallel)
+      throw UsageError(
+          "--dof 6: the scene's projection is perspective; the planar tracker needs the parallel one");
     std::optional<semvs::cli::InterruptibleMicroscope> interruptible;
     std::unique_ptr<semvs::MovingSampleMicroscope> moving;
     if (sem) {
@@ -479,8 +727,7 @@ int main(int argc, char** argv) {
       if (microscope) return microscope->acquire(frame);
       // As InterruptibleMicroscope's acquire(): the loop ends with "stopped by request" at the next frame.
       if (semvs::cli::interrupted()) return semvs::cli::interruptedStatus();
-      const cv::Mat image = semvs::readInputImage(sequencePath(images, first_index + next_image),
-                                                  cv::IMREAD_GRAYSCALE, "--images");
+      const cv::Mat image = semvs::readInputImage(sequence[next_image], cv::IMREAD_GRAYSCALE, "--images");
       frame->image.resize(image.rows, image.cols);
       for (int r = 0; r < image.rows; ++r) std::copy_n(image.ptr<uchar>(r), image.cols, frame->image[r]);
       frame->scan_start = frame->timestamp = next_image * frame_period;
@@ -533,10 +780,14 @@ int main(int argc, char** argv) {
     }
     const double wobble = sem && depth ? dof / 4 : 0.0;
 
-    // The first frame: the template.
+    // The first frame: the template. With --dof 6 it is scanned before the motion starts
+    // (MovingSampleMicroscope starts it at its first scan): the planar tracker models the scan of the moving
+    // sample from a reference at rest. The rigid tracker of --dof 4 does better with a template sheared as
+    // the frames are (a sample moving at a constant velocity): it cannot model the shear.
     semvs::Frame frame;
     if (microscope && depth) microscope->setWorkingDistance(w0);
-    if (const semvs::Status st = acquire(&frame); !st) {
+    if (const semvs::Status st = six && interruptible ? interruptible->acquire(&frame) : acquire(&frame);
+        !st) {
       semvs::cli::checkInterrupted("at the first frame");
       throw Error("the first frame: " + st.toString());
     }
@@ -576,9 +827,41 @@ int main(int argc, char** argv) {
       truth->initialize(frame, rect);
     }
 
-    const int total = microscope ? (frames > 0 ? frames : 100) : sequence_frames - 1;
+    // --dof 6: the planar tracker, from the sample's pose in the first frame (the file's, else the
+    // simulator's) and the metric camera.
+    std::unique_ptr<semvs::PlanarPoseTracker> planar;
+    vpHomogeneousMatrix cMo0, true_cMo0;
+    if (sim.sem) true_cMo0 = sim.sem->imagedSamplePose(0.5 * (frame.scan_start + frame.timestamp));
+    if (six) {
+      semvs::CameraModel model;
+      if (file_camera) {
+        model = *file_camera;
+      } else if (sim.sem) {
+        model = sim.sem->parallelCamera();
+      } else if (camera) {
+        model.px = camera->px(), model.py = camera->py(), model.u0 = camera->u0(), model.v0 = camera->v0();
+        model.width = static_cast<unsigned>(first.cols), model.height = static_cast<unsigned>(first.rows);
+      } else {
+        throw UsageError(
+            "--dof 6 with --images: needs --camera (the pixel size turns the image into metres)");
+      }
+      cMo0 = file_pose ? *file_pose : true_cMo0;
+      semvs::PlanarPoseTrackerOptions o;
+      o.rigid = tracker_options;
+      planar = std::make_unique<semvs::PlanarPoseTracker>(model, o);
+      planar->initialize(first, frame.scan_start, frame.timestamp, rect, cMo0);
+    }
+    // The simulator's relative blur between the template and a frame, signed as the tracker's sigma_px.
+    std::optional<semvs::BeamModel> beam;
+    double sigma_template = 0;
+    if (sim.sem) {
+      beam = semvs::beamModelFromSettings(sim.sem->settings());
+      sigma_template = beam->sigmaPixels(sim.sem->focusError(0.5 * (frame.scan_start + frame.timestamp)));
+    }
+
     std::vector<Row> rows;
-    int lost_frames = 0, reacquisitions = 0;
+    std::vector<int> planar_rows{0};  // the row of each frame given to the planar tracker (1, 2, ...)
+    int reacquisitions = 0;
     double t_prev = 0;
     auto finishRow = [&](Row& row, const semvs::Frame& f, const cv::Mat& image) {
       row.t = 0.5 * (f.scan_start + f.timestamp);
@@ -593,13 +876,20 @@ int main(int argc, char** argv) {
       if (truth) {
         row.truth = row.frame == 0 ? semvs::TemplateWarp{} : truth->warp(f);
         if (estimator) row.truth_pose = estimator->estimate(row.truth, Eigen::Matrix<double, 5, 5>::Zero());
+      }
+      if (sim.sem) {
         row.truth_z = sim.sem->sampleFocusDistance(row.t);
+        const double s = beam->sigmaPixels(sim.sem->focusError(row.t));
+        const double d = s * s - sigma_template * sigma_template;
+        row.truth_sigma = std::copysign(std::sqrt(std::abs(d)), d);
+        row.truth_six = relativePose(sim.sem->imagedSamplePose(row.t), true_cMo0);
       }
       if (filter) {
         row.wd = microscope ? f.working_distance : w0;
         const semvs::DepthEstimate e = filter->update(templateSharpness(image, rect, row.r.warp), row.wd,
                                                       row.frame == 0 ? 0.0 : row.t - t_prev);
         row.z = e.depth, row.z_std = e.depth_std;
+        if (planar) planar->setDepth(row.z, row.z_std);
       }
       t_prev = row.t;
     };
@@ -608,6 +898,7 @@ int main(int argc, char** argv) {
       row.r.status = semvs::TrackStatus::kTracked;
       row.r.confidence = 1;
       finishRow(row, frame, first);
+      row.six_done = six, row.six = relativePose(cMo0, cMo0), row.six_std = {0, 0, 0, 0, 0};
       rows.push_back(row);
     }
     // Re-acquisition of a lost frame: where the whole frame registers against the first, then the tracker
@@ -628,6 +919,24 @@ int main(int argc, char** argv) {
       tracker.reset(last_warp, last_sigma);
       return false;
     };
+    // One frame through the tracker of the mode: the template tracker (with re-acquisition), or the planar
+    // tracker, whose final results come smoother_lag frames later.
+    auto trackFrame = [&](Row& row, const cv::Mat& image, const semvs::Frame& f) {
+      const auto t0 = std::chrono::steady_clock::now();
+      const double c0_ms = processCpuMs();
+      if (planar) {
+        planar_rows.push_back(row.frame);
+        const semvs::PlanarPoseResult p = planar->track(image, f.scan_start, f.timestamp);
+        row.r = p.rigid;
+        if (!p.ok() && row.r.ok()) row.r.status = p.status;
+        for (semvs::PlanarPoseResult fin; planar->popFinal(&fin);) storeFinal(rows, planar_rows, fin, cMo0);
+      } else {
+        row.r = tracker.track(image);
+        if (!row.r.ok()) row.reacquired = reacquire(image, &row.r);
+      }
+      row.ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+      row.cpu_ms = processCpuMs() - c0_ms;
+    };
     for (int k = 1; k <= total; ++k) {
       if (microscope && depth) {
         if (const semvs::Status st = microscope->setWorkingDistance(w0 + (k % 2 ? -wobble : wobble)); !st) {
@@ -645,9 +954,9 @@ int main(int argc, char** argv) {
       }
       const cv::Mat image = semvs::asMat(frame.image);
       if (image.size() != first.size())
-        throw Error("frame " + std::to_string(k) + " is " + std::to_string(image.cols) + "x" +
-                    std::to_string(image.rows) + ", the first was " + std::to_string(first.cols) + "x" +
-                    std::to_string(first.rows));
+        throw Error((sequence.empty() ? "frame " + std::to_string(k) : sequence[k]) + " is " +
+                    std::to_string(image.cols) + "x" + std::to_string(image.rows) + ", the first was " +
+                    std::to_string(first.cols) + "x" + std::to_string(first.rows));
       Row row;
       row.frame = k;
       // A blank or saturated frame is no measurement: the tracker would read it as an extreme blur.
@@ -655,16 +964,21 @@ int main(int argc, char** argv) {
         row.r.warp = last_warp, row.r.sigma_px = last_sigma;
         row.r.status = semvs::TrackStatus::kLost;
       } else {
-        row.r = tracker.track(image);
-        if (!row.r.ok()) row.reacquired = reacquire(image, &row.r);
+        rows.push_back(row);  // the planar tracker's final results may arrive for this row already
+        trackFrame(rows.back(), image, frame);
+        row = rows.back();
+        rows.pop_back();
       }
       reacquisitions += row.reacquired;
-      row.lost = !row.r.ok();
-      lost_frames += row.lost;
+      row.lost = row.lost || !row.r.ok();
       if (!row.lost) last_warp = row.r.warp, last_sigma = row.r.sigma_px;
       finishRow(row, frame, image);
       rows.push_back(row);
       semvs::cli::progress(kProgram, k, total, "frame");
+    }
+    if (planar) {
+      planar->finish();
+      for (semvs::PlanarPoseResult fin; planar->popFinal(&fin);) storeFinal(rows, planar_rows, fin, cMo0);
     }
     if (stage && moving) stage->stop();
     if (microscope && depth) microscope->setWorkingDistance(w0);
@@ -672,15 +986,27 @@ int main(int argc, char** argv) {
                                  std::to_string(rows.size() - 1) + " frames" +
                                  (stage ? "; stage stopped" : ""));
 
+    std::vector<int> lost_list;
+    double ms_sum = 0, cpu_sum = 0;
+    for (const Row& w : rows) {
+      if (w.frame > 0 && w.lost) lost_list.push_back(w.frame);
+      if (w.frame > 0) ms_sum += w.ms, cpu_sum += w.cpu_ms;
+    }
+    const int tracked_frames = static_cast<int>(rows.size()) - 1 - static_cast<int>(lost_list.size());
     nlohmann::json out;
     out["source"] = microscope ? (sim.sem ? "scene" : "devices") : "images";
     if (scene) out["scene"] = scene_file;
     if (!images.empty()) out["images"] = images;
     out["motion"] = motion.toString();
+    out["dof"] = six ? 6 : 4;
     out["template"] = {rect.x, rect.y, rect.width, rect.height};
     out["frames"] = static_cast<int>(rows.size()) - 1;
-    out["lost_frames"] = lost_frames;
+    out["frames_tracked"] = tracked_frames;
+    out["lost_frames"] = lost_list;
     out["reacquisitions"] = reacquisitions;
+    const double tracked = std::max<double>(1, static_cast<double>(rows.size()) - 1);
+    out["mean_ms_per_frame"] = ms_sum / tracked;
+    out["mean_cpu_ms_per_frame"] = cpu_sum / tracked;
     out["stop_reason"] = semvs::toString(stop);
     if (!fault.isOk()) out["status"] = fault.toString();
     if (depth) {
@@ -688,34 +1014,27 @@ int main(int argc, char** argv) {
       out["depth_of_field_m"] = dof;
       out["wobble_m"] = wobble;
     }
-    if (truth && rows.size() > 1) {
-      double se_x = 0, se_y = 0, se_r = 0, se_z = 0;
-      int n = 0;
-      for (const Row& w : rows) {
-        if (w.frame == 0 || w.lost) continue;
-        se_x += std::pow(w.pose.X - w.truth_pose.X, 2), se_y += std::pow(w.pose.Y - w.truth_pose.Y, 2);
-        se_r += std::pow(w.pose.theta_z_deg - w.truth_pose.theta_z_deg, 2);
-        if (depth) se_z += std::pow(w.z - w.truth_z, 2);
-        ++n;
-      }
-      if (n > 0) {
-        out["rms_X_m"] = std::sqrt(se_x / n), out["rms_Y_m"] = std::sqrt(se_y / n);
-        out["rms_theta_z_deg"] = std::sqrt(se_r / n);
-        if (depth) out["rms_Z_m"] = std::sqrt(se_z / n);
-      }
-    }
-    writeCsv(outputs, csv_out, rows, depth, truth.has_value());
+    if (columns.truth) addTruthErrors(out, rows, columns);
+    if (!csv_out.empty()) writeCsv(outputs, csv_out, rows, columns);
     if (!json_out.empty()) outputs.stage(json_out, out.dump(2) + "\n");
-    if (!plot_out.empty()) writePlot(outputs, plot_out, rows, depth, truth.has_value());
+    writePlots(outputs, plot_out, plots_dir, rows, columns);
     semvs::cli::checkInterrupted("while writing the outputs");
     outputs.commit();
 
-    std::printf("%s: %d frames, %d lost, %d re-acquired, %s\n", kProgram, static_cast<int>(rows.size()) - 1,
-                lost_frames, reacquisitions, semvs::toString(stop));
-    if (out.contains("rms_X_m"))
-      std::printf("  against the simulator: X rms %.3g m, Y rms %.3g m, theta_z rms %.3g deg\n",
-                  out["rms_X_m"].get<double>(), out["rms_Y_m"].get<double>(),
-                  out["rms_theta_z_deg"].get<double>());
+    std::printf("%s: %d frames, %d lost, %d re-acquired, %.1f ms per frame (%.1f ms of CPU), %s\n", kProgram,
+                static_cast<int>(rows.size()) - 1, static_cast<int>(lost_list.size()), reacquisitions,
+                ms_sum / tracked, cpu_sum / tracked, semvs::toString(stop));
+    if (out.contains("rms_translation_px"))
+      std::printf(
+          "  against the simulator: translation rms %.3g px (max %.3g), rotation rms %.3g deg, x rms %.3g m, "
+          "y rms %.3g m\n",
+          out["rms_translation_px"].get<double>(), out["max_translation_px"].get<double>(),
+          out["rms_rotation_deg"].get<double>(), out["rms_X_m"].get<double>(), out["rms_Y_m"].get<double>());
+    if (out.contains("six_dof"))
+      std::printf("  6-DoF: x %.3g m, y %.3g m, rx %.3g deg, ry %.3g deg, rz %.3g deg rms\n",
+                  out["six_dof"]["rms_x_m"].get<double>(), out["six_dof"]["rms_y_m"].get<double>(),
+                  out["six_dof"]["rms_rx_deg"].get<double>(), out["six_dof"]["rms_ry_deg"].get<double>(),
+                  out["six_dof"]["rms_rz_deg"].get<double>());
     return fault.isOk() ? semvs::cli::kExitOk : semvs::cli::kExitFailure;
   });
 }

@@ -3,6 +3,7 @@
 #include "semvs/core/echo.hpp"
 #include "semvs/core/pose.hpp"
 
+#include <cctype>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
@@ -26,56 +27,39 @@ double parseNumber(const std::string& spec, const std::string& key, const std::s
   return v;
 }
 
-int parseAxis(const std::string& spec, const std::string& text) {
+int parseAxis(const std::string& spec, const std::string& text, bool ramp) {
   if (text == "x") return 0;
   if (text == "y") return 1;
   if (text == "z") return 2;
-  throw Error("motion '" + echoed(spec) + "': axis = '" + echoed(text) + "': expected x, y or z");
+  if (ramp && text == "rz") return 5;
+  throw Error("motion '" + echoed(spec) + "': axis = '" + echoed(text) + "': expected x, y" +
+              (ramp ? ", z or rz" : " or z"));
 }
 
-}  // namespace
-
-vpColVector SampleMotion::twistAt(double t) const {
-  vpColVector twist(6, 0.0);
-  if (kind == Kind::kSine) twist[axis] = max_speed * std::sin(2 * kPi * t / period);
-  if (kind == Kind::kRotate) twist[3 + axis] = deg2rad(speed_deg);
-  return twist;
+const char* axisName(int axis) {
+  static const char* names[] = {"x", "y", "z", "rx", "ry", "rz"};
+  return names[axis];
 }
 
-std::string SampleMotion::toString() const {
-  const char* ax = axis == 0 ? "x" : axis == 1 ? "y" : "z";
-  char buf[200];
-  if (kind == Kind::kSine) {
-    std::snprintf(buf, sizeof buf, "sine:axis=%s,max_speed=%g,period=%g", ax, max_speed, period);
-  } else if (kind == Kind::kRotate) {
-    std::snprintf(buf, sizeof buf, "rotate:axis=%s,speed_deg=%g", ax, speed_deg);
-    std::string s = buf;
-    if (has_pivot) {
-      std::snprintf(buf, sizeof buf, ",pivot=%g;%g;%g", pivot.x(), pivot.y(), pivot.z());
-      s += buf;
-    }
-    return s;
-  } else {
-    return "none";
-  }
-  return buf;
-}
-
-SampleMotion parseSampleMotion(const std::string& spec) {
-  SampleMotion m;
-  if (spec.empty() || spec == "none") return m;
+// One term "kind:key=value,...": `spec` is the whole motion, for the messages.
+MotionTerm parseTerm(const std::string& spec, const std::string& text) {
+  MotionTerm m;
   const std::string shown = echoed(spec);
-  const size_t colon = spec.find(':');
-  const std::string kind = spec.substr(0, colon);
+  const size_t colon = text.find(':');
+  const std::string kind = text.substr(0, colon);
   if (kind == "sine")
-    m.kind = SampleMotion::Kind::kSine;
+    m.kind = MotionTerm::Kind::kSine;
   else if (kind == "rotate")
-    m.kind = SampleMotion::Kind::kRotate;
+    m.kind = MotionTerm::Kind::kRotate;
+  else if (kind == "ramp")
+    m.kind = MotionTerm::Kind::kRamp;
   else
-    throw Error("motion '" + shown + "': expected none, sine:... or rotate:...");
+    throw Error("motion '" + shown + "': '" + echoed(kind) +
+                "': expected none, sine:..., rotate:... or ramp:...");
+  std::string ramp_speed;  // checked once the axis (and so the unit) is known
   bool have_speed = false;
   std::set<std::string> seen;
-  std::stringstream ss(colon == std::string::npos ? std::string() : spec.substr(colon + 1));
+  std::stringstream ss(colon == std::string::npos ? std::string() : text.substr(colon + 1));
   std::string item;
   while (std::getline(ss, item, ',')) {
     const size_t eq = item.find('=');
@@ -86,16 +70,19 @@ SampleMotion parseSampleMotion(const std::string& spec) {
     if (!seen.insert(key).second)
       throw Error("motion '" + shown + "': key '" + echoed(key) + "' is given twice");
     if (key == "axis") {
-      m.axis = parseAxis(spec, value);
-    } else if (m.kind == SampleMotion::Kind::kSine && key == "max_speed") {
+      m.axis = parseAxis(spec, value, m.kind == MotionTerm::Kind::kRamp);
+    } else if (m.kind == MotionTerm::Kind::kSine && key == "max_speed") {
       m.max_speed = parseNumber(spec, key, value, -kMaxMotionSpeed, kMaxMotionSpeed, "m/s");
       have_speed = true;
-    } else if (m.kind == SampleMotion::Kind::kSine && key == "period") {
+    } else if (m.kind == MotionTerm::Kind::kSine && key == "period") {
       m.period = parseNumber(spec, key, value, kMinMotionPeriod, kMaxMotionPeriod, "s");
-    } else if (m.kind == SampleMotion::Kind::kRotate && key == "speed_deg") {
+    } else if (m.kind == MotionTerm::Kind::kRotate && key == "speed_deg") {
       m.speed_deg = parseNumber(spec, key, value, -kMaxMotionSpeedDeg, kMaxMotionSpeedDeg, "deg/s");
       have_speed = true;
-    } else if (m.kind == SampleMotion::Kind::kRotate && key == "pivot") {
+    } else if (m.kind == MotionTerm::Kind::kRamp && key == "speed") {
+      ramp_speed = value;
+      have_speed = true;
+    } else if (m.kind == MotionTerm::Kind::kRotate && key == "pivot") {
       std::stringstream ps(value);
       std::string c;
       int i = 0;
@@ -111,37 +98,147 @@ SampleMotion parseSampleMotion(const std::string& spec) {
   }
   if (!have_speed)
     throw Error("motion '" + shown + "': missing " +
-                (m.kind == SampleMotion::Kind::kSine ? "max_speed" : "speed_deg"));
+                (m.kind == MotionTerm::Kind::kSine     ? "max_speed"
+                 : m.kind == MotionTerm::Kind::kRotate ? "speed_deg"
+                                                       : "speed") +
+                " in " + echoed(kind));
+  if (m.kind == MotionTerm::Kind::kRamp)
+    m.speed = m.axis == 5 ? parseNumber(spec, "speed", ramp_speed, -kMaxMotionSpeedDeg, kMaxMotionSpeedDeg,
+                                        "deg/s (axis rz)")
+                          : parseNumber(spec, "speed", ramp_speed, -kMaxMotionSpeed, kMaxMotionSpeed, "m/s");
   return m;
 }
 
-Status SampleMotion::check(const StageLimits& limits, double frame_time) const {
-  auto refuse = [](const std::string& what, double got, double bound, const std::string& unit) {
-    std::ostringstream os;
-    os << what << " " << got << " " << unit << " exceeds the stage's " << bound << " " << unit;
-    return Status(StatusCode::kInvalidArgument, os.str());
-  };
-  if (kind == Kind::kSine) {
-    const double speed = std::abs(max_speed);
+Status refuse(const std::string& what, double got, double bound, const std::string& unit) {
+  std::ostringstream os;
+  os << what << " " << got << " " << unit << " exceeds the stage's " << bound << " " << unit;
+  return Status(StatusCode::kInvalidArgument, os.str());
+}
+
+// One term against the stage (see SampleMotion::check).
+Status checkTerm(const MotionTerm& m, const StageLimits& limits, double frame_time, double duration) {
+  if (m.kind == MotionTerm::Kind::kSine) {
+    const double speed = std::abs(m.max_speed);
     if (speed > limits.max_linear_speed) return refuse("max_speed", speed, limits.max_linear_speed, "m/s");
-    const double acceleration = speed * 2 * kPi / period;
+    const double acceleration = speed * 2 * kPi / m.period;
     if (acceleration > limits.max_linear_acceleration)
       return refuse("the peak acceleration max_speed 2 pi / period =", acceleration,
                     limits.max_linear_acceleration, "m/s^2");
     // v = V sin(2 pi t / T) moves the stage over [0, V T / pi] along the axis.
-    const double stroke = speed * period / kPi,
-                 travel = limits.max.toArray()[axis] - limits.min.toArray()[axis];
+    const double stroke = speed * m.period / kPi,
+                 travel = limits.max.toArray()[m.axis] - limits.min.toArray()[m.axis];
     if (stroke > travel) return refuse("the stroke max_speed period / pi =", stroke, travel, "m of travel");
     // One velocity command a frame: a period under two frames is aliased into another motion.
-    if (period < 2 * frame_time) {
+    if (m.period < 2 * frame_time) {
       std::ostringstream os;
-      os << "period " << period << " s is shorter than two frames (" << 2 * frame_time
+      os << "period " << m.period << " s is shorter than two frames (" << 2 * frame_time
          << " s): one command a frame cannot follow it";
       return Status(StatusCode::kInvalidArgument, os.str());
     }
   }
-  if (kind == Kind::kRotate && std::abs(deg2rad(speed_deg)) > limits.max_angular_speed)
-    return refuse("speed_deg", std::abs(speed_deg), rad2deg(limits.max_angular_speed), "deg/s");
+  if (m.kind == MotionTerm::Kind::kRotate && std::abs(deg2rad(m.speed_deg)) > limits.max_angular_speed)
+    return refuse("speed_deg", std::abs(m.speed_deg), rad2deg(limits.max_angular_speed), "deg/s");
+  if (m.kind == MotionTerm::Kind::kRamp) {
+    const bool rz = m.axis == 5;
+    const double speed = std::abs(rz ? deg2rad(m.speed) : m.speed),
+                 bound = rz ? limits.max_angular_speed : limits.max_linear_speed;
+    if (speed > bound)
+      return rz ? refuse("ramp speed", std::abs(m.speed), rad2deg(bound), "deg/s")
+                : refuse("ramp speed", speed, bound, "m/s");
+    // StagePose holds its angles in degrees.
+    const double travel = limits.max.toArray()[m.axis] - limits.min.toArray()[m.axis],
+                 covered = std::abs(m.speed) * duration;
+    if (duration > 0 && covered > travel) {
+      std::ostringstream os;
+      os << "the ramp along " << axisName(m.axis) << " covers " << covered << (rz ? " deg" : " m") << " in "
+         << duration << " s, more than the stage's travel of " << travel << (rz ? " deg" : " m");
+      return Status(StatusCode::kInvalidArgument, os.str());
+    }
+  }
+  return Status::ok();
+}
+
+}  // namespace
+
+vpColVector MotionTerm::twistAt(double t) const {
+  vpColVector twist(6, 0.0);
+  if (kind == Kind::kSine) twist[axis] = max_speed * std::sin(2 * kPi * t / period);
+  if (kind == Kind::kRotate) twist[3 + axis] = deg2rad(speed_deg);
+  if (kind == Kind::kRamp) twist[axis] = axis == 5 ? deg2rad(speed) : speed;
+  return twist;
+}
+
+std::string MotionTerm::toString() const {
+  char buf[200];
+  if (kind == Kind::kSine) {
+    std::snprintf(buf, sizeof buf, "sine:axis=%s,max_speed=%g,period=%g", axisName(axis), max_speed, period);
+  } else if (kind == Kind::kRamp) {
+    std::snprintf(buf, sizeof buf, "ramp:axis=%s,speed=%g", axisName(axis), speed);
+  } else {
+    std::snprintf(buf, sizeof buf, "rotate:axis=%s,speed_deg=%g", axisName(axis), speed_deg);
+    std::string s = buf;
+    if (has_pivot) {
+      std::snprintf(buf, sizeof buf, ",pivot=%g;%g;%g", pivot.x(), pivot.y(), pivot.z());
+      s += buf;
+    }
+    return s;
+  }
+  return buf;
+}
+
+const MotionTerm* SampleMotion::pivotTerm() const {
+  for (const MotionTerm& m : terms)
+    if (m.has_pivot) return &m;
+  return nullptr;
+}
+
+vpColVector SampleMotion::twistAt(double t) const {
+  vpColVector twist(6, 0.0);
+  for (const MotionTerm& m : terms) twist += m.twistAt(t);
+  return twist;
+}
+
+std::string SampleMotion::toString() const {
+  if (terms.empty()) return "none";
+  std::string s;
+  for (const MotionTerm& m : terms) s += (s.empty() ? "" : "+") + m.toString();
+  return s;
+}
+
+SampleMotion parseSampleMotion(const std::string& spec) {
+  SampleMotion motion;
+  if (spec.empty() || spec == "none") return motion;
+  // A '+' before a letter joins terms; in "1e+3" it belongs to the number.
+  size_t begin = 0;
+  for (size_t i = 0; i <= spec.size(); ++i) {
+    if (i < spec.size() &&
+        !(spec[i] == '+' && i + 1 < spec.size() && std::isalpha(static_cast<unsigned char>(spec[i + 1]))))
+      continue;
+    motion.terms.push_back(parseTerm(spec, spec.substr(begin, i - begin)));
+    begin = i + 1;
+  }
+  int pivots = 0;
+  for (const MotionTerm& m : motion.terms) pivots += m.has_pivot;
+  if (pivots > 1)
+    throw Error("motion '" + echoed(spec) + "': " + std::to_string(pivots) +
+                " pivots: the stage turns about one point, so a sum holds one pivot at most");
+  return motion;
+}
+
+Status SampleMotion::check(const StageLimits& limits, double frame_time, double duration) const {
+  double linear = 0, angular = 0;  // the terms' peak speeds summed: a bound on the sum's
+  for (const MotionTerm& m : terms) {
+    if (const Status st = checkTerm(m, limits, frame_time, duration); !st) return st;
+    if (m.kind == MotionTerm::Kind::kSine) linear += std::abs(m.max_speed);
+    if (m.kind == MotionTerm::Kind::kRamp)
+      (m.axis == 5 ? angular : linear) += std::abs(m.axis == 5 ? deg2rad(m.speed) : m.speed);
+    if (m.kind == MotionTerm::Kind::kRotate) angular += std::abs(deg2rad(m.speed_deg));
+  }
+  if (terms.size() > 1 && linear > limits.max_linear_speed)
+    return refuse("the terms' peak speeds summed,", linear, limits.max_linear_speed, "m/s");
+  if (terms.size() > 1 && angular > limits.max_angular_speed)
+    return refuse("the terms' angular speeds summed,", rad2deg(angular), rad2deg(limits.max_angular_speed),
+                  "deg/s");
   return Status::ok();
 }
 
@@ -149,14 +246,14 @@ MovingSampleMicroscope::MovingSampleMicroscope(Microscope& inner, Stage& stage, 
                                                std::shared_ptr<Clock> clock)
     : ForwardingMicroscope(inner), stage_(stage), motion_(motion), clock_(std::move(clock)) {
   if (!clock_) throw Error("MovingSampleMicroscope: a clock is needed");
-  if (motion_.has_pivot) {
-    const Status s = stage_.setPivot(motion_.pivot, PivotMode::kFixed);
+  if (const MotionTerm* p = motion_.pivotTerm()) {
+    const Status s = stage_.setPivot(p->pivot, PivotMode::kFixed);
     if (!s) throw Error("MovingSampleMicroscope: cannot set the pivot: " + s.toString());
   }
 }
 
 MovingSampleMicroscope::~MovingSampleMicroscope() {
-  if (motion_.kind != SampleMotion::Kind::kNone) stage_.stop();
+  if (motion_.moving()) stage_.stop();
   if (!std::isnan(previous_timeout_)) stage_.setCommandTimeout(previous_timeout_);
 }
 
@@ -166,7 +263,7 @@ double MovingSampleMicroscope::motionTime() const {
 
 Status MovingSampleMicroscope::acquire(Frame* frame) {
   if (stage_status_.code() == StatusCode::kStopped) return stage_status_;
-  if (motion_.kind != SampleMotion::Kind::kNone) {
+  if (motion_.moving()) {
     if (t0_ < 0) t0_ = clock_->now();
     // The command is renewed once a frame: a frame that does not come stops the stage (the watchdog).
     if (std::isnan(previous_timeout_)) previous_timeout_ = stage_.commandTimeout();

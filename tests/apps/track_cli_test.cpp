@@ -61,7 +61,13 @@ TEST(TrackCli, EveryBadArgumentIsOneLineNamingItAndExit2) {
   cv::imwrite(dir + "/one_0000.png", cv::Mat(64, 64, CV_8U, cv::Scalar(128)));
   test::writeFile(dir + "/curve.csv", "working_distance_m,sharpness\n");
   const std::vector<std::pair<std::string, std::string>> cases = {
-      {"--scene " + scene, "--output"},
+      {"--scene " + scene + " --dof 5" + out, "--dof '5': expected 4 or 6"},
+      {"--scene " + scene + " --dof 8e-6" + out, "--depth-of-field"},
+      {"--images '" + dir + "/one_%04d.png' --dof 6" + out, "--init-pose"},
+      {"--scene " + scene + " --init-pose " + dir + "/curve.csv" + out, "--init-pose: only with --dof 6"},
+      {"--scene " + scene + " --dof 6 --no-blur" + out, "--no-blur"},
+      {"--scene " + scene + " --plots ''" + out, "--plots"},
+      {"--images '" + dir + "/none_*.png'" + out, "found 0 regular files"},
       {out, "--scene, --devices with --device-config, or --images"},
       {"--scene " + scene + " --images '" + dir + "/f_%04d.png'" + out, "--images"},
       {"--images '" + dir + "/f.png'" + out, "--images"},
@@ -78,12 +84,12 @@ TEST(TrackCli, EveryBadArgumentIsOneLineNamingItAndExit2) {
       {"--scene " + scene + " --motion bad" + out, "--motion"},
       {"--scene " + scene + " --motion sine:axis=x,max_speed=0.5,period=1" + out, "--motion"},
       {"--scene " + scene + " --plot " + dir + "/t.svg" + out, "--plot"},
-      {"--scene " + scene + " --output " + scene, "--output"},
-      {"--scene " + scene + " --output " + dir, "--output"},
+      {"--scene " + scene + " --output " + scene, "--log '" + scene + "' is the input --scene"},
+      {"--scene " + scene + " --log " + dir, "is a directory"},
       {"--scene " + scene + " --json " + dir + "/t.csv" + out, "--json"},
       {"--scene " + scene + " --camera " + dir + "/missing.yaml" + out, "--camera"},
       {"--scene " + scene + " --frame-period 2" + out, "--frame-period"},
-      {"--scene " + scene + " --depth --dof nan" + out, "--dof"},
+      {"--scene " + scene + " --depth --depth-of-field nan" + out, "--depth-of-field"},
       {"--scene " + dir + "/missing.yaml" + out, "--scene"},
       {"--devices " + dir + "/missing.so --device-config " + scene + out, "--devices"},
       {"--scene " + scene + " --bogus" + out, "--bogus"},
@@ -91,6 +97,25 @@ TEST(TrackCli, EveryBadArgumentIsOneLineNamingItAndExit2) {
   for (const auto& [args, named] : cases) {
     test::expectOneLine(track(args), 2, named, args);
     EXPECT_FALSE(fs::exists(dir + "/t.csv")) << args;
+  }
+}
+
+// A ViSP .pos that is not six finite numbers: exit 1 (the file's content), one line naming the file.
+TEST(TrackCli, InitialPoseFileThatIsNotSixFiniteNumbersIsOneLineNamingIt) {
+  const std::string dir = test::scratchDirectory("TrackCliInitPose");
+  const std::string scene = test::sceneCopy(dir);
+  for (const auto& [content, named] :
+       std::vector<std::pair<std::string, std::string>>{{"0 0 5e-3 0.1 0\n", "found 5"},
+                                                        {"0 0 5e-3 0.1 0 0 7\n", "found more: '7'"},
+                                                        {"0 0 5e-3 nan 0 0\n", "got 'nan'"},
+                                                        {"0 0 5e-3 0.1x 0 0\n", "got '0.1x'"}}) {
+    test::writeFile(dir + "/c.pos", content);
+    const std::string args =
+        "--scene " + scene + " --dof 6 --init-pose " + dir + "/c.pos --frames 1 --log " + dir + "/t.csv";
+    const test::CommandResult r = track(args);
+    test::expectOneLine(r, 1, dir + "/c.pos: expected six", args);
+    EXPECT_NE(r.err.find(named), std::string::npos) << r.err;
+    EXPECT_FALSE(fs::exists(dir + "/t.csv"));
   }
 }
 
@@ -153,15 +178,25 @@ TEST(TrackCli, ImageSequenceOfKnownWarpsIsTrackedAJumpReacquiredAndABlankFrameLo
     EXPECT_NEAR(num(row, "tx_px"), truth[k].tx, 0.05) << "frame " << k;
     EXPECT_NEAR(num(row, "ty_px"), truth[k].ty, 0.05) << "frame " << k;
     // No camera: no metric pose, the angle all the same.
-    EXPECT_TRUE(std::isnan(num(row, "X_m")));
-    EXPECT_NEAR(num(row, "theta_z_deg"), num(row, "theta_deg"), 1e-6);
+    EXPECT_TRUE(std::isnan(num(row, "x_m")));
+    EXPECT_NEAR(num(row, "rz_deg"), num(row, "theta_deg"), 1e-6);
   }
   const nlohmann::json j = nlohmann::json::parse(test::readFile(dir + "/t.json"));
   EXPECT_EQ(j["frames"], 8);
-  EXPECT_EQ(j["lost_frames"], 1);
+  EXPECT_EQ(j["frames_tracked"], 7);
+  EXPECT_EQ(j["lost_frames"], nlohmann::json::array({blank}));
   EXPECT_EQ(j["reacquisitions"], 1);
   EXPECT_EQ(j["stop_reason"], "finished");
   EXPECT_TRUE(fs::exists(dir + "/t.png"));
+  // The same frames as a glob, read in name order: the same track.
+  const test::CommandResult g =
+      track("--images '" + dir + "/frame_*.png' --template 192,112,256,256 --log " + dir + "/g.csv");
+  ASSERT_EQ(g.exit_code, 0) << g.err;
+  const auto glob_rows = readCsv(dir + "/g.csv");
+  ASSERT_EQ(glob_rows.size(), rows.size());
+  for (size_t k = 0; k < rows.size(); ++k)
+    for (const char* column : {"tx_px", "ty_px", "theta_deg", "sigma_px", "status"})
+      EXPECT_EQ(glob_rows[k].at(column), rows[k].at(column)) << "frame " << k << " " << column;
 }
 
 // A device plugin (the simulated pair behind the plugin interface): no ground truth columns, the pose from
@@ -177,10 +212,10 @@ TEST(TrackCli, DevicePluginRunHasThePoseFromTheMicroscopeAndNoTruth) {
   ASSERT_EQ(r.exit_code, 0) << r.err;
   const auto rows = readCsv(dir + "/t.csv");
   ASSERT_EQ(rows.size(), 5u);
-  EXPECT_EQ(rows[0].count("true_X_m"), 0u);
+  EXPECT_EQ(rows[0].count("true_x_m"), 0u);
   for (size_t k = 1; k < rows.size(); ++k) {
     EXPECT_EQ(rows[k].at("lost"), "0");
-    EXPECT_TRUE(std::isfinite(num(rows[k], "X_m")));
+    EXPECT_TRUE(std::isfinite(num(rows[k], "x_m")));
     // At rest: within 5 of the tracker's predicted std of the zero motion.
     EXPECT_LE(std::abs(num(rows[k], "tx_px")), 5 * num(rows[k], "tx_std_px")) << "frame " << k;
     EXPECT_LE(std::abs(num(rows[k], "ty_px")), 5 * num(rows[k], "ty_std_px")) << "frame " << k;

@@ -255,16 +255,18 @@ TEST(NormalizedVariance, EightBitPathEqualsTheFloatDefinition) {
 
 TEST(SampleMotion, ParsesTheToolSyntax) {
   const SampleMotion s = parseSampleMotion("sine:axis=z,max_speed=10e-6,period=20");
-  EXPECT_EQ(s.kind, SampleMotion::Kind::kSine);
-  EXPECT_EQ(s.axis, 2);
+  ASSERT_EQ(s.terms.size(), 1u);
+  EXPECT_EQ(s.terms[0].kind, MotionTerm::Kind::kSine);
+  EXPECT_EQ(s.terms[0].axis, 2);
   EXPECT_NEAR(s.twistAt(5.0)[2], 10e-6, 1e-18);  // a quarter period: the peak
   EXPECT_NEAR(s.twistAt(10.0)[2], 0.0, 1e-15);
   const SampleMotion r = parseSampleMotion("rotate:axis=x,speed_deg=0.2,pivot=0;2e-3;0");
-  EXPECT_EQ(r.kind, SampleMotion::Kind::kRotate);
+  ASSERT_EQ(r.terms.size(), 1u);
+  EXPECT_EQ(r.terms[0].kind, MotionTerm::Kind::kRotate);
   EXPECT_NEAR(r.twistAt(3.0)[3], deg2rad(0.2), 1e-15);
-  EXPECT_TRUE(r.has_pivot);
-  EXPECT_EQ(r.pivot.y(), 2e-3);
-  EXPECT_EQ(parseSampleMotion("none").kind, SampleMotion::Kind::kNone);
+  ASSERT_NE(r.pivotTerm(), nullptr);
+  EXPECT_EQ(r.pivotTerm()->pivot.y(), 2e-3);
+  EXPECT_FALSE(parseSampleMotion("none").moving());
   for (const char* bad : {"wobble:axis=z", "sine:axis=w,max_speed=1", "sine:axis=z", "sine:max_speed=abc",
                           "rotate:axis=x,speed_deg=0.2,pivot=1;2", "sine:axis=z,max_speed=1,period=0",
                           "rotate:speed_deg=1,colour=red"})

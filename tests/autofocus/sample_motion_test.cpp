@@ -62,5 +62,67 @@ TEST(SampleMotion, CheckHoldsTheMotionToTheStageLimits) {
   }
 }
 
+TEST(SampleMotion, RampsAndSumsAddTheirTwists) {
+  const SampleMotion m =
+      parseSampleMotion("ramp:axis=x,speed=20e-6+rotate:axis=z,speed_deg=2+ramp:axis=rz,speed=-0.5");
+  ASSERT_EQ(m.terms.size(), 3u);
+  EXPECT_EQ(m.terms[0].kind, MotionTerm::Kind::kRamp);
+  const vpColVector w = m.twistAt(7.0);
+  EXPECT_DOUBLE_EQ(w[0], 20e-6);
+  EXPECT_EQ(w[1], 0.0);
+  EXPECT_NEAR(w[5], deg2rad(2 - 0.5), 1e-15);
+  // toString reads back as the same motion, and a '+' inside a number is the number's.
+  EXPECT_EQ(parseSampleMotion(m.toString()).toString(), m.toString());
+  const SampleMotion e = parseSampleMotion("sine:axis=y,max_speed=1e+0,period=2e+1+ramp:axis=z,speed=-1e-6");
+  ASSERT_EQ(e.terms.size(), 2u);
+  EXPECT_EQ(e.terms[0].max_speed, 1.0);
+  EXPECT_EQ(e.terms[0].period, 20.0);
+  EXPECT_NEAR(e.twistAt(5.0)[1], 1.0, 1e-12);
+  EXPECT_EQ(e.twistAt(5.0)[2], -1e-6);
+}
+
+TEST(SampleMotion, BadRampsAndSumsAreRefusedNamingWhy) {
+  const struct {
+    std::string spec, must_contain;
+  } cases[] = {
+      {"ramp:axis=rx,speed=1", "axis = 'rx': expected x, y, z or rz"},
+      {"ramp:axis=x", "missing speed"},
+      {"ramp:axis=x,speed=2", "speed = '2': expected a finite number in [-1, 1] m/s"},
+      {"ramp:axis=rz,speed=400", "speed = '400': expected a finite number in [-360, 360] deg/s"},
+      {"ramp:axis=x,speed=1e-6+", "speed = '1e-6+'"},  // a '+' before no term is the number's
+      {"ramp:axis=x,speed=1e-6+wobble:axis=z", "'wobble': expected none, sine:..., rotate:... or ramp:..."},
+      {"rotate:speed_deg=1,pivot=0;0;0+rotate:axis=x,speed_deg=1,pivot=0;0;1", "a sum holds one pivot"},
+  };
+  for (const auto& c : cases) {
+    const std::string e = test::errorOf([&] { parseSampleMotion(c.spec); });
+    EXPECT_NE(e.find(c.must_contain), std::string::npos) << c.spec << ": " << e;
+  }
+}
+
+TEST(SampleMotion, CheckHoldsRampsAndSumsToTheStageLimits) {
+  const StageLimits limits;  // 1e-3 m/s, 10 deg/s
+  EXPECT_TRUE(parseSampleMotion("ramp:axis=x,speed=20e-6+ramp:axis=y,speed=20e-6").check(limits, 0.22, 110));
+  const struct {
+    std::string spec;
+    double duration;
+    std::string must_contain;
+  } refused[] = {
+      {"ramp:axis=x,speed=2e-3", 0, "ramp speed 0.002 m/s exceeds the stage's 0.001 m/s"},
+      {"ramp:axis=rz,speed=12", 0, "ramp speed 12 deg/s exceeds"},
+      {"ramp:axis=x,speed=0.8e-3+sine:axis=y,max_speed=0.5e-3,period=20", 0, "peak speeds summed"},
+      {"ramp:axis=rz,speed=6+rotate:axis=x,speed_deg=6", 0, "angular speeds summed"},
+      {"ramp:axis=z,speed=1e-4", 100,
+       "the ramp along z covers 0.01 m in 100 s, more than the stage's travel"},
+      {"ramp:axis=rz,speed=1", 31, "covers 31 deg in 31 s, more than the stage's travel of 30 deg"},
+  };
+  for (const auto& c : refused) {
+    const Status st = parseSampleMotion(c.spec).check(limits, 0.22, c.duration);
+    EXPECT_EQ(st.code(), StatusCode::kInvalidArgument) << c.spec;
+    EXPECT_NE(st.message().find(c.must_contain), std::string::npos) << c.spec << ": " << st.message();
+  }
+  // Without a duration the travel is not checked.
+  EXPECT_TRUE(parseSampleMotion("ramp:axis=z,speed=1e-4").check(limits, 0.22));
+}
+
 }  // namespace
 }  // namespace semvs

@@ -59,7 +59,7 @@ TEST(UmbrellaHeader, DeclaresWhatEveryModuleOffers) {
   const PatternSpec pattern;
   EXPECT_EQ(patternPoints(pattern).size(), static_cast<size_t>(pattern.cols * pattern.rows));
   // devices
-  EXPECT_EQ(parseSampleMotion("none").kind, SampleMotion::Kind::kNone);
+  EXPECT_FALSE(parseSampleMotion("none").moving());
   // devices/sim, and the features type it returns
   const SemSettings sem;
   EXPECT_DOUBLE_EQ(beamModelFromSettings(sem).alpha, sem.aperture / (2 * sem.working_distance));

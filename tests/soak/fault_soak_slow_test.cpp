@@ -273,10 +273,12 @@ void autofocusEpisode(int kind, const Scene& base, const std::shared_ptr<const S
   FaultyMicroscope sem(sim, stage, randomFaults(rng, 25));
   SampleMotion motion;
   if (kind == 5 || (rng() & 1u)) {
-    motion.kind = SampleMotion::Kind::kSine;
-    motion.axis = static_cast<int>(rng() % 3);
-    motion.max_speed = (kind == 5 ? 20e-6 : 5e-6) * (0.2 + std::abs(u(rng)));
-    motion.period = 5 + 15 * std::abs(u(rng));
+    MotionTerm sine;
+    sine.kind = MotionTerm::Kind::kSine;
+    sine.axis = static_cast<int>(rng() % 3);
+    sine.max_speed = (kind == 5 ? 20e-6 : 5e-6) * (0.2 + std::abs(u(rng)));
+    sine.period = 5 + 15 * std::abs(u(rng));
+    motion.terms.push_back(sine);
   }
   AutofocusResult r;
   {

@@ -193,9 +193,21 @@ TEST(PlanarPoseTrackerSem, DISABLED_SineAt20umPerSecondInXRyWithin0p05degRms) {
   EXPECT_LT(sineInX().ry, 0.05);
 }
 
+Rms sineInY() {
+  return runSequence(
+      "y sine 20 um/s", 40, [](int k) { return velocity(0, sine(k, 20e-6), 0); }, true);
+}
+
 void expectTargets(const Rms& r) {
   expectXyRzRx(r);
   EXPECT_LT(r.ry, 0.05);
+}
+
+// Targets not reached: along y the scan's stretch and rx are the same image (as the shear and ry for x).
+// Measured: 39 of 40 frames (frame 19, the velocity's peak, diverged in rx and was reported lost), x, y 1.1,
+// 4.5 nm, rz 0.0028 deg, rx 0.35 deg (up to 1.4 deg where the velocity changes fastest), ry 0.060 deg RMS.
+TEST(PlanarPoseTrackerSem, DISABLED_SineAt20umPerSecondInYWithinAllTargets) {
+  expectTargets(sineInY());
 }
 
 Rms triangleInX() {

@@ -1,7 +1,8 @@
 #pragma once
-// Moving the sample during an autofocus run, for the dynamic-autofocus experiments of Kudryavtsev et al.: a
-// sine velocity along a stage axis (Fig. 8, 9b) or a constant rotation about a stage axis, optionally about a
-// pivot away from the sample centre so that the rotation also moves the sample along the beam (Fig. 10).
+// Moving the sample during an autofocus or tracking run, for the dynamic-autofocus experiments of Kudryavtsev
+// et al.: a sine velocity along a stage axis (Fig. 8, 9b) or a constant rotation about a stage axis,
+// optionally about a pivot away from the sample centre so that the rotation also moves the sample along the
+// beam (Fig. 10); for the tracking sequences of Cui and Marchand also ramps (constant velocities) and sums.
 //
 // MovingSampleMicroscope wraps a Microscope and a Stage: before each scan it commands the stage velocity for
 // the middle of the coming frame, so that any autofocus method runs unchanged on a moving sample. It talks
@@ -19,25 +20,44 @@
 #include <limits>
 #include <memory>
 #include <string>
+#include <vector>
 
 namespace semvs {
 
-struct SampleMotion {
-  enum class Kind { kNone, kSine, kRotate } kind = Kind::kNone;
-  int axis = 2;            // 0, 1, 2: x, y, z of the stage base frame F
+// One term of a motion: a sine velocity along a stage axis, a constant rotation about one, or a ramp (a
+// constant velocity along x, y, z or about z).
+struct MotionTerm {
+  enum class Kind { kSine, kRotate, kRamp } kind = Kind::kSine;
+  int axis = 2;            // sine, rotate: 0, 1, 2 for x, y, z of the stage base frame F; ramp: also 5, rz
   double max_speed = 0;    // sine: peak speed, m/s (v(t) = max_speed sin(2 pi t / period))
   double period = 20;      // sine: seconds
   double speed_deg = 0;    // rotate: deg/s
+  double speed = 0;        // ramp: m/s along x, y, z; deg/s about z
   bool has_pivot = false;  // rotate: a fixed pivot (metres, in F) set before the motion
   Eigen::Vector3d pivot = Eigen::Vector3d::Zero();
 
+  bool rotates() const { return kind == Kind::kRotate || (kind == Kind::kRamp && axis == 5); }
   // Twist (v, w) in F, m/s and rad/s, t seconds after the motion started.
   vpColVector twistAt(double t) const;
   std::string toString() const;
+};
+
+// The sample's motion during a run: none, one term, or the sum of several ("sine:...+ramp:...").
+struct SampleMotion {
+  std::vector<MotionTerm> terms;  // empty: none
+
+  bool moving() const { return !terms.empty(); }
+  // The fixed pivot of the rotation term that has one (a sum may hold one pivot at most), else nullptr.
+  const MotionTerm* pivotTerm() const;
+  // Twist (v, w) in F, m/s and rad/s, t seconds after the motion started: the sum of the terms'.
+  vpColVector twistAt(double t) const;
+  std::string toString() const;  // "none", or the terms joined by '+'
   // kInvalidArgument naming the value when the stage cannot follow the motion: a speed above its speed
-  // limit, a sine whose peak acceleration (max_speed 2 pi / period) or stroke (max_speed period / pi) is
-  // above its acceleration limit or travel along the axis, a period under two frames (one command a frame).
-  Status check(const StageLimits& limits, double frame_time) const;
+  // limit (each term's, and the terms' peaks summed), a sine whose peak acceleration (max_speed 2 pi /
+  // period) or stroke (max_speed period / pi) is above its acceleration limit or travel along the axis, a
+  // period under two frames (one command a frame), a ramp that would run out of travel within `duration`
+  // seconds (0: not checked).
+  Status check(const StageLimits& limits, double frame_time, double duration = 0) const;
 };
 
 // Bounds of parseSampleMotion, before any stage is known (SampleMotion::check then holds the motion to the
@@ -49,9 +69,10 @@ constexpr double kMinMotionPeriod = 1e-3;     // s
 constexpr double kMaxMotionPeriod = 1e6;      // s
 constexpr double kMaxMotionPivot = 1.0;       // m, each coordinate
 
-// "none", "sine:axis=z,max_speed=10e-6,period=20" or "rotate:axis=x,speed_deg=0.2[,pivot=x;y;z]": each key
-// at most once, each number finite and within the bounds above. Throws semvs::Error naming the spec (cut
-// to 60 characters) and the bad key.
+// "none", "sine:axis=z,max_speed=10e-6,period=20", "rotate:axis=x,speed_deg=0.2[,pivot=x;y;z]",
+// "ramp:axis=x|y|z|rz,speed=V" (m/s; deg/s for rz), or a sum of terms joined by '+' (a '+' followed by a
+// letter: "1e+3" stays a number): each key at most once, each number finite and within the bounds above, at
+// most one pivot. Throws semvs::Error naming the spec (cut to 60 characters) and the bad key.
 SampleMotion parseSampleMotion(const std::string& spec);
 
 class MovingSampleMicroscope : public ForwardingMicroscope {
