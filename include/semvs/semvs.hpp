@@ -84,5 +84,6 @@
 #include "semvs/tracking/partial_pose.hpp"
 #include "semvs/tracking/particle_filter_depth.hpp"
 #include "semvs/tracking/planar_pose_tracker.hpp"
+#include "semvs/tracking/positions_velocity.hpp"
 #include "semvs/tracking/template_tracker.hpp"
 #include "semvs/tracking/views_file.hpp"

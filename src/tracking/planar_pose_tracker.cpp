@@ -1,5 +1,7 @@
 #include "semvs/tracking/planar_pose_tracker.hpp"
 
+#include "semvs/tracking/positions_velocity.hpp"
+
 #include "semvs/core/status.hpp"
 #include "semvs/features/photometric.hpp"
 
@@ -11,6 +13,7 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <cstdlib>
 #include <deque>
 #include <sstream>
 #include <vector>
@@ -73,20 +76,6 @@ vpHomogeneousMatrix turnedAbout(const vpHomogeneousMatrix& M, const vpRotationMa
   return back * turn * to_origin * M;
 }
 
-// The derivative at t = 0 of the least-squares polynomial (cubic at most, of degree n - 2 for n points)
-// through (t_i, p_i).
-Eigen::Vector2d slopeAtZero(const std::vector<double>& t, const std::vector<Eigen::Vector2d>& p) {
-  const int n = static_cast<int>(t.size()), degree = std::min(3, n - 2 < 1 ? 1 : n - 2);
-  Eigen::MatrixXd A(n, degree + 1);
-  Eigen::MatrixXd b(n, 2);
-  for (int i = 0; i < n; ++i) {
-    for (int j = 0; j <= degree; ++j) A(i, j) = std::pow(t[i], j);
-    b.row(i) = p[i].transpose();
-  }
-  const Eigen::MatrixXd c = A.colPivHouseholderQr().solve(b);
-  return c.row(1).transpose();
-}
-
 }  // namespace
 
 void PlanarPoseTrackerOptions::validate() const {
@@ -143,10 +132,11 @@ struct PlanarPoseTracker::Impl {
     PlanarPoseResult provisional;
     vpRotationMatrix corrected;  // the tilt corrections applied to the predictions up to this frame's
   };
-  std::deque<Frame> pending;             // waiting for their final solve
-  std::vector<double> times;             // mid-scan times of the frames, the reference first
-  std::vector<Eigen::Vector2d> centres;  // their template-centre positions (nan: lost)
-  vpHomogeneousMatrix last_pose;         // the last provisional pose
+  std::deque<Frame> pending;  // waiting for their final solve
+  // The frames' mid-scan times, scan starts and template-centre positions (nan: lost), the reference
+  // first, at rest.
+  PositionTrack track;
+  vpHomogeneousMatrix last_pose;  // the last provisional pose
   // The final solves' tilt corrections: all of them applied to the predictions so far, and the part of the
   // last one the next prediction still has to apply (a final solve measures the tilt against a provisional
   // frame that may not have had the corrections since).
@@ -386,16 +376,12 @@ struct PlanarPoseTracker::Impl {
     r->covariance(2, 2) = depth_std * depth_std;
   }
 
-  // The velocity of the template centre's point at frame `j` (an index into times) from the positions of
-  // frames first..last, or nan if fewer than three of them were tracked.
+  // The velocity of the template centre's point at frame `j` from the positions of frames first..last
+  // (tracking/positions_velocity.hpp), or nan if too few of them were tracked.
   Eigen::Vector2d positionsVelocity(int j, int first, int last) const {
-    std::vector<double> t;
-    std::vector<Eigen::Vector2d> p;
-    for (int i = std::max(first, 0); i <= std::min<int>(last, static_cast<int>(times.size()) - 1); ++i)
-      if (std::isfinite(centres[i].x()))
-        t.push_back(times[i] - times[j]), p.push_back(centres[i] - centres[j]);
-    if (t.size() < 3) return Eigen::Vector2d::Constant(NAN);
-    return slopeAtZero(t, p);
+    first = std::max(first, 0), last = std::min<int>(last, static_cast<int>(track.mids.size()) - 1);
+    return options.velocity_per_frame ? stepVelocity(track, j, first, last)
+                                      : smoothPathVelocity(track, j, first, last);
   }
 
   // The final solve of the oldest pending frame, with the positions up to the newest frame.
@@ -404,7 +390,7 @@ struct PlanarPoseTracker::Impl {
     PlanarPoseResult r = f.provisional;
     r.final = true;
     if (r.ok()) {
-      const int j = f.index, newest = static_cast<int>(times.size()) - 1;
+      const int j = f.index, newest = static_cast<int>(track.mids.size()) - 1;
       const Eigen::Vector2d own(f.twist[0], f.twist[1]);
       // Centred, then one-sided sets of positions; the first whose velocity agrees with the shear's.
       const std::array<std::array<int, 2>, 3> windows = {{{j - 2, j + 2}, {j - 3, j}, {j, j + 3}}};
@@ -427,6 +413,9 @@ struct PlanarPoseTracker::Impl {
         if (tilts_seen) solve(f, kFinal, &M, &twist, &r);
         if (!tilts_seen) solve(f, kFinalTiltsHeld, &M, &twist, &r);
         r.iterations += provisional_iterations;
+        // The same rule as the provisional result's: a final fit that no longer explains the frame.
+        if (r.ok() && residual_level > 0 && r.residual_rms > options.max_residual_ratio * residual_level)
+          r.status = TrackStatus::kLost;
       }
       if (r.ok()) {
         // What this frame needs, less what was applied after its prediction.
@@ -495,8 +484,10 @@ void PlanarPoseTracker::initialize(const cv::Mat& first, double scan_start, doub
   m.corrected = m.correction = vpRotationMatrix();
   m.last_twist = vpColVector(6, 0.0);
   m.last_mid = 0.5 * (scan_start + timestamp);
-  m.times = {m.last_mid};
-  m.centres = {m.centreOf(cMo)};
+  m.track.mids = {m.last_mid};
+  m.track.starts = {scan_start};
+  m.track.positions = {m.centreOf(cMo)};
+  m.track.first_at_rest = true;
 }
 
 void PlanarPoseTracker::setDepth(double z, double z_std) {
@@ -513,7 +504,7 @@ PlanarPoseResult PlanarPoseTracker::track(const cv::Mat& frame, double scan_star
   if (frame.type() != CV_8UC1 || frame.size() != m.reference.size())
     throw Error("PlanarPoseTracker::track: expected an 8-bit frame of the first frame's size");
   if (!std::isfinite(scan_start) || !std::isfinite(timestamp) || timestamp < scan_start ||
-      !(0.5 * (scan_start + timestamp) > m.times.back()))
+      !(0.5 * (scan_start + timestamp) > m.track.mids.back()))
     throw Error(
         "PlanarPoseTracker::track: expected finite scan times, scan_start <= timestamp, the scan's "
         "middle after the last frame's");
@@ -538,7 +529,13 @@ PlanarPoseResult PlanarPoseTracker::track(const cv::Mat& frame, double scan_star
   const bool rigid_usable = r.rigid.ok() || r.rigid.status == TrackStatus::kLost;
   if (rigid_usable) M = m.alignToRigid(M, r.rigid.warp);
   f.twist = m.last_twist;
-  m.setRotationRate(P, M, dt, &f.twist);  // from the rigid start; the velocity is solved
+  // The rotation rate from the turn since the last pose. After the reference (at rest), a stage commanded
+  // once a frame started turning at the next scan's start, not at the reference's mid: over dt the rate
+  // would be read at about half (at 2 deg/s the scan model then put frame 1 17 nm off in x).
+  const bool from_rest = m.options.velocity_per_frame && m.last_mid == m.track.mids.front();
+  const double rate_dt =
+      from_rest ? f.mid - (m.track.starts.size() > 1 ? m.track.starts[1] : f.scan_start) : dt;
+  m.setRotationRate(P, M, rate_dt, &f.twist);  // from the rigid start; the velocity is solved
   if (rigid_usable && m.options.scan_motion) m.solve(f, kProvisional, &M, &f.twist, &r);
   if (rigid_usable && !m.options.scan_motion) m.solve(f, kProvisionalNoScan, &M, &f.twist, &r);
   if (!rigid_usable) r.status = r.rigid.status;
@@ -556,14 +553,15 @@ PlanarPoseResult PlanarPoseTracker::track(const cv::Mat& frame, double scan_star
   r.cMo = M;
   if (r.ok()) {
     r.velocity = Eigen::Vector2d(f.twist[0], f.twist[1]);
-    m.setRotationRate(P, M, dt, &f.twist);
+    m.setRotationRate(P, M, rate_dt, &f.twist);
     m.last_pose = M;
     m.last_twist = f.twist;
     m.last_mid = f.mid;
   }
   m.applyDepth(&r);
-  m.times.push_back(f.mid);
-  m.centres.push_back(r.ok() ? m.centreOf(M) : Eigen::Vector2d::Constant(NAN));
+  m.track.mids.push_back(f.mid);
+  m.track.starts.push_back(f.scan_start);
+  m.track.positions.push_back(r.ok() ? m.centreOf(M) : Eigen::Vector2d::Constant(NAN));
   const PlanarPoseResult out = r;
   m.pending.push_back(std::move(f));
   while (!m.pending.empty() && m.pending.front().index + m.options.smoother_lag <= m.frames)

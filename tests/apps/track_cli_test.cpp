@@ -3,8 +3,12 @@
 // re-acquired by the coarse registration and a blank frame is reported lost, both said so in the CSV and
 // counted in the JSON; SIGINT ends the run with no output written.
 #include "cli_test_support.hpp"
+#include "semvs/devices/sim/simulation.hpp"
+#include "semvs/io/scene.hpp"
 
 #include <gtest/gtest.h>
+#include <visp3/core/vpPoseVector.h>
+#include <visp3/core/vpRxyzVector.h>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
@@ -197,6 +201,61 @@ TEST(TrackCli, ImageSequenceOfKnownWarpsIsTrackedAJumpReacquiredAndABlankFrameLo
   for (size_t k = 0; k < rows.size(); ++k)
     for (const char* column : {"tx_px", "ty_px", "theta_deg", "sigma_px", "status"})
       EXPECT_EQ(glob_rows[k].at(column), rows[k].at(column)) << "frame " << k << " " << column;
+}
+
+// --dof 6 as a lab runs it on its own images: a glob of noise-free renders of the 5-deg tilted sample moved
+// and turned about each axis, the camera from a calib.yaml and the first pose from a ViSP .pos. Each
+// frame's pose relative to the first, from the CSV, against the moves rendered (the library's
+// noise-free bounds: planar_pose_tracker_test).
+TEST(TrackCli, SixDofOnAnImageSequenceWithACalibrationAndAnInitialPoseRecoversTheMoves) {
+  const std::string dir = test::scratchDirectory("TrackCliSixDofImages");
+  Scene scene = loadScene(test::dataPath("scenes/default.yaml"));
+  scene.sem.noise_scale = 0;
+  scene.stage.initial_pose = scene.stage.desired_pose;  // tilted 5 deg about x
+  Simulation sim = makeSimulation(scene);
+  const vpHomogeneousMatrix cMs0 = sim.sampleInSem(0);
+  struct Move {
+    double dx, dy, rx, ry, rz;  // m, deg: the sample in the SEM frame, turned about its origin
+  };
+  const std::vector<Move> moves = {{0, 0, 0, 0, 0},
+                                   {0.4e-6, -0.2e-6, 0, 0, 0.2},
+                                   {0.8e-6, -0.3e-6, 0.15, 0, 0.4},
+                                   {1.1e-6, -0.5e-6, 0.25, -0.2, 0.5}};
+  for (size_t k = 0; k < moves.size(); ++k) {
+    const Move& m = moves[k];
+    vpHomogeneousMatrix M = cMs0;
+    M.insert(vpRotationMatrix(vpRxyzVector(m.rx * M_PI / 180, m.ry * M_PI / 180, m.rz * M_PI / 180)) *
+             cMs0.getRotationMatrix());
+    M[0][3] += m.dx, M[1][3] += m.dy;
+    cv::Mat f, u8;
+    sim.sem->renderNoiseFree(M, &f);
+    f.convertTo(u8, CV_8U);
+    ASSERT_TRUE(cv::imwrite(dir + "/f_" + std::to_string(k) + ".png", u8));
+  }
+  const CameraModel cam = sim.sem->parallelCamera();
+  test::writeCalibration(dir + "/calib.yaml", CameraModelKind::kParallel, cam.width, cam.height, cam.px,
+                         cam.py);
+  const vpPoseVector p0(cMs0);
+  test::writeFile(dir + "/c.pos", [&] {
+    std::ostringstream os;
+    os.precision(17);
+    for (int i = 0; i < 6; ++i) os << p0[i] << "\n";
+    return os.str();
+  }());
+  const test::CommandResult r = track("--images '" + dir + "/f_*.png' --dof 6 --camera " + dir +
+                                      "/calib.yaml --init-pose " + dir + "/c.pos --log " + dir + "/t.csv");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto rows = readCsv(dir + "/t.csv");
+  ASSERT_EQ(rows.size(), moves.size());
+  for (size_t k = 1; k < rows.size(); ++k) {
+    EXPECT_EQ(rows[k].at("lost"), "0") << "frame " << k;
+    EXPECT_EQ(rows[k].at("tilts_held"), "0") << "frame " << k;
+    EXPECT_NEAR(num(rows[k], "x_m"), moves[k].dx, 1e-9) << "frame " << k;
+    EXPECT_NEAR(num(rows[k], "y_m"), moves[k].dy, 1e-9) << "frame " << k;
+    EXPECT_NEAR(num(rows[k], "rx_deg"), moves[k].rx, 0.02) << "frame " << k;
+    EXPECT_NEAR(num(rows[k], "ry_deg"), moves[k].ry, 0.02) << "frame " << k;
+    EXPECT_NEAR(num(rows[k], "rz_deg"), moves[k].rz, 0.0005) << "frame " << k;
+  }
 }
 
 // A device plugin (the simulated pair behind the plugin interface): no ground truth columns, the pose from

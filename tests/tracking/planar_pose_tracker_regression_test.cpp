@@ -32,8 +32,9 @@ struct Rms {
 };
 
 // twist(k): the stage velocity (base frame, m/s and rad/s) commanded before frame k.
-Rms runSequence(const char* name, int frames, const std::function<vpColVector(int)>& twist,
-                bool scan_motion) {
+// rect: the template, by default the centred half of the field.
+Rms runSequence(const char* name, int frames, const std::function<vpColVector(int)>& twist, bool scan_motion,
+                const cv::Rect& rect = cv::Rect(256, 192, 512, 384)) {
   Scene scene = loadScene(test::dataPath("scenes/default.yaml"));
   // SEMVS_TRACK_TEXTURE=solvay (a texture of the bank, tests/support/texture_bank.hpp) for the figures on
   // another sample.
@@ -48,10 +49,12 @@ Rms runSequence(const char* name, int frames, const std::function<vpColVector(in
   cv::Mat image(frame.image.getRows(), frame.image.getCols(), CV_8U, frame.image.bitmap);
   PlanarPoseTrackerOptions o;
   o.scan_motion = scan_motion;
+  // SEMVS_TRACK_SMOOTH=1: the positions' velocity as the slope of a cubic (a smooth path) rather than as
+  // one step a frame, which is how this test commands the stage.
+  o.velocity_per_frame = std::getenv("SEMVS_TRACK_SMOOTH") == nullptr;
   PlanarPoseTracker tracker(sem.parallelCamera(), o);
   const double mid0 = 0.5 * (frame.scan_start + frame.timestamp);
-  tracker.initialize(image.clone(), frame.scan_start, frame.timestamp, cv::Rect(256, 192, 512, 384),
-                     sem.imagedSamplePose(mid0));
+  tracker.initialize(image.clone(), frame.scan_start, frame.timestamp, rect, sem.imagedSamplePose(mid0));
   Rms rms;
   rms.frames = frames;
   std::vector<vpHomogeneousMatrix> truths(frames + 1);
@@ -156,18 +159,18 @@ TEST(PlanarPoseTrackerSem, AtRestTheMeasuredRmsIsWithinAFactor2OfThePredictedStd
   }
 }
 
-// Target not reached: 0.071 deg. ry shows as a shear, on the x gradient; the first frame's noise, in the
+// Target not reached: 0.072 deg. ry shows as a shear, on the x gradient; the first frame's noise, in the
 // reference of every frame, is part of it (the errors share a sign over stretches of the sequence).
 TEST(PlanarPoseTrackerSem, DISABLED_AtRestRyWithin0p05degRms) {
   EXPECT_LT(atRest().ry, 0.05);
 }
 
-// Measured: x, y 2.1 and 0.6 nm, rz 0.0024 deg, rx 0.039 deg RMS over 40 frames.
+// Measured: x, y 2.1 and 0.6 nm, rz 0.0024 deg, rx 0.035 deg RMS over 40 frames.
 TEST(PlanarPoseTrackerSem, TurningAt2DegPerSecondXyWithin20nmRzWithin0p005degRxWithin0p05degRms) {
   expectXyRzRx(turning());
 }
 
-// Target not reached: 0.058 deg.
+// Target not reached: 0.067 deg (0.058 with the velocity as a smooth path's).
 TEST(PlanarPoseTrackerSem, DISABLED_TurningAt2DegPerSecondRyWithin0p05degRms) {
   EXPECT_LT(turning().ry, 0.05);
 }
@@ -181,14 +184,16 @@ TEST(PlanarPoseTrackerSem, TurningWithoutTheScanModelXIsOverTwiceAsFarOff) {
 }
 
 // A translating sample: the velocity during each scan from the positions on both sides (the tilts of a
-// frame are final two frames later). Measured: x, y 4.4 and 0.8 nm, rz 0.0022 deg, rx 0.033 deg RMS over 40
-// frames (with the velocity of the last two poses only: ry 3.1 deg, x 21 nm).
+// frame are final two frames later). Measured: x, y 0.8 and 0.7 nm, rz 0.0022 deg, rx 0.038 deg RMS over 40
+// frames (with the velocity as a smooth path's: x 4.4 nm; of the last two poses only: ry 3.1 deg, x 21 nm).
 TEST(PlanarPoseTrackerSem, SineAt20umPerSecondInXXyWithin20nmRzWithin0p005degRxWithin0p05degRms) {
   expectXyRzRx(sineInX());
 }
 
-// Target not reached: 0.32 deg, an error that follows the velocity (about 0.012 deg per um/s, 0.7 % of the
-// shear a velocity gives at this tilt): not explained.
+// Target not reached: 0.13 deg, of which frame 1 0.72 deg: the stage steps from rest to 19.5 um/s there and
+// ramps at its acceleration limit for 2 ms, 19 nm the positions do not model; 0.064 deg over the other 39.
+// (With the velocity as a smooth path's, 0.32 deg: an error that followed the velocity, 0.45 % of it, the
+// slope of a smooth path through the positions of a stage commanded once a frame.)
 TEST(PlanarPoseTrackerSem, DISABLED_SineAt20umPerSecondInXRyWithin0p05degRms) {
   EXPECT_LT(sineInX().ry, 0.05);
 }
@@ -203,9 +208,27 @@ void expectTargets(const Rms& r) {
   EXPECT_LT(r.ry, 0.05);
 }
 
+// The tilts show as a stretch and a shear of the template, and their precision grows with its extent (its
+// pixels' count and its lever arm): an 800x600 template, 112 px from the field's edges each way, at rest and
+// turning as far as it stays in the field (16 frames, 7 deg).
+const cv::Rect kLargeTemplate(112, 84, 800, 600);
+
+TEST(PlanarPoseTrackerSem, AtRestWithAn800x600TemplateAllFiveWithinTheirTargets) {
+  const Rms r = runSequence(
+      "at rest, 800x600", 30, [](int) { return velocity(0, 0, 0); }, true, kLargeTemplate);
+  expectTargets(r);
+}
+
+TEST(PlanarPoseTrackerSem, TurningWithAn800x600TemplateAllFiveWithinTheirTargets) {
+  const Rms r = runSequence(
+      "rz 2 deg/s, 800x600", 16, [](int) { return velocity(0, 0, 2 * kDeg); }, true, kLargeTemplate);
+  expectTargets(r);
+}
+
 // Targets not reached: along y the scan's stretch and rx are the same image (as the shear and ry for x).
-// Measured: 39 of 40 frames (frame 19, the velocity's peak, diverged in rx and was reported lost), x, y 1.1,
-// 4.5 nm, rz 0.0028 deg, rx 0.35 deg (up to 1.4 deg where the velocity changes fastest), ry 0.060 deg RMS.
+// Measured: 39 of 40 frames (frame 16 diverged and was reported lost), x, y 0.9, 1.0 nm, rz 0.0027 deg, rx
+// 0.061, ry 0.061 deg RMS (with the velocity as a smooth path's, velocity_per_frame = false: rx 0.35 deg, up
+// to 1.4 deg where the velocity changes fastest).
 TEST(PlanarPoseTrackerSem, DISABLED_SineAt20umPerSecondInYWithinAllTargets) {
   expectTargets(sineInY());
 }
@@ -229,11 +252,16 @@ TEST(PlanarPoseTrackerSem, DISABLED_TriangleAt20umPerSecondInYWithinAllTargets) 
 
 // What it does do there: it says so. No frame off the sample is reported tracked (the residual against
 // the level of the frames tracked before): every frame reported tracked is within 0.1 um (measured: the 5
-// before the reversal, within 28 nm, the first frame of the motion the worst, its velocity a step from 0).
+// before the reversal, within 28 nm in x, 9 nm in y, the first frame of the motion the worst, its velocity a
+// step from 0; in y a frame 0.84 um off was reported tracked while the loss threshold was twice the level).
 TEST(PlanarPoseTrackerSem, AfterAReversalItLosesTheSampleAndReportsNoFrameOffItTracked) {
-  const Rms r = triangleInX();
-  EXPECT_GE(r.tracked, 4);
-  EXPECT_LT(r.worst_xy, 0.1e-6);
+  const Rms x = triangleInX();
+  EXPECT_GE(x.tracked, 4);
+  EXPECT_LT(x.worst_xy, 0.1e-6);
+  const Rms y = runSequence(
+      "y 20 um/s", 40, [](int k) { return velocity(0, triangle(k, 20e-6), 0); }, true);
+  EXPECT_GE(y.tracked, 4);
+  EXPECT_LT(y.worst_xy, 0.1e-6);
 }
 
 }  // namespace

@@ -21,9 +21,10 @@
 //  - at once, for x, y, rz and the velocity during the scan, the tilts held at their prediction (the
 //    provisional result, from track());
 //  - `smoother_lag` frames later, for x, y, rx, ry, rz with the velocity of the sample's positions over
-//    the frames on both sides (a cubic through five positions, which are known to nanometres), the final
+//    the frames on both sides (five positions, which are known to nanometres, fitted as the steps of a
+//    stage commanded once a frame, or as a cubic: `velocity_per_frame`), the final
 //    result (popFinal()). Where that velocity and the one of the frame's own shear disagree by more than
-//    `velocity_step` (the velocity stepped, the positions' cubic cannot follow), a one-sided set of
+//    `velocity_step` (the velocity stepped, the positions' fit cannot follow), a one-sided set of
 //    positions is taken, and if none agrees the frame's own velocity, its tilts held.
 // The first frame is taken with the sample at rest.
 
@@ -50,10 +51,19 @@ struct PlanarPoseTrackerOptions {
   bool scan_motion = true;      // resample each line at the sample's pose when it was scanned
   int smoother_lag = 2;         // frames between a frame and its final result (0: positions before it only)
   double velocity_step = 2e-6;  // m/s: the positions' velocity against the frame's own (see above)
+  // The stage's velocity is constant from one frame's scan start to the next's: one command a frame, as
+  // MovingSampleMicroscope (devices/sample_motion.hpp) and a servo give it. The positions' velocity is then
+  // fitted as such steps (a quadratic in time through them, the reference frame at rest) instead of as the
+  // slope of a smooth path (false: a cubic through the positions), whose curvature bias reads as a tilt:
+  // on a 20 um/s sine in x at 5 deg tilt, ry 0.32 deg RMS with the cubic, 0.13 deg with the steps.
+  bool velocity_per_frame = true;
   // A step larger than this (px at a template corner) is a divergence: the frame is lost.
   double max_step_px = 20;
-  // Lost when the residual exceeds this times the running mean of the converged frames' residuals.
-  double max_residual_ratio = 2;
+  // Lost when the residual exceeds this times the running mean of the converged frames' residuals (the
+  // noise's level: a frame tracked right leaves the noise, within 1 % here). sqrt(2): the misfit is as large
+  // as the noise. (At 2, a frame 0.84 um off after a reversal in y, residual 1.54 times the level, was
+  // reported tracked.)
+  double max_residual_ratio = 1.4;
   // Below this tilt of the sample (from the pose given to initialize()) rx and ry do not show: they are
   // held at the first frame's (tilts_held), x, y, rz solved alone. At 0 the fit is singular in them.
   double min_tilt_deg = 1;
