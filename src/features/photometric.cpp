@@ -5,7 +5,14 @@
 
 #include <opencv2/imgproc.hpp>
 
+#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
+#include <immintrin.h>
+#endif
+
+#include <algorithm>
 #include <cmath>
+#include <cstdint>
+#include <limits>
 #include <string>
 #include <vector>
 
@@ -121,6 +128,77 @@ void rowMoments(const unsigned char* c, const float* ref, const float* gx, const
     fx0 += a, fx1 += a * xf[j], fy0 += b, fy1 += b * xf[j], fee += e * e;
   }
   out[0] = fx0, out[1] = fx1, out[2] = fy0, out[3] = fy1, out[4] = fee;
+}
+
+// rowMoments on the 16-bit copies: e in 1/128 grey levels, c 128 - ref, exact in 16-bit integers (ref is at
+// most 32767); the gradients in their rows' steps. The caller scales the sums back.
+void rowMoments16Scalar(const unsigned char* c, const std::uint16_t* ref, const std::int16_t* gx,
+                        const std::int16_t* gy, const float* xf, int j, int w, float* out) {
+  float fx0 = 0, fx1 = 0, fy0 = 0, fy1 = 0, fee = 0;
+  for (; j < w; ++j) {
+    const float e = static_cast<float>(128 * static_cast<int>(c[j]) - static_cast<int>(ref[j]));
+    const float a = static_cast<float>(gx[j]) * e, b = static_cast<float>(gy[j]) * e;
+    fx0 += a, fx1 += a * xf[j], fy0 += b, fy1 += b * xf[j], fee += e * e;
+  }
+  out[0] = fx0, out[1] = fx1, out[2] = fy0, out[3] = fy1, out[4] = fee;
+}
+#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
+// Written out: GCC 12 vectorizes the loop above in 128-bit halves and spills its sums to the stack (the
+// row then costs more than the memory it reads). 16 pixels a step, e in 16 bits, each half in floats.
+__attribute__((target("avx2,fma"))) inline float horizontalSum(__m256 v) {
+  __m128 h = _mm_add_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps(v, 1));
+  h = _mm_add_ps(h, _mm_movehl_ps(h, h));
+  return _mm_cvtss_f32(_mm_add_ss(h, _mm_movehdup_ps(h)));
+}
+#define SEMVS_LO_PS(v) _mm256_cvtepi32_ps(_mm256_cvtepi16_epi32(_mm256_castsi256_si128(v)))
+#define SEMVS_HI_PS(v) _mm256_cvtepi32_ps(_mm256_cvtepi16_epi32(_mm256_extracti128_si256(v, 1)))
+__attribute__((target("avx2,fma"))) void rowMoments16Avx2(const unsigned char* c, const std::uint16_t* ref,
+                                                          const std::int16_t* gx, const std::int16_t* gy,
+                                                          const float* xf, int w, float* out) {
+  __m256 fx0 = _mm256_setzero_ps(), fx1 = fx0, fy0 = fx0, fy1 = fx0, fee = fx0;
+  int j = 0;
+  for (; j + 16 <= w; j += 16) {
+    const __m256i c128 =
+        _mm256_slli_epi16(_mm256_cvtepu8_epi16(_mm_loadu_si128(reinterpret_cast<const __m128i*>(c + j))), 7);
+    const __m256i e16 = _mm256_sub_epi16(c128, _mm256_loadu_si256(reinterpret_cast<const __m256i*>(ref + j)));
+    const __m256i gx16 = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(gx + j));
+    const __m256i gy16 = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(gy + j));
+    const __m256 e_lo = SEMVS_LO_PS(e16), e_hi = SEMVS_HI_PS(e16);
+    const __m256 x_lo = _mm256_loadu_ps(xf + j), x_hi = _mm256_loadu_ps(xf + j + 8);
+    const __m256 a_lo = _mm256_mul_ps(SEMVS_LO_PS(gx16), e_lo), a_hi = _mm256_mul_ps(SEMVS_HI_PS(gx16), e_hi);
+    const __m256 b_lo = _mm256_mul_ps(SEMVS_LO_PS(gy16), e_lo), b_hi = _mm256_mul_ps(SEMVS_HI_PS(gy16), e_hi);
+    fx0 = _mm256_add_ps(fx0, _mm256_add_ps(a_lo, a_hi));
+    fx1 = _mm256_fmadd_ps(a_lo, x_lo, _mm256_fmadd_ps(a_hi, x_hi, fx1));
+    fy0 = _mm256_add_ps(fy0, _mm256_add_ps(b_lo, b_hi));
+    fy1 = _mm256_fmadd_ps(b_lo, x_lo, _mm256_fmadd_ps(b_hi, x_hi, fy1));
+    fee = _mm256_fmadd_ps(e_lo, e_lo, _mm256_fmadd_ps(e_hi, e_hi, fee));
+  }
+  rowMoments16Scalar(c, ref, gx, gy, xf, j, w, out);
+  out[0] += horizontalSum(fx0), out[1] += horizontalSum(fx1), out[2] += horizontalSum(fy0);
+  out[3] += horizontalSum(fy1), out[4] += horizontalSum(fee);
+}
+#undef SEMVS_LO_PS
+#undef SEMVS_HI_PS
+// Asked once, on first use (not in a static initializer, which could run before the CPU model is read).
+bool hasAvx2Fma() {
+  static const bool yes =
+      (__builtin_cpu_init(), __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma"));
+  return yes;
+}
+#endif
+void rowMoments16(const unsigned char* c, const std::uint16_t* ref, const std::int16_t* gx,
+                  const std::int16_t* gy, const float* xf, int w, float* out) {
+#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
+  if (hasAvx2Fma()) return rowMoments16Avx2(c, ref, gx, gy, xf, w, out);
+#endif
+  rowMoments16Scalar(c, ref, gx, gy, xf, 0, w, out);
+}
+
+// The step of a row of 16-bit gradients: its largest |value| is 32767 steps (1 for a flat row).
+double sixteenBitStep(const float* g, int w) {
+  float m = 0;
+  for (int j = 0; j < w; ++j) m = std::max(m, std::abs(g[j]));
+  return m > 0 ? static_cast<double>(m) / 32767 : 1.0;
 }
 
 // The generic pass's row without a mask: the gradient the options name, per unit x and y, into gx, gy
@@ -280,6 +358,74 @@ PhotometricReference::PhotometricReference(const cv::Mat& desired, const CameraM
     options_.gradient = saved;
   }
   desired_JtJ_ = eq.JtJ;
+
+  if (options_.sixteen_bit_desired && options_.gradient == GradientSource::kDesired && mask_.empty() &&
+      camera_.kind == CameraModelKind::kParallel)
+    makeSixteenBitCopies();
+}
+
+void PhotometricReference::makeSixteenBitCopies() {
+  // At most 32767 / 128 grey levels, so that 128 c - ref fits 16 bits; NaN fails too.
+  for (int i = 0; i < region_.height; ++i) {
+    const float* ref = desired_.ptr<float>(region_.y + i) + region_.x;
+    for (int j = 0; j < region_.width; ++j)
+      if (!(ref[j] >= 0 && ref[j] <= 32767.0f / 128)) return;
+  }
+  ref16_.create(region_.size(), CV_16U);
+  gx16_.create(region_.size(), CV_16S);
+  gy16_.create(region_.size(), CV_16S);
+  gx16_step_.resize(region_.height);
+  gy16_step_.resize(region_.height);
+  for (int i = 0; i < region_.height; ++i) {
+    const float* ref = desired_.ptr<float>(region_.y + i) + region_.x;
+    const float* gx = gx_.ptr<float>(i);
+    const float* gy = gy_.ptr<float>(i);
+    auto* r16 = ref16_.ptr<std::uint16_t>(i);
+    auto* gx16 = gx16_.ptr<std::int16_t>(i);
+    auto* gy16 = gy16_.ptr<std::int16_t>(i);
+    const double sx = gx16_step_[i] = sixteenBitStep(gx, region_.width);
+    const double sy = gy16_step_[i] = sixteenBitStep(gy, region_.width);
+    for (int j = 0; j < region_.width; ++j) {
+      r16[j] = static_cast<std::uint16_t>(std::lround(128.0 * ref[j]));
+      gx16[j] = static_cast<std::int16_t>(std::lround(gx[j] / sx));
+      gy16[j] = static_cast<std::int16_t>(std::lround(gy[j] / sy));
+    }
+  }
+}
+
+void PhotometricReference::sixteenBitBound(const cv::Mat& current, Eigen::Matrix<double, 6, 1>* Jte,
+                                           double* squared_error) const {
+  if (!sixteenBit()) throw Error("PhotometricReference::sixteenBitBound: no 16-bit pass");
+  checkImage(current, "current");
+  if (current.depth() != CV_8U || current.size() != desired_.size())
+    throw Error("PhotometricReference::sixteenBitBound: expected an 8-bit frame of the desired image's size");
+  constexpr double kDe = 1.0 / 256;  // half of the desired image's 1/128 step
+  // w additions and three roundings per term (the float pass's c - ref, g e, then x).
+  const double u = std::ldexp(1.0, -24), n = region_.width + 3.0, gamma = n * u / (1 - n * u);
+  // Per basis function phi = [Ix, Ix x, Ix y, Iy, Iy x, Iy y]: the quantization's and the terms' sums.
+  Eigen::Matrix<double, 6, 1> dq = Eigen::Matrix<double, 6, 1>::Zero(), mag = dq;
+  double dee = 0, ee = 0;
+  for (int i = 0; i < region_.height; ++i) {
+    const float* ref = desired_.ptr<float>(region_.y + i) + region_.x;
+    const unsigned char* c = current.ptr<unsigned char>(region_.y + i) + region_.x;
+    const float* gx = gx_.ptr<float>(i);
+    const float* gy = gy_.ptr<float>(i);
+    const double dgx = 0.5 * gx16_step_[i], dgy = 0.5 * gy16_step_[i], ay = std::abs(ys_[i]);
+    for (int j = 0; j < region_.width; ++j) {
+      const double e = std::abs(static_cast<double>(c[j]) - ref[j]), ax = std::abs(xs_[j]);
+      const double qx = dgx * e + std::abs(gx[j]) * kDe + dgx * kDe;
+      const double qy = dgy * e + std::abs(gy[j]) * kDe + dgy * kDe;
+      const double tx = std::abs(gx[j]) * e, ty = std::abs(gy[j]) * e;
+      dq(0) += qx, dq(1) += qx * ax, dq(2) += qx * ay, dq(3) += qy, dq(4) += qy * ax, dq(5) += qy * ay;
+      mag(0) += tx, mag(1) += tx * ax, mag(2) += tx * ay, mag(3) += ty, mag(4) += ty * ax, mag(5) += ty * ay;
+      dee += 2 * e * kDe + kDe * kDe;
+      ee += e * e;
+    }
+  }
+  const Eigen::Matrix<double, 6, 6> C = parallelBasisToRows(plane_).cwiseAbs();
+  // The 16-bit pass's terms are within the quantization of the float pass's: its rounding is on mag + dq.
+  *Jte = C * (dq + gamma * (2 * mag + dq));
+  *squared_error = dee + gamma * (2 * ee + dee);
 }
 
 // The smoothing of both images: a CV_32F image into *out (not in place), *tmp the row pass.
@@ -340,8 +486,17 @@ void PhotometricReference::accumulateDesiredGradient(const cv::Mat& cur,
         // The hot loop: single precision per row (four SSE lanes of ~250 terms each; 1e-6 relative), the
         // rows summed in double. omp simd lets the compiler reassociate the sums.
         float sums[5];
-        rowMoments(c, ref, gx, gy, xs_f_.data(), w, sums);
-        ex0 = sums[0], ex1 = sums[1] * xs_scale_, ey0 = sums[2], ey1 = sums[3] * xs_scale_, ee = sums[4];
+        if (sixteenBit()) {
+          rowMoments16(c, ref16_.ptr<std::uint16_t>(i), gx16_.ptr<std::int16_t>(i),
+                       gy16_.ptr<std::int16_t>(i), xs_f_.data(), w, sums);
+          const double sx = gx16_step_[i] / 128, sy = gy16_step_[i] / 128;
+          ex0 = sums[0] * sx, ex1 = sums[1] * xs_scale_ * sx, ey0 = sums[2] * sy,
+          ey1 = sums[3] * xs_scale_ * sy;
+          ee = sums[4] * (1.0 / (128 * 128));
+        } else {
+          rowMoments(c, ref, gx, gy, xs_f_.data(), w, sums);
+          ex0 = sums[0], ex1 = sums[1] * xs_scale_, ey0 = sums[2], ey1 = sums[3] * xs_scale_, ee = sums[4];
+        }
         n = w;
       } else {
         for (int j = 0; j < w; ++j) {

@@ -117,6 +117,8 @@ PhotometricPyramidFeature::PhotometricPyramidFeature(const cv::Mat& desired_plus
     po.gradient = l.gradient;
     po.smoothing_sigma = l.smoothing_sigma;
     po.border = std::max(4, 10 >> l.level);
+    // The finest rung's pass (desired gradient) streams its references from memory: 16 bits halve that.
+    po.sixteen_bit_desired = true;
     const CameraModel cam = camera.atLevel(l.level);
     Rung r;
     r.level = l;

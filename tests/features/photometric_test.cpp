@@ -14,6 +14,7 @@
 
 #include <gtest/gtest.h>
 
+#include <cstdio>
 #include <random>
 
 namespace semvs {
@@ -219,6 +220,81 @@ TEST(PhotometricFeature, UnmaskedVectorizedRowsEqualThePerPixelLoopForEveryGradi
     EXPECT_LE((a.Jte - b.Jte).norm(), 1e-12 * b.Jte.norm());
     EXPECT_NEAR(a.squared_error, b.squared_error, 1e-12 * b.squared_error);
   }
+}
+
+// The 16-bit pass (sixteen_bit_desired) against the float pass on the same frame: J^T J the same, J^T e and
+// e^T e within the bound sixteenBitBound() derives from the quantization steps and the float rounding of
+// both passes, on a 1024x768 servo-sized image whose desired values are not 1/128 steps (so that both the
+// image's and the gradients' rounding enter) and on a mean of 8 byte frames (exact in 1/128 steps).
+TEST(PhotometricFeature, SixteenBitDesiredPassIsWithinItsDerivedBoundOfTheFloatPass) {
+  const cv::Mat textured = texture(1024, 768, 21);
+  cv::Mat mean8 = cv::Mat::zeros(textured.size(), CV_32F);
+  cv::RNG rng(22);
+  for (int k = 0; k < 8; ++k) {
+    cv::Mat noise(textured.size(), CV_32F), frame;
+    rng.fill(noise, cv::RNG::NORMAL, 0, 6);
+    toU8(textured + noise).convertTo(frame, CV_32F);
+    mean8 += frame;
+  }
+  mean8 /= 8;
+  const CameraModel cam = cameraFor(textured, kParallel, 8.97e6, 8.95e6, 511.5, 383.5);
+  const DepthPlane plane = DepthPlane::fromPose(
+      vpHomogeneousMatrix(1e-6, -2e-6, 5e-3, vpMath::rad(5), vpMath::rad(-3), vpMath::rad(10)), kParallel);
+  for (int exact = 0; exact < 2; ++exact) {
+    SCOPED_TRACE(exact ? "mean of 8 byte frames" : "float texture");
+    const cv::Mat& desired = exact ? mean8 : textured;
+    // The frame: the texture moved by a fraction of a pixel, with scan noise, in bytes.
+    cv::Mat moved, noise(desired.size(), CV_32F);
+    const cv::Mat shift = (cv::Mat_<double>(2, 3) << 1, 0.002, 0.7, -0.002, 1, -0.4);
+    cv::warpAffine(textured, moved, shift, desired.size(), cv::INTER_CUBIC, cv::BORDER_REFLECT);
+    rng.fill(noise, cv::RNG::NORMAL, 0, 8);
+    const cv::Mat frame = toU8(moved + noise);
+    PhotometricOptions o;
+    const PhotometricReference plain(desired, cam, plane, o);
+    o.sixteen_bit_desired = true;
+    const PhotometricReference sixteen(desired, cam, plane, o);
+    ASSERT_FALSE(plain.sixteenBit());
+    ASSERT_TRUE(sixteen.sixteenBit());
+    PhotometricNormalEquations a, b;
+    plain.accumulate(frame, &a);
+    sixteen.accumulate(frame, &b);
+    Eigen::Matrix<double, 6, 1> bound_Jte;
+    double bound_ee = 0;
+    sixteen.sixteenBitBound(frame, &bound_Jte, &bound_ee);
+    EXPECT_EQ(a.count, b.count);
+    EXPECT_EQ(a.JtJ, b.JtJ);
+    for (int k = 0; k < 6; ++k) {
+      SCOPED_TRACE(k);
+      EXPECT_LE(std::abs(b.Jte(k) - a.Jte(k)), bound_Jte(k));
+      // The bound is of the order of the float rounding, not of J^T e itself.
+      EXPECT_LT(bound_Jte(k), 1e-3 * a.Jte.cwiseAbs().maxCoeff());
+    }
+    EXPECT_LE(std::abs(b.squared_error - a.squared_error), bound_ee);
+    EXPECT_LT(bound_ee, 1e-3 * a.squared_error);
+    std::printf("%s: |d J^T e| / |J^T e| %.2e (bound %.2e), |d e^T e| / e^T e %.2e (bound %.2e)\n",
+                exact ? "mean of 8 byte frames" : "float texture", (b.Jte - a.Jte).norm() / a.Jte.norm(),
+                bound_Jte.norm() / a.Jte.norm(),
+                std::abs(b.squared_error - a.squared_error) / a.squared_error, bound_ee / a.squared_error);
+  }
+}
+
+// A desired image outside the 16-bit range, a mask or another gradient keep the float pass.
+TEST(PhotometricFeature, SixteenBitDesiredPassOnlyWhereItApplies) {
+  cv::Mat des = texture(200, 150, 23);
+  const CameraModel cam = cameraFor(des, kParallel, 8.97e6, 8.95e6, 99.5, 74.5);
+  PhotometricOptions o;
+  o.sixteen_bit_desired = true;
+  EXPECT_TRUE(PhotometricReference(des, cam, DepthPlane::constant(5e-3, kParallel), o).sixteenBit());
+  PhotometricOptions mean = o;
+  mean.gradient = GradientSource::kMean;
+  EXPECT_FALSE(PhotometricReference(des, cam, DepthPlane::constant(5e-3, kParallel), mean).sixteenBit());
+  PhotometricOptions masked = o;
+  masked.mask = cv::Mat(des.size(), CV_8U, cv::Scalar(1));
+  EXPECT_FALSE(PhotometricReference(des, cam, DepthPlane::constant(5e-3, kParallel), masked).sixteenBit());
+  des.at<float>(75, 100) = 256;  // above 32767 / 128
+  EXPECT_FALSE(PhotometricReference(des, cam, DepthPlane::constant(5e-3, kParallel), o).sixteenBit());
+  des.at<float>(75, 100) = -0.5f;
+  EXPECT_FALSE(PhotometricReference(des, cam, DepthPlane::constant(5e-3, kParallel), o).sixteenBit());
 }
 
 TEST(PhotometricFeature, DepthPlaneOfAPose) {

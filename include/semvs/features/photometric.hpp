@@ -53,6 +53,14 @@ struct PhotometricOptions {
   // cv::GaussianBlur(image, Size(0, 0), sigma, sigma, BORDER_REFLECT) gives a float image. Widens the
   // convergence domain and lowers the weight of the noise at the price of precision.
   double smoothing_sigma = 0;
+  // Keeps a 16-bit copy of the desired image (in 1/128 grey level steps) and of its gradients (each row in
+  // steps of its largest value / 32767) for accumulate() with the desired gradient on an 8-bit frame
+  // without a mask: that pass streams the references from memory, and 16 bits halve what it reads
+  // (7 bytes a pixel with the frame's instead of 13). The error moves by at most 1/256 grey level (none
+  // for a mean of 2^k 8-bit frames, k <= 7) and each gradient by half a step, 1.5e-5 of its row's
+  // largest; J^T J stays the float gradients' (sixteenBitBound() gives the bound on J^T e, e^T e). A
+  // desired image outside [0, 32767/128] grey levels keeps the float pass.
+  bool sixteen_bit_desired = false;
 
   void validate() const;  // throws semvs::Error naming the bad field
 };
@@ -101,6 +109,17 @@ class PhotometricReference {
   const cv::Rect& region() const { return region_; }
   const cv::Mat& desiredImage() const { return desired_; }  // CV_32F, smoothed if asked
   bool empty() const { return desired_.empty(); }
+  // Whether accumulate() takes the 16-bit pass on an 8-bit frame (sixteen_bit_desired, kDesired, no mask,
+  // and a desired image in range).
+  bool sixteenBit() const { return !ref16_.empty(); }
+  // For the 16-bit pass on `current` (CV_8U): bounds on how far its J^T e and e^T e can be from the float
+  // pass's. Quantization: per pixel |d(g e)| <= |dg| |e| + |g| |de| + |dg| |de|, |dg| at most half the
+  // row's step, |de| at most 1/256 (the desired image's rounding), weighted by each basis function's
+  // |value| (1, |x|, |y|) and mapped through |C| (the plane's rows); e^T e by sum 2 |e| |de| + de^2.
+  // Rounding: both passes sum a row of w terms of at most three roundings each in float, each sum within
+  // gamma_(w+3) = n u / (1 - n u) (n = w + 3, u = 2^-24) of sum |term| whatever the order (Higham, "Accuracy
+  // and Stability of Numerical Algorithms", chapters 3 and 4): that of both passes is added.
+  void sixteenBitBound(const cv::Mat& current, Eigen::Matrix<double, 6, 1>* Jte, double* squared_error) const;
 
  private:
   const cv::Mat& prepare(const cv::Mat& current) const;
@@ -108,6 +127,7 @@ class PhotometricReference {
   void accumulateDesiredGradient(const cv::Mat& cur, PhotometricNormalEquations* out) const;
   void accumulateParallelGeneric(const cv::Mat& cur, PhotometricNormalEquations* out) const;
   void accumulatePerspective(const cv::Mat& cur, PhotometricNormalEquations* out) const;
+  void makeSixteenBitCopies();
 
   PhotometricOptions options_;
   CameraModel camera_;
@@ -126,6 +146,10 @@ class PhotometricReference {
   mutable cv::Mat smoothed_;   // buffer for the smoothed current image
   mutable cv::Mat blur_rows_;  // buffer for the smoothing's row pass
   mutable cv::Mat as_float_;   // buffer for a converted current image
+  // The 16-bit copies (sixteen_bit_desired): the desired image over the region times 128, rounded; the
+  // gradients per row in units of gx16_step_[i], gy16_step_[i].
+  cv::Mat ref16_, gx16_, gy16_;
+  std::vector<double> gx16_step_, gy16_step_;
   // One row's gradient of the generic pass (current or mean), in double as the moments take it.
   mutable std::vector<double> row_gx_, row_gy_;
 };
