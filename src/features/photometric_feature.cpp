@@ -4,8 +4,13 @@
 
 #include <opencv2/core.hpp>
 
+#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
+#include <immintrin.h>
+#endif
+
 #include <algorithm>
 #include <cstddef>
+#include <cstdint>
 #include <vector>
 
 namespace semvs {
@@ -76,6 +81,80 @@ void pyramidDown(const cv::Mat& image, std::vector<A>* rows, cv::Mat* out) {
   pyramidColumns<T>(rows->data(), in_rows, out);
 }
 
+#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
+// The byte path in AVX2, one output row at a time: the five input rows' sums first (at most 16 x 255: 16
+// bits), split by column parity as they are loaded (the even bytes of a pair are its low byte), then the
+// five columns' from the even and odd sums (at most 256 x 255: still 16 bits). The same integer sums as the
+// row pass then the column pass, so the same bytes, without their 32-bit buffer of the whole image; the
+// columns at the edges by the scalar formula with the reflected index.
+inline unsigned verticalSum(const unsigned char* const* r, int col) {
+  return r[0][col] + r[4][col] + 4u * (r[1][col] + r[3][col]) + 6u * r[2][col];
+}
+inline unsigned parityAt(const std::uint16_t* even, const std::uint16_t* odd, int col, int w) {
+  col = cv::borderInterpolate(col, w, cv::BORDER_REFLECT_101);
+  return col & 1 ? odd[col >> 1] : even[col >> 1];
+}
+__attribute__((target("avx2"))) void pyramidDownBytesAvx2(const cv::Mat& image, std::uint16_t* even,
+                                                          std::uint16_t* odd, cv::Mat* out) {
+  const int w = image.cols, h = image.rows, ne = (w + 1) / 2, no = w / 2;
+  const __m256i low = _mm256_set1_epi16(0x00ff), six = _mm256_set1_epi16(6), half = _mm256_set1_epi16(128);
+  for (int y = 0; y < out->rows; ++y) {
+    const unsigned char* r[5];
+    for (int k = 0; k < 5; ++k)
+      r[k] = image.ptr<unsigned char>(cv::borderInterpolate(2 * y - 2 + k, h, cv::BORDER_REFLECT_101));
+    int k = 0;
+    for (; 2 * k + 32 <= w; k += 16) {
+      __m256i x[5];
+      for (int i = 0; i < 5; ++i) x[i] = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(r[i] + 2 * k));
+      const __m256i ev = _mm256_add_epi16(
+          _mm256_add_epi16(_mm256_and_si256(x[0], low), _mm256_and_si256(x[4], low)),
+          _mm256_add_epi16(_mm256_slli_epi16(
+                               _mm256_add_epi16(_mm256_and_si256(x[1], low), _mm256_and_si256(x[3], low)), 2),
+                           _mm256_mullo_epi16(_mm256_and_si256(x[2], low), six)));
+      const __m256i od = _mm256_add_epi16(
+          _mm256_add_epi16(_mm256_srli_epi16(x[0], 8), _mm256_srli_epi16(x[4], 8)),
+          _mm256_add_epi16(
+              _mm256_slli_epi16(_mm256_add_epi16(_mm256_srli_epi16(x[1], 8), _mm256_srli_epi16(x[3], 8)), 2),
+              _mm256_mullo_epi16(_mm256_srli_epi16(x[2], 8), six)));
+      _mm256_storeu_si256(reinterpret_cast<__m256i*>(even + k), ev);
+      _mm256_storeu_si256(reinterpret_cast<__m256i*>(odd + k), od);
+    }
+    for (; k < ne; ++k) {
+      even[k] = static_cast<std::uint16_t>(verticalSum(r, 2 * k));
+      if (k < no) odd[k] = static_cast<std::uint16_t>(verticalSum(r, 2 * k + 1));
+    }
+    unsigned char* o = out->ptr<unsigned char>(y);
+    auto scalar = [&](int x) {  // no intrinsics: the target does not matter here
+      const unsigned sum = parityAt(even, odd, 2 * x - 2, w) + parityAt(even, odd, 2 * x + 2, w) +
+                           4 * (parityAt(even, odd, 2 * x - 1, w) + parityAt(even, odd, 2 * x + 1, w)) +
+                           6 * parityAt(even, odd, 2 * x, w);
+      o[x] = static_cast<unsigned char>((sum + 128) >> 8);
+    };
+    // Columns x in [1, inner_end) read even[x - 1 .. x + 1] and odd[x - 1 .. x] unreflected.
+    const int inner_end = std::max(1, std::min(ne - 1, no));
+    scalar(0);
+    int x = 1;
+    for (; x + 16 <= inner_end; x += 16) {
+      auto at = [](const std::uint16_t* p) { return reinterpret_cast<const __m256i*>(p); };
+      const __m256i sum = _mm256_add_epi16(
+          _mm256_add_epi16(_mm256_loadu_si256(at(even + x - 1)), _mm256_loadu_si256(at(even + x + 1))),
+          _mm256_add_epi16(
+              _mm256_slli_epi16(
+                  _mm256_add_epi16(_mm256_loadu_si256(at(odd + x - 1)), _mm256_loadu_si256(at(odd + x))), 2),
+              _mm256_mullo_epi16(_mm256_loadu_si256(at(even + x)), six)));
+      const __m256i q = _mm256_srli_epi16(_mm256_add_epi16(sum, half), 8);
+      const __m256i bytes = _mm256_permute4x64_epi64(_mm256_packus_epi16(q, q), 0x08);
+      _mm_storeu_si128(reinterpret_cast<__m128i*>(o + x), _mm256_castsi256_si128(bytes));
+    }
+    for (; x < out->cols; ++x) scalar(x);
+  }
+}
+bool hasAvx2() {
+  static const bool yes = (__builtin_cpu_init(), __builtin_cpu_supports("avx2"));
+  return yes;
+}
+#endif
+
 // A CV_32F reference binned `level` times by the code that bins the current frames.
 cv::Mat referenceLevel(const cv::Mat& image, int level) {
   cv::Mat f;
@@ -90,9 +169,19 @@ cv::Mat referenceLevel(const cv::Mat& image, int level) {
 void PyramidDownsampler::apply(const cv::Mat& image, cv::Mat* out) {
   if (!out || image.empty() || image.channels() != 1 || (image.depth() != CV_8U && image.depth() != CV_32F))
     throw Error("PyramidDownsampler: expected a CV_8U or CV_32F one-channel image and an output");
-  if (image.depth() == CV_8U)
+  if (image.depth() == CV_8U) {
+#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
+    if (image.cols >= 64 && hasAvx2()) {
+      const cv::Mat src = image;  // keeps the image's data while *out, which may be it, is resized
+      const std::size_t ne = static_cast<std::size_t>(image.cols + 1) / 2;
+      // Two halves of a row's sums, the odd one after the even one; resize keeps the capacity.
+      parity_sums_.resize(2 * ne);
+      out->create((src.rows + 1) / 2, (src.cols + 1) / 2, CV_8U);
+      return pyramidDownBytesAvx2(src, parity_sums_.data(), parity_sums_.data() + ne, out);
+    }
+#endif
     pyramidDown<unsigned char>(image, &rows_u8_, out);
-  else
+  } else
     pyramidDown<float>(image, &rows_f32_, out);
 }
 

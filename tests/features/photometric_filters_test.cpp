@@ -57,6 +57,24 @@ TEST(PyramidDownsampler, EqualsCvPyrDownOnBytesExactly) {
   expectPyrDownOnEverySize(CV_8U, 1, 0.0);
 }
 
+// Bytes of at least 64 columns take a vectorized path (where the CPU has AVX2): every width around its
+// vectors' ends, even and odd, and heights from one row.
+TEST(PyramidDownsampler, EqualsCvPyrDownOnBytesExactlyAtTheVectorPathsEdges) {
+  PyramidDownsampler down;
+  cv::Mat ours;
+  unsigned seed = 100;
+  for (int w = 60; w <= 132; ++w)
+    for (int h : {1, 2, 3, 5, 8}) {
+      SCOPED_TRACE(std::to_string(w) + "x" + std::to_string(h));
+      const cv::Mat image = randomImage(w, h, CV_8U, seed++);
+      cv::Mat theirs;
+      cv::pyrDown(image, theirs);
+      down.apply(image, &ours);
+      ASSERT_EQ(ours.size(), theirs.size());
+      EXPECT_EQ(maxAbsDifference(ours, theirs), 0.0);
+    }
+}
+
 TEST(PyramidDownsampler, EqualsCvPyrDownOnFloatsWithinFloatRounding) {
   expectPyrDownOnEverySize(CV_32F, 11, kFloatRounding);
 }

@@ -8,6 +8,7 @@
 
 #include <opencv2/core/mat.hpp>
 
+#include <cstdint>
 #include <vector>
 
 namespace semvs {
@@ -23,8 +24,9 @@ class PyramidDownsampler {
   void apply(const cv::Mat& image, cv::Mat* out);
 
  private:
-  std::vector<int> rows_u8_;     // the row pass of a CV_8U image: image rows x out cols
-  std::vector<float> rows_f32_;  // the same for CV_32F
+  std::vector<int> rows_u8_;                // the row pass of a CV_8U image: image rows x out cols
+  std::vector<float> rows_f32_;             // the same for CV_32F
+  std::vector<std::uint16_t> parity_sums_;  // CV_8U with AVX2: one row's five-row sums, even and odd columns
 };
 
 // One rung: the image pyramid level (PyramidDownsampler, i.e. cv::pyrDown, this many times), the extra
