@@ -221,16 +221,22 @@ void rowMomentsWithGradient(const float* c, const float* ref, const float* dgx, 
       gx[j] = 0.5 * (cgx + dgx[j]), gy[j] = 0.5 * (cgy + dgy[j]);  // float sums, as the per-pixel loop
     }
   }
+  // Two loops over the row (in L1 by then): the fourteen sums and their operands in one loop outnumber
+  // AVX2's 16 registers and spilled to the stack; each sum is summed as it was.
   double xx0 = 0, xx1 = 0, xx2 = 0, xy0 = 0, xy1 = 0, xy2 = 0, yy0 = 0, yy1 = 0, yy2 = 0;
-  double ex0 = 0, ex1 = 0, ey0 = 0, ey1 = 0, ee = 0;
-#pragma omp simd reduction(+ : xx0, xx1, xx2, xy0, xy1, xy2, yy0, yy1, yy2, ex0, ex1, ey0, ey1, ee)
+#pragma omp simd reduction(+ : xx0, xx1, xx2, xy0, xy1, xy2, yy0, yy1, yy2)
   for (int j = 0; j < w; ++j) {
     const double gxv = gx[j], gyv = gy[j], x = xs[j], x2 = x * x;
-    const double e = static_cast<double>(c[j]) - ref[j];
     const double xx = gxv * gxv, xy = gxv * gyv, yy = gyv * gyv;
     xx0 += xx, xx1 += xx * x, xx2 += xx * x2;
     xy0 += xy, xy1 += xy * x, xy2 += xy * x2;
     yy0 += yy, yy1 += yy * x, yy2 += yy * x2;
+  }
+  double ex0 = 0, ex1 = 0, ey0 = 0, ey1 = 0, ee = 0;
+#pragma omp simd reduction(+ : ex0, ex1, ey0, ey1, ee)
+  for (int j = 0; j < w; ++j) {
+    const double gxv = gx[j], gyv = gy[j], x = xs[j];
+    const double e = static_cast<double>(c[j]) - ref[j];
     const double a = gxv * e, b = gyv * e;
     ex0 += a, ex1 += a * x, ey0 += b, ey1 += b * x, ee += e * e;
   }

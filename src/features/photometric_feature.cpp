@@ -94,32 +94,60 @@ inline unsigned parityAt(const std::uint16_t* even, const std::uint16_t* odd, in
   col = cv::borderInterpolate(col, w, cv::BORDER_REFLECT_101);
   return col & 1 ? odd[col >> 1] : even[col >> 1];
 }
+// Pairs k .. k + 15 of the five rows' sums: columns 2k .. 2k + 31.
+__attribute__((target("avx2"))) inline void verticalSumsAvx2(const unsigned char* const* r, int k,
+                                                             std::uint16_t* even, std::uint16_t* odd) {
+  const __m256i low = _mm256_set1_epi16(0x00ff), six = _mm256_set1_epi16(6);
+  __m256i x[5];
+  for (int i = 0; i < 5; ++i) x[i] = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(r[i] + 2 * k));
+  const __m256i ev = _mm256_add_epi16(
+      _mm256_add_epi16(_mm256_and_si256(x[0], low), _mm256_and_si256(x[4], low)),
+      _mm256_add_epi16(
+          _mm256_slli_epi16(_mm256_add_epi16(_mm256_and_si256(x[1], low), _mm256_and_si256(x[3], low)), 2),
+          _mm256_mullo_epi16(_mm256_and_si256(x[2], low), six)));
+  const __m256i od = _mm256_add_epi16(
+      _mm256_add_epi16(_mm256_srli_epi16(x[0], 8), _mm256_srli_epi16(x[4], 8)),
+      _mm256_add_epi16(
+          _mm256_slli_epi16(_mm256_add_epi16(_mm256_srli_epi16(x[1], 8), _mm256_srli_epi16(x[3], 8)), 2),
+          _mm256_mullo_epi16(_mm256_srli_epi16(x[2], 8), six)));
+  _mm256_storeu_si256(reinterpret_cast<__m256i*>(even + k), ev);
+  _mm256_storeu_si256(reinterpret_cast<__m256i*>(odd + k), od);
+}
+// Output columns x .. x + 15 from even[x - 1 .. x + 16] and odd[x - 1 .. x + 15].
+__attribute__((target("avx2"))) inline void horizontalSumsAvx2(const std::uint16_t* even,
+                                                               const std::uint16_t* odd, int x,
+                                                               unsigned char* o) {
+  const __m256i six = _mm256_set1_epi16(6), half = _mm256_set1_epi16(128);
+  const auto* e = reinterpret_cast<const __m256i*>(even + x - 1);
+  const auto* d = reinterpret_cast<const __m256i*>(odd + x - 1);
+  const __m256i sum = _mm256_add_epi16(
+      _mm256_add_epi16(_mm256_loadu_si256(e),
+                       _mm256_loadu_si256(reinterpret_cast<const __m256i*>(even + x + 1))),
+      _mm256_add_epi16(
+          _mm256_slli_epi16(_mm256_add_epi16(_mm256_loadu_si256(d),
+                                             _mm256_loadu_si256(reinterpret_cast<const __m256i*>(odd + x))),
+                            2),
+          _mm256_mullo_epi16(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(even + x)), six)));
+  const __m256i q = _mm256_srli_epi16(_mm256_add_epi16(sum, half), 8);
+  const __m256i bytes = _mm256_permute4x64_epi64(_mm256_packus_epi16(q, q), 0x08);
+  _mm_storeu_si128(reinterpret_cast<__m128i*>(o + x), _mm256_castsi256_si128(bytes));
+}
+// At least 64 columns. The last vector of each pass overlaps the one before (the same values written
+// twice) rather than leaving its columns to the scalar formula.
 __attribute__((target("avx2"))) void pyramidDownBytesAvx2(const cv::Mat& image, std::uint16_t* even,
                                                           std::uint16_t* odd, cv::Mat* out) {
   const int w = image.cols, h = image.rows, ne = (w + 1) / 2, no = w / 2;
-  const __m256i low = _mm256_set1_epi16(0x00ff), six = _mm256_set1_epi16(6), half = _mm256_set1_epi16(128);
   for (int y = 0; y < out->rows; ++y) {
     const unsigned char* r[5];
     for (int k = 0; k < 5; ++k)
       r[k] = image.ptr<unsigned char>(cv::borderInterpolate(2 * y - 2 + k, h, cv::BORDER_REFLECT_101));
     int k = 0;
-    for (; 2 * k + 32 <= w; k += 16) {
-      __m256i x[5];
-      for (int i = 0; i < 5; ++i) x[i] = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(r[i] + 2 * k));
-      const __m256i ev = _mm256_add_epi16(
-          _mm256_add_epi16(_mm256_and_si256(x[0], low), _mm256_and_si256(x[4], low)),
-          _mm256_add_epi16(_mm256_slli_epi16(
-                               _mm256_add_epi16(_mm256_and_si256(x[1], low), _mm256_and_si256(x[3], low)), 2),
-                           _mm256_mullo_epi16(_mm256_and_si256(x[2], low), six)));
-      const __m256i od = _mm256_add_epi16(
-          _mm256_add_epi16(_mm256_srli_epi16(x[0], 8), _mm256_srli_epi16(x[4], 8)),
-          _mm256_add_epi16(
-              _mm256_slli_epi16(_mm256_add_epi16(_mm256_srli_epi16(x[1], 8), _mm256_srli_epi16(x[3], 8)), 2),
-              _mm256_mullo_epi16(_mm256_srli_epi16(x[2], 8), six)));
-      _mm256_storeu_si256(reinterpret_cast<__m256i*>(even + k), ev);
-      _mm256_storeu_si256(reinterpret_cast<__m256i*>(odd + k), od);
+    for (; 2 * k + 32 <= w; k += 16) verticalSumsAvx2(r, k, even, odd);
+    if (k < no) {  // pairs up to (w - 32) / 2 + 15 = no - 1
+      verticalSumsAvx2(r, (w - 32) / 2, even, odd);
+      k = no;
     }
-    for (; k < ne; ++k) {
+    for (; k < ne; ++k) {  // an odd width's last column
       even[k] = static_cast<std::uint16_t>(verticalSum(r, 2 * k));
       if (k < no) odd[k] = static_cast<std::uint16_t>(verticalSum(r, 2 * k + 1));
     }
@@ -131,20 +159,13 @@ __attribute__((target("avx2"))) void pyramidDownBytesAvx2(const cv::Mat& image, 
       o[x] = static_cast<unsigned char>((sum + 128) >> 8);
     };
     // Columns x in [1, inner_end) read even[x - 1 .. x + 1] and odd[x - 1 .. x] unreflected.
-    const int inner_end = std::max(1, std::min(ne - 1, no));
+    const int inner_end = std::min(ne - 1, no);
     scalar(0);
     int x = 1;
-    for (; x + 16 <= inner_end; x += 16) {
-      auto at = [](const std::uint16_t* p) { return reinterpret_cast<const __m256i*>(p); };
-      const __m256i sum = _mm256_add_epi16(
-          _mm256_add_epi16(_mm256_loadu_si256(at(even + x - 1)), _mm256_loadu_si256(at(even + x + 1))),
-          _mm256_add_epi16(
-              _mm256_slli_epi16(
-                  _mm256_add_epi16(_mm256_loadu_si256(at(odd + x - 1)), _mm256_loadu_si256(at(odd + x))), 2),
-              _mm256_mullo_epi16(_mm256_loadu_si256(at(even + x)), six)));
-      const __m256i q = _mm256_srli_epi16(_mm256_add_epi16(sum, half), 8);
-      const __m256i bytes = _mm256_permute4x64_epi64(_mm256_packus_epi16(q, q), 0x08);
-      _mm_storeu_si128(reinterpret_cast<__m128i*>(o + x), _mm256_castsi256_si128(bytes));
+    for (; x + 16 <= inner_end; x += 16) horizontalSumsAvx2(even, odd, x, o);
+    if (x < inner_end) {
+      horizontalSumsAvx2(even, odd, inner_end - 16, o);
+      x = inner_end;
     }
     for (; x < out->cols; ++x) scalar(x);
   }
