@@ -7,8 +7,14 @@
 #include <Eigen/Eigenvalues>
 #include <opencv2/core.hpp>
 
+#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
+#include <immintrin.h>
+#endif
+
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
+#include <cstring>
 #include <limits>
 #include <sstream>
 
@@ -23,13 +29,23 @@ constexpr double kSmallVariance = 0.5;  // px^2: below, the 3-tap kernel of exac
 constexpr int kMaxMadSamples = 4096;
 constexpr double kMadToStd = 1.4826;
 
+// Built for AVX2 as well as the baseline, the loader picking the clone the CPU runs (GCC function
+// multi-versioning): the per-point loops (the sampling, the normal equations, the linearisation and its
+// blur) are the tracker's time.
+// Not under ThreadSanitizer: the ifunc resolver would run, instrumented, before the sanitizer is set up.
+#if defined(__GNUC__) && defined(__x86_64__) && !defined(__clang__) && !defined(__SANITIZE_THREAD__)
+#define SEMVS_CLONES __attribute__((target_clones("avx2", "default")))
+#else
+#define SEMVS_CLONES
+#endif
+
 int reflect(int i, int n) {
   while (i < 0 || i >= n) i = i < 0 ? -i - 1 : 2 * n - i - 1;
   return i;
 }
 
 // [v/2, 1 - v, v/2] along rows then columns: variance v exactly, the heat equation's first step.
-void blur3(const cv::Mat& in, double v, cv::Mat* tmp, cv::Mat* out) {
+SEMVS_CLONES void blur3(const cv::Mat& in, double v, cv::Mat* tmp, cv::Mat* out) {
   const float side = static_cast<float>(v / 2), centre = static_cast<float>(1 - v);
   const int W = in.cols, H = in.rows;
   tmp->create(H, W, CV_32F);
@@ -37,7 +53,9 @@ void blur3(const cv::Mat& in, double v, cv::Mat* tmp, cv::Mat* out) {
   for (int y = 0; y < H; ++y) {
     const float* p = in.ptr<float>(y);
     float* o = tmp->ptr<float>(y);
-    for (int x = 0; x < W; ++x) o[x] = centre * p[x] + side * (p[reflect(x - 1, W)] + p[reflect(x + 1, W)]);
+    // The interior without the reflection, so that the loop vectorizes.
+    for (int x : {0, W - 1}) o[x] = centre * p[x] + side * (p[reflect(x - 1, W)] + p[reflect(x + 1, W)]);
+    for (int x = 1; x < W - 1; ++x) o[x] = centre * p[x] + side * (p[x - 1] + p[x + 1]);
   }
   for (int y = 0; y < H; ++y) {
     const float* a = tmp->ptr<float>(reflect(y - 1, H));
@@ -141,36 +159,263 @@ double noiseStd(const cv::Mat& m, cv::Rect r, int stride) {
   return n ? std::sqrt(sum / (36.0 * n)) : 0;
 }
 
-// Robust std of the values: 1.4826 median |e - median e|, on a strided subset (the buffer is reused).
-double madStd(const std::vector<float>& e, const std::vector<unsigned char>& in, std::vector<float>* buf) {
-  const int n = static_cast<int>(e.size());
+// The k-th smallest of the n values in *keys (0-based: nth_element's value at k), which it overwrites:
+// a radix select on the floats' order-preserving integer images, three counting passes of 11, 11 and 10
+// bits, each keeping the values of the bin that holds the k-th. As exact as sorting, without the
+// comparisons' unpredictable branches (the robust scale is taken at every Gauss-Newton step).
+float kthSmallest(std::vector<std::uint32_t>* keys, int k) {
+  std::uint32_t* key = keys->data();
+  int n = static_cast<int>(keys->size());
+  for (int shift : {21, 10, 0}) {
+    const std::uint32_t bins = shift ? 2048u : 1024u;
+    std::uint32_t count[2048] = {};
+    for (int i = 0; i < n; ++i) ++count[(key[i] >> shift) & (bins - 1)];
+    std::uint32_t bin = 0, below = 0;
+    while (below + count[bin] <= static_cast<std::uint32_t>(k)) below += count[bin++];
+    k -= static_cast<int>(below);
+    int kept = 0;
+    for (int i = 0; i < n; ++i)
+      if (((key[i] >> shift) & (bins - 1)) == bin) key[kept++] = key[i];
+    n = kept;
+  }
+  const std::uint32_t u = key[0] >> 31 ? key[0] & 0x7fffffffu : ~key[0];
+  float value;
+  std::memcpy(&value, &u, sizeof value);
+  return value;
+}
+
+// The order-preserving integer image of a float: negative values' bits flipped, positive ones' sign set.
+inline std::uint32_t orderKey(float f) {
+  std::uint32_t u;
+  std::memcpy(&u, &f, sizeof u);
+  return u >> 31 ? ~u : u | 0x80000000u;
+}
+
+// Robust std of the values where m is 1: 1.4826 median |e - median e|, on a strided subset (the buffers
+// are reused).
+double madStd(const float* e, const float* m, int n, std::vector<float>* buf,
+              std::vector<std::uint32_t>* keys) {
   const int stride = std::max(1, n / kMaxMadSamples);
   buf->clear();
   for (int i = 0; i < n; i += stride)
-    if (in[i]) buf->push_back(e[i]);
+    if (m[i] != 0) buf->push_back(e[i]);
   if (buf->empty()) return 0;
-  auto mid = buf->begin() + buf->size() / 2;
-  std::nth_element(buf->begin(), mid, buf->end());
-  const float median = *mid;
-  for (float& v : *buf) v = std::fabs(v - median);
-  std::nth_element(buf->begin(), mid, buf->end());
-  return kMadToStd * *mid;
+  const int mid = static_cast<int>(buf->size() / 2);
+  keys->resize(buf->size());
+  for (size_t i = 0; i < buf->size(); ++i) (*keys)[i] = orderKey((*buf)[i]);
+  const float median = kthSmallest(keys, mid);
+  for (size_t i = 0; i < buf->size(); ++i) (*keys)[i] = orderKey(std::fabs((*buf)[i] - median));
+  return kMadToStd * kthSmallest(keys, mid);
 }
 
-double robustWeight(TrackerLoss loss, double e, double scale, const TemplateTrackerOptions& o) {
-  const double a = std::fabs(e) / scale;
+// The point arrays are padded to a multiple of this with points of zero mask, so that the accumulation
+// runs whole groups of lanes without a tail.
+constexpr int kLanes = 8;
+constexpr int kSums = 22;  // the upper triangle of H (15), g (5), sum w and sum w e^2
+
+// The residuals e = I(w(x)) - T - dv/2 L of points [i0, n) and their mask m (1 where w(x) is inside the
+// frame, else e = m = 0); returns the number inside. The bilinear sample of `sample`, written without a
+// branch on the inside test (the outside points read pixel 0).
+long sampleResidualsScalar(const float* data, long stride, int cols, int rows, double ox, double oy, double c,
+                           double sn, const float* xs, const float* ys, const float* T, const float* L,
+                           float half_dv, int i0, int n, float* e, float* m) {
+  const double xmax = cols - 1, ymax = rows - 1;
+  long inside = 0;
+  for (int i = i0; i < n; ++i) {
+    const double x = xs[i], y = ys[i];
+    const double u = ox + c * x - sn * y, v = oy + sn * x + c * y;
+    const bool ok = u >= 0 && v >= 0 && u < xmax && v < ymax;
+    const double uc = ok ? u : 0, vc = ok ? v : 0;
+    const int ix = static_cast<int>(uc), iy = static_cast<int>(vc);
+    const float fx = static_cast<float>(uc - ix), fy = static_cast<float>(vc - iy);
+    const float* p = data + iy * stride + ix;
+    const float* q = p + stride;
+    const float top = p[0] + fx * (p[1] - p[0]);
+    const float bottom = q[0] + fx * (q[1] - q[0]);
+    const float value = top + fy * (bottom - top);
+    e[i] = ok ? value - T[i] - half_dv * L[i] : 0.0f;
+    m[i] = ok ? 1.0f : 0.0f;
+    inside += ok;
+  }
+  return inside;
+}
+
+#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
+// The scalar loop's arithmetic eight points at a time, the coordinates in double as there (the same
+// values bit for bit), the four neighbours by gathers. The loop is the tracker's time with the
+// accumulation below: every point of every Gauss-Newton step.
+__attribute__((target("avx2"))) __m256d warpHalf(__m128 x, __m128 y, __m256d o, __m256d a, __m256d b) {
+  return _mm256_sub_pd(_mm256_add_pd(o, _mm256_mul_pd(a, _mm256_cvtps_pd(x))),
+                       _mm256_mul_pd(b, _mm256_cvtps_pd(y)));
+}
+__attribute__((target("avx2"))) long sampleResidualsAvx2(const float* data, long stride, int cols, int rows,
+                                                         double ox, double oy, double c, double sn,
+                                                         const float* xs, const float* ys, const float* T,
+                                                         const float* L, float half_dv, int n, float* e,
+                                                         float* m) {
+  const __m256d vox = _mm256_set1_pd(ox), voy = _mm256_set1_pd(oy), vc = _mm256_set1_pd(c);
+  const __m256d vs = _mm256_set1_pd(sn), zero = _mm256_setzero_pd();
+  const __m256d all = _mm256_castsi256_pd(_mm256_set1_epi64x(-1));
+  const __m256d xmax = _mm256_set1_pd(cols - 1), ymax = _mm256_set1_pd(rows - 1);
+  const __m256 hdv = _mm256_set1_ps(half_dv), one = _mm256_set1_ps(1.0f);
+  const float* q = data + stride;
+  long inside = 0;
+  int i = 0;
+  for (; i + 8 <= n; i += 8) {
+    const __m256 x = _mm256_loadu_ps(xs + i), y = _mm256_loadu_ps(ys + i);
+    __m256d u[2], v[2];
+    __m128i iu[2], iv[2];
+    __m128 fu[2], fv[2], ok[2];
+    for (int h = 0; h < 2; ++h) {
+      const __m128 xh = h ? _mm256_extractf128_ps(x, 1) : _mm256_castps256_ps128(x);
+      const __m128 yh = h ? _mm256_extractf128_ps(y, 1) : _mm256_castps256_ps128(y);
+      // u = ox + c x - sn y, v = oy + sn x + c y, in the scalar loop's order of operations.
+      u[h] = warpHalf(xh, yh, vox, vc, vs);
+      v[h] = _mm256_add_pd(_mm256_add_pd(voy, _mm256_mul_pd(vs, _mm256_cvtps_pd(xh))),
+                           _mm256_mul_pd(vc, _mm256_cvtps_pd(yh)));
+      const __m256d in = _mm256_and_pd(
+          _mm256_and_pd(_mm256_cmp_pd(u[h], zero, _CMP_GE_OQ), _mm256_cmp_pd(v[h], zero, _CMP_GE_OQ)),
+          _mm256_and_pd(_mm256_cmp_pd(u[h], xmax, _CMP_LT_OQ), _mm256_cmp_pd(v[h], ymax, _CMP_LT_OQ)));
+      u[h] = _mm256_and_pd(u[h], in);
+      v[h] = _mm256_and_pd(v[h], in);
+      iu[h] = _mm256_cvttpd_epi32(u[h]);
+      iv[h] = _mm256_cvttpd_epi32(v[h]);
+      fu[h] = _mm256_cvtpd_ps(_mm256_sub_pd(u[h], _mm256_cvtepi32_pd(iu[h])));
+      fv[h] = _mm256_cvtpd_ps(_mm256_sub_pd(v[h], _mm256_cvtepi32_pd(iv[h])));
+      ok[h] = _mm256_cvtpd_ps(_mm256_and_pd(in, _mm256_set1_pd(1.0)));
+    }
+    const __m256 fx = _mm256_setr_m128(fu[0], fu[1]), fy = _mm256_setr_m128(fv[0], fv[1]);
+    const __m256 mask = _mm256_setr_m128(ok[0], ok[1]);
+    // Each pixel's right neighbour with it, as one 8-byte element: half the gathered elements. Points
+    // 0, 1, 4, 5 in one gather and 2, 3, 6, 7 in the other, so that the even and odd floats of the two
+    // come out in point order.
+    const __m128i vstride4 = _mm_set1_epi32(static_cast<int>(stride));
+    const __m128i i0 = _mm_add_epi32(_mm_mullo_epi32(iv[0], vstride4), iu[0]);
+    const __m128i i1 = _mm_add_epi32(_mm_mullo_epi32(iv[1], vstride4), iu[1]);
+    const __m128i ia = _mm_unpacklo_epi64(i0, i1), ib = _mm_unpackhi_epi64(i0, i1);
+    const double* pd = reinterpret_cast<const double*>(data);
+    const double* qd = reinterpret_cast<const double*>(q);
+    // The masked form with a defined source: GCC 12 warns on the plain form's undefined one.
+    const __m256 pa = _mm256_castpd_ps(_mm256_mask_i32gather_pd(zero, pd, ia, all, 4));
+    const __m256 pb = _mm256_castpd_ps(_mm256_mask_i32gather_pd(zero, pd, ib, all, 4));
+    const __m256 qa = _mm256_castpd_ps(_mm256_mask_i32gather_pd(zero, qd, ia, all, 4));
+    const __m256 qb = _mm256_castpd_ps(_mm256_mask_i32gather_pd(zero, qd, ib, all, 4));
+    const __m256 p0 = _mm256_shuffle_ps(pa, pb, _MM_SHUFFLE(2, 0, 2, 0));
+    const __m256 p1 = _mm256_shuffle_ps(pa, pb, _MM_SHUFFLE(3, 1, 3, 1));
+    const __m256 q0 = _mm256_shuffle_ps(qa, qb, _MM_SHUFFLE(2, 0, 2, 0));
+    const __m256 q1 = _mm256_shuffle_ps(qa, qb, _MM_SHUFFLE(3, 1, 3, 1));
+    const __m256 top = _mm256_add_ps(p0, _mm256_mul_ps(fx, _mm256_sub_ps(p1, p0)));
+    const __m256 bottom = _mm256_add_ps(q0, _mm256_mul_ps(fx, _mm256_sub_ps(q1, q0)));
+    const __m256 value = _mm256_add_ps(top, _mm256_mul_ps(fy, _mm256_sub_ps(bottom, top)));
+    const __m256 r = _mm256_sub_ps(_mm256_sub_ps(value, _mm256_loadu_ps(T + i)),
+                                   _mm256_mul_ps(hdv, _mm256_loadu_ps(L + i)));
+    _mm256_storeu_ps(e + i, _mm256_and_ps(r, _mm256_cmp_ps(mask, one, _CMP_EQ_OQ)));
+    _mm256_storeu_ps(m + i, mask);
+    inside += __builtin_popcount(_mm256_movemask_ps(_mm256_cmp_ps(mask, one, _CMP_EQ_OQ)));
+  }
+  return inside +
+         sampleResidualsScalar(data, stride, cols, rows, ox, oy, c, sn, xs, ys, T, L, half_dv, i, n, e, m);
+}
+
+bool hasAvx2() {
+  static const bool yes = (__builtin_cpu_init(), __builtin_cpu_supports("avx2"));
+  return yes;
+}
+#endif
+
+long sampleResiduals(const float* data, long stride, int cols, int rows, double ox, double oy, double c,
+                     double sn, const float* xs, const float* ys, const float* T, const float* L,
+                     float half_dv, int n, float* e, float* m) {
+#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
+  if (hasAvx2())
+    return sampleResidualsAvx2(data, stride, cols, rows, ox, oy, c, sn, xs, ys, T, L, half_dv, n, e, m);
+#endif
+  return sampleResidualsScalar(data, stride, cols, rows, ox, oy, c, sn, xs, ys, T, L, half_dv, 0, n, e, m);
+}
+
+// Eight floats a vector (GCC's vector extension): AVX registers in the AVX2 clone, pairs of SSE ones in the
+// baseline. Only inside the functions below, none passed or returned (that would change the ABI).
+typedef float Lanes __attribute__((vector_size(kLanes * sizeof(float))));
+
+// The weighted normal equations' sums over the points (sd: kNumParams arrays of `ns` floats). Each lane
+// sums a block of points in float (the products are of floats) and each block's sums go to double, so
+// that the rounding does not grow with the template's size.
+template <TrackerLoss kLoss>
+inline __attribute__((always_inline)) void accumulateWith(const float* e, const float* m, const float* sd,
+                                                          int ns, int n, float inv_scale, float k,
+                                                          double* sums) {
+  constexpr int kBlock = 64 * kLanes;
+  const float *s0 = sd, *s1 = sd + ns, *s2 = sd + 2 * ns, *s3 = sd + 3 * ns, *s4 = sd + 4 * ns;
+  for (int b = 0; b < n; b += kBlock) {
+    const int end = std::min(n, b + kBlock);
+    Lanes a[kSums] = {};
+    for (int i = b; i < end; i += kLanes) {
+      Lanes ej, mj, d0, d1, d2, d3, d4;
+      std::memcpy(&ej, e + i, sizeof ej);
+      std::memcpy(&mj, m + i, sizeof mj);
+      std::memcpy(&d0, s0 + i, sizeof d0);
+      std::memcpy(&d1, s1 + i, sizeof d1);
+      std::memcpy(&d2, s2 + i, sizeof d2);
+      std::memcpy(&d3, s3 + i, sizeof d3);
+      std::memcpy(&d4, s4 + i, sizeof d4);
+      // The robust weight at |e| / scale, without a branch.
+      const Lanes one = Lanes{} + 1.0f, kv = Lanes{} + k, r = (ej < 0 ? -ej : ej) * inv_scale;
+      Lanes w = mj;
+      if constexpr (kLoss == TrackerLoss::kHuber) {
+        w *= r <= kv ? one : kv / r;
+      } else if constexpr (kLoss == TrackerLoss::kTukey) {
+        const Lanes t = r / kv, q = one - t * t;
+        w *= r < kv ? q * q : Lanes{};
+      } else {
+        (void)r;
+      }
+      const Lanes w0 = w * d0, w1 = w * d1, w2 = w * d2, w3 = w * d3, w4 = w * d4, we = w * ej;
+      a[0] += w0 * d0, a[1] += w0 * d1, a[2] += w0 * d2, a[3] += w0 * d3, a[4] += w0 * d4;
+      a[5] += w1 * d1, a[6] += w1 * d2, a[7] += w1 * d3, a[8] += w1 * d4;
+      a[9] += w2 * d2, a[10] += w2 * d3, a[11] += w2 * d4;
+      a[12] += w3 * d3, a[13] += w3 * d4;
+      a[14] += w4 * d4;
+      a[15] += d0 * we, a[16] += d1 * we, a[17] += d2 * we, a[18] += d3 * we, a[19] += d4 * we;
+      a[20] += w, a[21] += we * ej;
+    }
+    for (int r = 0; r < kSums; ++r)
+      for (int l = 0; l < kLanes; ++l) sums[r] += a[r][l];
+  }
+}
+
+// The template's values, Laplacians and steepest-descent images along a run of n pixels from p.
+SEMVS_CLONES void lineariseRun(const float* p, long stride, const float* xs, const float* ys, int n, float* T,
+                               float* L, float* s0, float* s1, float* s2, float* s3, float* s4) {
+  const float *up = p - stride, *down = p + stride;
+  for (int i = 0; i < n; ++i) {
+    const float gx = 0.5f * (p[i + 1] - p[i - 1]), gy = 0.5f * (down[i] - up[i]);
+    const float x = xs[i], y = ys[i];
+    const float lap = p[i + 1] + p[i - 1] + down[i] + up[i] - 4 * p[i];
+    T[i] = p[i];
+    L[i] = lap;
+    s0[i] = gy * x - gx * y;  // d w / d theta at identity: (-y, x)
+    s1[i] = gx;
+    s2[i] = gy;
+    s3[i] = gx * x + gy * y;  // d w / d log s: (x, y)
+    s4[i] = 0.5f * lap;       // d B_v T / d v = 1/2 lap
+  }
+}
+
+// n: a multiple of kLanes.
+SEMVS_CLONES void accumulateNormal(TrackerLoss loss, const float* e, const float* m, const float* sd, int ns,
+                                   int n, float inv_scale, float k, double* sums) {
+  std::fill(sums, sums + kSums, 0.0);
   switch (loss) {
     case TrackerLoss::kHuber:
-      return a <= o.huber_k ? 1.0 : o.huber_k / a;
-    case TrackerLoss::kTukey: {
-      if (a >= o.tukey_c) return 0.0;
-      const double q = 1 - (a / o.tukey_c) * (a / o.tukey_c);
-      return q * q;
-    }
+      accumulateWith<TrackerLoss::kHuber>(e, m, sd, ns, n, inv_scale, k, sums);
+      return;
+    case TrackerLoss::kTukey:
+      accumulateWith<TrackerLoss::kTukey>(e, m, sd, ns, n, inv_scale, k, sums);
+      return;
     case TrackerLoss::kNone:
       break;
   }
-  return 1.0;
+  accumulateWith<TrackerLoss::kNone>(e, m, sd, ns, n, inv_scale, k, sums);
 }
 
 cv::Mat asFloat(const cv::Mat& image) {
@@ -268,22 +513,29 @@ struct TrackerLevel {
   int index = 0;
   double step = 1;  // 2^index full-resolution pixels per level pixel
   // Template (first frame).
-  cv::Mat raw;                      // CV_32F region of the first frame around the template
-  cv::Point raw_origin;             // its top-left, level pixels
-  Eigen::Vector2d c0;               // template centre, level pixels
-  std::vector<float> xs, ys;        // points relative to c0
-  std::vector<int> offsets;         // into raw
+  cv::Mat raw;                // CV_32F region of the first frame around the template
+  cv::Point raw_origin;       // its top-left, level pixels
+  Eigen::Vector2d c0;         // template centre, level pixels
+  std::vector<float> xs, ys;  // points relative to c0
+  // The points as runs of consecutive pixels of a row of raw (the template's rows, all of them unless
+  // the region is clipped): the linearisation reads them as contiguous memory.
+  struct Run {
+    int first, row, col, length;  // first point, its pixel in raw
+  };
+  std::vector<Run> runs;
+  cv::Rect span;                    // the pixels of raw the points and their 4 neighbours cover
   double radius = 0;                // largest |x|
   double lin_b = -1;                // template blur (level px^2) of the linearisation; -1: none yet
   double noise_A = 0, noise_B = 0;  // kernelMoments(lin_b): the template noise the blur term removes
   cv::Mat blurred, tmp;
-  std::vector<float> T, L, sd;  // template value, Laplacian, steepest-descent rows (kNumParams per point)
+  std::vector<float> T, L;  // template value, Laplacian
+  int padded = 0;           // the point count rounded up to kLanes
+  std::vector<float> sd;    // steepest-descent images, kNumParams arrays of `padded` (0 on the padding)
   // Frame.
   cv::Mat frame, frame_blurred, frame_tmp;
   cv::Point frame_origin;
-  double frame_a = -1;  // frame blur (level px^2) of frame_blurred; -1: not blurred for this frame
-  std::vector<float> e;
-  std::vector<unsigned char> in;
+  double frame_a = -1;       // frame blur (level px^2) of frame_blurred; -1: not blurred for this frame
+  std::vector<float> e, in;  // residuals and the inside mask (1 or 0), `padded` long (0 on the padding)
 };
 
 struct TemplateTracker::Impl {
@@ -301,6 +553,7 @@ struct TemplateTracker::Impl {
   double template_contrast = 0;  // std of the template's grey levels
   cv::Mat frame_float;           // CV_8U frames are converted in their region only
   std::vector<float> mad_buf;
+  std::vector<std::uint32_t> mad_keys;
   // State, full-resolution units: current estimate and the previous frame's (for the prediction).
   Vec5 state = Vec5::Zero(), previous = Vec5::Zero();  // theta, tx, ty, log scale, v
   bool has_previous = false;
@@ -345,15 +598,22 @@ void TemplateTracker::Impl::setupLevels(const cv::Mat& image) {
         if (col < 1 || row < 1 || col > lv.raw.cols - 2 || row > lv.raw.rows - 2) continue;
         lv.xs.push_back(static_cast<float>(j - lv.c0.x()));
         lv.ys.push_back(static_cast<float>(i - lv.c0.y()));
-        lv.offsets.push_back(row * lv.raw.cols + col);
+        const int k = static_cast<int>(lv.xs.size()) - 1;
+        if (!lv.runs.empty() && lv.runs.back().row == row &&
+            lv.runs.back().col + lv.runs.back().length == col)
+          ++lv.runs.back().length;
+        else
+          lv.runs.push_back({k, row, col, 1});
+        lv.span |= cv::Rect(col - 1, row - 1, 3, 3);
         lv.radius = std::max(lv.radius, std::hypot(double(lv.xs.back()), double(lv.ys.back())));
       }
     const size_t n = lv.xs.size();
+    lv.padded = static_cast<int>((n + kLanes - 1) / kLanes * kLanes);
     lv.T.resize(n);
     lv.L.resize(n);
-    lv.sd.resize(n * kNumParams);
-    lv.e.resize(n);
-    lv.in.resize(n);
+    lv.sd.assign(static_cast<size_t>(lv.padded) * kNumParams, 0.0f);
+    lv.e.assign(lv.padded, 0.0f);
+    lv.in.assign(lv.padded, 0.0f);
   }
   const cv::Rect inner(rect.x - x0, rect.y - y0, rect.width, rect.height);
   template_noise = noiseStd(pyramid[0].raw, inner, 1);
@@ -368,26 +628,26 @@ void TemplateTracker::Impl::setupLevels(const cv::Mat& image) {
 }
 
 void TemplateTracker::Impl::linearise(TrackerLevel& lv, double b) {
-  const cv::Mat* src = &lv.raw;
+  // Only the pixels the points read are blurred, with the kernel's reach around them: the same values as
+  // blurring all of raw (reflection only where that region meets raw's border, as it would there).
+  cv::Mat src = lv.raw;
+  cv::Point origin(0, 0);
   if (b > 0) {
-    blurVariance(lv.raw, b, &lv.tmp, &lv.blurred);
-    src = &lv.blurred;
+    const int r = b < kSmallVariance ? 1 : static_cast<int>(std::ceil(3 * std::sqrt(b)));
+    const cv::Rect region =
+        cv::Rect(lv.span.x - r, lv.span.y - r, lv.span.width + 2 * r, lv.span.height + 2 * r) &
+        cv::Rect(0, 0, lv.raw.cols, lv.raw.rows);
+    blurVariance(lv.raw(region), b, &lv.tmp, &lv.blurred);
+    src = lv.blurred;
+    origin = region.tl();
   }
-  const float* p = src->ptr<float>(0);
-  const int cols = src->cols;
-  const size_t n = lv.xs.size();
-  for (size_t i = 0; i < n; ++i) {
-    const int o = lv.offsets[i];
-    const float gx = 0.5f * (p[o + 1] - p[o - 1]), gy = 0.5f * (p[o + cols] - p[o - cols]);
-    const float x = lv.xs[i], y = lv.ys[i];
-    lv.T[i] = p[o];
-    lv.L[i] = p[o + 1] + p[o - 1] + p[o + cols] + p[o - cols] - 4 * p[o];
-    float* s = &lv.sd[i * kNumParams];
-    s[0] = gy * x - gx * y;  // d w / d theta at identity: (-y, x)
-    s[1] = gx;
-    s[2] = gy;
-    s[3] = gx * x + gy * y;  // d w / d log s: (x, y)
-    s[4] = 0.5f * lv.L[i];   // d B_v T / d v = 1/2 lap
+  const size_t ns = lv.padded;
+  float* sd = lv.sd.data();
+  for (const TrackerLevel::Run& run : lv.runs) {
+    const int k = run.first;
+    lineariseRun(src.ptr<float>(run.row - origin.y) + (run.col - origin.x), static_cast<long>(src.step1()),
+                 &lv.xs[k], &lv.ys[k], run.length, &lv.T[k], &lv.L[k], sd + k, sd + ns + k, sd + 2 * ns + k,
+                 sd + 3 * ns + k, sd + 4 * ns + k);
   }
   lv.lin_b = b;
   kernelMoments(b, &lv.noise_A, &lv.noise_B);
@@ -444,38 +704,23 @@ int TemplateTracker::Impl::runLevel(TrackerLevel& lv, Vec5* p, bool fine, TrackR
     const double s = std::exp((*p)(3)), c = s * std::cos((*p)(0)), sn = s * std::sin((*p)(0));
     const double ox = lv.c0.x() + (*p)(1) / step - lv.frame_origin.x;
     const double oy = lv.c0.y() + (*p)(2) / step - lv.frame_origin.y;
-    long inside = 0;
-    const float* data = frame.ptr<float>(0);
-    const size_t stride = frame.step1();
-    for (size_t i = 0; i < n; ++i) {
-      const double x = lv.xs[i], y = lv.ys[i];
-      float value = 0;
-      lv.in[i] =
-          sample(data, stride, frame.cols, frame.rows, ox + c * x - sn * y, oy + sn * x + c * y, &value);
-      if (lv.in[i]) {
-        lv.e[i] = value - lv.T[i] - 0.5f * dv * lv.L[i];
-        ++inside;
-      }
-    }
+    const int count = static_cast<int>(n);
+    const long inside = sampleResiduals(frame.ptr<float>(0), static_cast<long>(frame.step1()), frame.cols,
+                                        frame.rows, ox, oy, c, sn, lv.xs.data(), lv.ys.data(), lv.T.data(),
+                                        lv.L.data(), 0.5f * dv, count, lv.e.data(), lv.in.data());
     if (inside < kNumParams * 4) break;
-    const double scale = std::max(madStd(lv.e, lv.in, &mad_buf), 1e-3);
-    Mat5 H = Mat5::Zero();
-    Vec5 g = Vec5::Zero();
-    double sw = 0, swe2 = 0;
-    for (size_t i = 0; i < n; ++i) {
-      if (!lv.in[i]) continue;
-      const double w = robustWeight(options.robust, lv.e[i], scale, options);
-      if (w <= 0) continue;
-      const float* sd = &lv.sd[i * kNumParams];
-      const double we = w * lv.e[i];
-      for (int r = 0; r < kNumParams; ++r) {
-        const double wr = w * sd[r];
-        g(r) += sd[r] * we;
-        for (int k = r; k < kNumParams; ++k) H(r, k) += wr * sd[k];
-      }
-      sw += w;
-      swe2 += we * lv.e[i];
+    const double scale = std::max(madStd(lv.e.data(), lv.in.data(), count, &mad_buf, &mad_keys), 1e-3);
+    const double robust_k = options.robust == TrackerLoss::kTukey ? options.tukey_c : options.huber_k;
+    double sums[kSums];
+    accumulateNormal(options.robust, lv.e.data(), lv.in.data(), lv.sd.data(), lv.padded, lv.padded,
+                     static_cast<float>(1 / scale), static_cast<float>(robust_k), sums);
+    Mat5 H;
+    Vec5 g;
+    for (int r = 0, q = 0; r < kNumParams; ++r) {
+      for (int col = r; col < kNumParams; ++col) H(r, col) = sums[q++];
+      g(r) = sums[15 + r];
     }
+    const double sw = sums[20], swe2 = sums[21];
     if (blur) {
       // Blurring the template also removes its noise, which lowers the SSD by sigma_T^2 sum (K^2) for the
       // template-side kernel K = g + c lap(g): a pull towards blurring the template that is no defocus.
