@@ -255,7 +255,7 @@ __attribute__((target("avx2"))) long sampleResidualsAvx2(const float* data, long
                                                          float* m) {
   const __m256d vox = _mm256_set1_pd(ox), voy = _mm256_set1_pd(oy), vc = _mm256_set1_pd(c);
   const __m256d vs = _mm256_set1_pd(sn), zero = _mm256_setzero_pd();
-  const __m256d all = _mm256_castsi256_pd(_mm256_set1_epi64x(-1));
+  const __m128i vstride4 = _mm_set1_epi32(static_cast<int>(stride));
   const __m256d xmax = _mm256_set1_pd(cols - 1), ymax = _mm256_set1_pd(rows - 1);
   const __m256 hdv = _mm256_set1_ps(half_dv), one = _mm256_set1_ps(1.0f);
   const float* q = data + stride;
@@ -286,24 +286,21 @@ __attribute__((target("avx2"))) long sampleResidualsAvx2(const float* data, long
     }
     const __m256 fx = _mm256_setr_m128(fu[0], fu[1]), fy = _mm256_setr_m128(fv[0], fv[1]);
     const __m256 mask = _mm256_setr_m128(ok[0], ok[1]);
-    // Each pixel's right neighbour with it, as one 8-byte element: half the gathered elements. Points
-    // 0, 1, 4, 5 in one gather and 2, 3, 6, 7 in the other, so that the even and odd floats of the two
-    // come out in point order.
-    const __m128i vstride4 = _mm_set1_epi32(static_cast<int>(stride));
-    const __m128i i0 = _mm_add_epi32(_mm_mullo_epi32(iv[0], vstride4), iu[0]);
-    const __m128i i1 = _mm_add_epi32(_mm_mullo_epi32(iv[1], vstride4), iu[1]);
-    const __m128i ia = _mm_unpacklo_epi64(i0, i1), ib = _mm_unpackhi_epi64(i0, i1);
-    const double* pd = reinterpret_cast<const double*>(data);
-    const double* qd = reinterpret_cast<const double*>(q);
-    // The masked form with a defined source: GCC 12 warns on the plain form's undefined one.
-    const __m256 pa = _mm256_castpd_ps(_mm256_mask_i32gather_pd(zero, pd, ia, all, 4));
-    const __m256 pb = _mm256_castpd_ps(_mm256_mask_i32gather_pd(zero, pd, ib, all, 4));
-    const __m256 qa = _mm256_castpd_ps(_mm256_mask_i32gather_pd(zero, qd, ia, all, 4));
-    const __m256 qb = _mm256_castpd_ps(_mm256_mask_i32gather_pd(zero, qd, ib, all, 4));
-    const __m256 p0 = _mm256_shuffle_ps(pa, pb, _MM_SHUFFLE(2, 0, 2, 0));
-    const __m256 p1 = _mm256_shuffle_ps(pa, pb, _MM_SHUFFLE(3, 1, 3, 1));
-    const __m256 q0 = _mm256_shuffle_ps(qa, qb, _MM_SHUFFLE(2, 0, 2, 0));
-    const __m256 q1 = _mm256_shuffle_ps(qa, qb, _MM_SHUFFLE(3, 1, 3, 1));
+    // Each point's four neighbours by two 8-byte loads (the pixel and its right neighbour, in its row and
+    // the next), transposed into the four vectors: on the CPUs measured, faster than the gather
+    // instructions.
+    alignas(16) int idx[8];
+    _mm_store_si128(reinterpret_cast<__m128i*>(idx), _mm_add_epi32(_mm_mullo_epi32(iv[0], vstride4), iu[0]));
+    _mm_store_si128(reinterpret_cast<__m128i*>(idx + 4),
+                    _mm_add_epi32(_mm_mullo_epi32(iv[1], vstride4), iu[1]));
+    __m128 nb[8];
+    for (int k = 0; k < 8; ++k)
+      nb[k] = _mm_loadh_pi(_mm_castpd_ps(_mm_load_sd(reinterpret_cast<const double*>(data + idx[k]))),
+                           reinterpret_cast<const __m64*>(q + idx[k]));
+    _MM_TRANSPOSE4_PS(nb[0], nb[1], nb[2], nb[3]);
+    _MM_TRANSPOSE4_PS(nb[4], nb[5], nb[6], nb[7]);
+    const __m256 p0 = _mm256_setr_m128(nb[0], nb[4]), p1 = _mm256_setr_m128(nb[1], nb[5]);
+    const __m256 q0 = _mm256_setr_m128(nb[2], nb[6]), q1 = _mm256_setr_m128(nb[3], nb[7]);
     const __m256 top = _mm256_add_ps(p0, _mm256_mul_ps(fx, _mm256_sub_ps(p1, p0)));
     const __m256 bottom = _mm256_add_ps(q0, _mm256_mul_ps(fx, _mm256_sub_ps(q1, q0)));
     const __m256 value = _mm256_add_ps(top, _mm256_mul_ps(fy, _mm256_sub_ps(bottom, top)));
@@ -384,9 +381,11 @@ inline __attribute__((always_inline)) void accumulateWith(const float* e, const 
 }
 
 // The template's values, Laplacians and steepest-descent images along a run of n pixels from p.
-SEMVS_CLONES void lineariseRun(const float* p, long stride, const float* xs, const float* ys, int n, float* T,
-                               float* L, float* s0, float* s1, float* s2, float* s3, float* s4) {
-  const float *up = p - stride, *down = p + stride;
+SEMVS_CLONES void lineariseRun(const float* __restrict p, long stride, const float* __restrict xs,
+                               const float* __restrict ys, int n, float* __restrict T, float* __restrict L,
+                               float* __restrict s0, float* __restrict s1, float* __restrict s2,
+                               float* __restrict s3, float* __restrict s4) {
+  const float* __restrict up = p - stride, * __restrict down = p + stride;
   for (int i = 0; i < n; ++i) {
     const float gx = 0.5f * (p[i + 1] - p[i - 1]), gy = 0.5f * (down[i] - up[i]);
     const float x = xs[i], y = ys[i];
