@@ -213,26 +213,34 @@ double madStd(const float* e, const float* m, int n, std::vector<float>* buf,
 constexpr int kLanes = 8;
 constexpr int kSums = 22;  // the upper triangle of H (15), g (5), sum w and sum w e^2
 
+// The warp's offset split into whole pixels and a fraction: the coordinates are computed in float from
+// the fraction, where they stay within the template's reach (182 px for a 256 px template, resolved to
+// 1.5e-5 px), the whole pixels added as integers. Eight floats a vector instead of four doubles.
+struct SampleFrame {
+  const float* data;
+  long stride;
+  int ox, oy, max_x, max_y;  // whole-pixel offset; the largest top-left pixel of a bilinear cell
+  float fx, fy, c, s;        // fractional offset, the scaled rotation
+};
+
 // The residuals e = I(w(x)) - T - dv/2 L of points [i0, n) and their mask m (1 where w(x) is inside the
-// frame, else e = m = 0); returns the number inside. The bilinear sample of `sample`, written without a
-// branch on the inside test (the outside points read pixel 0).
-long sampleResidualsScalar(const float* data, long stride, int cols, int rows, double ox, double oy, double c,
-                           double sn, const float* xs, const float* ys, const float* T, const float* L,
-                           float half_dv, int i0, int n, float* e, float* m) {
-  const double xmax = cols - 1, ymax = rows - 1;
+// frame, else e = m = 0); returns the number inside. Bilinear sampling as `sample`, without a branch on
+// the inside test (the outside points read pixel 0).
+long sampleResidualsScalar(const SampleFrame& f, const float* xs, const float* ys, const float* T,
+                           const float* L, float half_dv, int i0, int n, float* e, float* m) {
   long inside = 0;
   for (int i = i0; i < n; ++i) {
-    const double x = xs[i], y = ys[i];
-    const double u = ox + c * x - sn * y, v = oy + sn * x + c * y;
-    const bool ok = u >= 0 && v >= 0 && u < xmax && v < ymax;
-    const double uc = ok ? u : 0, vc = ok ? v : 0;
-    const int ix = static_cast<int>(uc), iy = static_cast<int>(vc);
-    const float fx = static_cast<float>(uc - ix), fy = static_cast<float>(vc - iy);
-    const float* p = data + iy * stride + ix;
-    const float* q = p + stride;
-    const float top = p[0] + fx * (p[1] - p[0]);
-    const float bottom = q[0] + fx * (q[1] - q[0]);
-    const float value = top + fy * (bottom - top);
+    const float x = xs[i], y = ys[i];
+    const float u = f.fx + f.c * x - f.s * y, v = f.fy + f.s * x + f.c * y;
+    const float fu = std::floor(u), fv = std::floor(v);
+    const int ix = f.ox + static_cast<int>(fu), iy = f.oy + static_cast<int>(fv);
+    const bool ok = ix >= 0 && iy >= 0 && ix <= f.max_x && iy <= f.max_y;
+    const float* p = f.data + (ok ? iy * f.stride + ix : 0);
+    const float* q = p + f.stride;
+    const float ax = u - fu, ay = v - fv;
+    const float top = p[0] + ax * (p[1] - p[0]);
+    const float bottom = q[0] + ax * (q[1] - q[0]);
+    const float value = top + ay * (bottom - top);
     e[i] = ok ? value - T[i] - half_dv * L[i] : 0.0f;
     m[i] = ok ? 1.0f : 0.0f;
     inside += ok;
@@ -241,58 +249,38 @@ long sampleResidualsScalar(const float* data, long stride, int cols, int rows, d
 }
 
 #if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
-// The scalar loop's arithmetic eight points at a time, the coordinates in double as there (the same
-// values bit for bit), the four neighbours by gathers. The loop is the tracker's time with the
-// accumulation below: every point of every Gauss-Newton step.
-__attribute__((target("avx2"))) __m256d warpHalf(__m128 x, __m128 y, __m256d o, __m256d a, __m256d b) {
-  return _mm256_sub_pd(_mm256_add_pd(o, _mm256_mul_pd(a, _mm256_cvtps_pd(x))),
-                       _mm256_mul_pd(b, _mm256_cvtps_pd(y)));
-}
-__attribute__((target("avx2"))) long sampleResidualsAvx2(const float* data, long stride, int cols, int rows,
-                                                         double ox, double oy, double c, double sn,
-                                                         const float* xs, const float* ys, const float* T,
-                                                         const float* L, float half_dv, int n, float* e,
-                                                         float* m) {
-  const __m256d vox = _mm256_set1_pd(ox), voy = _mm256_set1_pd(oy), vc = _mm256_set1_pd(c);
-  const __m256d vs = _mm256_set1_pd(sn), zero = _mm256_setzero_pd();
-  const __m128i vstride4 = _mm_set1_epi32(static_cast<int>(stride));
-  const __m256d xmax = _mm256_set1_pd(cols - 1), ymax = _mm256_set1_pd(rows - 1);
+// The scalar loop's arithmetic eight points at a time (the same values bit for bit). The loop is the
+// tracker's time with the accumulation below: every point of every Gauss-Newton step.
+__attribute__((target("avx2"))) long sampleResidualsAvx2(const SampleFrame& f, const float* xs,
+                                                         const float* ys, const float* T, const float* L,
+                                                         float half_dv, int n, float* e, float* m) {
+  const __m256 vfx = _mm256_set1_ps(f.fx), vfy = _mm256_set1_ps(f.fy);
+  const __m256 vc = _mm256_set1_ps(f.c), vs = _mm256_set1_ps(f.s);
+  const __m256i vox = _mm256_set1_epi32(f.ox), voy = _mm256_set1_epi32(f.oy);
+  const __m256i minus1 = _mm256_set1_epi32(-1), vmx = _mm256_set1_epi32(f.max_x + 1);
+  const __m256i vmy = _mm256_set1_epi32(f.max_y + 1), vstride = _mm256_set1_epi32(static_cast<int>(f.stride));
   const __m256 hdv = _mm256_set1_ps(half_dv), one = _mm256_set1_ps(1.0f);
-  const float* q = data + stride;
+  const float* data = f.data;
+  const float* q = data + f.stride;
   long inside = 0;
   int i = 0;
   for (; i + 8 <= n; i += 8) {
     const __m256 x = _mm256_loadu_ps(xs + i), y = _mm256_loadu_ps(ys + i);
-    __m256d u[2], v[2];
-    __m128i iu[2], iv[2];
-    __m128 fu[2], fv[2], ok[2];
-    for (int h = 0; h < 2; ++h) {
-      const __m128 xh = h ? _mm256_extractf128_ps(x, 1) : _mm256_castps256_ps128(x);
-      const __m128 yh = h ? _mm256_extractf128_ps(y, 1) : _mm256_castps256_ps128(y);
-      // u = ox + c x - sn y, v = oy + sn x + c y, in the scalar loop's order of operations.
-      u[h] = warpHalf(xh, yh, vox, vc, vs);
-      v[h] = _mm256_add_pd(_mm256_add_pd(voy, _mm256_mul_pd(vs, _mm256_cvtps_pd(xh))),
-                           _mm256_mul_pd(vc, _mm256_cvtps_pd(yh)));
-      const __m256d in = _mm256_and_pd(
-          _mm256_and_pd(_mm256_cmp_pd(u[h], zero, _CMP_GE_OQ), _mm256_cmp_pd(v[h], zero, _CMP_GE_OQ)),
-          _mm256_and_pd(_mm256_cmp_pd(u[h], xmax, _CMP_LT_OQ), _mm256_cmp_pd(v[h], ymax, _CMP_LT_OQ)));
-      u[h] = _mm256_and_pd(u[h], in);
-      v[h] = _mm256_and_pd(v[h], in);
-      iu[h] = _mm256_cvttpd_epi32(u[h]);
-      iv[h] = _mm256_cvttpd_epi32(v[h]);
-      fu[h] = _mm256_cvtpd_ps(_mm256_sub_pd(u[h], _mm256_cvtepi32_pd(iu[h])));
-      fv[h] = _mm256_cvtpd_ps(_mm256_sub_pd(v[h], _mm256_cvtepi32_pd(iv[h])));
-      ok[h] = _mm256_cvtpd_ps(_mm256_and_pd(in, _mm256_set1_pd(1.0)));
-    }
-    const __m256 fx = _mm256_setr_m128(fu[0], fu[1]), fy = _mm256_setr_m128(fv[0], fv[1]);
-    const __m256 mask = _mm256_setr_m128(ok[0], ok[1]);
+    const __m256 u = _mm256_sub_ps(_mm256_add_ps(vfx, _mm256_mul_ps(vc, x)), _mm256_mul_ps(vs, y));
+    const __m256 v = _mm256_add_ps(_mm256_add_ps(vfy, _mm256_mul_ps(vs, x)), _mm256_mul_ps(vc, y));
+    const __m256 fu = _mm256_floor_ps(u), fv = _mm256_floor_ps(v);
+    const __m256i ix = _mm256_add_epi32(vox, _mm256_cvttps_epi32(fu));
+    const __m256i iy = _mm256_add_epi32(voy, _mm256_cvttps_epi32(fv));
+    const __m256i ok =
+        _mm256_and_si256(_mm256_and_si256(_mm256_cmpgt_epi32(ix, minus1), _mm256_cmpgt_epi32(iy, minus1)),
+                         _mm256_and_si256(_mm256_cmpgt_epi32(vmx, ix), _mm256_cmpgt_epi32(vmy, iy)));
+    const __m256 ax = _mm256_sub_ps(u, fu), ay = _mm256_sub_ps(v, fv);
     // Each point's four neighbours by two 8-byte loads (the pixel and its right neighbour, in its row and
-    // the next), transposed into the four vectors: on the CPUs measured, faster than the gather
-    // instructions.
-    alignas(16) int idx[8];
-    _mm_store_si128(reinterpret_cast<__m128i*>(idx), _mm_add_epi32(_mm_mullo_epi32(iv[0], vstride4), iu[0]));
-    _mm_store_si128(reinterpret_cast<__m128i*>(idx + 4),
-                    _mm_add_epi32(_mm_mullo_epi32(iv[1], vstride4), iu[1]));
+    // the next), transposed into the four vectors: on the machine measured (AMD EPYC) a little faster
+    // than the gather instructions, with 8-byte elements (half the elements of 4-byte ones).
+    alignas(32) int idx[8];
+    _mm256_store_si256(reinterpret_cast<__m256i*>(idx),
+                       _mm256_and_si256(ok, _mm256_add_epi32(_mm256_mullo_epi32(iy, vstride), ix)));
     __m128 nb[8];
     for (int k = 0; k < 8; ++k)
       nb[k] = _mm_loadh_pi(_mm_castpd_ps(_mm_load_sd(reinterpret_cast<const double*>(data + idx[k]))),
@@ -301,17 +289,17 @@ __attribute__((target("avx2"))) long sampleResidualsAvx2(const float* data, long
     _MM_TRANSPOSE4_PS(nb[4], nb[5], nb[6], nb[7]);
     const __m256 p0 = _mm256_setr_m128(nb[0], nb[4]), p1 = _mm256_setr_m128(nb[1], nb[5]);
     const __m256 q0 = _mm256_setr_m128(nb[2], nb[6]), q1 = _mm256_setr_m128(nb[3], nb[7]);
-    const __m256 top = _mm256_add_ps(p0, _mm256_mul_ps(fx, _mm256_sub_ps(p1, p0)));
-    const __m256 bottom = _mm256_add_ps(q0, _mm256_mul_ps(fx, _mm256_sub_ps(q1, q0)));
-    const __m256 value = _mm256_add_ps(top, _mm256_mul_ps(fy, _mm256_sub_ps(bottom, top)));
+    const __m256 top = _mm256_add_ps(p0, _mm256_mul_ps(ax, _mm256_sub_ps(p1, p0)));
+    const __m256 bottom = _mm256_add_ps(q0, _mm256_mul_ps(ax, _mm256_sub_ps(q1, q0)));
+    const __m256 value = _mm256_add_ps(top, _mm256_mul_ps(ay, _mm256_sub_ps(bottom, top)));
     const __m256 r = _mm256_sub_ps(_mm256_sub_ps(value, _mm256_loadu_ps(T + i)),
                                    _mm256_mul_ps(hdv, _mm256_loadu_ps(L + i)));
-    _mm256_storeu_ps(e + i, _mm256_and_ps(r, _mm256_cmp_ps(mask, one, _CMP_EQ_OQ)));
-    _mm256_storeu_ps(m + i, mask);
-    inside += __builtin_popcount(_mm256_movemask_ps(_mm256_cmp_ps(mask, one, _CMP_EQ_OQ)));
+    const __m256 bits = _mm256_castsi256_ps(ok);
+    _mm256_storeu_ps(e + i, _mm256_and_ps(r, bits));
+    _mm256_storeu_ps(m + i, _mm256_and_ps(one, bits));
+    inside += __builtin_popcount(_mm256_movemask_ps(bits));
   }
-  return inside +
-         sampleResidualsScalar(data, stride, cols, rows, ox, oy, c, sn, xs, ys, T, L, half_dv, i, n, e, m);
+  return inside + sampleResidualsScalar(f, xs, ys, T, L, half_dv, i, n, e, m);
 }
 
 bool hasAvx2() {
@@ -320,14 +308,12 @@ bool hasAvx2() {
 }
 #endif
 
-long sampleResiduals(const float* data, long stride, int cols, int rows, double ox, double oy, double c,
-                     double sn, const float* xs, const float* ys, const float* T, const float* L,
+long sampleResiduals(const SampleFrame& f, const float* xs, const float* ys, const float* T, const float* L,
                      float half_dv, int n, float* e, float* m) {
 #if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
-  if (hasAvx2())
-    return sampleResidualsAvx2(data, stride, cols, rows, ox, oy, c, sn, xs, ys, T, L, half_dv, n, e, m);
+  if (hasAvx2()) return sampleResidualsAvx2(f, xs, ys, T, L, half_dv, n, e, m);
 #endif
-  return sampleResidualsScalar(data, stride, cols, rows, ox, oy, c, sn, xs, ys, T, L, half_dv, 0, n, e, m);
+  return sampleResidualsScalar(f, xs, ys, T, L, half_dv, 0, n, e, m);
 }
 
 // Eight floats a vector (GCC's vector extension): AVX registers in the AVX2 clone, pairs of SSE ones in the
@@ -337,7 +323,8 @@ typedef float Lanes __attribute__((vector_size(kLanes * sizeof(float))));
 // The weighted normal equations' sums over the points (sd: kNumParams arrays of `ns` floats). Each lane
 // sums a block of points in float (the products are of floats) and each block's sums go to double, so
 // that the rounding does not grow with the template's size.
-template <TrackerLoss kLoss>
+// Without the scale (its rows are not used), its six sums are left at 0 and its array is not read.
+template <TrackerLoss kLoss, bool kScale>
 inline __attribute__((always_inline)) void accumulateWith(const float* e, const float* m, const float* sd,
                                                           int ns, int n, float inv_scale, float k,
                                                           double* sums) {
@@ -353,7 +340,10 @@ inline __attribute__((always_inline)) void accumulateWith(const float* e, const 
       std::memcpy(&d0, s0 + i, sizeof d0);
       std::memcpy(&d1, s1 + i, sizeof d1);
       std::memcpy(&d2, s2 + i, sizeof d2);
-      std::memcpy(&d3, s3 + i, sizeof d3);
+      if constexpr (kScale)
+        std::memcpy(&d3, s3 + i, sizeof d3);
+      else
+        d3 = Lanes{};
       std::memcpy(&d4, s4 + i, sizeof d4);
       // The robust weight at |e| / scale, without a branch.
       const Lanes one = Lanes{} + 1.0f, kv = Lanes{} + k, r = (ej < 0 ? -ej : ej) * inv_scale;
@@ -367,12 +357,15 @@ inline __attribute__((always_inline)) void accumulateWith(const float* e, const 
         (void)r;
       }
       const Lanes w0 = w * d0, w1 = w * d1, w2 = w * d2, w3 = w * d3, w4 = w * d4, we = w * ej;
-      a[0] += w0 * d0, a[1] += w0 * d1, a[2] += w0 * d2, a[3] += w0 * d3, a[4] += w0 * d4;
-      a[5] += w1 * d1, a[6] += w1 * d2, a[7] += w1 * d3, a[8] += w1 * d4;
-      a[9] += w2 * d2, a[10] += w2 * d3, a[11] += w2 * d4;
-      a[12] += w3 * d3, a[13] += w3 * d4;
+      a[0] += w0 * d0, a[1] += w0 * d1, a[2] += w0 * d2, a[4] += w0 * d4;
+      a[5] += w1 * d1, a[6] += w1 * d2, a[8] += w1 * d4;
+      a[9] += w2 * d2, a[11] += w2 * d4;
       a[14] += w4 * d4;
-      a[15] += d0 * we, a[16] += d1 * we, a[17] += d2 * we, a[18] += d3 * we, a[19] += d4 * we;
+      a[15] += d0 * we, a[16] += d1 * we, a[17] += d2 * we, a[19] += d4 * we;
+      if constexpr (kScale) {
+        a[3] += w0 * d3, a[7] += w1 * d3, a[10] += w2 * d3, a[12] += w3 * d3, a[13] += w3 * d4;
+        a[18] += d3 * we;
+      }
       a[20] += w, a[21] += we * ej;
     }
     for (int r = 0; r < kSums; ++r)
@@ -401,20 +394,30 @@ SEMVS_CLONES void lineariseRun(const float* __restrict p, long stride, const flo
 }
 
 // n: a multiple of kLanes.
-SEMVS_CLONES void accumulateNormal(TrackerLoss loss, const float* e, const float* m, const float* sd, int ns,
-                                   int n, float inv_scale, float k, double* sums) {
-  std::fill(sums, sums + kSums, 0.0);
+template <bool kScale>
+inline __attribute__((always_inline)) void accumulateFor(TrackerLoss loss, const float* e, const float* m,
+                                                         const float* sd, int ns, int n, float inv_scale,
+                                                         float k, double* sums) {
   switch (loss) {
     case TrackerLoss::kHuber:
-      accumulateWith<TrackerLoss::kHuber>(e, m, sd, ns, n, inv_scale, k, sums);
+      accumulateWith<TrackerLoss::kHuber, kScale>(e, m, sd, ns, n, inv_scale, k, sums);
       return;
     case TrackerLoss::kTukey:
-      accumulateWith<TrackerLoss::kTukey>(e, m, sd, ns, n, inv_scale, k, sums);
+      accumulateWith<TrackerLoss::kTukey, kScale>(e, m, sd, ns, n, inv_scale, k, sums);
       return;
     case TrackerLoss::kNone:
       break;
   }
-  accumulateWith<TrackerLoss::kNone>(e, m, sd, ns, n, inv_scale, k, sums);
+  accumulateWith<TrackerLoss::kNone, kScale>(e, m, sd, ns, n, inv_scale, k, sums);
+}
+
+SEMVS_CLONES void accumulateNormal(TrackerLoss loss, bool scale, const float* e, const float* m,
+                                   const float* sd, int ns, int n, float inv_scale, float k, double* sums) {
+  std::fill(sums, sums + kSums, 0.0);
+  if (scale)
+    accumulateFor<true>(loss, e, m, sd, ns, n, inv_scale, k, sums);
+  else
+    accumulateFor<false>(loss, e, m, sd, ns, n, inv_scale, k, sums);
 }
 
 cv::Mat asFloat(const cv::Mat& image) {
@@ -704,15 +707,25 @@ int TemplateTracker::Impl::runLevel(TrackerLevel& lv, Vec5* p, bool fine, TrackR
     const double ox = lv.c0.x() + (*p)(1) / step - lv.frame_origin.x;
     const double oy = lv.c0.y() + (*p)(2) / step - lv.frame_origin.y;
     const int count = static_cast<int>(n);
-    const long inside = sampleResiduals(frame.ptr<float>(0), static_cast<long>(frame.step1()), frame.cols,
-                                        frame.rows, ox, oy, c, sn, lv.xs.data(), lv.ys.data(), lv.T.data(),
-                                        lv.L.data(), 0.5f * dv, count, lv.e.data(), lv.in.data());
+    const double whole_x = std::floor(ox), whole_y = std::floor(oy);
+    const SampleFrame sf{frame.ptr<float>(0),
+                         static_cast<long>(frame.step1()),
+                         static_cast<int>(whole_x),
+                         static_cast<int>(whole_y),
+                         frame.cols - 2,
+                         frame.rows - 2,
+                         static_cast<float>(ox - whole_x),
+                         static_cast<float>(oy - whole_y),
+                         static_cast<float>(c),
+                         static_cast<float>(sn)};
+    const long inside = sampleResiduals(sf, lv.xs.data(), lv.ys.data(), lv.T.data(), lv.L.data(), 0.5f * dv,
+                                        count, lv.e.data(), lv.in.data());
     if (inside < kNumParams * 4) break;
     const double scale = std::max(madStd(lv.e.data(), lv.in.data(), count, &mad_buf, &mad_keys), 1e-3);
     const double robust_k = options.robust == TrackerLoss::kTukey ? options.tukey_c : options.huber_k;
     double sums[kSums];
-    accumulateNormal(options.robust, lv.e.data(), lv.in.data(), lv.sd.data(), lv.padded, lv.padded,
-                     static_cast<float>(1 / scale), static_cast<float>(robust_k), sums);
+    accumulateNormal(options.robust, options.estimate_scale, lv.e.data(), lv.in.data(), lv.sd.data(),
+                     lv.padded, lv.padded, static_cast<float>(1 / scale), static_cast<float>(robust_k), sums);
     Mat5 H;
     Vec5 g;
     for (int r = 0, q = 0; r < kNumParams; ++r) {
