@@ -260,6 +260,7 @@ __attribute__((target("avx2"))) long sampleResidualsAvx2(const SampleFrame& f, c
   const __m256i minus1 = _mm256_set1_epi32(-1), vmx = _mm256_set1_epi32(f.max_x + 1);
   const __m256i vmy = _mm256_set1_epi32(f.max_y + 1), vstride = _mm256_set1_epi32(static_cast<int>(f.stride));
   const __m256 hdv = _mm256_set1_ps(half_dv), one = _mm256_set1_ps(1.0f);
+  const __m256i iota = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
   const float* data = f.data;
   const float* q = data + f.stride;
   long inside = 0;
@@ -275,20 +276,29 @@ __attribute__((target("avx2"))) long sampleResidualsAvx2(const SampleFrame& f, c
         _mm256_and_si256(_mm256_and_si256(_mm256_cmpgt_epi32(ix, minus1), _mm256_cmpgt_epi32(iy, minus1)),
                          _mm256_and_si256(_mm256_cmpgt_epi32(vmx, ix), _mm256_cmpgt_epi32(vmy, iy)));
     const __m256 ax = _mm256_sub_ps(u, fu), ay = _mm256_sub_ps(v, fv);
-    // Each point's four neighbours by two 8-byte loads (the pixel and its right neighbour, in its row and
-    // the next), transposed into the four vectors: on the machine measured (AMD EPYC) a little faster
-    // than the gather instructions, with 8-byte elements (half the elements of 4-byte ones).
-    alignas(32) int idx[8];
-    _mm256_store_si256(reinterpret_cast<__m256i*>(idx),
-                       _mm256_and_si256(ok, _mm256_add_epi32(_mm256_mullo_epi32(iy, vstride), ix)));
-    __m128 nb[8];
-    for (int k = 0; k < 8; ++k)
-      nb[k] = _mm_loadh_pi(_mm_castpd_ps(_mm_load_sd(reinterpret_cast<const double*>(data + idx[k]))),
-                           reinterpret_cast<const __m64*>(q + idx[k]));
-    _MM_TRANSPOSE4_PS(nb[0], nb[1], nb[2], nb[3]);
-    _MM_TRANSPOSE4_PS(nb[4], nb[5], nb[6], nb[7]);
-    const __m256 p0 = _mm256_setr_m128(nb[0], nb[4]), p1 = _mm256_setr_m128(nb[1], nb[5]);
-    const __m256 q0 = _mm256_setr_m128(nb[2], nb[6]), q1 = _mm256_setr_m128(nb[3], nb[7]);
+    const __m256i at = _mm256_and_si256(ok, _mm256_add_epi32(_mm256_mullo_epi32(iy, vstride), ix));
+    __m256 p0, p1, q0, q1;
+    const int first = _mm256_cvtsi256_si32(at);
+    if (_mm256_movemask_epi8(_mm256_cmpeq_epi32(at, _mm256_add_epi32(_mm256_set1_epi32(first), iota))) ==
+        -1) {
+      // The eight cells side by side in one row (at small rotations, most groups of eight): four loads.
+      p0 = _mm256_loadu_ps(data + first), p1 = _mm256_loadu_ps(data + first + 1);
+      q0 = _mm256_loadu_ps(q + first), q1 = _mm256_loadu_ps(q + first + 1);
+    } else {
+      // Each point's four neighbours by two 8-byte loads (the pixel and its right neighbour, in its row
+      // and the next), transposed into the four vectors: on the machine measured (AMD EPYC) a little
+      // faster than the gather instructions, with 8-byte elements (half the elements of 4-byte ones).
+      alignas(32) int idx[8];
+      _mm256_store_si256(reinterpret_cast<__m256i*>(idx), at);
+      __m128 nb[8];
+      for (int k = 0; k < 8; ++k)
+        nb[k] = _mm_loadh_pi(_mm_castpd_ps(_mm_load_sd(reinterpret_cast<const double*>(data + idx[k]))),
+                             reinterpret_cast<const __m64*>(q + idx[k]));
+      _MM_TRANSPOSE4_PS(nb[0], nb[1], nb[2], nb[3]);
+      _MM_TRANSPOSE4_PS(nb[4], nb[5], nb[6], nb[7]);
+      p0 = _mm256_setr_m128(nb[0], nb[4]), p1 = _mm256_setr_m128(nb[1], nb[5]);
+      q0 = _mm256_setr_m128(nb[2], nb[6]), q1 = _mm256_setr_m128(nb[3], nb[7]);
+    }
     const __m256 top = _mm256_add_ps(p0, _mm256_mul_ps(ax, _mm256_sub_ps(p1, p0)));
     const __m256 bottom = _mm256_add_ps(q0, _mm256_mul_ps(ax, _mm256_sub_ps(q1, q0)));
     const __m256 value = _mm256_add_ps(top, _mm256_mul_ps(ay, _mm256_sub_ps(bottom, top)));
