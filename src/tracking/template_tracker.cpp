@@ -159,31 +159,6 @@ double noiseStd(const cv::Mat& m, cv::Rect r, int stride) {
   return n ? std::sqrt(sum / (36.0 * n)) : 0;
 }
 
-// The k-th smallest of the n values in *keys (0-based: nth_element's value at k), which it overwrites:
-// a radix select on the floats' order-preserving integer images, three counting passes of 11, 11 and 10
-// bits, each keeping the values of the bin that holds the k-th. As exact as sorting, without the
-// comparisons' unpredictable branches (the robust scale is taken at every Gauss-Newton step).
-float kthSmallest(std::vector<std::uint32_t>* keys, int k) {
-  std::uint32_t* key = keys->data();
-  int n = static_cast<int>(keys->size());
-  for (int shift : {21, 10, 0}) {
-    const std::uint32_t bins = shift ? 2048u : 1024u;
-    std::uint32_t count[2048] = {};
-    for (int i = 0; i < n; ++i) ++count[(key[i] >> shift) & (bins - 1)];
-    std::uint32_t bin = 0, below = 0;
-    while (below + count[bin] <= static_cast<std::uint32_t>(k)) below += count[bin++];
-    k -= static_cast<int>(below);
-    int kept = 0;
-    for (int i = 0; i < n; ++i)
-      if (((key[i] >> shift) & (bins - 1)) == bin) key[kept++] = key[i];
-    n = kept;
-  }
-  const std::uint32_t u = key[0] >> 31 ? key[0] & 0x7fffffffu : ~key[0];
-  float value;
-  std::memcpy(&value, &u, sizeof value);
-  return value;
-}
-
 // The order-preserving integer image of a float: negative values' bits flipped, positive ones' sign set.
 inline std::uint32_t orderKey(float f) {
   std::uint32_t u;
@@ -191,21 +166,74 @@ inline std::uint32_t orderKey(float f) {
   return u >> 31 ? ~u : u | 0x80000000u;
 }
 
+// The k-th smallest of the n values whose keys are in key[] (0-based: nth_element's value at k): a radix
+// select on the order-preserving images, three counting passes of 11, 11 and 10 bits, each keeping the
+// keys of the bin that holds the k-th (from key[] into spare[] and back: compacting in place would make
+// each load wait on the store before it). As exact as sorting, without the comparisons' unpredictable
+// branches (the robust scale is taken at every Gauss-Newton step). Two histograms, for the even and the
+// odd keys: residuals fall in few bins, and one would chain every count on the last.
+float kthSmallest(std::uint32_t* key, std::uint32_t* spare, int n, int k) {
+  for (int shift : {21, 10, 0}) {
+    const std::uint32_t mask = shift ? 2047u : 1023u;
+    std::uint32_t count[2][2048];
+    std::memset(count, 0, sizeof count);
+    std::uint32_t lowest = mask;  // the scan for the k-th starts at the lowest bin filled
+    int i = 0;
+    for (; i + 2 <= n; i += 2) {
+      const std::uint32_t a = (key[i] >> shift) & mask, b = (key[i + 1] >> shift) & mask;
+      ++count[0][a];
+      ++count[1][b];
+      lowest = std::min(lowest, std::min(a, b));
+    }
+    if (i < n) {
+      const std::uint32_t a = (key[i] >> shift) & mask;
+      ++count[0][a];
+      lowest = std::min(lowest, a);
+    }
+    std::uint32_t bin = lowest, below = 0;
+    while (below + count[0][bin] + count[1][bin] <= static_cast<std::uint32_t>(k))
+      below += count[0][bin] + count[1][bin], ++bin;
+    k -= static_cast<int>(below);
+    if (shift == 0) {
+      // All the keys of that bin are equal: the k-th.
+      const std::uint32_t u = (key[0] & ~mask) | bin;
+      const std::uint32_t bits = u >> 31 ? u & 0x7fffffffu : ~u;
+      float value;
+      std::memcpy(&value, &bits, sizeof value);
+      return value;
+    }
+    int kept = 0;
+    for (i = 0; i < n; ++i) {
+      spare[kept] = key[i];
+      kept += ((key[i] >> shift) & mask) == bin;
+    }
+    n = kept;
+    std::swap(key, spare);
+  }
+  return 0;  // not reached
+}
+
 // Robust std of the values where m is 1: 1.4826 median |e - median e|, on a strided subset (the buffers
 // are reused).
 double madStd(const float* e, const float* m, int n, std::vector<float>* buf,
               std::vector<std::uint32_t>* keys) {
   const int stride = std::max(1, n / kMaxMadSamples);
-  buf->clear();
-  for (int i = 0; i < n; i += stride)
-    if (m[i] != 0) buf->push_back(e[i]);
-  if (buf->empty()) return 0;
-  const int mid = static_cast<int>(buf->size() / 2);
-  keys->resize(buf->size());
-  for (size_t i = 0; i < buf->size(); ++i) (*keys)[i] = orderKey((*buf)[i]);
-  const float median = kthSmallest(keys, mid);
-  for (size_t i = 0; i < buf->size(); ++i) (*keys)[i] = orderKey(std::fabs((*buf)[i] - median));
-  return kMadToStd * kthSmallest(keys, mid);
+  buf->resize((n + stride - 1) / stride);
+  keys->resize(2 * buf->size());
+  float* v = buf->data();
+  std::uint32_t* key = keys->data();
+  int count = 0;
+  for (int i = 0; i < n; i += stride) {
+    v[count] = e[i];
+    key[count] = orderKey(e[i]);
+    count += m[i] != 0;
+  }
+  if (count == 0) return 0;
+  const int mid = count / 2;
+  std::uint32_t* spare = key + buf->size();
+  const float median = kthSmallest(key, spare, count, mid);
+  for (int i = 0; i < count; ++i) key[i] = orderKey(std::fabs(v[i] - median));
+  return kMadToStd * kthSmallest(key, spare, count, mid);
 }
 
 // The point arrays are padded to a multiple of this with points of zero mask, so that the accumulation
