@@ -241,6 +241,8 @@ double madStd(const float* e, const float* m, int n, std::vector<float>* buf,
 constexpr int kLanes = 8;
 constexpr int kSums = 22;  // the upper triangle of H (15), g (5), sum w and sum w e^2
 
+constexpr float kFar = 1 << 30;  // px: beyond any frame
+
 // The warp's offset split into whole pixels and a fraction: the coordinates are computed in float from
 // the fraction, where they stay within the template's reach (182 px for a 256 px template, resolved to
 // 1.5e-5 px), the whole pixels added as integers. Eight floats a vector instead of four doubles.
@@ -260,7 +262,12 @@ long sampleResidualsScalar(const SampleFrame& f, const float* xs, const float* y
   for (int i = i0; i < n; ++i) {
     const float x = xs[i], y = ys[i];
     const float u = f.fx + f.c * x - f.s * y, v = f.fy + f.s * x + f.c * y;
-    const float fu = std::floor(u), fv = std::floor(v);
+    // Clamped before the conversion, which a diverged warp (huge or NaN) would overflow (outside anyway);
+    // floor by the conversion, which the baseline instruction set has (std::floor is a call there).
+    const float mu = u > -kFar ? u : -kFar, mv = v > -kFar ? v : -kFar;  // NaN: -kFar
+    const float cu = mu < kFar ? mu : kFar, cv = mv < kFar ? mv : kFar;
+    const float tu = static_cast<float>(static_cast<int>(cu)), tv = static_cast<float>(static_cast<int>(cv));
+    const float fu = tu > cu ? tu - 1 : tu, fv = tv > cv ? tv - 1 : tv;
     const int ix = f.ox + static_cast<int>(fu), iy = f.oy + static_cast<int>(fv);
     const bool ok = ix >= 0 && iy >= 0 && ix <= f.max_x && iy <= f.max_y;
     const float* p = f.data + (ok ? iy * f.stride + ix : 0);
@@ -289,6 +296,7 @@ __attribute__((target("avx2"))) long sampleResidualsAvx2(const SampleFrame& f, c
   const __m256i vmy = _mm256_set1_epi32(f.max_y + 1), vstride = _mm256_set1_epi32(static_cast<int>(f.stride));
   const __m256 hdv = _mm256_set1_ps(half_dv), one = _mm256_set1_ps(1.0f);
   const __m256i iota = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+  const __m256 far = _mm256_set1_ps(kFar), minus_far = _mm256_set1_ps(-kFar);
   const float* data = f.data;
   const float* q = data + f.stride;
   long inside = 0;
@@ -297,7 +305,9 @@ __attribute__((target("avx2"))) long sampleResidualsAvx2(const SampleFrame& f, c
     const __m256 x = _mm256_loadu_ps(xs + i), y = _mm256_loadu_ps(ys + i);
     const __m256 u = _mm256_sub_ps(_mm256_add_ps(vfx, _mm256_mul_ps(vc, x)), _mm256_mul_ps(vs, y));
     const __m256 v = _mm256_add_ps(_mm256_add_ps(vfy, _mm256_mul_ps(vs, x)), _mm256_mul_ps(vc, y));
-    const __m256 fu = _mm256_floor_ps(u), fv = _mm256_floor_ps(v);
+    // max(NaN, -far) is -far, as in the scalar loop.
+    const __m256 fu = _mm256_floor_ps(_mm256_min_ps(_mm256_max_ps(u, minus_far), far));
+    const __m256 fv = _mm256_floor_ps(_mm256_min_ps(_mm256_max_ps(v, minus_far), far));
     const __m256i ix = _mm256_add_epi32(vox, _mm256_cvttps_epi32(fu));
     const __m256i iy = _mm256_add_epi32(voy, _mm256_cvttps_epi32(fv));
     const __m256i ok =
