@@ -7,8 +7,14 @@
 #include <Eigen/Eigenvalues>
 #include <opencv2/core.hpp>
 
+#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
+#include <immintrin.h>
+#endif
+
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
+#include <cstring>
 #include <limits>
 #include <sstream>
 
@@ -23,13 +29,23 @@ constexpr double kSmallVariance = 0.5;  // px^2: below, the 3-tap kernel of exac
 constexpr int kMaxMadSamples = 4096;
 constexpr double kMadToStd = 1.4826;
 
+// Built for AVX2 as well as the baseline, the loader picking the clone the CPU runs (GCC function
+// multi-versioning): the per-point loops (the sampling, the normal equations, the linearisation and its
+// blur) are the tracker's time.
+// Not under ThreadSanitizer: the ifunc resolver would run, instrumented, before the sanitizer is set up.
+#if defined(__GNUC__) && defined(__x86_64__) && !defined(__clang__) && !defined(__SANITIZE_THREAD__)
+#define SEMVS_CLONES __attribute__((target_clones("avx2", "default")))
+#else
+#define SEMVS_CLONES
+#endif
+
 int reflect(int i, int n) {
   while (i < 0 || i >= n) i = i < 0 ? -i - 1 : 2 * n - i - 1;
   return i;
 }
 
 // [v/2, 1 - v, v/2] along rows then columns: variance v exactly, the heat equation's first step.
-void blur3(const cv::Mat& in, double v, cv::Mat* tmp, cv::Mat* out) {
+SEMVS_CLONES void blur3(const cv::Mat& in, double v, cv::Mat* tmp, cv::Mat* out) {
   const float side = static_cast<float>(v / 2), centre = static_cast<float>(1 - v);
   const int W = in.cols, H = in.rows;
   tmp->create(H, W, CV_32F);
@@ -37,7 +53,9 @@ void blur3(const cv::Mat& in, double v, cv::Mat* tmp, cv::Mat* out) {
   for (int y = 0; y < H; ++y) {
     const float* p = in.ptr<float>(y);
     float* o = tmp->ptr<float>(y);
-    for (int x = 0; x < W; ++x) o[x] = centre * p[x] + side * (p[reflect(x - 1, W)] + p[reflect(x + 1, W)]);
+    // The interior without the reflection, so that the loop vectorizes.
+    for (int x : {0, W - 1}) o[x] = centre * p[x] + side * (p[reflect(x - 1, W)] + p[reflect(x + 1, W)]);
+    for (int x = 1; x < W - 1; ++x) o[x] = centre * p[x] + side * (p[x - 1] + p[x + 1]);
   }
   for (int y = 0; y < H; ++y) {
     const float* a = tmp->ptr<float>(reflect(y - 1, H));
@@ -141,36 +159,313 @@ double noiseStd(const cv::Mat& m, cv::Rect r, int stride) {
   return n ? std::sqrt(sum / (36.0 * n)) : 0;
 }
 
-// Robust std of the values: 1.4826 median |e - median e|, on a strided subset (the buffer is reused).
-double madStd(const std::vector<float>& e, const std::vector<unsigned char>& in, std::vector<float>* buf) {
-  const int n = static_cast<int>(e.size());
-  const int stride = std::max(1, n / kMaxMadSamples);
-  buf->clear();
-  for (int i = 0; i < n; i += stride)
-    if (in[i]) buf->push_back(e[i]);
-  if (buf->empty()) return 0;
-  auto mid = buf->begin() + buf->size() / 2;
-  std::nth_element(buf->begin(), mid, buf->end());
-  const float median = *mid;
-  for (float& v : *buf) v = std::fabs(v - median);
-  std::nth_element(buf->begin(), mid, buf->end());
-  return kMadToStd * *mid;
+// The order-preserving integer image of a float: negative values' bits flipped, positive ones' sign set.
+inline std::uint32_t orderKey(float f) {
+  std::uint32_t u;
+  std::memcpy(&u, &f, sizeof u);
+  return u >> 31 ? ~u : u | 0x80000000u;
 }
 
-double robustWeight(TrackerLoss loss, double e, double scale, const TemplateTrackerOptions& o) {
-  const double a = std::fabs(e) / scale;
+// The k-th smallest of the n values whose keys are in key[] (0-based: nth_element's value at k): a radix
+// select on the order-preserving images, three counting passes of 11, 11 and 10 bits, each keeping the
+// keys of the bin that holds the k-th (from key[] into spare[] and back: compacting in place would make
+// each load wait on the store before it). As exact as sorting, without the comparisons' unpredictable
+// branches (the robust scale is taken at every Gauss-Newton step). Two histograms, for the even and the
+// odd keys: residuals fall in few bins, and one would chain every count on the last.
+float kthSmallest(std::uint32_t* key, std::uint32_t* spare, int n, int k) {
+  for (int shift : {21, 10, 0}) {
+    const std::uint32_t mask = shift ? 2047u : 1023u;
+    std::uint32_t count[2][2048];
+    std::memset(count, 0, sizeof count);
+    std::uint32_t lowest = mask;  // the scan for the k-th starts at the lowest bin filled
+    int i = 0;
+    for (; i + 2 <= n; i += 2) {
+      const std::uint32_t a = (key[i] >> shift) & mask, b = (key[i + 1] >> shift) & mask;
+      ++count[0][a];
+      ++count[1][b];
+      lowest = std::min(lowest, std::min(a, b));
+    }
+    if (i < n) {
+      const std::uint32_t a = (key[i] >> shift) & mask;
+      ++count[0][a];
+      lowest = std::min(lowest, a);
+    }
+    std::uint32_t bin = lowest, below = 0;
+    while (below + count[0][bin] + count[1][bin] <= static_cast<std::uint32_t>(k))
+      below += count[0][bin] + count[1][bin], ++bin;
+    k -= static_cast<int>(below);
+    if (shift == 0) {
+      // All the keys of that bin are equal: the k-th.
+      const std::uint32_t u = (key[0] & ~mask) | bin;
+      const std::uint32_t bits = u >> 31 ? u & 0x7fffffffu : ~u;
+      float value;
+      std::memcpy(&value, &bits, sizeof value);
+      return value;
+    }
+    int kept = 0;
+    for (i = 0; i < n; ++i) {
+      spare[kept] = key[i];
+      kept += ((key[i] >> shift) & mask) == bin;
+    }
+    n = kept;
+    std::swap(key, spare);
+  }
+  return 0;  // not reached
+}
+
+// Robust std of the values where m is 1: 1.4826 median |e - median e|, on a strided subset (the buffers
+// are reused).
+double madStd(const float* e, const float* m, int n, std::vector<float>* buf,
+              std::vector<std::uint32_t>* keys) {
+  const int stride = std::max(1, n / kMaxMadSamples);
+  buf->resize((n + stride - 1) / stride);
+  keys->resize(2 * buf->size());
+  float* v = buf->data();
+  std::uint32_t* key = keys->data();
+  int count = 0;
+  for (int i = 0; i < n; i += stride) {
+    v[count] = e[i];
+    key[count] = orderKey(e[i]);
+    count += m[i] != 0;
+  }
+  if (count == 0) return 0;
+  const int mid = count / 2;
+  std::uint32_t* spare = key + buf->size();
+  const float median = kthSmallest(key, spare, count, mid);
+  for (int i = 0; i < count; ++i) key[i] = orderKey(std::fabs(v[i] - median));
+  return kMadToStd * kthSmallest(key, spare, count, mid);
+}
+
+// The point arrays are padded to a multiple of this with points of zero mask, so that the accumulation
+// runs whole groups of lanes without a tail.
+constexpr int kLanes = 8;
+constexpr int kSums = 22;  // the upper triangle of H (15), g (5), sum w and sum w e^2
+
+constexpr float kFar = 1 << 30;  // px: beyond any frame
+
+// The warp's offset split into whole pixels and a fraction: the coordinates are computed in float from
+// the fraction, where they stay within the template's reach (182 px for a 256 px template, resolved to
+// 1.5e-5 px), the whole pixels added as integers. Eight floats a vector instead of four doubles.
+struct SampleFrame {
+  const float* data;
+  long stride;
+  int ox, oy, max_x, max_y;  // whole-pixel offset; the largest top-left pixel of a bilinear cell
+  float fx, fy, c, s;        // fractional offset, the scaled rotation
+};
+
+// The residuals e = I(w(x)) - T - dv/2 L of points [i0, n) and their mask m (1 where w(x) is inside the
+// frame, else e = m = 0); returns the number inside. Bilinear sampling as `sample`, without a branch on
+// the inside test (the outside points read pixel 0).
+long sampleResidualsScalar(const SampleFrame& f, const float* xs, const float* ys, const float* T,
+                           const float* L, float half_dv, int i0, int n, float* e, float* m) {
+  long inside = 0;
+  for (int i = i0; i < n; ++i) {
+    const float x = xs[i], y = ys[i];
+    const float u = f.fx + f.c * x - f.s * y, v = f.fy + f.s * x + f.c * y;
+    // Clamped before the conversion, which a diverged warp (huge or NaN) would overflow (outside anyway);
+    // floor by the conversion, which the baseline instruction set has (std::floor is a call there).
+    const float mu = u > -kFar ? u : -kFar, mv = v > -kFar ? v : -kFar;  // NaN: -kFar
+    const float cu = mu < kFar ? mu : kFar, cv = mv < kFar ? mv : kFar;
+    const float tu = static_cast<float>(static_cast<int>(cu)), tv = static_cast<float>(static_cast<int>(cv));
+    const float fu = tu > cu ? tu - 1 : tu, fv = tv > cv ? tv - 1 : tv;
+    const int ix = f.ox + static_cast<int>(fu), iy = f.oy + static_cast<int>(fv);
+    const bool ok = ix >= 0 && iy >= 0 && ix <= f.max_x && iy <= f.max_y;
+    const float* p = f.data + (ok ? iy * f.stride + ix : 0);
+    const float* q = p + f.stride;
+    const float ax = u - fu, ay = v - fv;
+    const float top = p[0] + ax * (p[1] - p[0]);
+    const float bottom = q[0] + ax * (q[1] - q[0]);
+    const float value = top + ay * (bottom - top);
+    e[i] = ok ? value - T[i] - half_dv * L[i] : 0.0f;
+    m[i] = ok ? 1.0f : 0.0f;
+    inside += ok;
+  }
+  return inside;
+}
+
+#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
+// The scalar loop's arithmetic eight points at a time (the same values bit for bit). The loop is the
+// tracker's time with the accumulation below: every point of every Gauss-Newton step.
+__attribute__((target("avx2"))) long sampleResidualsAvx2(const SampleFrame& f, const float* xs,
+                                                         const float* ys, const float* T, const float* L,
+                                                         float half_dv, int n, float* e, float* m) {
+  const __m256 vfx = _mm256_set1_ps(f.fx), vfy = _mm256_set1_ps(f.fy);
+  const __m256 vc = _mm256_set1_ps(f.c), vs = _mm256_set1_ps(f.s);
+  const __m256i vox = _mm256_set1_epi32(f.ox), voy = _mm256_set1_epi32(f.oy);
+  const __m256i minus1 = _mm256_set1_epi32(-1), vmx = _mm256_set1_epi32(f.max_x + 1);
+  const __m256i vmy = _mm256_set1_epi32(f.max_y + 1), vstride = _mm256_set1_epi32(static_cast<int>(f.stride));
+  const __m256 hdv = _mm256_set1_ps(half_dv), one = _mm256_set1_ps(1.0f);
+  const __m256i iota = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+  const __m256 far = _mm256_set1_ps(kFar), minus_far = _mm256_set1_ps(-kFar);
+  const float* data = f.data;
+  const float* q = data + f.stride;
+  long inside = 0;
+  int i = 0;
+  for (; i + 8 <= n; i += 8) {
+    const __m256 x = _mm256_loadu_ps(xs + i), y = _mm256_loadu_ps(ys + i);
+    const __m256 u = _mm256_sub_ps(_mm256_add_ps(vfx, _mm256_mul_ps(vc, x)), _mm256_mul_ps(vs, y));
+    const __m256 v = _mm256_add_ps(_mm256_add_ps(vfy, _mm256_mul_ps(vs, x)), _mm256_mul_ps(vc, y));
+    // max(NaN, -far) is -far, as in the scalar loop.
+    const __m256 fu = _mm256_floor_ps(_mm256_min_ps(_mm256_max_ps(u, minus_far), far));
+    const __m256 fv = _mm256_floor_ps(_mm256_min_ps(_mm256_max_ps(v, minus_far), far));
+    const __m256i ix = _mm256_add_epi32(vox, _mm256_cvttps_epi32(fu));
+    const __m256i iy = _mm256_add_epi32(voy, _mm256_cvttps_epi32(fv));
+    const __m256i ok =
+        _mm256_and_si256(_mm256_and_si256(_mm256_cmpgt_epi32(ix, minus1), _mm256_cmpgt_epi32(iy, minus1)),
+                         _mm256_and_si256(_mm256_cmpgt_epi32(vmx, ix), _mm256_cmpgt_epi32(vmy, iy)));
+    const __m256 ax = _mm256_sub_ps(u, fu), ay = _mm256_sub_ps(v, fv);
+    const __m256i at = _mm256_and_si256(ok, _mm256_add_epi32(_mm256_mullo_epi32(iy, vstride), ix));
+    __m256 p0, p1, q0, q1;
+    const int first = _mm256_cvtsi256_si32(at);
+    if (_mm256_movemask_epi8(_mm256_cmpeq_epi32(at, _mm256_add_epi32(_mm256_set1_epi32(first), iota))) ==
+        -1) {
+      // The eight cells side by side in one row (at small rotations, most groups of eight): four loads.
+      p0 = _mm256_loadu_ps(data + first), p1 = _mm256_loadu_ps(data + first + 1);
+      q0 = _mm256_loadu_ps(q + first), q1 = _mm256_loadu_ps(q + first + 1);
+    } else {
+      // Each point's four neighbours by two 8-byte loads (the pixel and its right neighbour, in its row
+      // and the next), transposed into the four vectors: on the machine measured (AMD EPYC) a little
+      // faster than the gather instructions, with 8-byte elements (half the elements of 4-byte ones).
+      alignas(32) int idx[8];
+      _mm256_store_si256(reinterpret_cast<__m256i*>(idx), at);
+      __m128 nb[8];
+      for (int k = 0; k < 8; ++k)
+        nb[k] = _mm_loadh_pi(_mm_castpd_ps(_mm_load_sd(reinterpret_cast<const double*>(data + idx[k]))),
+                             reinterpret_cast<const __m64*>(q + idx[k]));
+      _MM_TRANSPOSE4_PS(nb[0], nb[1], nb[2], nb[3]);
+      _MM_TRANSPOSE4_PS(nb[4], nb[5], nb[6], nb[7]);
+      p0 = _mm256_setr_m128(nb[0], nb[4]), p1 = _mm256_setr_m128(nb[1], nb[5]);
+      q0 = _mm256_setr_m128(nb[2], nb[6]), q1 = _mm256_setr_m128(nb[3], nb[7]);
+    }
+    const __m256 top = _mm256_add_ps(p0, _mm256_mul_ps(ax, _mm256_sub_ps(p1, p0)));
+    const __m256 bottom = _mm256_add_ps(q0, _mm256_mul_ps(ax, _mm256_sub_ps(q1, q0)));
+    const __m256 value = _mm256_add_ps(top, _mm256_mul_ps(ay, _mm256_sub_ps(bottom, top)));
+    const __m256 r = _mm256_sub_ps(_mm256_sub_ps(value, _mm256_loadu_ps(T + i)),
+                                   _mm256_mul_ps(hdv, _mm256_loadu_ps(L + i)));
+    const __m256 bits = _mm256_castsi256_ps(ok);
+    _mm256_storeu_ps(e + i, _mm256_and_ps(r, bits));
+    _mm256_storeu_ps(m + i, _mm256_and_ps(one, bits));
+    inside += __builtin_popcount(_mm256_movemask_ps(bits));
+  }
+  return inside + sampleResidualsScalar(f, xs, ys, T, L, half_dv, i, n, e, m);
+}
+
+bool hasAvx2() {
+  static const bool yes = (__builtin_cpu_init(), __builtin_cpu_supports("avx2"));
+  return yes;
+}
+#endif
+
+long sampleResiduals(const SampleFrame& f, const float* xs, const float* ys, const float* T, const float* L,
+                     float half_dv, int n, float* e, float* m) {
+#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
+  if (hasAvx2()) return sampleResidualsAvx2(f, xs, ys, T, L, half_dv, n, e, m);
+#endif
+  return sampleResidualsScalar(f, xs, ys, T, L, half_dv, 0, n, e, m);
+}
+
+// Eight floats a vector (GCC's vector extension): AVX registers in the AVX2 clone, pairs of SSE ones in the
+// baseline. Only inside the functions below, none passed or returned (that would change the ABI).
+typedef float Lanes __attribute__((vector_size(kLanes * sizeof(float))));
+
+// The weighted normal equations' sums over the points (sd: kNumParams arrays of `ns` floats). Each lane
+// sums a block of points in float (the products are of floats) and each block's sums go to double, so
+// that the rounding does not grow with the template's size.
+// Without the scale (its rows are not used), its six sums are left at 0 and its array is not read.
+template <TrackerLoss kLoss, bool kScale>
+inline __attribute__((always_inline)) void accumulateWith(const float* e, const float* m, const float* sd,
+                                                          int ns, int n, float inv_scale, float k,
+                                                          double* sums) {
+  constexpr int kBlock = 64 * kLanes;
+  const float *s0 = sd, *s1 = sd + ns, *s2 = sd + 2 * ns, *s3 = sd + 3 * ns, *s4 = sd + 4 * ns;
+  for (int b = 0; b < n; b += kBlock) {
+    const int end = std::min(n, b + kBlock);
+    Lanes a[kSums] = {};
+    for (int i = b; i < end; i += kLanes) {
+      Lanes ej, mj, d0, d1, d2, d3, d4;
+      std::memcpy(&ej, e + i, sizeof ej);
+      std::memcpy(&mj, m + i, sizeof mj);
+      std::memcpy(&d0, s0 + i, sizeof d0);
+      std::memcpy(&d1, s1 + i, sizeof d1);
+      std::memcpy(&d2, s2 + i, sizeof d2);
+      if constexpr (kScale)
+        std::memcpy(&d3, s3 + i, sizeof d3);
+      else
+        d3 = Lanes{};
+      std::memcpy(&d4, s4 + i, sizeof d4);
+      // The robust weight at |e| / scale, without a branch.
+      const Lanes one = Lanes{} + 1.0f, kv = Lanes{} + k, r = (ej < 0 ? -ej : ej) * inv_scale;
+      Lanes w = mj;
+      if constexpr (kLoss == TrackerLoss::kHuber) {
+        w *= r <= kv ? one : kv / r;
+      } else if constexpr (kLoss == TrackerLoss::kTukey) {
+        const Lanes t = r / kv, q = one - t * t;
+        w *= r < kv ? q * q : Lanes{};
+      } else {
+        (void)r;
+      }
+      const Lanes w0 = w * d0, w1 = w * d1, w2 = w * d2, w3 = w * d3, w4 = w * d4, we = w * ej;
+      a[0] += w0 * d0, a[1] += w0 * d1, a[2] += w0 * d2, a[4] += w0 * d4;
+      a[5] += w1 * d1, a[6] += w1 * d2, a[8] += w1 * d4;
+      a[9] += w2 * d2, a[11] += w2 * d4;
+      a[14] += w4 * d4;
+      a[15] += d0 * we, a[16] += d1 * we, a[17] += d2 * we, a[19] += d4 * we;
+      if constexpr (kScale) {
+        a[3] += w0 * d3, a[7] += w1 * d3, a[10] += w2 * d3, a[12] += w3 * d3, a[13] += w3 * d4;
+        a[18] += d3 * we;
+      }
+      a[20] += w, a[21] += we * ej;
+    }
+    for (int r = 0; r < kSums; ++r)
+      for (int l = 0; l < kLanes; ++l) sums[r] += a[r][l];
+  }
+}
+
+// The template's values, Laplacians and steepest-descent images along a run of n pixels from p.
+SEMVS_CLONES void lineariseRun(const float* __restrict p, long stride, const float* __restrict xs,
+                               const float* __restrict ys, int n, float* __restrict T, float* __restrict L,
+                               float* __restrict s0, float* __restrict s1, float* __restrict s2,
+                               float* __restrict s3, float* __restrict s4) {
+  const float* __restrict up = p - stride, * __restrict down = p + stride;
+  for (int i = 0; i < n; ++i) {
+    const float gx = 0.5f * (p[i + 1] - p[i - 1]), gy = 0.5f * (down[i] - up[i]);
+    const float x = xs[i], y = ys[i];
+    const float lap = p[i + 1] + p[i - 1] + down[i] + up[i] - 4 * p[i];
+    T[i] = p[i];
+    L[i] = lap;
+    s0[i] = gy * x - gx * y;  // d w / d theta at identity: (-y, x)
+    s1[i] = gx;
+    s2[i] = gy;
+    s3[i] = gx * x + gy * y;  // d w / d log s: (x, y)
+    s4[i] = 0.5f * lap;       // d B_v T / d v = 1/2 lap
+  }
+}
+
+// n: a multiple of kLanes.
+template <bool kScale>
+inline __attribute__((always_inline)) void accumulateFor(TrackerLoss loss, const float* e, const float* m,
+                                                         const float* sd, int ns, int n, float inv_scale,
+                                                         float k, double* sums) {
   switch (loss) {
     case TrackerLoss::kHuber:
-      return a <= o.huber_k ? 1.0 : o.huber_k / a;
-    case TrackerLoss::kTukey: {
-      if (a >= o.tukey_c) return 0.0;
-      const double q = 1 - (a / o.tukey_c) * (a / o.tukey_c);
-      return q * q;
-    }
+      accumulateWith<TrackerLoss::kHuber, kScale>(e, m, sd, ns, n, inv_scale, k, sums);
+      return;
+    case TrackerLoss::kTukey:
+      accumulateWith<TrackerLoss::kTukey, kScale>(e, m, sd, ns, n, inv_scale, k, sums);
+      return;
     case TrackerLoss::kNone:
       break;
   }
-  return 1.0;
+  accumulateWith<TrackerLoss::kNone, kScale>(e, m, sd, ns, n, inv_scale, k, sums);
+}
+
+SEMVS_CLONES void accumulateNormal(TrackerLoss loss, bool scale, const float* e, const float* m,
+                                   const float* sd, int ns, int n, float inv_scale, float k, double* sums) {
+  std::fill(sums, sums + kSums, 0.0);
+  if (scale)
+    accumulateFor<true>(loss, e, m, sd, ns, n, inv_scale, k, sums);
+  else
+    accumulateFor<false>(loss, e, m, sd, ns, n, inv_scale, k, sums);
 }
 
 cv::Mat asFloat(const cv::Mat& image) {
@@ -268,22 +563,29 @@ struct TrackerLevel {
   int index = 0;
   double step = 1;  // 2^index full-resolution pixels per level pixel
   // Template (first frame).
-  cv::Mat raw;                      // CV_32F region of the first frame around the template
-  cv::Point raw_origin;             // its top-left, level pixels
-  Eigen::Vector2d c0;               // template centre, level pixels
-  std::vector<float> xs, ys;        // points relative to c0
-  std::vector<int> offsets;         // into raw
+  cv::Mat raw;                // CV_32F region of the first frame around the template
+  cv::Point raw_origin;       // its top-left, level pixels
+  Eigen::Vector2d c0;         // template centre, level pixels
+  std::vector<float> xs, ys;  // points relative to c0
+  // The points as runs of consecutive pixels of a row of raw (the template's rows, all of them unless
+  // the region is clipped): the linearisation reads them as contiguous memory.
+  struct Run {
+    int first, row, col, length;  // first point, its pixel in raw
+  };
+  std::vector<Run> runs;
+  cv::Rect span;                    // the pixels of raw the points and their 4 neighbours cover
   double radius = 0;                // largest |x|
   double lin_b = -1;                // template blur (level px^2) of the linearisation; -1: none yet
   double noise_A = 0, noise_B = 0;  // kernelMoments(lin_b): the template noise the blur term removes
   cv::Mat blurred, tmp;
-  std::vector<float> T, L, sd;  // template value, Laplacian, steepest-descent rows (kNumParams per point)
+  std::vector<float> T, L;  // template value, Laplacian
+  int padded = 0;           // the point count rounded up to kLanes
+  std::vector<float> sd;    // steepest-descent images, kNumParams arrays of `padded` (0 on the padding)
   // Frame.
   cv::Mat frame, frame_blurred, frame_tmp;
   cv::Point frame_origin;
-  double frame_a = -1;  // frame blur (level px^2) of frame_blurred; -1: not blurred for this frame
-  std::vector<float> e;
-  std::vector<unsigned char> in;
+  double frame_a = -1;       // frame blur (level px^2) of frame_blurred; -1: not blurred for this frame
+  std::vector<float> e, in;  // residuals and the inside mask (1 or 0), `padded` long (0 on the padding)
 };
 
 struct TemplateTracker::Impl {
@@ -301,6 +603,7 @@ struct TemplateTracker::Impl {
   double template_contrast = 0;  // std of the template's grey levels
   cv::Mat frame_float;           // CV_8U frames are converted in their region only
   std::vector<float> mad_buf;
+  std::vector<std::uint32_t> mad_keys;
   // State, full-resolution units: current estimate and the previous frame's (for the prediction).
   Vec5 state = Vec5::Zero(), previous = Vec5::Zero();  // theta, tx, ty, log scale, v
   bool has_previous = false;
@@ -345,15 +648,22 @@ void TemplateTracker::Impl::setupLevels(const cv::Mat& image) {
         if (col < 1 || row < 1 || col > lv.raw.cols - 2 || row > lv.raw.rows - 2) continue;
         lv.xs.push_back(static_cast<float>(j - lv.c0.x()));
         lv.ys.push_back(static_cast<float>(i - lv.c0.y()));
-        lv.offsets.push_back(row * lv.raw.cols + col);
+        const int k = static_cast<int>(lv.xs.size()) - 1;
+        if (!lv.runs.empty() && lv.runs.back().row == row &&
+            lv.runs.back().col + lv.runs.back().length == col)
+          ++lv.runs.back().length;
+        else
+          lv.runs.push_back({k, row, col, 1});
+        lv.span |= cv::Rect(col - 1, row - 1, 3, 3);
         lv.radius = std::max(lv.radius, std::hypot(double(lv.xs.back()), double(lv.ys.back())));
       }
     const size_t n = lv.xs.size();
+    lv.padded = static_cast<int>((n + kLanes - 1) / kLanes * kLanes);
     lv.T.resize(n);
     lv.L.resize(n);
-    lv.sd.resize(n * kNumParams);
-    lv.e.resize(n);
-    lv.in.resize(n);
+    lv.sd.assign(static_cast<size_t>(lv.padded) * kNumParams, 0.0f);
+    lv.e.assign(lv.padded, 0.0f);
+    lv.in.assign(lv.padded, 0.0f);
   }
   const cv::Rect inner(rect.x - x0, rect.y - y0, rect.width, rect.height);
   template_noise = noiseStd(pyramid[0].raw, inner, 1);
@@ -368,26 +678,26 @@ void TemplateTracker::Impl::setupLevels(const cv::Mat& image) {
 }
 
 void TemplateTracker::Impl::linearise(TrackerLevel& lv, double b) {
-  const cv::Mat* src = &lv.raw;
+  // Only the pixels the points read are blurred, with the kernel's reach around them: the same values as
+  // blurring all of raw (reflection only where that region meets raw's border, as it would there).
+  cv::Mat src = lv.raw;
+  cv::Point origin(0, 0);
   if (b > 0) {
-    blurVariance(lv.raw, b, &lv.tmp, &lv.blurred);
-    src = &lv.blurred;
+    const int r = b < kSmallVariance ? 1 : static_cast<int>(std::ceil(3 * std::sqrt(b)));
+    const cv::Rect region =
+        cv::Rect(lv.span.x - r, lv.span.y - r, lv.span.width + 2 * r, lv.span.height + 2 * r) &
+        cv::Rect(0, 0, lv.raw.cols, lv.raw.rows);
+    blurVariance(lv.raw(region), b, &lv.tmp, &lv.blurred);
+    src = lv.blurred;
+    origin = region.tl();
   }
-  const float* p = src->ptr<float>(0);
-  const int cols = src->cols;
-  const size_t n = lv.xs.size();
-  for (size_t i = 0; i < n; ++i) {
-    const int o = lv.offsets[i];
-    const float gx = 0.5f * (p[o + 1] - p[o - 1]), gy = 0.5f * (p[o + cols] - p[o - cols]);
-    const float x = lv.xs[i], y = lv.ys[i];
-    lv.T[i] = p[o];
-    lv.L[i] = p[o + 1] + p[o - 1] + p[o + cols] + p[o - cols] - 4 * p[o];
-    float* s = &lv.sd[i * kNumParams];
-    s[0] = gy * x - gx * y;  // d w / d theta at identity: (-y, x)
-    s[1] = gx;
-    s[2] = gy;
-    s[3] = gx * x + gy * y;  // d w / d log s: (x, y)
-    s[4] = 0.5f * lv.L[i];   // d B_v T / d v = 1/2 lap
+  const size_t ns = lv.padded;
+  float* sd = lv.sd.data();
+  for (const TrackerLevel::Run& run : lv.runs) {
+    const int k = run.first;
+    lineariseRun(src.ptr<float>(run.row - origin.y) + (run.col - origin.x), static_cast<long>(src.step1()),
+                 &lv.xs[k], &lv.ys[k], run.length, &lv.T[k], &lv.L[k], sd + k, sd + ns + k, sd + 2 * ns + k,
+                 sd + 3 * ns + k, sd + 4 * ns + k);
   }
   lv.lin_b = b;
   kernelMoments(b, &lv.noise_A, &lv.noise_B);
@@ -444,38 +754,33 @@ int TemplateTracker::Impl::runLevel(TrackerLevel& lv, Vec5* p, bool fine, TrackR
     const double s = std::exp((*p)(3)), c = s * std::cos((*p)(0)), sn = s * std::sin((*p)(0));
     const double ox = lv.c0.x() + (*p)(1) / step - lv.frame_origin.x;
     const double oy = lv.c0.y() + (*p)(2) / step - lv.frame_origin.y;
-    long inside = 0;
-    const float* data = frame.ptr<float>(0);
-    const size_t stride = frame.step1();
-    for (size_t i = 0; i < n; ++i) {
-      const double x = lv.xs[i], y = lv.ys[i];
-      float value = 0;
-      lv.in[i] =
-          sample(data, stride, frame.cols, frame.rows, ox + c * x - sn * y, oy + sn * x + c * y, &value);
-      if (lv.in[i]) {
-        lv.e[i] = value - lv.T[i] - 0.5f * dv * lv.L[i];
-        ++inside;
-      }
-    }
+    const int count = static_cast<int>(n);
+    const double whole_x = std::floor(ox), whole_y = std::floor(oy);
+    const SampleFrame sf{frame.ptr<float>(0),
+                         static_cast<long>(frame.step1()),
+                         static_cast<int>(whole_x),
+                         static_cast<int>(whole_y),
+                         frame.cols - 2,
+                         frame.rows - 2,
+                         static_cast<float>(ox - whole_x),
+                         static_cast<float>(oy - whole_y),
+                         static_cast<float>(c),
+                         static_cast<float>(sn)};
+    const long inside = sampleResiduals(sf, lv.xs.data(), lv.ys.data(), lv.T.data(), lv.L.data(), 0.5f * dv,
+                                        count, lv.e.data(), lv.in.data());
     if (inside < kNumParams * 4) break;
-    const double scale = std::max(madStd(lv.e, lv.in, &mad_buf), 1e-3);
-    Mat5 H = Mat5::Zero();
-    Vec5 g = Vec5::Zero();
-    double sw = 0, swe2 = 0;
-    for (size_t i = 0; i < n; ++i) {
-      if (!lv.in[i]) continue;
-      const double w = robustWeight(options.robust, lv.e[i], scale, options);
-      if (w <= 0) continue;
-      const float* sd = &lv.sd[i * kNumParams];
-      const double we = w * lv.e[i];
-      for (int r = 0; r < kNumParams; ++r) {
-        const double wr = w * sd[r];
-        g(r) += sd[r] * we;
-        for (int k = r; k < kNumParams; ++k) H(r, k) += wr * sd[k];
-      }
-      sw += w;
-      swe2 += we * lv.e[i];
+    const double scale = std::max(madStd(lv.e.data(), lv.in.data(), count, &mad_buf, &mad_keys), 1e-3);
+    const double robust_k = options.robust == TrackerLoss::kTukey ? options.tukey_c : options.huber_k;
+    double sums[kSums];
+    accumulateNormal(options.robust, options.estimate_scale, lv.e.data(), lv.in.data(), lv.sd.data(),
+                     lv.padded, lv.padded, static_cast<float>(1 / scale), static_cast<float>(robust_k), sums);
+    Mat5 H;
+    Vec5 g;
+    for (int r = 0, q = 0; r < kNumParams; ++r) {
+      for (int col = r; col < kNumParams; ++col) H(r, col) = sums[q++];
+      g(r) = sums[15 + r];
     }
+    const double sw = sums[20], swe2 = sums[21];
     if (blur) {
       // Blurring the template also removes its noise, which lowers the SSD by sigma_T^2 sum (K^2) for the
       // template-side kernel K = g + c lap(g): a pull towards blurring the template that is no defocus.
