@@ -287,7 +287,7 @@ const char* kSixTurn = "rotate:axis=z,speed_deg=2";
 // Turning at 2 deg/s while translating in y on a sine (5 um/s peak): a sum of two terms.
 const char* kSixSum = "ramp:axis=rz,speed=2+sine:axis=y,max_speed=5e-6,period=6";
 
-// Measured: x, y 2.1, 0.6 nm, rz 0.0024 deg, rx 0.039 deg RMS over 40 frames (the library's figures:
+// Measured: x, y 1.7, 0.6 nm, rz 0.0024 deg, rx 0.035 deg RMS over 40 frames (the library's figures:
 // tests/tracking/planar_pose_tracker_regression_test.cpp).
 TEST(TrackCliSim, SixDofOfATiltedTurningSampleXyWithin20nmRzWithin0p005degRxWithin0p05degRms) {
   const nlohmann::json six = sixDof(kSixTurn, 40).summary["six_dof"];
@@ -297,23 +297,18 @@ TEST(TrackCliSim, SixDofOfATiltedTurningSampleXyWithin20nmRzWithin0p005degRxWith
   EXPECT_LT(six["rms_rx_deg"].get<double>(), 0.05);
 }
 
-// Target not reached: ry 0.058 deg.
+// Target not reached: ry 0.061 deg.
 TEST(TrackCliSim, DISABLED_SixDofOfATiltedTurningSampleRyWithin0p05degRms) {
   EXPECT_LT(sixDof(kSixTurn, 40).summary["six_dof"]["rms_ry_deg"].get<double>(), 0.05);
 }
 
-// Measured: x, y 1.7, 0.7 nm, rz 0.0025 deg RMS over 24 frames.
-TEST(TrackCliSim, SixDofOfASampleTurningAndTranslatingInYXyWithin20nmRzWithin0p005degRms) {
+// Measured: x, y 0.7, 0.5 nm, rz 0.0021 deg, rx 0.044, ry 0.045 deg RMS over 24 frames (with the positions'
+// velocity as a smooth path's, velocity_per_frame = false: rx 0.116, ry 0.048 deg).
+TEST(TrackCliSim, SixDofOfASampleTurningAndTranslatingInYAllFiveWithinTheirTargets) {
   const nlohmann::json six = sixDof(kSixSum, 24).summary["six_dof"];
   EXPECT_LT(six["rms_x_m"].get<double>(), 20e-9);
   EXPECT_LT(six["rms_y_m"].get<double>(), 20e-9);
   EXPECT_LT(six["rms_rz_deg"].get<double>(), 0.005);
-}
-
-// Target not reached: rx 0.116 deg, ry 0.048 deg RMS. rx is off most on the first frame (0.26 deg: the
-// turn's velocity steps from rest there) and the last two (0.35, 0.27 deg: one-sided positions only).
-TEST(TrackCliSim, DISABLED_SixDofOfASampleTurningAndTranslatingInYTiltsWithin0p05degRms) {
-  const nlohmann::json six = sixDof(kSixSum, 24).summary["six_dof"];
   EXPECT_LT(six["rms_rx_deg"].get<double>(), 0.05);
   EXPECT_LT(six["rms_ry_deg"].get<double>(), 0.05);
 }

@@ -165,12 +165,12 @@ TEST(PlanarPoseTrackerSem, DISABLED_AtRestRyWithin0p05degRms) {
   EXPECT_LT(atRest().ry, 0.05);
 }
 
-// Measured: x, y 2.1 and 0.6 nm, rz 0.0024 deg, rx 0.035 deg RMS over 40 frames.
+// Measured: x, y 1.7 and 0.6 nm, rz 0.0024 deg, rx 0.035 deg RMS over 40 frames.
 TEST(PlanarPoseTrackerSem, TurningAt2DegPerSecondXyWithin20nmRzWithin0p005degRxWithin0p05degRms) {
   expectXyRzRx(turning());
 }
 
-// Target not reached: 0.067 deg (0.058 with the velocity as a smooth path's).
+// Target not reached: 0.061 deg.
 TEST(PlanarPoseTrackerSem, DISABLED_TurningAt2DegPerSecondRyWithin0p05degRms) {
   EXPECT_LT(turning().ry, 0.05);
 }
@@ -184,14 +184,14 @@ TEST(PlanarPoseTrackerSem, TurningWithoutTheScanModelXIsOverTwiceAsFarOff) {
 }
 
 // A translating sample: the velocity during each scan from the positions on both sides (the tilts of a
-// frame are final two frames later). Measured: x, y 0.8 and 0.7 nm, rz 0.0022 deg, rx 0.038 deg RMS over 40
+// frame are final two frames later). Measured: x, y 1.0 and 0.7 nm, rz 0.0022 deg, rx 0.036 deg RMS over 40
 // frames (with the velocity as a smooth path's: x 4.4 nm; of the last two poses only: ry 3.1 deg, x 21 nm).
 TEST(PlanarPoseTrackerSem, SineAt20umPerSecondInXXyWithin20nmRzWithin0p005degRxWithin0p05degRms) {
   expectXyRzRx(sineInX());
 }
 
-// Target not reached: 0.13 deg, of which frame 1 0.72 deg: the stage steps from rest to 19.5 um/s there and
-// ramps at its acceleration limit for 2 ms, 19 nm the positions do not model; 0.064 deg over the other 39.
+// Target not reached: 0.19 deg, of which frame 1 1.13 deg: the stage steps from rest to 19.5 um/s there and
+// ramps at its acceleration limit for 2 ms, 19 nm the positions do not model; 0.068 deg over the other 39.
 // (With the velocity as a smooth path's, 0.32 deg: an error that followed the velocity, 0.45 % of it, the
 // slope of a smooth path through the positions of a stage commanded once a frame.)
 TEST(PlanarPoseTrackerSem, DISABLED_SineAt20umPerSecondInXRyWithin0p05degRms) {
@@ -227,7 +227,7 @@ TEST(PlanarPoseTrackerSem, TurningWithAn800x600TemplateAllFiveWithinTheirTargets
 
 // Targets not reached: along y the scan's stretch and rx are the same image (as the shear and ry for x).
 // Measured: 39 of 40 frames (frame 16 diverged and was reported lost), x, y 0.9, 1.0 nm, rz 0.0027 deg, rx
-// 0.061, ry 0.061 deg RMS (with the velocity as a smooth path's, velocity_per_frame = false: rx 0.35 deg, up
+// 0.061, ry 0.063 deg RMS (with the velocity as a smooth path's, velocity_per_frame = false: rx 0.35 deg, up
 // to 1.4 deg where the velocity changes fastest).
 TEST(PlanarPoseTrackerSem, DISABLED_SineAt20umPerSecondInYWithinAllTargets) {
   expectTargets(sineInY());
