@@ -188,7 +188,9 @@ int main(int argc, char** argv) {
       // The dynamic method's run is --frames long; a static one ends when it converges (its budget bounds
       // it).
       const double duration = (dynamic ? (frames > 0 ? frames : 200) : 0) * sem.frameTime();
-      if (const semvs::Status st = motion.check(sim.stage->limits(), sem.frameTime(), duration); !st) {
+      const semvs::StagePose start = sim.stage->currentPose();
+      if (const semvs::Status st = motion.check(sim.stage->limits(), sem.frameTime(), duration, &start);
+          !st) {
         semvs::cli::printError(kProgram, "--motion '" + semvs::echoed(motion_text) + "': " + st.message());
         return semvs::cli::kExitUsage;
       }

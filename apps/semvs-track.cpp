@@ -355,13 +355,15 @@ cv::Mat stackedPlot(const std::vector<Row>& rows, const std::vector<Panel>& pane
     semvs::PlotSeries lost{"lost frames", {}, {}};
     lost.markers = true;
     lost.line = false;
+    double last = 0;  // a lost frame without a value is marked at the last value plotted
     for (const Row& w : rows) {
       const double v = errors ? p.value(w) - p.true_value(w) : p.value(w);
-      if (!std::isfinite(v)) continue;
       if (w.lost) {
-        lost.x.push_back(w.t), lost.y.push_back(v);
+        lost.x.push_back(w.t), lost.y.push_back(std::isfinite(v) ? v : last);
         continue;
       }
+      if (!std::isfinite(v)) continue;
+      last = v;
       est.x.push_back(w.t), est.y.push_back(v);
       if (truth && !errors) gt.x.push_back(w.t), gt.y.push_back(p.true_value(w));
     }
@@ -521,6 +523,8 @@ void storeFinal(std::vector<Row>& rows, const std::vector<int>& row_of, const se
                std::sqrt(f.covariance(3, 3)) / kDeg, std::sqrt(f.covariance(4, 4)) / kDeg,
                std::sqrt(f.covariance(5, 5)) / kDeg};
   w.tilts_held = f.tilts_held;
+  // Held tilts are the prediction's, not measured: no std (the covariance's rows are zero there).
+  if (f.tilts_held) w.six_std.rx = w.six_std.ry = NAN;
 }
 
 }  // namespace
@@ -696,8 +700,9 @@ int main(int argc, char** argv) {
     semvs::Microscope* sem = lab.microscope ? lab.microscope.get() : sim.sem.get();
     const int total = sem ? (frames > 0 ? frames : 100) : static_cast<int>(sequence.size()) - 1;
     if (sim.stage) {
+      const semvs::StagePose start = sim.stage->currentPose();
       if (const semvs::Status st =
-              motion.check(sim.stage->limits(), sem->frameTime(), total * sem->frameTime());
+              motion.check(sim.stage->limits(), sem->frameTime(), total * sem->frameTime(), &start);
           !st)
         throw UsageError("--motion '" + semvs::echoed(motion_text) + "': " + st.message());
     }
@@ -746,7 +751,7 @@ int main(int argc, char** argv) {
 
     // Depth: the focus curve, from the file or from a sweep of the template at rest (+-4 DOF in DOF/4 steps),
     // the working distance then set back.
-    const double dof = app.count("--dof") ? dof_option : (scene ? scene->sem.depthOfField() : 0.0);
+    const double dof = app.count("--depth-of-field") ? dof_option : (scene ? scene->sem.depthOfField() : 0.0);
     semvs::FocusCurveFit fit = file_fit;
     semvs::AutofocusStop stop = semvs::AutofocusStop::kFinished;
     semvs::Status fault;
@@ -848,6 +853,8 @@ int main(int argc, char** argv) {
       cMo0 = file_pose ? *file_pose : true_cMo0;
       semvs::PlanarPoseTrackerOptions o;
       o.rigid = tracker_options;
+      // The stage ramps each frame's velocity step at its acceleration limit (MovingSampleMicroscope).
+      if (stage) o.max_acceleration = stage->limits().max_linear_acceleration;
       planar = std::make_unique<semvs::PlanarPoseTracker>(model, o);
       planar->initialize(first, frame.scan_start, frame.timestamp, rect, cMo0);
     }
@@ -927,8 +934,10 @@ int main(int argc, char** argv) {
       if (planar) {
         planar_rows.push_back(row.frame);
         const semvs::PlanarPoseResult p = planar->track(image, f.scan_start, f.timestamp);
+        // The rigid warp's columns, the 6-DoF fit's status: the template tracker calls frames of sparse or
+        // photographed samples lost that the fit explains down to the noise.
         row.r = p.rigid;
-        if (!p.ok() && row.r.ok()) row.r.status = p.status;
+        row.r.status = p.status;
         for (semvs::PlanarPoseResult fin; planar->popFinal(&fin);) storeFinal(rows, planar_rows, fin, cMo0);
       } else {
         row.r = tracker.track(image);

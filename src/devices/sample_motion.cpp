@@ -3,6 +3,7 @@
 #include "semvs/core/echo.hpp"
 #include "semvs/core/pose.hpp"
 
+#include <array>
 #include <cctype>
 #include <cmath>
 #include <cstdio>
@@ -102,6 +103,9 @@ MotionTerm parseTerm(const std::string& spec, const std::string& text) {
                  : m.kind == MotionTerm::Kind::kRotate ? "speed_deg"
                                                        : "speed") +
                 " in " + echoed(kind));
+  // A ramp moves the stage for as long as the run lasts: its axis is not left to a default.
+  if (m.kind == MotionTerm::Kind::kRamp && !seen.count("axis"))
+    throw Error("motion '" + shown + "': missing axis in ramp (x, y, z or rz)");
   if (m.kind == MotionTerm::Kind::kRamp)
     m.speed = m.axis == 5 ? parseNumber(spec, "speed", ramp_speed, -kMaxMotionSpeedDeg, kMaxMotionSpeedDeg,
                                         "deg/s (axis rz)")
@@ -225,7 +229,29 @@ SampleMotion parseSampleMotion(const std::string& spec) {
   return motion;
 }
 
-Status SampleMotion::check(const StageLimits& limits, double frame_time, double duration) const {
+namespace {
+
+// The stage coordinate (StagePose::toArray: x, y, z in m, rx, ry, rz in deg) a term moves, and the range
+// of its displacement over [0, duration].
+int coordinateOf(const MotionTerm& m) {
+  return m.kind == MotionTerm::Kind::kRotate ? 3 + m.axis : m.axis;
+}
+std::array<double, 2> displacementRange(const MotionTerm& m, double duration) {
+  double d = 0;
+  if (m.kind == MotionTerm::Kind::kRamp) d = m.speed * duration;
+  if (m.kind == MotionTerm::Kind::kRotate) d = m.speed_deg * duration;
+  if (m.kind == MotionTerm::Kind::kSine) {
+    // x(t) = V P / (2 pi) (1 - cos(2 pi t / P)): its extreme by t = P / 2.
+    const double t = std::min(duration, 0.5 * m.period);
+    d = m.max_speed * m.period / (2 * kPi) * (1 - std::cos(2 * kPi * t / m.period));
+  }
+  return {std::min(0.0, d), std::max(0.0, d)};
+}
+
+}  // namespace
+
+Status SampleMotion::check(const StageLimits& limits, double frame_time, double duration,
+                           const StagePose* start) const {
   double linear = 0, angular = 0;  // the terms' peak speeds summed: a bound on the sum's
   for (const MotionTerm& m : terms) {
     if (const Status st = checkTerm(m, limits, frame_time, duration); !st) return st;
@@ -239,6 +265,21 @@ Status SampleMotion::check(const StageLimits& limits, double frame_time, double 
   if (terms.size() > 1 && angular > limits.max_angular_speed)
     return refuse("the terms' angular speeds summed,", rad2deg(angular), rad2deg(limits.max_angular_speed),
                   "deg/s");
+  if (!start || !(duration > 0)) return Status::ok();
+  std::array<double, 6> lo{}, hi{};
+  for (const MotionTerm& m : terms) {
+    const auto r = displacementRange(m, duration);
+    lo[coordinateOf(m)] += r[0], hi[coordinateOf(m)] += r[1];
+  }
+  const auto p = start->toArray(), pmin = limits.min.toArray(), pmax = limits.max.toArray();
+  for (int a = 0; a < 6; ++a) {
+    const double reach = p[a] + hi[a] > pmax[a] ? p[a] + hi[a] : p[a] + lo[a] < pmin[a] ? p[a] + lo[a] : NAN;
+    if (std::isnan(reach)) continue;
+    std::ostringstream os;
+    os << "the motion takes " << axisName(a) << " from " << p[a] << " to " << reach << (a < 3 ? " m" : " deg")
+       << " within " << duration << " s, beyond the stage's range [" << pmin[a] << ", " << pmax[a] << "]";
+    return Status(StatusCode::kInvalidArgument, os.str());
+  }
   return Status::ok();
 }
 

@@ -90,6 +90,8 @@ void PlanarPoseTrackerOptions::validate() const {
   if (!(velocity_step > 0 && velocity_step < 1)) bad("velocity_step", "must be in (0, 1) m/s");
   if (!(max_step_px > 0 && max_step_px <= 1000)) bad("max_step_px", "must be in (0, 1000] px");
   if (!(max_residual_ratio > 1)) bad("max_residual_ratio", "must be > 1");
+  if (!(max_acceleration >= 0 && std::isfinite(max_acceleration)))
+    bad("max_acceleration", "must be finite and >= 0 m/s^2");
   if (!(min_tilt_deg >= 0 && min_tilt_deg < 90)) bad("min_tilt_deg", "must be in [0, 90) deg");
 }
 
@@ -488,6 +490,7 @@ void PlanarPoseTracker::initialize(const cv::Mat& first, double scan_start, doub
   m.track.starts = {scan_start};
   m.track.positions = {m.centreOf(cMo)};
   m.track.first_at_rest = true;
+  m.track.max_acceleration = m.options.max_acceleration;
 }
 
 void PlanarPoseTracker::setDepth(double z, double z_std) {

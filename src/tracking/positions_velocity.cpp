@@ -25,13 +25,13 @@ Eigen::Vector2d smoothPathVelocity(const PositionTrack& track, int j, int first,
   return A.colPivHouseholderQr().solve(b).row(1).transpose();
 }
 
-Eigen::Vector2d stepVelocity(const PositionTrack& track, int j, int first, int last) {
-  std::vector<int> used;
-  for (int i = first; i <= last; ++i)
-    if (i != j && std::isfinite(track.positions[i].x())) used.push_back(i);
+namespace {
+
+// The least-squares steps q(tau) = c0 + c1 tau + c2 tau^2 (rows of c) through the positions of `used`
+// relative to frame j's, less `lag` (per frame: how far the ramps so far left it behind the steps).
+Eigen::MatrixXd fitSteps(const PositionTrack& track, int j, const std::vector<int>& used, int degree,
+                         const std::vector<Eigen::Vector2d>& lag) {
   const int n = static_cast<int>(used.size());
-  if (n < 2) return Eigen::Vector2d::Constant(std::numeric_limits<double>::quiet_NaN());
-  const int degree = std::min(2, n - 1);
   const auto& mid = track.mids;
   Eigen::MatrixXd A = Eigen::MatrixXd::Zero(n, degree + 1), b(n, 2);
   for (int r = 0; r < n; ++r) {
@@ -43,9 +43,40 @@ Eigen::Vector2d stepVelocity(const PositionTrack& track, int j, int first, int l
       const double from = l == lo ? mid[lo] : track.starts[l], to = l == hi ? mid[hi] : track.starts[l + 1];
       for (int d = 0; d <= degree; ++d) A(r, d) += sign * (to - from) * std::pow(mid[l] - mid[j], d);
     }
-    b.row(r) = (track.positions[i] - track.positions[j]).transpose();
+    b.row(r) = (track.positions[i] - track.positions[j] + lag[i] - lag[j]).transpose();
   }
-  return A.colPivHouseholderQr().solve(b).row(0).transpose();
+  return A.colPivHouseholderQr().solve(b);
+}
+
+}  // namespace
+
+Eigen::Vector2d stepVelocity(const PositionTrack& track, int j, int first, int last) {
+  std::vector<int> used;
+  for (int i = first; i <= last; ++i)
+    if (i != j && std::isfinite(track.positions[i].x())) used.push_back(i);
+  const int n = static_cast<int>(used.size());
+  if (n < 2) return Eigen::Vector2d::Constant(std::numeric_limits<double>::quiet_NaN());
+  const int degree = std::min(2, n - 1);
+  std::vector<Eigen::Vector2d> lag(track.positions.size(), Eigen::Vector2d::Zero());
+  Eigen::MatrixXd c = fitSteps(track, j, used, degree, lag);
+  if (!(track.max_acceleration > 0)) return c.row(0).transpose();
+  const int lo = std::min(first, j), hi = std::max(last, j);
+  auto step = [&](int l) -> Eigen::Vector2d {
+    if (l == 0 && track.first_at_rest) return Eigen::Vector2d::Zero();
+    Eigen::Vector2d v = Eigen::Vector2d::Zero();
+    for (int d = 0; d < c.rows(); ++d) v += c.row(d).transpose() * std::pow(track.mids[l] - track.mids[j], d);
+    return v;
+  };
+  for (int pass = 0; pass < 2; ++pass) {
+    // Relative to frame lo: the steps at the scan starts after mid_lo, each ramp's lag summed.
+    lag[lo] = Eigen::Vector2d::Zero();
+    for (int m = lo + 1; m <= hi; ++m) {
+      const Eigen::Vector2d dv = step(m) - step(m - 1);
+      lag[m] = lag[m - 1] + dv * dv.norm() / (2 * track.max_acceleration);
+    }
+    c = fitSteps(track, j, used, degree, lag);
+  }
+  return c.row(0).transpose();
 }
 
 }  // namespace semvs

@@ -287,19 +287,19 @@ const char* kSixTurn = "rotate:axis=z,speed_deg=2";
 // Turning at 2 deg/s while translating in y on a sine (5 um/s peak): a sum of two terms.
 const char* kSixSum = "ramp:axis=rz,speed=2+sine:axis=y,max_speed=5e-6,period=6";
 
-// Measured: x, y 1.7, 0.6 nm, rz 0.0024 deg, rx 0.035 deg RMS over 40 frames (the library's figures:
+// Measured: x, y 0.7, 0.7 nm, rz 0.0022 deg, rx 0.037 deg RMS over 32 frames (the library's figures:
 // tests/tracking/planar_pose_tracker_regression_test.cpp).
 TEST(TrackCliSim, SixDofOfATiltedTurningSampleXyWithin20nmRzWithin0p005degRxWithin0p05degRms) {
-  const nlohmann::json six = sixDof(kSixTurn, 40).summary["six_dof"];
+  const nlohmann::json six = sixDof(kSixTurn, 32).summary["six_dof"];
   EXPECT_LT(six["rms_x_m"].get<double>(), 20e-9);
   EXPECT_LT(six["rms_y_m"].get<double>(), 20e-9);
   EXPECT_LT(six["rms_rz_deg"].get<double>(), 0.005);
   EXPECT_LT(six["rms_rx_deg"].get<double>(), 0.05);
 }
 
-// Target not reached: ry 0.061 deg.
+// Target not reached: ry 0.056 deg.
 TEST(TrackCliSim, DISABLED_SixDofOfATiltedTurningSampleRyWithin0p05degRms) {
-  EXPECT_LT(sixDof(kSixTurn, 40).summary["six_dof"]["rms_ry_deg"].get<double>(), 0.05);
+  EXPECT_LT(sixDof(kSixTurn, 32).summary["six_dof"]["rms_ry_deg"].get<double>(), 0.05);
 }
 
 // Measured: x, y 0.7, 0.5 nm, rz 0.0021 deg, rx 0.044, ry 0.045 deg RMS over 24 frames (with the positions'

@@ -87,6 +87,8 @@ TEST(TrackCli, EveryBadArgumentIsOneLineNamingItAndExit2) {
       {"--images '" + dir + "/one_%04d.png' --depth" + out, "--focus-curve"},
       {"--scene " + scene + " --motion bad" + out, "--motion"},
       {"--scene " + scene + " --motion sine:axis=x,max_speed=0.5,period=1" + out, "--motion"},
+      {"--scene " + scene + " --motion ramp:axis=rz,speed=5 --frames 25" + out,
+       "to 31.5 deg within 5.5 s, beyond the stage's range [-15, 15]"},
       {"--scene " + scene + " --plot " + dir + "/t.svg" + out, "--plot"},
       {"--scene " + scene + " --output " + scene, "--log '" + scene + "' is the input --scene"},
       {"--scene " + scene + " --log " + dir, "is a directory"},
@@ -102,6 +104,19 @@ TEST(TrackCli, EveryBadArgumentIsOneLineNamingItAndExit2) {
     test::expectOneLine(track(args), 2, named, args);
     EXPECT_FALSE(fs::exists(dir + "/t.csv")) << args;
   }
+}
+
+// --dof (4 or 6) and --depth together, and --depth-of-field taken (it was read from --dof's count: the
+// focus sweep then had a depth of field of 0 and every sample at one working distance).
+TEST(TrackCli, DepthWithDofAndADepthOfFieldRunsTheSweepWithThatDepthOfField) {
+  const std::string dir = test::scratchDirectory("TrackCliDepthDof");
+  const std::string scene = test::sceneCopy(dir);
+  const test::CommandResult r = track(
+      "--scene " + scene + " --dof 4 --depth --depth-of-field 20e-6 --frames 2 --json " + dir + "/t.json");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const nlohmann::json j = nlohmann::json::parse(test::readFile(dir + "/t.json"));
+  EXPECT_DOUBLE_EQ(j["depth_of_field_m"].get<double>(), 20e-6);
+  EXPECT_DOUBLE_EQ(j["wobble_m"].get<double>(), 5e-6);
 }
 
 // A ViSP .pos that is not six finite numbers: exit 1 (the file's content), one line naming the file.
@@ -299,8 +314,8 @@ TEST(TrackCli, SigintStopsTheRunWithNoOutputWritten) {
   const std::string scene = test::sceneCopy(dir);
   const test::SignalledRun r = test::runAndSignalAsTimeout(
       dir,
-      {test::app("semvs-track"), "--scene", scene, "--motion", "rotate:axis=z,speed_deg=1", "--frames",
-       "100000", "--output", dir + "/t.csv", "--json", dir + "/t.json"},
+      {test::app("semvs-track"), "--scene", scene, "--motion", "sine:axis=x,max_speed=2e-6,period=20",
+       "--frames", "100000", "--output", dir + "/t.csv", "--json", dir + "/t.json"},
       "semvs-track: 1 of 100000 (frame)", SIGINT);
   ASSERT_TRUE(r.exited) << r.err;
   EXPECT_EQ(r.exit_code, 130) << r.err;

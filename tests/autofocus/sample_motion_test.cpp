@@ -87,6 +87,7 @@ TEST(SampleMotion, BadRampsAndSumsAreRefusedNamingWhy) {
   } cases[] = {
       {"ramp:axis=rx,speed=1", "axis = 'rx': expected x, y, z or rz"},
       {"ramp:axis=x", "missing speed"},
+      {"ramp:speed=1e-6", "missing axis in ramp"},
       {"ramp:axis=x,speed=2", "speed = '2': expected a finite number in [-1, 1] m/s"},
       {"ramp:axis=rz,speed=400", "speed = '400': expected a finite number in [-360, 360] deg/s"},
       {"ramp:axis=x,speed=1e-6+", "speed = '1e-6+'"},  // a '+' before no term is the number's
@@ -122,6 +123,37 @@ TEST(SampleMotion, CheckHoldsRampsAndSumsToTheStageLimits) {
   }
   // Without a duration the travel is not checked.
   EXPECT_TRUE(parseSampleMotion("ramp:axis=z,speed=1e-4").check(limits, 0.22));
+}
+
+// From the stage's pose when the motion starts: the terms' extremes over the run, summed per axis, within
+// the limits (the default scene's stage starts at rz = 4 deg; rz's range is +-15 deg).
+TEST(SampleMotion, CheckFromTheStartingPoseKeepsEveryAxisWithinTheLimitsOverTheRun) {
+  const StageLimits limits;
+  const StagePose start{12e-6, -8e-6, 30e-6, 1.5, -1.0, 4.0};
+  const struct {
+    std::string spec;
+    double duration;
+    std::string must_contain;  // "" when accepted
+  } cases[] = {
+      {"ramp:axis=rz,speed=5", 5.5,
+       "the motion takes rz from 4 to 31.5 deg within 5.5 s, beyond the stage's range [-15, 15]"},
+      {"ramp:axis=rz,speed=-2", 5.5, ""},  // down to -7 deg
+      {"ramp:axis=rz,speed=4+ramp:axis=rz,speed=4", 4.4, "rz from 4 to 39.2"},
+      {"rotate:axis=z,speed_deg=9", 4.4, "rz from 4 to 43.6"},
+      {"ramp:axis=x,speed=1e-3", 6.6, "x from 1.2e-05 to 0.006612"},
+      {"sine:axis=z,max_speed=-1e-4,period=150", 100, "z from 3e-05 to -0.00474"},
+      {"ramp:axis=rz,speed=1", 5.5, ""},
+      {"sine:axis=z,max_speed=1e-5,period=20", 100, ""},
+  };
+  for (const auto& c : cases) {
+    const Status st = parseSampleMotion(c.spec).check(limits, 0.22, c.duration, &start);
+    if (c.must_contain.empty()) {
+      EXPECT_TRUE(st.isOk()) << c.spec << ": " << st.message();
+      continue;
+    }
+    EXPECT_EQ(st.code(), StatusCode::kInvalidArgument) << c.spec;
+    EXPECT_NE(st.message().find(c.must_contain), std::string::npos) << c.spec << ": " << st.message();
+  }
 }
 
 }  // namespace

@@ -52,6 +52,7 @@ Rms runSequence(const char* name, int frames, const std::function<vpColVector(in
   // SEMVS_TRACK_SMOOTH=1: the positions' velocity as the slope of a cubic (a smooth path) rather than as
   // one step a frame, which is how this test commands the stage.
   o.velocity_per_frame = std::getenv("SEMVS_TRACK_SMOOTH") == nullptr;
+  o.max_acceleration = std::getenv("SEMVS_TRACK_NO_RAMP") ? 0.0 : sim.stage->limits().max_linear_acceleration;
   PlanarPoseTracker tracker(sem.parallelCamera(), o);
   const double mid0 = 0.5 * (frame.scan_start + frame.timestamp);
   tracker.initialize(image.clone(), frame.scan_start, frame.timestamp, rect, sem.imagedSamplePose(mid0));
@@ -126,9 +127,11 @@ Rms atRest() {
   return runSequence(
       "at rest", 30, [](int) { return velocity(0, 0, 0); }, true);
 }
+// 32 frames (7 s, 14 deg from rz = 0): within the stage's +-15 deg (40 frames ran into it at frame 34 and
+// the sample stopped turning).
 Rms turning() {
   return runSequence(
-      "rz 2 deg/s", 40, [](int) { return velocity(0, 0, 2 * kDeg); }, true);
+      "rz 2 deg/s", 32, [](int) { return velocity(0, 0, 2 * kDeg); }, true);
 }
 Rms sineInX() {
   return runSequence(
@@ -165,21 +168,21 @@ TEST(PlanarPoseTrackerSem, DISABLED_AtRestRyWithin0p05degRms) {
   EXPECT_LT(atRest().ry, 0.05);
 }
 
-// Measured: x, y 1.7 and 0.6 nm, rz 0.0024 deg, rx 0.035 deg RMS over 40 frames.
+// Measured: x, y 0.7 and 0.7 nm, rz 0.0022 deg, rx 0.037 deg RMS over 32 frames.
 TEST(PlanarPoseTrackerSem, TurningAt2DegPerSecondXyWithin20nmRzWithin0p005degRxWithin0p05degRms) {
   expectXyRzRx(turning());
 }
 
-// Target not reached: 0.061 deg.
+// Target not reached: 0.056 deg.
 TEST(PlanarPoseTrackerSem, DISABLED_TurningAt2DegPerSecondRyWithin0p05degRms) {
   EXPECT_LT(turning().ry, 0.05);
 }
 
-// The scan model at work: a turn of 0.44 deg over one frame's scan bends the lines; modelled, x is 2.1 nm
-// RMS off, unmodelled 13.2 nm (measured).
+// The scan model at work: a turn of 0.44 deg over one frame's scan bends the lines; modelled, x is 0.7 nm
+// RMS off, unmodelled 14.3 nm (measured).
 TEST(PlanarPoseTrackerSem, TurningWithoutTheScanModelXIsOverTwiceAsFarOff) {
   const Rms without = runSequence(
-      "rz 2 deg/s", 40, [](int) { return velocity(0, 0, 2 * kDeg); }, false);
+      "rz 2 deg/s", 32, [](int) { return velocity(0, 0, 2 * kDeg); }, false);
   EXPECT_GT(without.x, 2 * turning().x);
 }
 
@@ -190,8 +193,8 @@ TEST(PlanarPoseTrackerSem, SineAt20umPerSecondInXXyWithin20nmRzWithin0p005degRxW
   expectXyRzRx(sineInX());
 }
 
-// Target not reached: 0.19 deg, of which frame 1 1.13 deg: the stage steps from rest to 19.5 um/s there and
-// ramps at its acceleration limit for 2 ms, 19 nm the positions do not model; 0.068 deg over the other 39.
+// Target not reached: 0.15 deg, of which frame 1 0.86 deg (the stage steps from rest to 19.5 um/s there;
+// 1.13 deg without its ramp modelled); 0.064 deg over the other 39.
 // (With the velocity as a smooth path's, 0.32 deg: an error that followed the velocity, 0.45 % of it, the
 // slope of a smooth path through the positions of a stage commanded once a frame.)
 TEST(PlanarPoseTrackerSem, DISABLED_SineAt20umPerSecondInXRyWithin0p05degRms) {
@@ -227,7 +230,7 @@ TEST(PlanarPoseTrackerSem, TurningWithAn800x600TemplateAllFiveWithinTheirTargets
 
 // Targets not reached: along y the scan's stretch and rx are the same image (as the shear and ry for x).
 // Measured: 39 of 40 frames (frame 16 diverged and was reported lost), x, y 0.9, 1.0 nm, rz 0.0027 deg, rx
-// 0.061, ry 0.063 deg RMS (with the velocity as a smooth path's, velocity_per_frame = false: rx 0.35 deg, up
+// 0.045, ry 0.064 deg RMS (with the velocity as a smooth path's, velocity_per_frame = false: rx 0.35 deg, up
 // to 1.4 deg where the velocity changes fastest).
 TEST(PlanarPoseTrackerSem, DISABLED_SineAt20umPerSecondInYWithinAllTargets) {
   expectTargets(sineInY());

@@ -71,6 +71,33 @@ TEST(PositionsVelocity, AMotionStartingAfterAReferenceAtRestIsAStepFromZero) {
   EXPECT_GT((stepVelocity(moving, 1, 0, 3) - v(1)).norm(), 1e-7);
 }
 
+// A stage that ramps each step at its acceleration limit: from rest to 20 um/s at 1e-2 m/s^2 it falls 20 nm
+// behind an instantaneous step, 0.18 um/s over half a 0.22 s frame unless the lag is modelled.
+TEST(PositionsVelocity, TheRampsLagAtTheAccelerationLimitIsTakenOut) {
+  const double T = 0.22, a = 1e-2;
+  const auto v = [](int k) { return Eigen::Vector2d(k == 0 ? 0 : 20e-6 - 1e-6 * k, 3e-6 * (k > 0)); };
+  PositionTrack track;
+  track.first_at_rest = true;
+  Eigen::Vector2d p = Eigen::Vector2d::Zero(), previous = Eigen::Vector2d::Zero();
+  for (int k = 0; k < 8; ++k) {
+    const Eigen::Vector2d dv = v(k) - previous;
+    const double ramp = dv.norm() / a;  // the ramp's time, within the first half of the frame
+    track.starts.push_back(k * T), track.mids.push_back((k + 0.5) * T);
+    // Over the ramp the velocity goes linearly from the previous step's to this one's.
+    track.positions.push_back(p + previous * ramp + 0.5 * dv * ramp + v(k) * (0.5 * T - ramp));
+    p += previous * ramp + 0.5 * dv * ramp + v(k) * (T - ramp);
+    previous = v(k);
+  }
+  const double instantaneous = (stepVelocity(track, 1, 0, 3) - v(1)).norm();
+  track.max_acceleration = a;
+  const double ramped = (stepVelocity(track, 1, 0, 3) - v(1)).norm();
+  std::printf("frame 1: %.3g um/s off with instantaneous steps, %.3g with the ramps\n", instantaneous * 1e6,
+              ramped * 1e6);
+  EXPECT_GT(instantaneous, 0.1e-6);
+  EXPECT_LT(ramped, 1e-9);
+  for (int j = 2; j < 6; ++j) EXPECT_LT((stepVelocity(track, j, j - 2, j + 2) - v(j)).norm(), 1e-9) << j;
+}
+
 TEST(PositionsVelocity, TheSmoothSlopeIsExactOnACubicPath) {
   PositionTrack t;
   const auto p = [](double s) { return Eigen::Vector2d(1e-6 * s * s * s - 2e-6 * s, 4e-6 * s * s); };
@@ -86,7 +113,7 @@ TEST(PositionsVelocity, LostFramesAreLeftOutAndTooFewPositionsGiveNan) {
   PositionTrack track = stepsTrack(10, T, v, false);
   track.positions[6] = Eigen::Vector2d::Constant(NAN);  // lost: its step still counts through the fit
   EXPECT_LT((stepVelocity(track, 5, 3, 7) - v(5)).norm(), 1e-15);
-  EXPECT_LT((smoothPathVelocity(track, 5, 3, 7) - v(5)).norm(), 1e-14);  // linear steps: a quadratic path
+  EXPECT_LT((smoothPathVelocity(track, 5, 3, 7) - v(5)).norm(), 1e-14);      // linear steps: a quadratic path
   track.positions[4] = track.positions[7] = Eigen::Vector2d::Constant(NAN);  // frame 3 alone besides 5
   EXPECT_TRUE(std::isnan(stepVelocity(track, 5, 3, 7).x()));
   EXPECT_TRUE(std::isnan(smoothPathVelocity(track, 5, 3, 7).x()));

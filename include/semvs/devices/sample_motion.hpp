@@ -55,9 +55,12 @@ struct SampleMotion {
   // kInvalidArgument naming the value when the stage cannot follow the motion: a speed above its speed
   // limit (each term's, and the terms' peaks summed), a sine whose peak acceleration (max_speed 2 pi /
   // period) or stroke (max_speed period / pi) is above its acceleration limit or travel along the axis, a
-  // period under two frames (one command a frame), a ramp that would run out of travel within `duration`
-  // seconds (0: not checked).
-  Status check(const StageLimits& limits, double frame_time, double duration = 0) const;
+  // period under two frames (one command a frame). Over `duration` seconds (0: not checked): a ramp longer
+  // than the axis's travel, and with `start` (the stage's pose when the motion starts) every axis the terms
+  // move, their extremes summed, kept within the limits from there (rotations by their angle about the
+  // axis; a pivot's translation is left to the stage's own checks).
+  Status check(const StageLimits& limits, double frame_time, double duration = 0,
+               const StagePose* start = nullptr) const;
 };
 
 // Bounds of parseSampleMotion, before any stage is known (SampleMotion::check then holds the motion to the

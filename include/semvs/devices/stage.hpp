@@ -29,12 +29,12 @@ namespace semvs {
 struct StageLimits {
   StagePose min{-6e-3, -6e-3, -3e-3, -8, -8, -15};
   StagePose max{6e-3, 6e-3, 3e-3, 8, 8, 15};
-  double max_linear_speed = 1e-3;           // m/s
-  double max_angular_speed = 0.1745;        // rad/s (10 deg/s)
-  double max_linear_acceleration = 1e-2;    // m/s^2
-  double max_angular_acceleration = 1.745;  // rad/s^2
-  double linear_resolution = 1e-9;          // m
-  double angular_resolution = 1e-6;         // rad
+  double max_linear_speed = 1e-3;                  // m/s
+  double max_angular_speed = 0.17453292519943295;  // rad/s (10 deg/s)
+  double max_linear_acceleration = 1e-2;           // m/s^2
+  double max_angular_acceleration = 1.745;         // rad/s^2
+  double linear_resolution = 1e-9;                 // m
+  double angular_resolution = 1e-6;                // rad
 
   bool contains(const StagePose& p) const;
   // kOk, or kPoseUnreachable naming the first coordinate outside and its range.

@@ -55,8 +55,11 @@ struct PlanarPoseTrackerOptions {
   // MovingSampleMicroscope (devices/sample_motion.hpp) and a servo give it. The positions' velocity is then
   // fitted as such steps (a quadratic in time through them, the reference frame at rest) instead of as the
   // slope of a smooth path (false: a cubic through the positions), whose curvature bias reads as a tilt:
-  // on a 20 um/s sine in x at 5 deg tilt, ry 0.32 deg RMS with the cubic, 0.13 deg with the steps.
+  // on a 20 um/s sine in x at 5 deg tilt, ry 0.32 deg RMS with the cubic, 0.15 deg with the steps.
   bool velocity_per_frame = true;
+  // With velocity_per_frame: the stage's linear acceleration limit (StageLimits::max_linear_acceleration),
+  // m/s^2, at which each step ramps (tracking/positions_velocity.hpp); 0: the steps are instantaneous.
+  double max_acceleration = 0;
   // A step larger than this (px at a template corner) is a divergence: the frame is lost.
   double max_step_px = 20;
   // Lost when the residual exceeds this times the running mean of the converged frames' residuals (the

@@ -22,6 +22,10 @@ struct PositionTrack {
   std::vector<double> mids, starts;
   std::vector<Eigen::Vector2d> positions;
   bool first_at_rest = false;
+  // The stage's linear acceleration limit, m/s^2: a step from v to v' ramps there for |v' - v| / a, and the
+  // point falls behind an instantaneous step by (v' - v) |v' - v| / (2 a) (a step from rest to 20 um/s at
+  // 1e-2 m/s^2: 20 nm, which reads as 0.18 um/s over half a 0.22 s frame). 0: instantaneous steps.
+  double max_acceleration = 0;
 };
 
 // The slope at frame j of the least-squares polynomial through the positions of frames first..last (a
@@ -30,7 +34,8 @@ Eigen::Vector2d smoothPathVelocity(const PositionTrack& track, int j, int first,
 
 // Frame j's velocity step from the positions of frames first..last (a quadratic in time at most, of degree
 // n - 1 for n positions other than j's); nan if fewer than two besides j's are finite. Frame j's position
-// and starts up to frame last are needed.
+// and starts up to frame last are needed. With max_acceleration the ramps' lag is taken out of the
+// positions from the steps fitted, and the fit repeated (it is small: two passes).
 Eigen::Vector2d stepVelocity(const PositionTrack& track, int j, int first, int last);
 
 }  // namespace semvs
