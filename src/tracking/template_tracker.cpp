@@ -329,9 +329,14 @@ __attribute__((target("avx2"))) long sampleResidualsAvx2(const SampleFrame& f, c
       alignas(32) int idx[8];
       _mm256_store_si256(reinterpret_cast<__m256i*>(idx), at);
       __m128 nb[8];
-      for (int k = 0; k < 8; ++k)
-        nb[k] = _mm_loadh_pi(_mm_castpd_ps(_mm_load_sd(reinterpret_cast<const double*>(data + idx[k]))),
-                             reinterpret_cast<const __m64*>(q + idx[k]));
+      for (int k = 0; k < 8; ++k) {
+        // Through memcpy: a float pair is only 4-byte aligned, and _mm_load_sd dereferences a double*
+        // (UBSan's "misaligned load"); the copies compile to the same two 8-byte loads.
+        double pair_p = 0, pair_q = 0;
+        std::memcpy(&pair_p, data + idx[k], sizeof pair_p);
+        std::memcpy(&pair_q, q + idx[k], sizeof pair_q);
+        nb[k] = _mm_castpd_ps(_mm_set_pd(pair_q, pair_p));
+      }
       _MM_TRANSPOSE4_PS(nb[0], nb[1], nb[2], nb[3]);
       _MM_TRANSPOSE4_PS(nb[4], nb[5], nb[6], nb[7]);
       p0 = _mm256_setr_m128(nb[0], nb[4]), p1 = _mm256_setr_m128(nb[1], nb[5]);
