@@ -28,9 +28,10 @@ Eigen::Vector2d smoothPathVelocity(const PositionTrack& track, int j, int first,
 namespace {
 
 // The least-squares steps q(tau) = c0 + c1 tau + c2 tau^2 (rows of c) through the positions of `used`
-// relative to frame j's, less `lag` (per frame: how far the ramps so far left it behind the steps).
+// relative to frame j's, less `lag` (per frame from frame lag_from on: how far the ramps left it behind the
+// steps).
 Eigen::MatrixXd fitSteps(const PositionTrack& track, int j, const std::vector<int>& used, int degree,
-                         const std::vector<Eigen::Vector2d>& lag) {
+                         const std::vector<Eigen::Vector2d>& lag, int lag_from) {
   const int n = static_cast<int>(used.size());
   const auto& mid = track.mids;
   Eigen::MatrixXd A = Eigen::MatrixXd::Zero(n, degree + 1), b(n, 2);
@@ -43,7 +44,7 @@ Eigen::MatrixXd fitSteps(const PositionTrack& track, int j, const std::vector<in
       const double from = l == lo ? mid[lo] : track.starts[l], to = l == hi ? mid[hi] : track.starts[l + 1];
       for (int d = 0; d <= degree; ++d) A(r, d) += sign * (to - from) * std::pow(mid[l] - mid[j], d);
     }
-    b.row(r) = (track.positions[i] - track.positions[j] + lag[i] - lag[j]).transpose();
+    b.row(r) = (track.positions[i] - track.positions[j] + lag[i - lag_from] - lag[j - lag_from]).transpose();
   }
   return A.colPivHouseholderQr().solve(b);
 }
@@ -57,10 +58,10 @@ Eigen::Vector2d stepVelocity(const PositionTrack& track, int j, int first, int l
   const int n = static_cast<int>(used.size());
   if (n < 2) return Eigen::Vector2d::Constant(std::numeric_limits<double>::quiet_NaN());
   const int degree = std::min(2, n - 1);
-  std::vector<Eigen::Vector2d> lag(track.positions.size(), Eigen::Vector2d::Zero());
-  Eigen::MatrixXd c = fitSteps(track, j, used, degree, lag);
-  if (!(track.max_acceleration > 0)) return c.row(0).transpose();
   const int lo = std::min(first, j), hi = std::max(last, j);
+  std::vector<Eigen::Vector2d> lag(hi - lo + 1, Eigen::Vector2d::Zero());  // the window's frames only
+  Eigen::MatrixXd c = fitSteps(track, j, used, degree, lag, lo);
+  if (!(track.max_acceleration > 0)) return c.row(0).transpose();
   auto step = [&](int l) -> Eigen::Vector2d {
     if (l == 0 && track.first_at_rest) return Eigen::Vector2d::Zero();
     Eigen::Vector2d v = Eigen::Vector2d::Zero();
@@ -69,12 +70,11 @@ Eigen::Vector2d stepVelocity(const PositionTrack& track, int j, int first, int l
   };
   for (int pass = 0; pass < 2; ++pass) {
     // Relative to frame lo: the steps at the scan starts after mid_lo, each ramp's lag summed.
-    lag[lo] = Eigen::Vector2d::Zero();
     for (int m = lo + 1; m <= hi; ++m) {
       const Eigen::Vector2d dv = step(m) - step(m - 1);
-      lag[m] = lag[m - 1] + dv * dv.norm() / (2 * track.max_acceleration);
+      lag[m - lo] = lag[m - 1 - lo] + dv * dv.norm() / (2 * track.max_acceleration);
     }
-    c = fitSteps(track, j, used, degree, lag);
+    c = fitSteps(track, j, used, degree, lag, lo);
   }
   return c.row(0).transpose();
 }
