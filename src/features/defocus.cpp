@@ -7,6 +7,7 @@
 #include <cstdint>
 #include <limits>
 #include <string>
+#include <type_traits>
 
 #if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
 #include <immintrin.h>
@@ -348,76 +349,118 @@ __attribute__((target("avx2"))) void weightedRowsAvx2(const float* const* src, c
     o[x] = a;
   }
 }
+// The row pass straight from an 8-bit row: each byte widened to float as it is loaded, which is exact, so
+// the sums are those of the float pass on the converted image, without writing and reading that copy.
+__attribute__((target("avx2"))) inline __m256 loadBytesAsFloats(const unsigned char* q) {
+  return _mm256_cvtepi32_ps(_mm256_cvtepu8_epi32(_mm_loadl_epi64(reinterpret_cast<const __m128i*>(q))));
+}
+__attribute__((target("avx2"))) void weightedBytesAvx2(const unsigned char* p, const float* k, int taps,
+                                                       int n, float* o) {
+  int x = 0;
+  for (; x + 32 <= n; x += 32) {
+    __m256 a0 = _mm256_setzero_ps(), a1 = a0, a2 = a0, a3 = a0;
+    for (int i = 0; i < taps; ++i) {
+      const __m256 w = _mm256_set1_ps(k[i]);
+      const unsigned char* q = p + i + x;
+      a0 = _mm256_add_ps(a0, _mm256_mul_ps(w, loadBytesAsFloats(q)));
+      a1 = _mm256_add_ps(a1, _mm256_mul_ps(w, loadBytesAsFloats(q + 8)));
+      a2 = _mm256_add_ps(a2, _mm256_mul_ps(w, loadBytesAsFloats(q + 16)));
+      a3 = _mm256_add_ps(a3, _mm256_mul_ps(w, loadBytesAsFloats(q + 24)));
+    }
+    _mm256_storeu_ps(o + x, a0), _mm256_storeu_ps(o + x + 8, a1);
+    _mm256_storeu_ps(o + x + 16, a2), _mm256_storeu_ps(o + x + 24, a3);
+  }
+  for (; x + 8 <= n; x += 8) {
+    __m256 acc = _mm256_setzero_ps();
+    for (int i = 0; i < taps; ++i)
+      acc = _mm256_add_ps(acc, _mm256_mul_ps(_mm256_set1_ps(k[i]), loadBytesAsFloats(p + i + x)));
+    _mm256_storeu_ps(o + x, acc);
+  }
+  for (; x < n; ++x) {
+    float a = 0;
+    for (int i = 0; i < taps; ++i) a += k[i] * static_cast<float>(p[i + x]);
+    o[x] = a;
+  }
+}
 #endif
 
-// Horizontal pass: taps outside, pixels inside, so the inner loop runs along contiguous memory.
-SEMVS_CLONES void smoothRows(const cv::Mat& in, const float* k, int r, cv::Mat* out) {
-  const int W = in.cols, H = in.rows;
-  for (int y = 0; y < H; ++y) {
-    const float* p = in.ptr<float>(y);
-    float* o = out->ptr<float>(y);
+// The row pass of one row: taps outside, pixels inside, so the inner loop runs along contiguous memory. A
+// float or an 8-bit row (widened exactly as it is read).
+template <class T>
+void smoothOneRow(const T* p, int W, const float* k, int r, float* o) {
+  auto at = [&](int x) { return static_cast<float>(p[x]); };
 #if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
-    if (hasAvx2() && 2 * r + 1 <= kAvx2MaxTaps) {  // the interior, x in [r, W - r): tap i reads p[x - r + i]
+  if (hasAvx2() && 2 * r + 1 <= kAvx2MaxTaps) {  // the interior, x in [r, W - r): tap i reads p[x - r + i]
+    if constexpr (std::is_same_v<T, float>) {
       const float* shifted[kAvx2MaxTaps];
       for (int i = 0; i <= 2 * r; ++i) shifted[i] = p + i;
       weightedRowsAvx2(shifted, k, 2 * r + 1, W - 2 * r, o + r);
-    } else
+    } else {
+      weightedBytesAvx2(p, k, 2 * r + 1, W - 2 * r, o + r);
+    }
+  } else
 #endif
-    {
-      for (int x = 0; x < W; ++x) o[x] = 0;
-      for (int i = -r; i <= r; ++i) {
-        const float w = k[i + r];
-        for (int x = r; x < W - r; ++x) o[x] += w * p[x + i];
-      }
-    }
-    for (int x = 0; x < std::min(r, W); ++x) {
-      float a = 0, b = 0;
-      for (int i = -r; i <= r; ++i) {
-        a += k[i + r] * p[reflectIndex(x + i, W)];
-        b += k[i + r] * p[reflectIndex(W - 1 - x + i, W)];
-      }
-      o[x] = a;
-      if (W - 1 - x >= r) o[W - 1 - x] = b;
-    }
-  }
-}
-
-SEMVS_CLONES void smoothColumns(const cv::Mat& in, const float* k, int r, cv::Mat* out) {
-  const int W = in.cols, H = in.rows;
-#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
-  if (hasAvx2() && 2 * r + 1 <= kAvx2MaxTaps) {
-    const float* rows[kAvx2MaxTaps];
-    for (int y = 0; y < H; ++y) {
-      for (int i = -r; i <= r; ++i) rows[i + r] = in.ptr<float>(reflectIndex(y + i, H));
-      weightedRowsAvx2(rows, k, 2 * r + 1, W, out->ptr<float>(y));
-    }
-    return;
-  }
-#endif
-  for (int y = 0; y < H; ++y) {
-    float* o = out->ptr<float>(y);
+  {
     for (int x = 0; x < W; ++x) o[x] = 0;
     for (int i = -r; i <= r; ++i) {
-      const float* p = in.ptr<float>(reflectIndex(y + i, H));
       const float w = k[i + r];
-      for (int x = 0; x < W; ++x) o[x] += w * p[x];
+      for (int x = r; x < W - r; ++x) o[x] += w * at(x + i);
     }
+  }
+  for (int x = 0; x < std::min(r, W); ++x) {
+    float a = 0, b = 0;
+    for (int i = -r; i <= r; ++i) {
+      a += k[i + r] * at(reflectIndex(x + i, W));
+      b += k[i + r] * at(reflectIndex(W - 1 - x + i, W));
+    }
+    o[x] = a;
+    if (W - 1 - x >= r) o[W - 1 - x] = b;
   }
 }
 
-// Both smoothing entry points, named in their messages.
+// Both smoothing entry points, named in their messages. The row pass goes into a ring of `taps` rows (image
+// row i in slot i % taps), each image row passed once, just before the first output row that needs it: the
+// column pass then reads rows that are still in cache instead of a whole intermediate image from memory
+// (the servo's level-1 smoothing wrote and read 0.8 MB a frame for it). Output row y needs rows y - r .. y +
+// r reflected, which all lie within [max(0, y - r), min(H - 1, y + r)]: the ring's last `taps` rows.
 void smoothWithKernel(const char* who, const cv::Mat& image, const float* kernel, int taps, cv::Mat* tmp,
                       cv::Mat* out) {
-  if (!tmp || !out || image.empty() || image.type() != CV_32FC1)
-    throw Error(std::string(who) + ": expected a CV_32FC1 image and two buffers");
+  if (!tmp || !out || image.empty() || (image.type() != CV_32FC1 && image.type() != CV_8UC1))
+    throw Error(std::string(who) + ": expected a CV_32FC1 or CV_8UC1 image and two buffers");
   if (!kernel || taps < 1 || taps % 2 == 0)
     throw Error(std::string(who) + ": expected an odd number of taps");
   if (out->data == image.data || tmp->data == image.data) throw Error(std::string(who) + ": not in place");
-  const int W = image.cols, H = image.rows;
-  tmp->create(H, W, CV_32F);
+  const int W = image.cols, H = image.rows, r = taps / 2;
+  // A ring at least as tall as the kernel is kept: a caller whose kernel varies (the template tracker's
+  // blur) does not reallocate it each time the kernel shrinks.
+  if (tmp->type() != CV_32FC1 || tmp->cols != W || tmp->rows < taps) tmp->create(taps, W, CV_32F);
   out->create(H, W, CV_32F);
-  smoothRows(image, kernel, taps / 2, tmp);
-  smoothColumns(*tmp, kernel, taps / 2, out);
+  const bool bytes = image.depth() == CV_8U;
+  auto slot = [&](int row) { return tmp->ptr<float>(row % taps); };
+  int passed = 0;  // image rows through the row pass
+  for (int y = 0; y < H; ++y) {
+    for (; passed <= std::min(H - 1, y + r); ++passed) {
+      if (bytes)
+        smoothOneRow(image.ptr<unsigned char>(passed), W, kernel, r, slot(passed));
+      else
+        smoothOneRow(image.ptr<float>(passed), W, kernel, r, slot(passed));
+    }
+    float* o = out->ptr<float>(y);
+#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
+    if (hasAvx2() && taps <= kAvx2MaxTaps) {
+      const float* rows[kAvx2MaxTaps];
+      for (int i = -r; i <= r; ++i) rows[i + r] = slot(reflectIndex(y + i, H));
+      weightedRowsAvx2(rows, kernel, taps, W, o);
+      continue;
+    }
+#endif
+    for (int x = 0; x < W; ++x) o[x] = 0;
+    for (int i = -r; i <= r; ++i) {
+      const float* p = slot(reflectIndex(y + i, H));
+      const float w = kernel[i + r];
+      for (int x = 0; x < W; ++x) o[x] += w * p[x];
+    }
+  }
 }
 
 }  // namespace

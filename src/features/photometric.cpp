@@ -185,6 +185,96 @@ bool hasAvx2Fma() {
       (__builtin_cpu_init(), __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma"));
   return yes;
 }
+
+// The coarse rungs' row (the current or the mean gradient, no mask) in AVX2 single precision: the gradient
+// with derivativeF's taps, then the fourteen moments in eight float lanes per row, summed in double across
+// the rows (as the finest rung's pass sums its five). A lane holds about w / 8 terms, so a row's sum is
+// within (w / 8 + 8) 2^-24 of the sum of its terms' magnitudes: 4e-6 at w = 500, far below what the frame's
+// noise moves J^T e by. The double loop spent 37 % of a level-1 iteration here, in four lanes. Three loops
+// over the row (the gradient, J^T J's sums, J^T e's), so that each one's sums and constants stay in
+// registers; gx, gy hold the row's gradient between them (x in xs_scale units: xf).
+struct FloatRowMoments {
+  float xx0 = 0, xx1 = 0, xx2 = 0, xy0 = 0, xy1 = 0, xy2 = 0, yy0 = 0, yy1 = 0, yy2 = 0;
+  float ex0 = 0, ex1 = 0, ey0 = 0, ey1 = 0, ee = 0;
+};
+// The derivative's taps with the pixel scale and the mean's half folded in: k[0..2] for 1, 2, 3 pixels.
+struct GradientTaps {
+  float k[3];
+  explicit GradientTaps(float scale) {
+    const float t[3] = {2047.0f, 913.0f, 112.0f};
+    for (int i = 0; i < 3; ++i) k[i] = scale * t[i] * (1.0f / 8418.0f);
+  }
+  float at(const float* p, std::ptrdiff_t s) const {
+    return k[0] * (p[s] - p[-s]) + k[1] * (p[2 * s] - p[-2 * s]) + k[2] * (p[3 * s] - p[-3 * s]);
+  }
+};
+__attribute__((target("avx2,fma"))) inline __m256 derivativeAvx2(const float* p, std::ptrdiff_t s,
+                                                                 const __m256* k) {
+  const __m256 d1 = _mm256_sub_ps(_mm256_loadu_ps(p + s), _mm256_loadu_ps(p - s));
+  const __m256 d2 = _mm256_sub_ps(_mm256_loadu_ps(p + 2 * s), _mm256_loadu_ps(p - 2 * s));
+  const __m256 d3 = _mm256_sub_ps(_mm256_loadu_ps(p + 3 * s), _mm256_loadu_ps(p - 3 * s));
+  return _mm256_fmadd_ps(k[0], d1, _mm256_fmadd_ps(k[1], d2, _mm256_mul_ps(k[2], d3)));
+}
+__attribute__((target("avx2,fma"))) void rowMomentsGradientAvx2(const float* c, const float* ref,
+                                                                const float* dgx, const float* dgy,
+                                                                const float* xf, int w, std::ptrdiff_t stride,
+                                                                float px, float py, bool mean, float* gx,
+                                                                float* gy, FloatRowMoments* out) {
+  const float share = mean ? 0.5f : 1.0f;  // of the current gradient; the desired one's is 1 - share
+  const GradientTaps tx(share * px), ty(share * py);
+  const __m256 kx[3] = {_mm256_set1_ps(tx.k[0]), _mm256_set1_ps(tx.k[1]), _mm256_set1_ps(tx.k[2])};
+  const __m256 ky[3] = {_mm256_set1_ps(ty.k[0]), _mm256_set1_ps(ty.k[1]), _mm256_set1_ps(ty.k[2])};
+  const int wv = w & ~7;
+  if (mean) {
+    const __m256 half = _mm256_set1_ps(0.5f);
+    for (int j = 0; j < wv; j += 8) {
+      _mm256_storeu_ps(gx + j, _mm256_fmadd_ps(half, _mm256_loadu_ps(dgx + j), derivativeAvx2(c + j, 1, kx)));
+      _mm256_storeu_ps(gy + j,
+                       _mm256_fmadd_ps(half, _mm256_loadu_ps(dgy + j), derivativeAvx2(c + j, stride, ky)));
+    }
+  } else {
+    for (int j = 0; j < wv; j += 8) {
+      _mm256_storeu_ps(gx + j, derivativeAvx2(c + j, 1, kx));
+      _mm256_storeu_ps(gy + j, derivativeAvx2(c + j, stride, ky));
+    }
+  }
+  for (int j = wv; j < w; ++j) {  // the row's last w % 8 pixels
+    gx[j] = tx.at(c + j, 1) + (mean ? 0.5f * dgx[j] : 0.0f);
+    gy[j] = ty.at(c + j, stride) + (mean ? 0.5f * dgy[j] : 0.0f);
+  }
+  __m256 xx0 = _mm256_setzero_ps(), xx1 = xx0, xx2 = xx0, xy0 = xx0, xy1 = xx0, xy2 = xx0, yy0 = xx0,
+         yy1 = xx0, yy2 = xx0;
+  for (int j = 0; j < wv; j += 8) {
+    const __m256 a = _mm256_loadu_ps(gx + j), b = _mm256_loadu_ps(gy + j);
+    const __m256 x = _mm256_loadu_ps(xf + j), x2 = _mm256_mul_ps(x, x);
+    const __m256 xx = _mm256_mul_ps(a, a), xy = _mm256_mul_ps(a, b), yy = _mm256_mul_ps(b, b);
+    xx0 = _mm256_add_ps(xx0, xx), xx1 = _mm256_fmadd_ps(xx, x, xx1), xx2 = _mm256_fmadd_ps(xx, x2, xx2);
+    xy0 = _mm256_add_ps(xy0, xy), xy1 = _mm256_fmadd_ps(xy, x, xy1), xy2 = _mm256_fmadd_ps(xy, x2, xy2);
+    yy0 = _mm256_add_ps(yy0, yy), yy1 = _mm256_fmadd_ps(yy, x, yy1), yy2 = _mm256_fmadd_ps(yy, x2, yy2);
+  }
+  __m256 ex0 = _mm256_setzero_ps(), ex1 = ex0, ey0 = ex0, ey1 = ex0, ee = ex0;
+  for (int j = 0; j < wv; j += 8) {
+    const __m256 e = _mm256_sub_ps(_mm256_loadu_ps(c + j), _mm256_loadu_ps(ref + j));
+    const __m256 x = _mm256_loadu_ps(xf + j);
+    const __m256 a = _mm256_mul_ps(_mm256_loadu_ps(gx + j), e), b = _mm256_mul_ps(_mm256_loadu_ps(gy + j), e);
+    ex0 = _mm256_add_ps(ex0, a), ex1 = _mm256_fmadd_ps(a, x, ex1);
+    ey0 = _mm256_add_ps(ey0, b), ey1 = _mm256_fmadd_ps(b, x, ey1);
+    ee = _mm256_fmadd_ps(e, e, ee);
+  }
+  FloatRowMoments& r = *out;
+  r.xx0 = horizontalSum(xx0), r.xx1 = horizontalSum(xx1), r.xx2 = horizontalSum(xx2);
+  r.xy0 = horizontalSum(xy0), r.xy1 = horizontalSum(xy1), r.xy2 = horizontalSum(xy2);
+  r.yy0 = horizontalSum(yy0), r.yy1 = horizontalSum(yy1), r.yy2 = horizontalSum(yy2);
+  r.ex0 = horizontalSum(ex0), r.ex1 = horizontalSum(ex1), r.ey0 = horizontalSum(ey0);
+  r.ey1 = horizontalSum(ey1), r.ee = horizontalSum(ee);
+  for (int j = wv; j < w; ++j) {
+    const float a = gx[j], b = gy[j], x = xf[j], e = c[j] - ref[j];
+    const float xx = a * a, xy = a * b, yy = b * b;
+    r.xx0 += xx, r.xx1 += xx * x, r.xx2 += xx * x * x, r.xy0 += xy, r.xy1 += xy * x, r.xy2 += xy * x * x;
+    r.yy0 += yy, r.yy1 += yy * x, r.yy2 += yy * x * x;
+    r.ex0 += a * e, r.ex1 += a * e * x, r.ey0 += b * e, r.ey1 += b * e * x, r.ee += e * e;
+  }
+}
 #endif
 void rowMoments16(const unsigned char* c, const std::uint16_t* ref, const std::int16_t* gx,
                   const std::int16_t* gy, const float* xf, int w, float* out) {
@@ -336,6 +426,8 @@ PhotometricReference::PhotometricReference(const cv::Mat& desired, const CameraM
   xs_f_.resize(region_.width);
   row_gx_.resize(region_.width);
   row_gy_.resize(region_.width);
+  row_gx_f_.resize(region_.width);
+  row_gy_f_.resize(region_.width);
   for (int j = 0; j < region_.width; ++j) xs_f_[j] = static_cast<float>(xs_[j] / xs_scale_);
   for (int i = 0; i < region_.height; ++i) ys_[i] = (region_.y + i - camera_.v0) / camera_.py;
 
@@ -434,7 +526,7 @@ void PhotometricReference::sixteenBitBound(const cv::Mat& current, Eigen::Matrix
   *squared_error = dee + gamma * (2 * ee + dee);
 }
 
-// The smoothing of both images: a CV_32F image into *out (not in place), *tmp the row pass.
+// The smoothing of both images: a CV_32F or CV_8U image into a CV_32F *out (not in place), *tmp the row pass.
 void PhotometricReference::smooth(const cv::Mat& image, cv::Mat* tmp, cv::Mat* out) const {
   separableSmooth(image, blur_kernel_.data(), static_cast<int>(blur_kernel_.size()), tmp, out);
 }
@@ -444,12 +536,7 @@ const cv::Mat& PhotometricReference::prepare(const cv::Mat& current) const {
   if (current.size() != desired_.size())
     throw Error("photometric feature: the current image's size differs from the desired image's");
   if (options_.smoothing_sigma > 0) {
-    if (current.depth() == CV_32F) {
-      smooth(current, &blur_rows_, &smoothed_);
-    } else {
-      current.convertTo(as_float_, CV_32F);
-      smooth(as_float_, &blur_rows_, &smoothed_);
-    }
+    smooth(current, &blur_rows_, &smoothed_);  // an 8-bit frame is widened in the row pass
     return smoothed_;
   }
   if (options_.gradient != GradientSource::kDesired && current.depth() != CV_32F) {
@@ -546,6 +633,19 @@ void PhotometricReference::accumulateParallelGeneric(const cv::Mat& cur,
     RowMoments r;
     const float px = static_cast<float>(camera_.px), py = static_cast<float>(camera_.py);
     if (!mk) {
+#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
+      if (src != GradientSource::kDesired && hasAvx2Fma()) {
+        FloatRowMoments f;
+        rowMomentsGradientAvx2(c, ref, dgx, dgy, xs_f_.data(), w, stride, px, py,
+                               src == GradientSource::kMean, row_gx_f_.data(), row_gy_f_.data(), &f);
+        const double s = xs_scale_, s2 = s * s;
+        r.xx0 = f.xx0, r.xx1 = f.xx1 * s, r.xx2 = f.xx2 * s2, r.xy0 = f.xy0, r.xy1 = f.xy1 * s;
+        r.xy2 = f.xy2 * s2, r.yy0 = f.yy0, r.yy1 = f.yy1 * s, r.yy2 = f.yy2 * s2;
+        r.ex0 = f.ex0, r.ex1 = f.ex1 * s, r.ey0 = f.ey0, r.ey1 = f.ey1 * s, r.ee = f.ee, r.n = w;
+        m.addRow(r, ys_[i], true);
+        continue;
+      }
+#endif
       rowMomentsWithGradient(c, ref, dgx, dgy, xs_.data(), w, stride, px, py, src, row_gx_.data(),
                              row_gy_.data(), &r);
       m.addRow(r, ys_[i], true);

@@ -213,6 +213,26 @@ TEST(Defocus, SeparableSmoothIsTheTapOrderSumBitForBit) {
   }
 }
 
+// An 8-bit image is smoothed as its float conversion, bit for bit (its row pass widens the bytes as it reads
+// them, in the AVX2 and the generic passes), at the same widths and kernels.
+TEST(Defocus, SeparableSmoothOfBytesIsTheSmoothingOfTheirFloatConversionBitForBit) {
+  for (int taps : {3, 9, 13, 67}) {
+    std::vector<float> k(static_cast<std::size_t>(taps));
+    for (int i = 0; i < taps; ++i)
+      k[static_cast<std::size_t>(i)] = 1.0f / static_cast<float>(taps) + 1e-3f * i;
+    for (int w : {7, 40, 203}) {
+      cv::Mat bytes, as_float, tmp, out, ref;
+      blur(sharpTexture(w, 37, 9), 0.8).convertTo(bytes, CV_8U);
+      bytes.convertTo(as_float, CV_32F);
+      separableSmooth(as_float, k.data(), taps, &tmp, &ref);
+      separableSmooth(bytes, k.data(), taps, &tmp, &out);
+      ASSERT_EQ(out.type(), CV_32FC1);
+      EXPECT_GT(cv::norm(ref, cv::NORM_INF), 10.0);  // the image is not blank
+      EXPECT_EQ(cv::norm(out, ref, cv::NORM_INF), 0.0) << taps << " taps, width " << w;
+    }
+  }
+}
+
 TEST(Defocus, SmoothingAndBinningHelpers) {
   const cv::Mat img = blur(sharpTexture(203, 150, 4), 0.8);
   cv::Mat tmp, out, ref;

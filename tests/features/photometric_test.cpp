@@ -201,24 +201,40 @@ TEST(PhotometricFeature, ParallelRowsPredictTheImageChangeOfASampleMotion) {
 // The parallel pass with the current or the mean gradient runs a vectorized row without a mask and the
 // per-pixel loop with one: with a mask that keeps every pixel both give the same normal equations, to
 // the reordering of double sums.
-TEST(PhotometricFeature, UnmaskedVectorizedRowsEqualThePerPixelLoopForEveryGradientSource) {
-  const cv::Mat desired = texture(203, 151, 11), current = texture(203, 151, 12);
-  const CameraModel cam = cameraFor(desired, kParallel, 8.97e6, 8.9e6, 101.2, 74.6);
-  const DepthPlane plane{1e-3, 0.08, -0.03};
-  for (GradientSource src : {GradientSource::kCurrent, GradientSource::kMean, GradientSource::kDesired}) {
-    PhotometricOptions plain;
-    plain.gradient = src;
-    plain.smoothing_sigma = 1.0;
-    PhotometricOptions masked = plain;
-    masked.mask = cv::Mat(desired.size(), CV_8UC1, cv::Scalar(255));
-    PhotometricNormalEquations a, b;
-    PhotometricReference(desired, cam, plane, plain).accumulate(current, &a);
-    PhotometricReference(desired, cam, plane, masked).accumulate(current, &b);
-    SCOPED_TRACE(static_cast<int>(src));
-    EXPECT_EQ(a.count, b.count);
-    EXPECT_LE((a.JtJ - b.JtJ).norm(), 1e-12 * b.JtJ.norm());
-    EXPECT_LE((a.Jte - b.Jte).norm(), 1e-12 * b.Jte.norm());
-    EXPECT_NEAR(a.squared_error, b.squared_error, 1e-12 * b.squared_error);
+// The unmasked rows against the masked per-pixel loop in double (a mask of ones takes that loop). The
+// desired gradient's rows sum in double: equal to 1e-12. The current and mean gradients' rows (the coarse
+// rungs) sum each row in eight float lanes (AVX2): a lane's sum of about w / 8 terms is within
+// (w / 8 + 8) 2^-24 of the sum of their magnitudes, 8e-7 at this width and 4e-6 at a level-1 servo frame's
+// 492 columns. Desired and current differ (other seeds), so J^T e is far from zero and 1e-5 of each norm
+// holds that bound with margin; a lost tap, pixel or term moves them by 1e-3 or more. Widths of 183 and
+// 492 columns leave a tail of 7 and 4 pixels after the vectors.
+TEST(PhotometricFeature, UnmaskedRowsMatchThePerPixelLoopDoubleToTheDigitFloatWithinTheirBound) {
+  for (int cols : {203, 512}) {
+    const int rows = cols * 3 / 4;
+    const cv::Mat desired = texture(cols, rows, 11), current = texture(cols, rows, 12);
+    const CameraModel cam = cameraFor(desired, kParallel, 8.97e6, 8.9e6, 0.5 * cols, 0.49 * rows);
+    const DepthPlane plane{1e-3, 0.08, -0.03};
+    for (GradientSource src : {GradientSource::kCurrent, GradientSource::kMean, GradientSource::kDesired}) {
+      PhotometricOptions plain;
+      plain.gradient = src;
+      plain.smoothing_sigma = 1.0;
+      PhotometricOptions masked = plain;
+      masked.mask = cv::Mat(desired.size(), CV_8UC1, cv::Scalar(255));
+      PhotometricNormalEquations a, b;
+      PhotometricReference(desired, cam, plane, plain).accumulate(current, &a);
+      PhotometricReference(desired, cam, plane, masked).accumulate(current, &b);
+      SCOPED_TRACE(std::to_string(cols) + " columns, gradient source " +
+                   std::to_string(static_cast<int>(src)));
+      const double tol = src == GradientSource::kDesired ? 1e-12 : 1e-5;
+      const double dJtJ = (a.JtJ - b.JtJ).norm() / b.JtJ.norm(), dJte = (a.Jte - b.Jte).norm() / b.Jte.norm();
+      const double dee = std::abs(a.squared_error - b.squared_error) / b.squared_error;
+      std::printf("%d columns, source %d: |dJtJ| %.2e, |dJte| %.2e, |dee| %.2e (relative; bound %.0e)\n",
+                  cols, static_cast<int>(src), dJtJ, dJte, dee, tol);
+      EXPECT_EQ(a.count, b.count);
+      EXPECT_LE(dJtJ, tol);
+      EXPECT_LE(dJte, tol);
+      EXPECT_LE(dee, tol);
+    }
   }
 }
 

@@ -55,8 +55,10 @@ DefocusMeasures measureDefocus(const cv::Mat& image, const cv::Rect& roi = cv::R
 // Rows and columns that do not fill a block are dropped.
 void binImage(const cv::Mat& image, int levels, cv::Mat* out);
 
-// Separable Gaussian smoothing of a CV_32F image (reflected borders) into *out, using *tmp as the
-// intermediate; both buffers are reused, so repeated calls on same-size images do not allocate.
+// Separable Gaussian smoothing of a CV_32F or CV_8U image (reflected borders) into a CV_32F *out, using *tmp
+// for the row pass's latest rows (as many as the kernel has taps); both buffers are reused, so repeated
+// calls on same-size images do not allocate. An 8-bit image gives the float result of its float conversion,
+// bit for bit, without the copy.
 void gaussianSmooth(const cv::Mat& image, double sigma, cv::Mat* tmp, cv::Mat* out);
 // The same pass with the kernel given: `taps` (odd) weights centred on the pixel, e.g.
 // cv::getGaussianKernel's (the photometric feature's smoothing, equal to cv::GaussianBlur's without its

@@ -152,6 +152,7 @@ class PhotometricReference {
   std::vector<double> gx16_step_, gy16_step_;
   // One row's gradient of the generic pass (current or mean), in double as the moments take it.
   mutable std::vector<double> row_gx_, row_gy_;
+  mutable std::vector<float> row_gx_f_, row_gy_f_;  // the same, for the single-precision rows
 };
 
 // ViSP's 7-tap derivative filter (vpImageFilter::derivativeFilterX/Y), grey levels per pixel, in double
