@@ -116,8 +116,10 @@ build_asan() {
 }
 build_tsan() {
   configure build-tsan c++ "-fsanitize=thread" -DSEMVS_BUILD_APPS=OFF
+  # The concurrency programs link only the modules they use (tests/CMakeLists.txt, SEMVS_LEAN_TEST_*): the
+  # whole library is not built here.
   # shellcheck disable=SC2046
-  cmake --build build-tsan -j "$jobs" --target semvs $(concurrency_targets)
+  cmake --build build-tsan -j "$jobs" --target $(concurrency_targets)
 }
 build_fuzz() {
   configure build-fuzz clang++ "-fsanitize=fuzzer-no-link,address,undefined -fno-sanitize-recover=all" \
@@ -220,7 +222,7 @@ if [ -n "$sanitize_list" ]; then
   elif [ "$sanitize_list" = thread ]; then
     configure "$dir" c++ "$flags" -DSEMVS_BUILD_APPS=OFF
     # shellcheck disable=SC2046
-    cmake --build "$dir" -j "$jobs" --target semvs $(concurrency_targets)
+    cmake --build "$dir" -j "$jobs" --target $(concurrency_targets)
     ctest_args=(-R Concurrency)
   else
     configure "$dir" c++ "$flags"

@@ -1,23 +1,36 @@
 find_package(GTest REQUIRED)
 include(GoogleTest)
 
-# Shared helpers for tests (tolerances, temporary directories, numeric differentiation).
-file(GLOB SEMVS_TEST_SUPPORT CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/support/*.cpp)
-add_library(semvs_test_support STATIC ${SEMVS_TEST_SUPPORT} ${CMAKE_CURRENT_SOURCE_DIR}/support/test_support.hpp)
-target_include_directories(semvs_test_support PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/support)
-target_link_libraries(semvs_test_support PUBLIC semvs::semvs semvs_sim_internals GTest::gtest)
-# One precompiled header (the library's heavy headers and gtest) for every test program: they reuse it.
-semvs_target_defaults(semvs_test_support HEADERS <gtest/gtest.h>)
-target_compile_definitions(semvs_test_support PUBLIC
+# The helpers every test program uses (numeric differentiation, scratch directories, files, running the
+# tools), with only core under them, and the precompiled header (the library's heavy headers and gtest) that
+# every test program reuses.
+add_library(semvs_test_base STATIC ${CMAKE_CURRENT_SOURCE_DIR}/support/test_support.cpp
+                                   ${CMAKE_CURRENT_SOURCE_DIR}/support/test_support.hpp)
+target_include_directories(semvs_test_base PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/support)
+target_link_libraries(semvs_test_base PUBLIC semvs::core GTest::gtest)
+semvs_target_defaults(semvs_test_base HEADERS <gtest/gtest.h>)
+target_compile_definitions(semvs_test_base PUBLIC
   SEMVS_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
   SEMVS_BINARY_DIR="${PROJECT_BINARY_DIR}"
   SEMVS_TEST_DATA_DIR="${PROJECT_SOURCE_DIR}/data"
   SEMVS_APPS_DIR="${PROJECT_BINARY_DIR}/apps")
 # The test programs' own code at -O1 in a Release build (the library they test stays at -O3): their time is
 # spent in the library and the simulator, and -O1 takes a quarter off each program's compile (about 12 s ->
-# 9 s of CPU for scene_test, docs/fuzzing.md "Build time"). PUBLIC, so the programs that reuse the support's
+# 9 s of CPU for scene_test, docs/fuzzing.md "Build time"). PUBLIC, so the programs that reuse the
 # precompiled header have the same flags.
-target_compile_options(semvs_test_support PUBLIC $<$<CONFIG:Release>:-O1>)
+target_compile_options(semvs_test_base PUBLIC $<$<CONFIG:Release>:-O1>)
+
+# The other helpers (the tools' CLI tests, the texture bank, the model scenes), with every module under them.
+file(GLOB SEMVS_TEST_SUPPORT CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/support/*.cpp)
+list(REMOVE_ITEM SEMVS_TEST_SUPPORT ${CMAKE_CURRENT_SOURCE_DIR}/support/test_support.cpp)
+add_library(semvs_test_support STATIC ${SEMVS_TEST_SUPPORT})
+target_link_libraries(semvs_test_support PUBLIC semvs_test_base semvs::semvs semvs_sim_internals)
+semvs_target_defaults(semvs_test_support PCH_FROM semvs_test_base)
+
+# Test programs that link only the modules they name (SEMVS_LEAN_TEST_<program>) instead of every one: the ThreadSanitizer pass of
+# scripts/test.sh builds these alone, and with them only the modules they need (not calibration or
+# tracking, about 40 % of the library's code).
+set(SEMVS_LEAN_TEST_concurrency_regression_test semvs::control semvs::autofocus semvs::sim semvs::devices semvs::io)
 
 # One executable per test file. The file name sets the ctest label:
 #   *_test.cpp            -> unit
@@ -40,8 +53,12 @@ foreach(test_file ${SEMVS_TEST_FILES})
     set(cost 1000)
   endif()
   add_executable(${test_name} ${test_file})
-  semvs_target_defaults(${test_name} PCH_FROM semvs_test_support)
-  target_link_libraries(${test_name} PRIVATE semvs_test_support GTest::gtest_main)
+  semvs_target_defaults(${test_name} PCH_FROM semvs_test_base)
+  if(DEFINED SEMVS_LEAN_TEST_${test_name})
+    target_link_libraries(${test_name} PRIVATE semvs_test_base ${SEMVS_LEAN_TEST_${test_name}} GTest::gtest_main)
+  else()
+    target_link_libraries(${test_name} PRIVATE semvs_test_support GTest::gtest_main)
+  endif()
   # gtest_discover_tests takes one value per property, so the module goes into the test names instead of a
   # second label: `ctest -R '^calibration\.'` runs one module, `ctest -L regression` one kind.
   gtest_discover_tests(${test_name}
