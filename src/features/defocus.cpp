@@ -7,7 +7,7 @@
 #include <cstdint>
 #include <limits>
 #include <string>
-#include <type_traits>
+#include <vector>
 
 #if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
 #include <immintrin.h>
@@ -314,6 +314,22 @@ int reflectIndex(int i, int n) {
   return i;
 }
 
+// Kernels up to this many taps keep their row pointers on the stack (gaussianSmooth's sigma <= 10 px needs
+// 61; a wider one, which only a PhotometricOptions::smoothing_sigma over 15 px asks for, allocates them).
+constexpr int kMaxTaps = 127;
+// Row pointers for a kernel's taps, on the stack up to kMaxTaps.
+class TapRows {
+ public:
+  explicit TapRows(int taps) {
+    if (taps > kMaxTaps) heap_.resize(static_cast<std::size_t>(taps));
+  }
+  const float** data() { return heap_.empty() ? stack_ : heap_.data(); }
+
+ private:
+  const float* stack_[kMaxTaps];
+  std::vector<const float*> heap_;
+};
+
 #if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
 // Both smoothing passes in AVX2: o[x] = sum_i k[i] src[i][x] for x in [0, n), src[i] the tap's row (the
 // column pass) or the row shifted by the tap (the row pass). Eight pixels a vector, four vectors at once
@@ -349,72 +365,90 @@ __attribute__((target("avx2"))) void weightedRowsAvx2(const float* const* src, c
     o[x] = a;
   }
 }
-// The row pass straight from an 8-bit row: each byte widened to float as it is loaded, which is exact, so
-// the sums are those of the float pass on the converted image, without writing and reading that copy.
-__attribute__((target("avx2"))) inline __m256 loadBytesAsFloats(const unsigned char* q) {
-  return _mm256_cvtepi32_ps(_mm256_cvtepu8_epi32(_mm_loadl_epi64(reinterpret_cast<const __m128i*>(q))));
+// A symmetric kernel (every Gaussian's) in pairs: o[x] = k[r] src[r][x] + sum_{i = 1..r} k[r - i]
+// (src[r - i][x] + src[r + i][x]), summed in that order: r + 1 multiplies instead of 2r + 1.
+__attribute__((target("avx2"))) inline __m256 tapPair(const float* const* src, int r, int i, int x) {
+  return _mm256_add_ps(_mm256_loadu_ps(src[r - i] + x), _mm256_loadu_ps(src[r + i] + x));
 }
-__attribute__((target("avx2"))) void weightedBytesAvx2(const unsigned char* p, const float* k, int taps,
-                                                       int n, float* o) {
+__attribute__((target("avx2"))) void symmetricRowsAvx2(const float* const* src, const float* k, int r, int n,
+                                                       float* o) {
+  const __m256 wc = _mm256_set1_ps(k[r]);
   int x = 0;
   for (; x + 32 <= n; x += 32) {
-    __m256 a0 = _mm256_setzero_ps(), a1 = a0, a2 = a0, a3 = a0;
-    for (int i = 0; i < taps; ++i) {
-      const __m256 w = _mm256_set1_ps(k[i]);
-      const unsigned char* q = p + i + x;
-      a0 = _mm256_add_ps(a0, _mm256_mul_ps(w, loadBytesAsFloats(q)));
-      a1 = _mm256_add_ps(a1, _mm256_mul_ps(w, loadBytesAsFloats(q + 8)));
-      a2 = _mm256_add_ps(a2, _mm256_mul_ps(w, loadBytesAsFloats(q + 16)));
-      a3 = _mm256_add_ps(a3, _mm256_mul_ps(w, loadBytesAsFloats(q + 24)));
+    const float* c = src[r] + x;
+    __m256 a0 = _mm256_mul_ps(wc, _mm256_loadu_ps(c)), a1 = _mm256_mul_ps(wc, _mm256_loadu_ps(c + 8));
+    __m256 a2 = _mm256_mul_ps(wc, _mm256_loadu_ps(c + 16)), a3 = _mm256_mul_ps(wc, _mm256_loadu_ps(c + 24));
+    for (int i = 1; i <= r; ++i) {
+      const __m256 w = _mm256_set1_ps(k[r - i]);
+      a0 = _mm256_add_ps(a0, _mm256_mul_ps(w, tapPair(src, r, i, x)));
+      a1 = _mm256_add_ps(a1, _mm256_mul_ps(w, tapPair(src, r, i, x + 8)));
+      a2 = _mm256_add_ps(a2, _mm256_mul_ps(w, tapPair(src, r, i, x + 16)));
+      a3 = _mm256_add_ps(a3, _mm256_mul_ps(w, tapPair(src, r, i, x + 24)));
     }
     _mm256_storeu_ps(o + x, a0), _mm256_storeu_ps(o + x + 8, a1);
     _mm256_storeu_ps(o + x + 16, a2), _mm256_storeu_ps(o + x + 24, a3);
   }
   for (; x + 8 <= n; x += 8) {
-    __m256 acc = _mm256_setzero_ps();
-    for (int i = 0; i < taps; ++i)
-      acc = _mm256_add_ps(acc, _mm256_mul_ps(_mm256_set1_ps(k[i]), loadBytesAsFloats(p + i + x)));
+    __m256 acc = _mm256_mul_ps(wc, _mm256_loadu_ps(src[r] + x));
+    for (int i = 1; i <= r; ++i)
+      acc = _mm256_add_ps(acc, _mm256_mul_ps(_mm256_set1_ps(k[r - i]), tapPair(src, r, i, x)));
     _mm256_storeu_ps(o + x, acc);
   }
   for (; x < n; ++x) {
-    float a = 0;
-    for (int i = 0; i < taps; ++i) a += k[i] * static_cast<float>(p[i + x]);
+    float a = k[r] * src[r][x];
+    for (int i = 1; i <= r; ++i) a += k[r - i] * (src[r - i][x] + src[r + i][x]);
     o[x] = a;
   }
 }
 #endif
 
-// The row pass of one row: taps outside, pixels inside, so the inner loop runs along contiguous memory. A
-// float or an 8-bit row (widened exactly as it is read).
-template <class T>
-void smoothOneRow(const T* p, int W, const float* k, int r, float* o) {
-  auto at = [&](int x) { return static_cast<float>(p[x]); };
+// One output row from its 2r + 1 source rows (src[i]: the row shifted by tap i for the row pass, the tap's
+// row for the column pass), x in [0, n): in AVX2 where the CPU has it, else the same sums in the same order
+// (taps outside, pixels inside, so the inner loop runs along contiguous memory).
+void weightedRows(const float* const* src, const float* k, int r, bool symmetric, int n, float* o) {
 #if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
-  if (hasAvx2() && 2 * r + 1 <= kAvx2MaxTaps) {  // the interior, x in [r, W - r): tap i reads p[x - r + i]
-    if constexpr (std::is_same_v<T, float>) {
-      const float* shifted[kAvx2MaxTaps];
-      for (int i = 0; i <= 2 * r; ++i) shifted[i] = p + i;
-      weightedRowsAvx2(shifted, k, 2 * r + 1, W - 2 * r, o + r);
-    } else {
-      weightedBytesAvx2(p, k, 2 * r + 1, W - 2 * r, o + r);
-    }
-  } else
-#endif
-  {
-    for (int x = 0; x < W; ++x) o[x] = 0;
-    for (int i = -r; i <= r; ++i) {
-      const float w = k[i + r];
-      for (int x = r; x < W - r; ++x) o[x] += w * at(x + i);
-    }
+  if (hasAvx2() && 2 * r + 1 <= kAvx2MaxTaps) {
+    if (symmetric) return symmetricRowsAvx2(src, k, r, n, o);
+    return weightedRowsAvx2(src, k, 2 * r + 1, n, o);
   }
-  for (int x = 0; x < std::min(r, W); ++x) {
-    float a = 0, b = 0;
-    for (int i = -r; i <= r; ++i) {
-      a += k[i + r] * at(reflectIndex(x + i, W));
-      b += k[i + r] * at(reflectIndex(W - 1 - x + i, W));
+#endif
+  if (symmetric) {
+    for (int x = 0; x < n; ++x) o[x] = k[r] * src[r][x];
+    for (int i = 1; i <= r; ++i) {
+      const float w = k[r - i], *m = src[r - i], *p = src[r + i];
+      for (int x = 0; x < n; ++x) o[x] += w * (m[x] + p[x]);
     }
-    o[x] = a;
-    if (W - 1 - x >= r) o[W - 1 - x] = b;
+    return;
+  }
+  for (int x = 0; x < n; ++x) o[x] = 0;
+  for (int i = 0; i <= 2 * r; ++i) {
+    const float w = k[i], *p = src[i];
+    for (int x = 0; x < n; ++x) o[x] += w * p[x];
+  }
+}
+
+// The row pass of one float row: the interior through weightedRows, the r columns at each end reflected,
+// in the same order of sums.
+void smoothOneRow(const float* p, int W, const float* k, int r, bool symmetric, float* o) {
+  if (W > 2 * r) {
+    TapRows shifted(2 * r + 1);
+    for (int i = 0; i <= 2 * r; ++i) shifted.data()[i] = p + i;
+    weightedRows(shifted.data(), k, r, symmetric, W - 2 * r, o + r);
+  }
+  auto at = [&](int x) { return p[reflectIndex(x, W)]; };
+  auto edge = [&](int x) {
+    if (symmetric) {
+      float a = k[r] * p[x];
+      for (int i = 1; i <= r; ++i) a += k[r - i] * (at(x - i) + at(x + i));
+      return a;
+    }
+    float a = 0;
+    for (int i = -r; i <= r; ++i) a += k[i + r] * at(x + i);
+    return a;
+  };
+  for (int x = 0; x < std::min(r, W); ++x) {
+    o[x] = edge(x);
+    if (W - 1 - x >= r) o[W - 1 - x] = edge(W - 1 - x);
   }
 }
 
@@ -422,7 +456,9 @@ void smoothOneRow(const T* p, int W, const float* k, int r, float* o) {
 // row i in slot i % taps), each image row passed once, just before the first output row that needs it: the
 // column pass then reads rows that are still in cache instead of a whole intermediate image from memory
 // (the servo's level-1 smoothing wrote and read 0.8 MB a frame for it). Output row y needs rows y - r .. y +
-// r reflected, which all lie within [max(0, y - r), min(H - 1, y + r)]: the ring's last `taps` rows.
+// r reflected, which all lie within [max(0, y - r), min(H - 1, y + r)]: the ring's last `taps` rows. One
+// more row holds an 8-bit row widened to float (exact) for its row pass. A symmetric kernel is summed in
+// pairs (symmetricRowsAvx2).
 void smoothWithKernel(const char* who, const cv::Mat& image, const float* kernel, int taps, cv::Mat* tmp,
                       cv::Mat* out) {
   if (!tmp || !out || image.empty() || (image.type() != CV_32FC1 && image.type() != CV_8UC1))
@@ -431,35 +467,30 @@ void smoothWithKernel(const char* who, const cv::Mat& image, const float* kernel
     throw Error(std::string(who) + ": expected an odd number of taps");
   if (out->data == image.data || tmp->data == image.data) throw Error(std::string(who) + ": not in place");
   const int W = image.cols, H = image.rows, r = taps / 2;
+  bool symmetric = true;
+  for (int i = 0; i < r; ++i) symmetric = symmetric && kernel[i] == kernel[taps - 1 - i];
   // A ring at least as tall as the kernel is kept: a caller whose kernel varies (the template tracker's
   // blur) does not reallocate it each time the kernel shrinks.
-  if (tmp->type() != CV_32FC1 || tmp->cols != W || tmp->rows < taps) tmp->create(taps, W, CV_32F);
+  if (tmp->type() != CV_32FC1 || tmp->cols != W || tmp->rows < taps + 1) tmp->create(taps + 1, W, CV_32F);
   out->create(H, W, CV_32F);
-  const bool bytes = image.depth() == CV_8U;
   auto slot = [&](int row) { return tmp->ptr<float>(row % taps); };
+  float* widened = tmp->ptr<float>(tmp->rows - 1);
+  TapRows rows(taps);
   int passed = 0;  // image rows through the row pass
   for (int y = 0; y < H; ++y) {
     for (; passed <= std::min(H - 1, y + r); ++passed) {
-      if (bytes)
-        smoothOneRow(image.ptr<unsigned char>(passed), W, kernel, r, slot(passed));
-      else
-        smoothOneRow(image.ptr<float>(passed), W, kernel, r, slot(passed));
+      const float* row = nullptr;
+      if (image.depth() == CV_8U) {
+        const unsigned char* b = image.ptr<unsigned char>(passed);
+        for (int x = 0; x < W; ++x) widened[x] = b[x];
+        row = widened;
+      } else {
+        row = image.ptr<float>(passed);
+      }
+      smoothOneRow(row, W, kernel, r, symmetric, slot(passed));
     }
-    float* o = out->ptr<float>(y);
-#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
-    if (hasAvx2() && taps <= kAvx2MaxTaps) {
-      const float* rows[kAvx2MaxTaps];
-      for (int i = -r; i <= r; ++i) rows[i + r] = slot(reflectIndex(y + i, H));
-      weightedRowsAvx2(rows, kernel, taps, W, o);
-      continue;
-    }
-#endif
-    for (int x = 0; x < W; ++x) o[x] = 0;
-    for (int i = -r; i <= r; ++i) {
-      const float* p = slot(reflectIndex(y + i, H));
-      const float w = kernel[i + r];
-      for (int x = 0; x < W; ++x) o[x] += w * p[x];
-    }
+    for (int i = -r; i <= r; ++i) rows.data()[i + r] = slot(reflectIndex(y + i, H));
+    weightedRows(rows.data(), kernel, r, symmetric, W, out->ptr<float>(y));
   }
 }
 

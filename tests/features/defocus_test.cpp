@@ -213,13 +213,51 @@ TEST(Defocus, SeparableSmoothIsTheTapOrderSumBitForBit) {
   }
 }
 
+// A symmetric kernel (every Gaussian's) is summed in pairs, k[r] p[x] + sum_i k[r - i] (p[x - i] + p[x + i]),
+// rows then columns, borders reflected: the AVX2 passes and the generic ones give that sum bit for bit, and
+// it is the tap-order sum within float rounding. Widths and kernels as above (67 taps: the generic passes).
+TEST(Defocus, SeparableSmoothOfASymmetricKernelIsThePairedSumBitForBit) {
+  auto reflect = [](int i, int n) {
+    while (i < 0 || i >= n) i = i < 0 ? -i - 1 : 2 * n - i - 1;
+    return i;
+  };
+  for (int taps : {3, 9, 13, 67}) {
+    const cv::Mat g = cv::getGaussianKernel(taps, 0.2 * taps, CV_32F);
+    const std::vector<float> k(g.ptr<float>(), g.ptr<float>() + taps);
+    const int r = taps / 2;
+    for (int w : {7, 40, 203}) {
+      const cv::Mat img = blur(sharpTexture(w, 37, 9), 0.8);
+      cv::Mat rows(img.size(), CV_32F), paired(img.size(), CV_32F), tap_order, tmp, out;
+      auto pairedSum = [&](auto at, int x, int n) {
+        float a = k[static_cast<std::size_t>(r)] * at(x);
+        for (int i = 1; i <= r; ++i)
+          a += k[static_cast<std::size_t>(r - i)] * (at(reflect(x - i, n)) + at(reflect(x + i, n)));
+        return a;
+      };
+      for (int y = 0; y < img.rows; ++y)
+        for (int x = 0; x < img.cols; ++x)
+          rows.at<float>(y, x) = pairedSum([&](int c) { return img.at<float>(y, c); }, x, w);
+      for (int y = 0; y < img.rows; ++y)
+        for (int x = 0; x < img.cols; ++x)
+          paired.at<float>(y, x) = pairedSum([&](int c) { return rows.at<float>(c, x); }, y, img.rows);
+      cv::sepFilter2D(img, tap_order, CV_32F, g, g, cv::Point(-1, -1), 0, cv::BORDER_REFLECT);
+      separableSmooth(img, k.data(), taps, &tmp, &out);
+      EXPECT_EQ(cv::norm(out, paired, cv::NORM_INF), 0.0) << taps << " taps, width " << w;
+      EXPECT_LT(cv::norm(out, tap_order, cv::NORM_INF), 1e-3) << taps << " taps, width " << w;
+    }
+  }
+}
+
 // An 8-bit image is smoothed as its float conversion, bit for bit (its row pass widens the bytes as it reads
 // them, in the AVX2 and the generic passes), at the same widths and kernels.
 TEST(Defocus, SeparableSmoothOfBytesIsTheSmoothingOfTheirFloatConversionBitForBit) {
-  for (int taps : {3, 9, 13, 67}) {
+  for (int taps : {3, 9, 13, 67, -9}) {  // -9: a symmetric kernel of 9 taps
+    const bool symmetric = taps < 0;
+    taps = std::abs(taps);
     std::vector<float> k(static_cast<std::size_t>(taps));
     for (int i = 0; i < taps; ++i)
-      k[static_cast<std::size_t>(i)] = 1.0f / static_cast<float>(taps) + 1e-3f * i;
+      k[static_cast<std::size_t>(i)] =
+          1.0f / static_cast<float>(taps) + 1e-3f * (symmetric ? std::abs(i - taps / 2) : i);
     for (int w : {7, 40, 203}) {
       cv::Mat bytes, as_float, tmp, out, ref;
       blur(sharpTexture(w, 37, 9), 0.8).convertTo(bytes, CV_8U);
