@@ -7,7 +7,6 @@
 #include <cstdint>
 #include <limits>
 #include <string>
-#include <vector>
 
 #if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
 #include <immintrin.h>
@@ -314,22 +313,6 @@ int reflectIndex(int i, int n) {
   return i;
 }
 
-// Kernels up to this many taps keep their row pointers on the stack (gaussianSmooth's sigma <= 10 px needs
-// 61; a wider one, which only a PhotometricOptions::smoothing_sigma over 15 px asks for, allocates them).
-constexpr int kMaxTaps = 127;
-// Row pointers for a kernel's taps, on the stack up to kMaxTaps.
-class TapRows {
- public:
-  explicit TapRows(int taps) {
-    if (taps > kMaxTaps) heap_.resize(static_cast<std::size_t>(taps));
-  }
-  const float** data() { return heap_.empty() ? stack_ : heap_.data(); }
-
- private:
-  const float* stack_[kMaxTaps];
-  std::vector<const float*> heap_;
-};
-
 #if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
 // Both smoothing passes in AVX2: o[x] = sum_i k[i] src[i][x] for x in [0, n), src[i] the tap's row (the
 // column pass) or the row shifted by the tap (the row pass). Eight pixels a vector, four vectors at once
@@ -402,27 +385,32 @@ __attribute__((target("avx2"))) void symmetricRowsAvx2(const float* const* src, 
 }
 #endif
 
-// One output row from its 2r + 1 source rows (src[i]: the row shifted by tap i for the row pass, the tap's
-// row for the column pass), x in [0, n): in AVX2 where the CPU has it, else the same sums in the same order
-// (taps outside, pixels inside, so the inner loop runs along contiguous memory).
-void weightedRows(const float* const* src, const float* k, int r, bool symmetric, int n, float* o) {
+// One output row from its 2r + 1 source rows, rowOf(i) for tap i (the row shifted by the tap for the row
+// pass, the tap's row for the column pass), x in [0, n): in AVX2 where the CPU has it and the kernel fits
+// its pointer array, else the same sums in the same order (taps outside, pixels inside, so the inner loop
+// runs along contiguous memory). No pointer array for a wider kernel: nothing is allocated for any kernel.
+template <class RowOf>
+void weightedRows(RowOf rowOf, const float* k, int r, bool symmetric, int n, float* o) {
 #if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
   if (hasAvx2() && 2 * r + 1 <= kAvx2MaxTaps) {
+    const float* src[kAvx2MaxTaps];
+    for (int i = 0; i <= 2 * r; ++i) src[i] = rowOf(i);
     if (symmetric) return symmetricRowsAvx2(src, k, r, n, o);
     return weightedRowsAvx2(src, k, 2 * r + 1, n, o);
   }
 #endif
   if (symmetric) {
-    for (int x = 0; x < n; ++x) o[x] = k[r] * src[r][x];
+    const float* c = rowOf(r);
+    for (int x = 0; x < n; ++x) o[x] = k[r] * c[x];
     for (int i = 1; i <= r; ++i) {
-      const float w = k[r - i], *m = src[r - i], *p = src[r + i];
+      const float w = k[r - i], *m = rowOf(r - i), *p = rowOf(r + i);
       for (int x = 0; x < n; ++x) o[x] += w * (m[x] + p[x]);
     }
     return;
   }
   for (int x = 0; x < n; ++x) o[x] = 0;
   for (int i = 0; i <= 2 * r; ++i) {
-    const float w = k[i], *p = src[i];
+    const float w = k[i], *p = rowOf(i);
     for (int x = 0; x < n; ++x) o[x] += w * p[x];
   }
 }
@@ -430,11 +418,7 @@ void weightedRows(const float* const* src, const float* k, int r, bool symmetric
 // The row pass of one float row: the interior through weightedRows, the r columns at each end reflected,
 // in the same order of sums.
 void smoothOneRow(const float* p, int W, const float* k, int r, bool symmetric, float* o) {
-  if (W > 2 * r) {
-    TapRows shifted(2 * r + 1);
-    for (int i = 0; i <= 2 * r; ++i) shifted.data()[i] = p + i;
-    weightedRows(shifted.data(), k, r, symmetric, W - 2 * r, o + r);
-  }
+  if (W > 2 * r) weightedRows([p](int i) { return p + i; }, k, r, symmetric, W - 2 * r, o + r);
   auto at = [&](int x) { return p[reflectIndex(x, W)]; };
   auto edge = [&](int x) {
     if (symmetric) {
@@ -466,6 +450,7 @@ void smoothWithKernel(const char* who, const cv::Mat& image, const float* kernel
   if (!kernel || taps < 1 || taps % 2 == 0)
     throw Error(std::string(who) + ": expected an odd number of taps");
   if (out->data == image.data || tmp->data == image.data) throw Error(std::string(who) + ": not in place");
+  if (tmp == out) throw Error(std::string(who) + ": the intermediate and the output must be two buffers");
   const int W = image.cols, H = image.rows, r = taps / 2;
   bool symmetric = true;
   for (int i = 0; i < r; ++i) symmetric = symmetric && kernel[i] == kernel[taps - 1 - i];
@@ -475,7 +460,6 @@ void smoothWithKernel(const char* who, const cv::Mat& image, const float* kernel
   out->create(H, W, CV_32F);
   auto slot = [&](int row) { return tmp->ptr<float>(row % taps); };
   float* widened = tmp->ptr<float>(tmp->rows - 1);
-  TapRows rows(taps);
   int passed = 0;  // image rows through the row pass
   for (int y = 0; y < H; ++y) {
     for (; passed <= std::min(H - 1, y + r); ++passed) {
@@ -489,8 +473,8 @@ void smoothWithKernel(const char* who, const cv::Mat& image, const float* kernel
       }
       smoothOneRow(row, W, kernel, r, symmetric, slot(passed));
     }
-    for (int i = -r; i <= r; ++i) rows.data()[i + r] = slot(reflectIndex(y + i, H));
-    weightedRows(rows.data(), kernel, r, symmetric, W, out->ptr<float>(y));
+    weightedRows([&](int i) { return slot(reflectIndex(y + i - r, H)); }, kernel, r, symmetric, W,
+                 out->ptr<float>(y));
   }
 }
 

@@ -196,6 +196,9 @@ bool hasAvx2Fma() {
 struct FloatRowMoments {
   float xx0 = 0, xx1 = 0, xx2 = 0, xy0 = 0, xy1 = 0, xy2 = 0, yy0 = 0, yy1 = 0, yy2 = 0;
   float ex0 = 0, ex1 = 0, ey0 = 0, ey1 = 0, ee = 0;
+  bool finite() const {  // an inf or a NaN anywhere makes the sum inf or NaN
+    return std::isfinite(xx0 + xx1 + xx2 + xy0 + xy1 + xy2 + yy0 + yy1 + yy2 + ex0 + ex1 + ey0 + ey1 + ee);
+  }
 };
 // The derivative's taps with the pixel scale and the mean's half folded in: k[0..2] for 1, 2, 3 pixels.
 struct GradientTaps {
@@ -634,10 +637,13 @@ void PhotometricReference::accumulateParallelGeneric(const cv::Mat& cur,
     const float px = static_cast<float>(camera_.px), py = static_cast<float>(camera_.py);
     if (!mk) {
 #if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
-      if (src != GradientSource::kDesired && hasAvx2Fma()) {
-        FloatRowMoments f;
-        rowMomentsGradientAvx2(c, ref, dgx, dgy, xs_f_.data(), w, stride, px, py,
-                               src == GradientSource::kMean, row_gx_f_.data(), row_gy_f_.data(), &f);
+      FloatRowMoments f;
+      // A row whose float sums overflow (grey levels per metre squared beyond 3e38: pixel scales near
+      // 1e17 per metre, or huge float images) is summed again in double below.
+      if (src != GradientSource::kDesired && hasAvx2Fma() &&
+          (rowMomentsGradientAvx2(c, ref, dgx, dgy, xs_f_.data(), w, stride, px, py,
+                                  src == GradientSource::kMean, row_gx_f_.data(), row_gy_f_.data(), &f),
+           f.finite())) {
         const double s = xs_scale_, s2 = s * s;
         r.xx0 = f.xx0, r.xx1 = f.xx1 * s, r.xx2 = f.xx2 * s2, r.xy0 = f.xy0, r.xy1 = f.xy1 * s;
         r.xy2 = f.xy2 * s2, r.yy0 = f.yy0, r.yy1 = f.yy1 * s, r.yy2 = f.yy2 * s2;

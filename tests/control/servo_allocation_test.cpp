@@ -6,6 +6,8 @@
 #include "semvs/devices/sim/beam_from_settings.hpp"
 #include "semvs/devices/sim/simulation.hpp"
 #include "semvs/devices/stage_prediction.hpp"
+#include "semvs/features/defocus.hpp"
+#include "semvs/features/photometric.hpp"
 #include "semvs/features/sharpness.hpp"
 #include "semvs/io/scene.hpp"
 
@@ -190,6 +192,49 @@ TEST_F(ServoAllocation, StageLimitPredictionAllocatesNothing) {
   });
   EXPECT_EQ(allocations, 0);
   EXPECT_TRUE(inside);
+}
+
+// The smoothing keeps its buffers: a repeated call on a same-size image with the same kernel allocates
+// nothing, for kernels within the AVX2 passes' 64 taps and beyond them (129 and 255 taps, wider than the
+// image's height; before, a kernel over 127 taps allocated its row pointers on every row), 8-bit and float.
+TEST(SmoothingAllocation, ARepeatedSmoothingAllocatesNothingAtAnyKernelWidth) {
+  if (!SEMVS_COUNTING_ALLOCATIONS)
+    GTEST_SKIP() << "a sanitizer replaces the allocator: counted in the normal build";
+  cv::Mat bytes(50, 600, CV_8UC1), floats;
+  cv::randu(bytes, 0, 255);
+  bytes.convertTo(floats, CV_32F);
+  for (int taps : {9, 129, 255}) {
+    const std::vector<float> k(static_cast<std::size_t>(taps), 1.0f / static_cast<float>(taps));
+    for (const cv::Mat* image : {&bytes, &floats}) {
+      cv::Mat tmp, out;
+      separableSmooth(*image, k.data(), taps, &tmp, &out);  // sizes the buffers
+      EXPECT_EQ(allocationsOf([&] { separableSmooth(*image, k.data(), taps, &tmp, &out); }), 0)
+          << taps << " taps, " << (image == &bytes ? "8-bit" : "float");
+    }
+  }
+}
+
+// The photometric feature's coarse-rung pass (mean gradient, smoothing) allocates nothing after its first
+// frame, at the servo's smoothing and at a smoothing whose kernel exceeds 127 taps (sigma 20 px: 161).
+TEST(SmoothingAllocation, PhotometricAccumulateAllocatesNothingAfterItsFirstFrame) {
+  if (!SEMVS_COUNTING_ALLOCATIONS)
+    GTEST_SKIP() << "a sanitizer replaces the allocator: counted in the normal build";
+  cv::Mat desired(200, 300, CV_8UC1), current(200, 300, CV_8UC1);
+  cv::randu(desired, 0, 255);
+  cv::randu(current, 0, 255);
+  CameraModel cam;
+  cam.kind = CameraModelKind::kParallel;
+  cam.px = cam.py = 9e6, cam.u0 = 149.5, cam.v0 = 99.5, cam.width = 300, cam.height = 200;
+  for (double sigma : {1.0, 20.0}) {
+    PhotometricOptions o;
+    o.gradient = GradientSource::kMean;
+    o.smoothing_sigma = sigma;
+    const PhotometricReference ref(desired, cam, DepthPlane{5e-3, 0, 0}, o);
+    PhotometricNormalEquations eq;
+    ref.accumulate(current, &eq);
+    EXPECT_EQ(allocationsOf([&] { ref.accumulate(current, &eq); }), 0) << "sigma " << sigma;
+    EXPECT_TRUE(eq.JtJ.allFinite());
+  }
 }
 
 }  // namespace

@@ -12,6 +12,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <string>
 #include <vector>
 
 namespace semvs {
@@ -268,6 +269,19 @@ TEST(Defocus, SeparableSmoothOfBytesIsTheSmoothingOfTheirFloatConversionBitForBi
       EXPECT_GT(cv::norm(ref, cv::NORM_INF), 10.0);  // the image is not blank
       EXPECT_EQ(cv::norm(out, ref, cv::NORM_INF), 0.0) << taps << " taps, width " << w;
     }
+  }
+}
+
+// One buffer given as both the row pass's rows and the output would be overwritten while it is read: refused.
+TEST(Defocus, SeparableSmoothRefusesOneBufferAsBothIntermediateAndOutput) {
+  const cv::Mat img = blur(sharpTexture(40, 30, 3), 0.8);
+  const float k[3] = {0.25f, 0.5f, 0.25f};
+  cv::Mat buffer;
+  try {
+    separableSmooth(img, k, 3, &buffer, &buffer);
+    ADD_FAILURE() << "no error";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("two buffers"), std::string::npos) << e.what();
   }
 }
 

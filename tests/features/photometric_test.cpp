@@ -238,6 +238,28 @@ TEST(PhotometricFeature, UnmaskedRowsMatchThePerPixelLoopDoubleToTheDigitFloatWi
   }
 }
 
+// Where the float rows' sums would overflow (the gradient in grey levels per metre squared beyond 3e38:
+// here a pixel scale of 1e18 per metre), the rows are summed in double instead: J^T J finite and equal to
+// the per-pixel loop's (before, it came out NaN).
+TEST(PhotometricFeature, UnmaskedRowsWhoseFloatSumsWouldOverflowAreSummedInDouble) {
+  const cv::Mat desired = texture(203, 151, 11), current = texture(203, 151, 12);
+  const CameraModel cam = cameraFor(desired, kParallel, 1e18, 1e18, 101.5, 75.5);
+  for (GradientSource src : {GradientSource::kCurrent, GradientSource::kMean}) {
+    PhotometricOptions plain;
+    plain.gradient = src;
+    PhotometricOptions masked = plain;
+    masked.mask = cv::Mat(desired.size(), CV_8UC1, cv::Scalar(255));
+    PhotometricNormalEquations a, b;
+    PhotometricReference(desired, cam, DepthPlane{1e-3, 0, 0}, plain).accumulate(current, &a);
+    PhotometricReference(desired, cam, DepthPlane{1e-3, 0, 0}, masked).accumulate(current, &b);
+    SCOPED_TRACE(static_cast<int>(src));
+    ASSERT_TRUE(a.JtJ.allFinite());
+    ASSERT_TRUE(a.Jte.allFinite());
+    EXPECT_LE((a.JtJ - b.JtJ).norm(), 1e-12 * b.JtJ.norm());
+    EXPECT_LE((a.Jte - b.Jte).norm(), 1e-12 * b.Jte.norm());
+  }
+}
+
 // The 16-bit pass (sixteen_bit_desired) against the float pass on the same frame: J^T J the same, J^T e and
 // e^T e within the bound sixteenBitBound() derives from the quantization steps and the float rounding of
 // both passes, on a 1024x768 servo-sized image whose desired values are not 1/128 steps (so that both the
