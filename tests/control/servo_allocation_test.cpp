@@ -30,7 +30,7 @@ std::atomic<long> g_allocations{0};
 std::atomic<bool> g_counting{false};
 thread_local bool t_in_trace = false;
 
-void counted() {
+[[maybe_unused]] void counted() {  // unused where a sanitizer owns the allocator
   if (!g_counting.load(std::memory_order_relaxed)) return;
   g_allocations.fetch_add(1, std::memory_order_relaxed);
   static const bool trace = std::getenv("SEMVS_TRACE_ALLOCATIONS") != nullptr;
