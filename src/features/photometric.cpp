@@ -415,8 +415,7 @@ PhotometricReference::PhotometricReference(const cv::Mat& desired, const CameraM
 
   if (options_.smoothing_sigma > 0) {
     blur_kernel_ = gaussianBlurKernel(options_.smoothing_sigma);
-    desired.convertTo(as_float_, CV_32F);
-    smooth(as_float_, &blur_rows_, &desired_);
+    smooth(desired, &blur_rows_, &desired_);  // 8-bit or float, as the current frames
   } else {
     desired.convertTo(desired_, CV_32F);
   }
