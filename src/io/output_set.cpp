@@ -61,6 +61,47 @@ std::string randomSuffix() {
   return suffix;
 }
 
+// The temporaries of every OutputSet, for unlinkTemporariesNow() in a signal handler: fixed storage and
+// lock-free states only (0 free, 1 being filled, 2 a path), so the handler never reads a half-written one.
+struct TemporarySlot {
+  std::atomic<int> state{0};
+  char path[1024];
+};
+TemporarySlot g_temporaries[1024];
+static_assert(std::atomic<int>::is_always_lock_free, "a signal handler reads the slots");
+
+int registerTemporary(const std::string& path) {
+  if (path.size() >= sizeof(TemporarySlot::path)) return -1;
+  for (int i = 0; i < static_cast<int>(std::size(g_temporaries)); ++i) {
+    int expected = 0;
+    if (!g_temporaries[i].state.compare_exchange_strong(expected, 1)) continue;
+    std::memcpy(g_temporaries[i].path, path.c_str(), path.size() + 1);
+    g_temporaries[i].state.store(2);
+    return i;
+  }
+  return -1;
+}
+void unregisterTemporary(int* slot) {
+  if (*slot >= 0) g_temporaries[*slot].state.store(0);
+  *slot = -1;
+}
+
+// Creates `path` with O_EXCL, entered in the table *before* it exists: a handler that ends the process may
+// run at any instruction, most often right after open(2) returns (a signal that comes during a system call
+// is delivered on its return), and must find every file this process made. The price: should the random
+// name already exist (EEXIST, odds 2^-64) and the handler run in that instant, it unlinks a file this
+// process did not make. Returns the descriptor, or -1 with errno set and *slot -1.
+int createRegistered(const std::string& path, mode_t mode, int* slot) {
+  *slot = registerTemporary(path);
+  const int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, mode);
+  if (fd < 0) {
+    const int e = errno;
+    unregisterTemporary(slot);
+    errno = e;
+  }
+  return fd;
+}
+
 // A symlink whose target does not exist, or a loop of links: a rename onto it would silently replace the
 // link by a regular file, and a directory cannot be made through it. Refused: the user named a link, and
 // where its content should go (a new file where it points? the link replaced?) is a guess.
@@ -96,10 +137,12 @@ std::string nearestExistingDirectory(const std::string& name, const std::string&
 void probeWritable(const std::string& name, const std::string& dir) {
   for (int attempt = 0; attempt < 100; ++attempt) {
     const std::string probe = (fs::path(dir) / (".semvs-probe" + randomSuffix())).string();
-    const int fd = ::open(probe.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0600);
+    int slot = -1;
+    const int fd = createRegistered(probe, 0600, &slot);
     if (fd >= 0) {
       ::close(fd);
       ::unlink(probe.c_str());
+      unregisterTemporary(&slot);
       return;
     }
     if (errno != EEXIST)
@@ -137,31 +180,6 @@ void writeAll(int fd, const std::string& bytes, const std::string& what) {
     done += static_cast<size_t>(n);
   }
   if (::close(fd) != 0) throw Error(what + ": write failed (" + std::strerror(errno) + ")");
-}
-
-// The temporaries of every OutputSet, for unlinkTemporariesNow() in a signal handler: fixed storage and
-// lock-free states only (0 free, 1 being filled, 2 a path), so the handler never reads a half-written one.
-struct TemporarySlot {
-  std::atomic<int> state{0};
-  char path[1024];
-};
-TemporarySlot g_temporaries[1024];
-static_assert(std::atomic<int>::is_always_lock_free, "a signal handler reads the slots");
-
-int registerTemporary(const std::string& path) {
-  if (path.size() >= sizeof(TemporarySlot::path)) return -1;
-  for (int i = 0; i < static_cast<int>(std::size(g_temporaries)); ++i) {
-    int expected = 0;
-    if (!g_temporaries[i].state.compare_exchange_strong(expected, 1)) continue;
-    std::memcpy(g_temporaries[i].path, path.c_str(), path.size() + 1);
-    g_temporaries[i].state.store(2);
-    return i;
-  }
-  return -1;
-}
-void unregisterTemporary(int* slot) {
-  if (*slot >= 0) g_temporaries[*slot].state.store(0);
-  *slot = -1;
 }
 
 }  // namespace
@@ -309,10 +327,9 @@ int OutputSet::reserveTemporary(Output& o) {
   for (int attempt = 0; attempt < 100; ++attempt) {
     const std::string tmp =
         (target.parent_path() / ("." + target.filename().string() + randomSuffix())).string();
-    const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0666);
+    const int fd = createRegistered(tmp, 0666, &o.temporary_slot);
     if (fd >= 0) {
       o.temporary = tmp;
-      o.temporary_slot = registerTemporary(tmp);
       // A file that is replaced keeps its permissions: a private file must not become world-readable.
       struct stat existing;
       if (::stat(target.c_str(), &existing) == 0 && S_ISREG(existing.st_mode))

@@ -10,13 +10,18 @@
 #include <gtest/gtest.h>
 
 #include <fcntl.h>
+#include <signal.h>
 #include <sys/stat.h>
 #include <sys/sysmacros.h>
+#include <sys/wait.h>
 #include <unistd.h>
+#include <chrono>
 #include <filesystem>
 #include <fstream>
+#include <random>
 #include <sstream>
 #include <stdexcept>
+#include <thread>
 
 namespace semvs {
 namespace {
@@ -313,6 +318,55 @@ TEST(OutputSet, DanglingSymlinkAndSymlinkLoopTargetsAreRefusedAndKept) {
   plots.addOutputDirectory(dir + "/dangling.json", "--plots");
   EXPECT_NE(usageErrorOf(plots).find("which does not exist"), std::string::npos) << usageErrorOf(plots);
   EXPECT_FALSE(fs::exists(dir + "/missing.json"));
+}
+
+// A signal handler that ends the process (a tool's second Ctrl-C) may run at any instruction of a staging,
+// most often right after open(2) returns, since a signal that comes during a system call is delivered on its
+// return: the temporary must be in unlinkTemporariesNow()'s table before the file exists. A child stages
+// files in a loop until SIGUSR1 ends it through the handler; no temporary may stay, in any of 300 trials.
+extern "C" void unlinkAndExit(int) {
+  OutputSet::unlinkTemporariesNow();
+  _exit(0);
+}
+
+TEST(OutputSet, SignalHandlerThatEndsTheProcessMidStagingLeavesNoTemporaryIn300Trials) {
+  const std::string dir = test::scratchDirectory("OutputSetSignalMidStaging");
+  std::mt19937 rng(7);
+  int left_behind = 0, trials = 0;
+  for (int trial = 0; trial < 300; ++trial) {
+    int ready[2];
+    ASSERT_EQ(::pipe(ready), 0);
+    const pid_t child = fork();
+    ASSERT_GE(child, 0);
+    if (child == 0) {
+      ::close(ready[0]);
+      signal(SIGUSR1, unlinkAndExit);
+      const char byte = 1;
+      (void)!::write(ready[1], &byte, 1);
+      for (int k = 0;; ++k) {
+        OutputSet outputs;
+        const std::string path = dir + "/frame_" + std::to_string(k % 8) + ".bin";
+        outputs.addOutput(path, "--out");
+        outputs.stage(path, "x");
+      }
+    }
+    ::close(ready[1]);
+    char byte;
+    ASSERT_EQ(::read(ready[0], &byte, 1), 1);
+    ::close(ready[0]);
+    std::this_thread::sleep_for(std::chrono::microseconds(200 + rng() % 2000));
+    ::kill(child, SIGUSR1);
+    int status = 0;
+    ASSERT_EQ(waitpid(child, &status, 0), child);
+    ASSERT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0) << "trial " << trial;
+    ++trials;
+    for (const std::string& name : entries(dir)) {
+      ++left_behind;
+      fs::remove(dir + "/" + name);
+    }
+  }
+  EXPECT_EQ(trials, 300);
+  EXPECT_EQ(left_behind, 0) << "temporaries left in " << trials << " trials";
 }
 
 }  // namespace
