@@ -34,8 +34,8 @@ semvs::CalibrationProblem makeProblem(int views, bool parallel) {
       const Eigen::Vector3d cX = R * X + Eigen::Vector3d(0, 0, parallel ? 5e-3 : 0.02);
       const Eigen::Vector2d ab = parallel ? Eigen::Vector2d(px * cX.x(), py * cX.y())
                                           : Eigen::Vector2d(px * cX.x() / cX.z(), py * cX.y() / cX.z());
-      view.points.push_back(Eigen::Vector2d(511.5, 383.5) + d.apply(ab) +
-                            Eigen::Vector2d(noise(rng), noise(rng)));
+      const double ey = noise(rng), ex = noise(rng);  // y first, as GCC ordered the two arguments
+      view.points.push_back(Eigen::Vector2d(511.5, 383.5) + d.apply(ab) + Eigen::Vector2d(ex, ey));
     }
     p.views.push_back(view);
   }

@@ -46,7 +46,9 @@ StageCalibrationProblem syntheticProblem(const vpHomogeneousMatrix& cMf, const v
     const Eigen::Matrix4d cMo = toEigen(cMf * v.FMp * pMo);
     for (const auto& X : p.object_points) {
       const Eigen::Vector3d cX = cMo.topLeftCorner<3, 3>() * X + cMo.topRightCorner<3, 1>();
-      v.points.push_back(p.camera.project(cX) + Eigen::Vector2d(n(rng), n(rng)));
+      const double ey = n(rng);  // y first, as GCC ordered the arguments when the figures were made
+      const double ex = n(rng);
+      v.points.push_back(p.camera.project(cX) + Eigen::Vector2d(ex, ey));
     }
     p.views.push_back(v);
   }

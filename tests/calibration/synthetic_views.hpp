@@ -77,7 +77,10 @@ inline SyntheticSet makeSyntheticSet(const SyntheticOptions& o) {
       Eigen::Vector2d ab = o.parallel ? Eigen::Vector2d(o.px * cX.x(), o.py * cX.y())
                                       : Eigen::Vector2d(o.px * cX.x() / cX.z(), o.py * cX.y() / cX.z());
       const Eigen::Vector2d d = o.distortion.apply(ab);
-      const Eigen::Vector2d e(noise(rng), noise(rng));
+      // y first, as GCC ordered the two arguments when the figures were made: a call's arguments are
+      // unsequenced (Clang goes left to right), and the data must not depend on the compiler.
+      const double ey = noise(rng), ex = noise(rng);
+      const Eigen::Vector2d e(ex, ey);
       n2 += e.squaredNorm();
       ++np;
       view.points.push_back(Eigen::Vector2d(o.u0, o.v0) + d + e);

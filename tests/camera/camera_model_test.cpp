@@ -34,11 +34,13 @@ std::vector<Eigen::Vector3d> randomPoints(const CameraModel& m, unsigned seed, i
   std::mt19937 rng(seed);
   std::uniform_real_distribution<double> u(-1, 1);
   std::vector<Eigen::Vector3d> out;
+  // z, y, x: one draw per statement, in the order GCC gave the arguments (a call's is unspecified).
   for (int i = 0; i < n; ++i) {
+    const double uz = u(rng), uy = u(rng), ux = u(rng);
     if (m.kind == CameraModelKind::kParallel)
-      out.emplace_back(50e-6 * u(rng), 40e-6 * u(rng), 5e-3 + 1e-4 * u(rng));
+      out.emplace_back(50e-6 * ux, 40e-6 * uy, 5e-3 + 1e-4 * uz);
     else
-      out.emplace_back(4e-3 * u(rng), 3e-3 * u(rng), 20e-3 + 2e-3 * u(rng));
+      out.emplace_back(4e-3 * ux, 3e-3 * uy, 20e-3 + 2e-3 * uz);
   }
   return out;
 }

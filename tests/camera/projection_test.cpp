@@ -16,6 +16,14 @@ namespace {
 // Distortion at ten times the magnitudes Cui & Marchand measured so every term matters numerically.
 const Distortion kStrong{-5e-9, 0.03, 8e-6, -6e-6};
 
+// (U, U, z0 + U), drawn z, y, x, one per statement: the order GCC gave the arguments when these tests were
+// written (a call's arguments are unsequenced; Clang goes left to right).
+template <class Distribution>
+Eigen::Vector3d drawnPoint(Distribution& U, std::mt19937& rng, double z0) {
+  const double z = z0 + U(rng), y = U(rng), x = U(rng);
+  return {x, y, z};
+}
+
 template <class Model>
 void checkJacobians(const Model& cam, const Eigen::Vector3d& cX, double tol) {
   Eigen::Matrix<double, 2, 3> dPoint;
@@ -76,7 +84,8 @@ TEST(ParallelProjection, BackProjectInvertsProjectWithDistortion) {
   std::mt19937 rng(3);
   std::uniform_real_distribution<double> U(-55e-6, 55e-6);
   for (int i = 0; i < 100; ++i) {
-    const Eigen::Vector3d X(U(rng), U(rng) * 0.75, 5e-3);
+    const double uy = U(rng), ux = U(rng);  // y first, as GCC ordered the arguments (a call's is unspecified)
+    const Eigen::Vector3d X(ux, uy * 0.75, 5e-3);
     const Eigen::Vector2d xy = cam.backProject(cam.project(X));
     EXPECT_NEAR(xy.x(), X.x(), 1e-15);
     EXPECT_NEAR(xy.y(), X.y(), 1e-15);
@@ -88,7 +97,7 @@ TEST(ParallelProjection, AnalyticJacobiansMatchNumeric) {
   std::uniform_real_distribution<double> U(-55e-6, 55e-6);
   for (const Distortion& d : {Distortion{}, kStrong}) {
     const ParallelProjection cam(8.97e6, 8.95e6, 512, 384, d);
-    for (int i = 0; i < 20; ++i) checkJacobians(cam, Eigen::Vector3d(U(rng), U(rng), 5e-3 + U(rng)), 1e-6);
+    for (int i = 0; i < 20; ++i) checkJacobians(cam, drawnPoint(U, rng, 5e-3), 1e-6);
   }
 }
 
@@ -97,7 +106,7 @@ TEST(PerspectiveProjection, AnalyticJacobiansMatchNumeric) {
   std::uniform_real_distribution<double> U(-0.1, 0.1);
   for (const Distortion& d : {Distortion{}, Distortion{-2e-8, 0.01, 4e-6, -3e-6}}) {
     const PerspectiveProjection cam(600, 610, 320, 240, d);
-    for (int i = 0; i < 20; ++i) checkJacobians(cam, Eigen::Vector3d(U(rng), U(rng), 0.8 + U(rng)), 1e-6);
+    for (int i = 0; i < 20; ++i) checkJacobians(cam, drawnPoint(U, rng, 0.8), 1e-6);
   }
 }
 

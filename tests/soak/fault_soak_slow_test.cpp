@@ -45,6 +45,13 @@ constexpr int kDefaultEpisodes = 1800;  // ~0.05 s of CPU each: about 90 s on on
 constexpr double kWallBound = 30.0;     // seconds of wall clock per episode
 constexpr double kSimBound = 1500.0;    // seconds of simulated time per episode
 
+// (u - 1/2) in x, y, z, one draw per statement: the episodes must not depend on the compiler's order of a
+// call's arguments.
+Eigen::Vector3d centredDraw(std::uniform_real_distribution<double>& u, std::mt19937_64& rng) {
+  const double x = u(rng) - 0.5, y = u(rng) - 0.5, z = u(rng) - 0.5;
+  return {x, y, z};
+}
+
 int envInt(const char* name, int fallback) {
   const char* v = std::getenv(name);
   return v && *v ? std::atoi(v) : fallback;
@@ -316,8 +323,11 @@ void abandonedEpisode(std::mt19937_64& rng, Counts* c, const std::string& tag, d
   double v_before = 0;  // speed of the command before the last: the last one may start by slowing from it
   for (int k = 0, n = 1 + static_cast<int>(rng() % 5); k < n; ++k) {
     v_before = v.norm();
-    v = Eigen::Vector3d(u(rng) - 0.5, u(rng) - 0.5, u(rng) - 0.5).normalized() * 200e-6 * u(rng);
-    if (!translate_only) w = Eigen::Vector3d(u(rng) - 0.5, u(rng) - 0.5, u(rng) - 0.5) * 0.05;
+    // One draw per statement: the order of a call's arguments is unspecified, and the episodes must not
+    // depend on the compiler.
+    v = centredDraw(u, rng).normalized();
+    v *= 200e-6 * u(rng);
+    if (!translate_only) w = centredDraw(u, rng) * 0.05;
     vpColVector twist(6);
     for (int i = 0; i < 3; ++i) twist[i] = v[i], twist[3 + i] = w[i];
     vpColVector applied(6);

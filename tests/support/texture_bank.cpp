@@ -78,7 +78,10 @@ cv::Mat makeSparseParticlesTexture(int size, uint64_t seed) {
   double drawn = 0;
   while (drawn < target) {
     const double r = 2.0 + 6.0 * rng.uniform() * rng.uniform();  // more small ones than large
-    const cv::Point c(static_cast<int>(rng.uniform() * size), static_cast<int>(rng.uniform() * size));
+    // y first: the order GCC gave the two arguments when data/textures/sparse.png was made (a call's
+    // arguments are unsequenced, and Clang goes the other way).
+    const double cy = rng.uniform(), cx = rng.uniform();
+    const cv::Point c(static_cast<int>(cx * size), static_cast<int>(cy * size));
     cv::circle(cover, c, static_cast<int>(std::lround(r)), cv::Scalar(255), cv::FILLED, cv::LINE_8);
     drawn += M_PI * r * r;
   }
