@@ -89,15 +89,21 @@ concurrency_targets() {
   grep -rlE '^TEST(_F|_P)?\(Concurrency' tests --include='*_test.cpp' | xargs -r -n1 basename | sed 's/\.cpp$//'
 }
 
-# The gcc passes compile with precompiled headers (SEMVS_PCH, on by default: cmake/SemvsTargetDefaults.cmake),
-# which cut a from-scratch build by about a quarter (docs/fuzzing.md, "Build time"); the clang fuzz pass,
-# which builds four modules only, without them (clang's header checks were not tried).
+# The ASan + UBSan and TSan passes compile with precompiled headers (SEMVS_PCH, on by default:
+# cmake/SemvsTargetDefaults.cmake), which cut a from-scratch build by about a quarter (docs/fuzzing.md, "Build
+# time"); the fuzz pass, which builds four modules only, without them.
 # configure DIR COMPILER SANITIZER_FLAGS EXTRA_CMAKE_ARGS...
 configure() {
   local dir=$1 cxx=$2 flags=$3
   shift 3
   # -O1 with line tables: reports name the line, and a sanitizer build stays quick to compile.
   mkdir -p "$dir"
+  # A folder configured with another compiler (an older test.sh used GCC for ASan) starts afresh: CMake does
+  # not switch the compiler of a cache.
+  if [ -f "$dir/CMakeCache.txt" ] && ! grep -qx "CMAKE_CXX_COMPILER:[A-Z]*=$(command -v "$cxx")" "$dir/CMakeCache.txt" &&
+    ! grep -qx "CMAKE_CXX_COMPILER:[A-Z]*=$cxx" "$dir/CMakeCache.txt"; then
+    rm -rf "$dir/CMakeCache.txt" "$dir/CMakeFiles"
+  fi
   cmake -S . -B "$dir" -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCMAKE_CXX_COMPILER="$cxx" \
     "-DCMAKE_CXX_FLAGS_RELWITHDEBINFO=-O1 -g1 -DNDEBUG" \
     "-DCMAKE_CXX_FLAGS=$flags -fno-omit-frame-pointer" \
@@ -109,8 +115,26 @@ configure() {
 # CPU priority, from the moment the normal build is done: the normal pass's tests leave CPU idle (waits on
 # sockets, timeouts and frame times, the last long test alone on one core), and the builds take it without
 # slowing the tests (nice 19 against 0). Each pass waits for its own build before its tests.
+# The compiler of a sanitizer build: clang when it is there (install-deps.sh installs it for the fuzz pass),
+# except for ThreadSanitizer. Clang compiles this code under ASan + UBSan in about two thirds of GCC's CPU
+# time, and that build is the run's critical path (docs/fuzzing.md, "Build time"). -Wno-pass-failed: under
+# the sanitizers clang cannot vectorize the `omp simd` loops and says so for each, which is no finding.
+sanitizer_cxx() {  # LIST
+  case ",$1," in
+    *,thread,*) echo c++ ;;
+    *) if command -v clang++ > /dev/null; then echo clang++; else echo c++; fi ;;
+  esac
+}
+sanitizer_flags() {  # LIST CXX
+  local flags="-fsanitize=$1"
+  case ",$1," in *,undefined,*) flags="$flags -fno-sanitize-recover=all" ;; esac
+  [ "$2" != clang++ ] || flags="$flags -Wno-pass-failed"
+  echo "$flags"
+}
 build_asan() {
-  configure build-asan-ubsan c++ "-fsanitize=address,undefined -fno-sanitize-recover=all"
+  local cxx
+  cxx=$(sanitizer_cxx address,undefined)
+  configure build-asan-ubsan "$cxx" "$(sanitizer_flags address,undefined "$cxx")"
   # shellcheck disable=SC2046
   cmake --build build-asan-ubsan -j "$jobs" --target semvs $(unit_targets)
 }
@@ -212,20 +236,20 @@ if [ $run_tsan = 1 ]; then
 fi
 
 if [ -n "$sanitize_list" ]; then
-  flags="-fsanitize=$sanitize_list"
-  case ",$sanitize_list," in *,undefined,*) flags="$flags -fno-sanitize-recover=all" ;; esac
+  cxx=$(sanitizer_cxx "$sanitize_list")
+  flags=$(sanitizer_flags "$sanitize_list" "$cxx")
   dir=build-$(echo "$sanitize_list" | sed -e 's/address/asan/; s/undefined/ubsan/; s/thread/tsan/; s/leak/lsan/' -e 's/,/-/g')
   pass_header "sanitize $sanitize_list" "$dir/"
   if [ ${#ctest_args[@]} -gt 0 ]; then
-    configure "$dir" c++ "$flags"
+    configure "$dir" "$cxx" "$flags"
     cmake --build "$dir" -j "$jobs"
   elif [ "$sanitize_list" = thread ]; then
-    configure "$dir" c++ "$flags" -DSEMVS_BUILD_APPS=OFF
+    configure "$dir" "$cxx" "$flags" -DSEMVS_BUILD_APPS=OFF
     # shellcheck disable=SC2046
     cmake --build "$dir" -j "$jobs" --target $(concurrency_targets)
     ctest_args=(-R Concurrency)
   else
-    configure "$dir" c++ "$flags"
+    configure "$dir" "$cxx" "$flags"
     # shellcheck disable=SC2046
     cmake --build "$dir" -j "$jobs" --target semvs $(unit_targets)
     ctest_args=(-L unit)

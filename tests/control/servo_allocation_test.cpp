@@ -11,6 +11,7 @@
 #include "semvs/features/sharpness.hpp"
 #include "semvs/io/scene.hpp"
 
+#include "sanitizer.hpp"
 #include "test_support.hpp"
 
 #include <gtest/gtest.h>
@@ -48,7 +49,7 @@ thread_local bool t_in_trace = false;
 
 // A sanitizer replaces the allocator itself: interposing malloc on top of it crashes the program, so the
 // allocations are counted in the normal build only and these tests skip under a sanitizer.
-#if defined(__SANITIZE_ADDRESS__) || defined(__SANITIZE_THREAD__)
+#if SEMVS_TEST_UNDER_SANITIZER
 #define SEMVS_COUNTING_ALLOCATIONS 0
 #else
 #define SEMVS_COUNTING_ALLOCATIONS 1

@@ -3,6 +3,7 @@
 // resampling below N/2 only, determinism per seed, the refusals, and no allocation in update().
 #include "semvs/tracking/particle_filter_depth.hpp"
 
+#include "sanitizer.hpp"
 #include "test_support.hpp"
 
 #include <gtest/gtest.h>
@@ -21,7 +22,7 @@ std::atomic<bool> g_counting{false};
 
 // Every operator new of the program is counted while g_counting is set (std::vector and std::string
 // allocate through it). Under a sanitizer, which replaces the allocator, the test that counts skips.
-#if defined(__SANITIZE_ADDRESS__) || defined(__SANITIZE_THREAD__)
+#if SEMVS_TEST_UNDER_SANITIZER
 #define SEMVS_COUNTING_ALLOCATIONS 0
 #else
 #define SEMVS_COUNTING_ALLOCATIONS 1

@@ -6,8 +6,9 @@ foreach(plugin ${semvs_test_plugins})
   add_library(${plugin} MODULE ${CMAKE_CURRENT_SOURCE_DIR}/sim_devices_plugin.cpp)
   target_link_libraries(${plugin} PRIVATE semvs::semvs)
   # As a lab's plugin is best built (docs/microscope.md): the copy of semvs inside stays private; and no
-  # GNU unique symbols, which would keep the library loaded after dlclose (the lifetime test checks that).
-  target_compile_options(${plugin} PRIVATE -Wall -Wextra -fno-gnu-unique)
+  # GNU unique symbols, which would keep the library loaded after dlclose (the lifetime test checks that;
+  # Clang makes none and has no such option).
+  target_compile_options(${plugin} PRIVATE -Wall -Wextra $<$<CXX_COMPILER_ID:GNU>:-fno-gnu-unique>)
   target_link_options(${plugin} PRIVATE -Wl,--exclude-libs,ALL)
   set_target_properties(${plugin} PROPERTIES PREFIX "" LIBRARY_OUTPUT_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR}
     CXX_VISIBILITY_PRESET hidden VISIBILITY_INLINES_HIDDEN ON)
