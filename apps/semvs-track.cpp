@@ -527,523 +527,733 @@ void storeFinal(std::vector<Row>& rows, const std::vector<int>& row_of, const se
   if (f.tilts_held) w.six_std.rx = w.six_std.ry = NAN;
 }
 
-}  // namespace
+// ---------------------------------------------------------------------------------------------------------
+// The tool: the command line, then the run's files and frame source, the first frame's template, the frames
+// and the outputs.
 
-int main(int argc, char** argv) {
-  CLI::App app{
-      "Tracks a template of the sample frame after frame: warp, relative blur, partial pose "
-      "(x, y, rz), with --dof 6 the tilts of a planar sample, and with --depth the depth from the particle "
-      "filter.",
-      kProgram};
+struct Options {
   std::string scene_file, motion_text = "none", images, camera_file, template_text, focus_curve_file;
   std::string csv_out, json_out, plot_out, plots_dir, dof_text = "4", init_pose_file;
   int frames = 0;
   bool depth = false, no_blur = false;
   double dof_option = 0, frame_period = 1;
-  CLI::Option* scene_opt = app.add_option("--scene", scene_file,
-                                          "scene file: the simulated SEM and stage "
-                                          "(YAML, docs/scene-file.md)")
-                               ->check(semvs::cli::inputFile("scene"));
-  CLI::Option* motion_opt =
-      app.add_option("--motion", motion_text,
-                     "with --scene, the sample's motion during the run: none, "
-                     "sine:axis=x,max_speed=10e-6,period=20, rotate:axis=z,speed_deg=2[,pivot=x;y;z], "
-                     "ramp:axis=x|y|z|rz,speed=V (m/s, rz deg/s), or a sum of these joined by '+'");
-  CLI::Option* images_opt =
-      app.add_option("--images", images,
+  bool dof_option_given = false, frame_period_given = false;
+  semvs::cli::DeviceOptions devices;
+  // Set by usageError() from the text of the options.
+  bool six = false;
+  std::optional<cv::Rect> rect_option;
+  semvs::SampleMotion motion;
+};
+
+// The options the frame sources exclude one another by.
+struct SourceOptions {
+  CLI::Option *scene = nullptr, *motion = nullptr, *images = nullptr;
+};
+
+SourceOptions addSourceOptions(CLI::App& app, Options* o) {
+  SourceOptions s;
+  s.scene = app.add_option("--scene", o->scene_file,
+                           "scene file: the simulated SEM and stage "
+                           "(YAML, docs/scene-file.md)")
+                ->check(semvs::cli::inputFile("scene"));
+  s.motion = app.add_option("--motion", o->motion_text,
+                            "with --scene, the sample's motion during the run: none, "
+                            "sine:axis=x,max_speed=10e-6,period=20, rotate:axis=z,speed_deg=2[,pivot=x;y;z], "
+                            "ramp:axis=x|y|z|rz,speed=V (m/s, rz deg/s), or a sum of these joined by '+'");
+  s.images =
+      app.add_option("--images", o->images,
                      "an image sequence: a glob ('DIR/*.png', read in name order) or a printf pattern with "
                      "one integer conversion ('DIR/frame_%04d.png', read from index 0 or 1 to the first "
                      "missing index)")
           ->check(semvs::cli::nonEmptyPath());
-  app.add_option("--camera", camera_file,
+  app.add_option("--camera", o->camera_file,
                  "the SEM camera model (a calib.yaml of semvs-calibrate or a ViSP camera XML, parallel; "
                  "docs/camera.md); default: the scene's, or the microscope's pixel size and image centre; "
                  "with --images and no --camera x and y are not given (nan)")
       ->check(semvs::cli::inputFile("camera"));
-  app.add_option("--template", template_text,
+  app.add_option("--template", o->template_text,
                  "x,y,w,h: the template's rectangle in the first frame, pixels (default: the centred half "
                  "of the frame, half its width and half its height)");
-  app.add_option("--frames", frames,
+  app.add_option("--frames", o->frames,
                  "frames to track after the first (default 100; images: all), at most "
                  "100000")
       ->check(CLI::Range(1, 100000));
-  app.add_option("--dof", dof_text,
+  app.add_option("--dof", o->dof_text,
                  "4: x, y, rz and the relative blur (default); 6: also rx, ry of a planar sample "
                  "(tracking/planar_pose_tracker.hpp), which needs its pose in the first frame (--init-pose, "
                  "or the scene's)");
-  app.add_option("--init-pose", init_pose_file,
+  app.add_option("--init-pose", o->init_pose_file,
                  "with --dof 6: the sample's pose in the SEM frame at the first frame, ViSP's .pos (tx ty tz "
                  "in m, tux tuy tuz in rad); default with --scene: the simulator's")
       ->check(semvs::cli::inputFile("initial pose"));
-  app.add_flag("--depth", depth,
+  return s;
+}
+
+void addDepthOptions(CLI::App& app, Options* o) {
+  app.add_flag("--depth", o->depth,
                "estimate the depth Z by the particle filter: the focus curve from a sweep on the template at "
                "start (with a microscope) or from --focus-curve; the frames are then scanned with a focus "
                "wobble of DOF/4");
   app.add_flag(
-      "--no-blur", no_blur,
+      "--no-blur", o->no_blur,
       "register the warp alone (no relative blur parameter): for a focus that does not change, where "
       "the blur estimate only absorbs noise and what a rigid warp cannot model");
-  app.add_option("--focus-curve", focus_curve_file,
+  app.add_option("--focus-curve", o->focus_curve_file,
                  "with --depth: a sweep as CSV 'working_distance_m,sharpness' per line, instead of sweeping "
                  "(required with --images)")
       ->check(semvs::cli::inputFile("focus curve"));
-  app.add_option("--depth-of-field", dof_option,
+  app.add_option("--depth-of-field", o->dof_option,
                  "with --depth and --devices: the depth of field, metres (sets the sweep, +-4 DOF in DOF/4 "
                  "steps, the wobble and the prior); default with --scene: the scene's")
       ->check(semvs::cli::finiteIn(1e-9, 1e-2));
-  app.add_option("--frame-period", frame_period, "with --images: seconds between frames (default 1)")
+  app.add_option("--frame-period", o->frame_period, "with --images: seconds between frames (default 1)")
       ->check(semvs::cli::finiteIn(1e-6, 1e6));
-  app.add_option("--log,--output", csv_out, "the per-frame track as CSV (docs/tracking.md gives the columns)")
+}
+
+void addOutputOptions(CLI::App& app, Options* o) {
+  app.add_option("--log,--output", o->csv_out,
+                 "the per-frame track as CSV (docs/tracking.md gives the columns)")
       ->check(semvs::cli::nonEmptyPath());
-  app.add_option("--json", json_out, "the summary as JSON")->check(semvs::cli::nonEmptyPath());
-  app.add_option("--plot", plot_out, "the trajectory's panels stacked against time, one PNG")
+  app.add_option("--json", o->json_out, "the summary as JSON")->check(semvs::cli::nonEmptyPath());
+  app.add_option("--plot", o->plot_out, "the trajectory's panels stacked against time, one PNG")
       ->check(semvs::cli::nonEmptyPath());
-  app.add_option("--plots", plots_dir,
+  app.add_option("--plots", o->plots_dir,
                  "a directory for trajectory.png, errors.png (with a scene) and depth.png (with --depth)")
       ->check(semvs::cli::nonEmptyPath());
-  semvs::cli::DeviceOptions devices;
-  CLI::Option* devices_opt = semvs::cli::addDeviceOptions(app, &devices);
-  scene_opt->excludes(devices_opt)->excludes(images_opt);
-  images_opt->excludes(devices_opt)->excludes(motion_opt);
-  devices_opt->excludes(motion_opt);
+}
+
+// As semvs::cli::parse(): >= 0 the exit code (a usage error, --help), -1 to go on.
+int parseCommandLine(int argc, char** argv, Options* o) {
+  CLI::App app{
+      "Tracks a template of the sample frame after frame: warp, relative blur, partial pose "
+      "(x, y, rz), with --dof 6 the tilts of a planar sample, and with --depth the depth from the particle "
+      "filter.",
+      kProgram};
+  const SourceOptions source = addSourceOptions(app, o);
+  addDepthOptions(app, o);
+  addOutputOptions(app, o);
+  CLI::Option* devices_opt = semvs::cli::addDeviceOptions(app, &o->devices);
+  source.scene->excludes(devices_opt)->excludes(source.images);
+  source.images->excludes(devices_opt)->excludes(source.motion);
+  devices_opt->excludes(source.motion);
   app.footer(
       "One frame source: --scene, --devices with --device-config, or --images. Outputs (docs/outputs.md): "
       "checked before the run and written together at its end, all or none.");
   const int parsed = semvs::cli::parse(app, argc, argv);
-  if (parsed >= 0) return parsed;
+  o->dof_option_given = app.count("--depth-of-field") > 0;
+  o->frame_period_given = app.count("--frame-period") > 0;
+  return parsed;
+}
 
-  auto usage = [](const std::string& message) {
-    semvs::cli::printError(kProgram, message);
-    return semvs::cli::kExitUsage;
-  };
-  if (scene_file.empty() && images.empty() && !devices.fromPlugin())
-    return usage("expected a frame source: --scene, --devices with --device-config, or --images");
-  if (!images.empty() && !isGlob(images) && !validSequencePattern(images))
-    return usage("--images '" + semvs::echoed(images) +
-                 "': expected a glob such as 'DIR/*.png' or a pattern with exactly one integer conversion "
-                 "such as %04d");
-  if (dof_text != "4" && dof_text != "6")
-    return usage("--dof '" + semvs::echoed(dof_text) +
-                 "': expected 4 or 6 (the degrees of freedom; the depth of field is --depth-of-field)");
-  const bool six = dof_text == "6";
-  if (!init_pose_file.empty() && !six) return usage("--init-pose: only with --dof 6");
-  if (six && init_pose_file.empty() && scene_file.empty())
-    return usage(
-        "--dof 6: needs --init-pose (the sample's pose in the first frame; its tilt makes rx and ry "
-        "visible)");
-  if (six && no_blur) return usage("--no-blur: only with --dof 4 (--dof 6 models no blur)");
-  std::optional<cv::Rect> rect_option;
-  if (!template_text.empty() && !(rect_option = parseRect(template_text)))
-    return usage("--template '" + semvs::echoed(template_text) + "': expected x,y,w,h (four integers)");
-  if (!focus_curve_file.empty() && !depth) return usage("--focus-curve: needs --depth");
-  if (depth && !images.empty() && focus_curve_file.empty())
-    return usage("--depth with --images: needs --focus-curve (no microscope to sweep)");
-  if (depth && devices.fromPlugin() && focus_curve_file.empty() && !app.count("--depth-of-field"))
-    return usage("--depth with --devices: needs --depth-of-field (the sweep's range and the wobble)");
-  if (app.count("--frame-period") && images.empty()) return usage("--frame-period: only with --images");
-  semvs::SampleMotion motion;
+// The options checked against one another, before any file is opened: the usage error's message, if any.
+std::optional<std::string> usageError(Options* o) {
+  if (o->scene_file.empty() && o->images.empty() && !o->devices.fromPlugin())
+    return "expected a frame source: --scene, --devices with --device-config, or --images";
+  if (!o->images.empty() && !isGlob(o->images) && !validSequencePattern(o->images))
+    return "--images '" + semvs::echoed(o->images) +
+           "': expected a glob such as 'DIR/*.png' or a pattern with exactly one integer conversion "
+           "such as %04d";
+  if (o->dof_text != "4" && o->dof_text != "6")
+    return "--dof '" + semvs::echoed(o->dof_text) +
+           "': expected 4 or 6 (the degrees of freedom; the depth of field is --depth-of-field)";
+  o->six = o->dof_text == "6";
+  if (!o->init_pose_file.empty() && !o->six) return "--init-pose: only with --dof 6";
+  if (o->six && o->init_pose_file.empty() && o->scene_file.empty())
+    return "--dof 6: needs --init-pose (the sample's pose in the first frame; its tilt makes rx and ry "
+           "visible)";
+  if (o->six && o->no_blur) return "--no-blur: only with --dof 4 (--dof 6 models no blur)";
+  if (!o->template_text.empty() && !(o->rect_option = parseRect(o->template_text)))
+    return "--template '" + semvs::echoed(o->template_text) + "': expected x,y,w,h (four integers)";
+  if (!o->focus_curve_file.empty() && !o->depth) return "--focus-curve: needs --depth";
+  if (o->depth && !o->images.empty() && o->focus_curve_file.empty())
+    return "--depth with --images: needs --focus-curve (no microscope to sweep)";
+  if (o->depth && o->devices.fromPlugin() && o->focus_curve_file.empty() && !o->dof_option_given)
+    return "--depth with --devices: needs --depth-of-field (the sweep's range and the wobble)";
+  if (o->frame_period_given && o->images.empty()) return "--frame-period: only with --images";
   try {
-    motion = semvs::parseSampleMotion(motion_text);
+    o->motion = semvs::parseSampleMotion(o->motion_text);
   } catch (const Error& e) {
-    return usage(std::string("--motion: ") + e.what());
+    return std::string("--motion: ") + e.what();
   }
+  return std::nullopt;
+}
 
-  return semvs::cli::run(kProgram, [&]() -> int {
-    semvs::OutputSet outputs;
-    std::optional<semvs::Scene> scene;
-    if (!scene_file.empty()) {
-      scene = semvs::loadScene(scene_file);
-      semvs::cli::declareSceneInputs(outputs, scene_file, *scene);
-    }
-    semvs::cli::declareDeviceInputs(outputs, devices);
-    if (!camera_file.empty()) outputs.addInput(camera_file, "--camera");
-    if (!focus_curve_file.empty()) outputs.addInput(focus_curve_file, "--focus-curve");
-    if (!init_pose_file.empty()) outputs.addInput(init_pose_file, "--init-pose");
-    // The sequence: up to --frames after the first.
-    std::vector<std::string> sequence;
-    if (!images.empty()) {
-      sequence = listImages(images, frames > 0 ? frames + 1 : 100001);
-      for (const std::string& path : sequence) outputs.addInput(path, "--images");
-      if (sequence.size() < 2)
-        throw UsageError("--images '" + semvs::echoed(images) + "': expected at least two frames, found " +
-                         std::to_string(sequence.size()) +
-                         (isGlob(images) ? " regular files" : " (from index 0 or 1)"));
-    }
-    const CsvColumns columns{depth, six, scene && scene->sem.projection == semvs::CameraModelKind::kParallel,
-                             scene.has_value() && depth};
-    if (!csv_out.empty()) outputs.addOutput(csv_out, "--log");
-    if (!json_out.empty()) outputs.addOutput(json_out, "--json");
-    if (!plot_out.empty()) outputs.addImageOutput(plot_out, "--plot");
-    if (!plots_dir.empty()) {
-      outputs.addOutputDirectory(plots_dir, "--plots");
-      for (const std::string& name : plotFiles(columns))
-        outputs.addImageOutput(plots_dir + "/" + name, "--plots");
-    }
-    outputs.check();
-    const semvs::FocusCurveFit file_fit =
-        focus_curve_file.empty() ? semvs::FocusCurveFit{} : loadFocusCurve(focus_curve_file);
-    std::optional<semvs::CameraModel> file_camera;
-    if (!camera_file.empty()) {
-      file_camera = semvs::loadCameraModel(camera_file);
-      if (file_camera->kind != semvs::CameraModelKind::kParallel)
-        throw UsageError(camera_file + ": a perspective camera; the partial pose needs the parallel model");
-    }
-    const std::optional<vpHomogeneousMatrix> file_pose =
-        init_pose_file.empty() ? std::nullopt : std::optional(loadPoseFile(init_pose_file));
+// The run's files, frame source and focus curve. The members are declared in the order they are set up, so
+// that they go in the reverse order when the run ends or throws (the devices after the stage's stop action
+// is unregistered, the outputs' temporaries last).
+struct Session {
+  explicit Session(const Options& options) : o(options) {}
 
-    semvs::Simulation sim;
-    semvs::LoadedDevices lab;
-    if (devices.fromPlugin())
-      lab = semvs::cli::openDevices(devices);
-    else if (scene)
-      sim = semvs::makeSimulation(*scene);
-    semvs::Microscope* sem = lab.microscope ? lab.microscope.get() : sim.sem.get();
-    const int total = sem ? (frames > 0 ? frames : 100) : static_cast<int>(sequence.size()) - 1;
-    if (sim.stage) {
-      const semvs::StagePose start = sim.stage->currentPose();
-      if (const semvs::Status st =
-              motion.check(sim.stage->limits(), sem->frameTime(), total * sem->frameTime(), &start);
-          !st)
-        throw UsageError("--motion '" + semvs::echoed(motion_text) + "': " + st.message());
-    }
-    if (six && sim.sem && scene->sem.projection != semvs::CameraModelKind::kParallel)
-      throw UsageError(
-          "--dof 6: the scene's projection is perspective; the planar tracker needs the parallel one");
-    std::optional<semvs::cli::InterruptibleMicroscope> interruptible;
-    std::unique_ptr<semvs::MovingSampleMicroscope> moving;
-    if (sem) {
-      interruptible.emplace(*sem);
-      if (sim.sem)
-        moving =
-            std::make_unique<semvs::MovingSampleMicroscope>(*interruptible, *sim.stage, motion, sim.clock);
-    }
-    semvs::Microscope* microscope =
-        moving ? static_cast<semvs::Microscope*>(moving.get())
-               : (interruptible ? static_cast<semvs::Microscope*>(&*interruptible) : nullptr);
-    semvs::Stage* stage = sim.stage ? sim.stage.get() : lab.stage.get();
-    const semvs::cli::OnInterrupt stop_stage("before the tracking started", [stage] {
-      if (stage) stage->stop();
-    });
+  const Options& o;
+  semvs::OutputSet outputs;
+  std::optional<semvs::Scene> scene;
+  std::vector<std::string> sequence;  // --images
+  CsvColumns columns;
+  semvs::FocusCurveFit file_fit;
+  std::optional<semvs::CameraModel> file_camera;
+  std::optional<vpHomogeneousMatrix> file_pose;
+  semvs::Simulation sim;
+  semvs::LoadedDevices lab;
+  semvs::Microscope* sem = nullptr;  // the simulated or the lab's; none with --images
+  int total = 0;                     // the frames after the first
+  std::optional<semvs::cli::InterruptibleMicroscope> interruptible;
+  std::unique_ptr<semvs::MovingSampleMicroscope> moving;
+  semvs::Microscope* microscope = nullptr;  // what the frames are scanned by: sem, wrapped
+  semvs::Stage* stage = nullptr;
+  std::optional<semvs::cli::OnInterrupt> stop_stage;
+  int next_image = 0;
+  cv::Rect rect;
+  double dof = 0;  // the depth of field
+  semvs::FocusCurveFit fit;
+  double w0 = NAN;
+  std::optional<semvs::ParticleFilterDepth> filter;
+  double wobble = 0;
 
-    // The frame source. A microscope's frame comes with its times; an image's time is its index times
-    // --frame-period.
-    int next_image = 0;
-    auto acquire = [&](semvs::Frame* frame) -> semvs::Status {
-      if (microscope) return microscope->acquire(frame);
-      // As InterruptibleMicroscope's acquire(): the loop ends with "stopped by request" at the next frame.
-      if (semvs::cli::interrupted()) return semvs::cli::interruptedStatus();
-      const cv::Mat image = semvs::readInputImage(sequence[next_image], cv::IMREAD_GRAYSCALE, "--images");
-      frame->image.resize(image.rows, image.cols);
-      for (int r = 0; r < image.rows; ++r) std::copy_n(image.ptr<uchar>(r), image.cols, frame->image[r]);
-      frame->scan_start = frame->timestamp = next_image * frame_period;
-      frame->working_distance = NAN;
-      ++next_image;
-      return semvs::Status();
-    };
-    const int width = sem ? static_cast<int>(sem->width()) : 0,
-              height = sem ? static_cast<int>(sem->height()) : 0;
-    auto rectFor = [&](int w, int h) {
-      const cv::Rect r = rect_option ? *rect_option : defaultTemplate(w, h);
-      checkTemplateRect(r, w, h, template_text.empty() ? "default" : template_text);
-      return r;
-    };
-    cv::Rect rect = sem ? rectFor(width, height) : cv::Rect();
+  void declareInputs();
+  void declareOutputs();
+  void loadInputFiles();
+  void openFrameSource();
+  void wrapMicroscope();
+  semvs::Status acquire(semvs::Frame* frame);
+  cv::Rect templateRect(int width, int height) const;
+  void prepareDepth();
+  semvs::FocusCurveFit sweepFocus();
+};
 
-    // Depth: the focus curve, from the file or from a sweep of the template at rest (+-4 DOF in DOF/4 steps),
-    // the working distance then set back.
-    const double dof = app.count("--depth-of-field") ? dof_option : (scene ? scene->sem.depthOfField() : 0.0);
-    semvs::FocusCurveFit fit = file_fit;
-    semvs::AutofocusStop stop = semvs::AutofocusStop::kFinished;
-    semvs::Status fault;
-    double w0 = sem ? sem->workingDistance() : NAN;
-    if (depth && focus_curve_file.empty()) {
-      std::vector<double> w, g;
-      semvs::Frame frame;
-      for (int i = -16; i <= 16; ++i) {
-        semvs::Status st = interruptible->setWorkingDistance(w0 + i * dof / 4);
-        if (st) st = interruptible->acquire(&frame);
-        if (!st) {
-          interruptible->setWorkingDistance(w0);
-          semvs::cli::checkInterrupted("during the focus sweep");
-          throw Error("focus sweep: " + st.toString());
-        }
-        w.push_back(frame.working_distance);
-        g.push_back(semvs::gradientEnergy(semvs::asMat(frame.image), rect));
-        semvs::cli::progress(kProgram, i + 17, 33, "focus sweep");
-      }
-      if (const semvs::Status st = interruptible->setWorkingDistance(w0); !st)
-        throw Error("focus sweep: setting the working distance back: " + st.toString());
-      fit = semvs::fitFocusCurve(w, g);
-    }
-    std::optional<semvs::ParticleFilterDepth> filter;
-    if (depth) {
-      semvs::DepthFilterOptions o;
-      o.initial_depth = fit.peak;
-      o.initial_range = dof > 0 ? dof : 100e-6;
-      filter.emplace(semvs::DepthObservationModel::fromFit(fit), o);
-      if (!sem) w0 = fit.peak;  // an image sequence: scanned where the sweep found the focus (no wobble)
-    }
-    const double wobble = sem && depth ? dof / 4 : 0.0;
+void Session::declareInputs() {
+  if (!o.scene_file.empty()) {
+    scene = semvs::loadScene(o.scene_file);
+    semvs::cli::declareSceneInputs(outputs, o.scene_file, *scene);
+  }
+  semvs::cli::declareDeviceInputs(outputs, o.devices);
+  if (!o.camera_file.empty()) outputs.addInput(o.camera_file, "--camera");
+  if (!o.focus_curve_file.empty()) outputs.addInput(o.focus_curve_file, "--focus-curve");
+  if (!o.init_pose_file.empty()) outputs.addInput(o.init_pose_file, "--init-pose");
+  // The sequence: up to --frames after the first.
+  if (!o.images.empty()) {
+    sequence = listImages(o.images, o.frames > 0 ? o.frames + 1 : 100001);
+    for (const std::string& path : sequence) outputs.addInput(path, "--images");
+    if (sequence.size() < 2)
+      throw UsageError("--images '" + semvs::echoed(o.images) + "': expected at least two frames, found " +
+                       std::to_string(sequence.size()) +
+                       (isGlob(o.images) ? " regular files" : " (from index 0 or 1)"));
+  }
+}
 
-    // The first frame: the template. With --dof 6 it is scanned before the motion starts
-    // (MovingSampleMicroscope starts it at its first scan): the planar tracker models the scan of the moving
-    // sample from a reference at rest. The rigid tracker of --dof 4 does better with a template sheared as
-    // the frames are (a sample moving at a constant velocity): it cannot model the shear.
-    semvs::Frame frame;
-    if (microscope && depth) microscope->setWorkingDistance(w0);
-    if (const semvs::Status st = six && interruptible ? interruptible->acquire(&frame) : acquire(&frame);
-        !st) {
-      semvs::cli::checkInterrupted("at the first frame");
-      throw Error("the first frame: " + st.toString());
-    }
-    const cv::Mat first = semvs::asMat(frame.image).clone();
-    if (std::string why; semvs::frameLost(first, semvs::FrameCheckOptions{}, &why))
-      throw Error("the first frame: " + why + ": no template to take");
-    if (!sem) rect = rectFor(first.cols, first.rows);
-    semvs::TemplateTrackerOptions tracker_options;
-    tracker_options.estimate_blur = !no_blur;
-    semvs::TemplateTracker tracker(tracker_options);
-    tracker.initialize(first, rect);
-    const Eigen::Vector2d c0 = tracker.templateCentre();
-    const Eigen::Vector2d centre(0.5 * (first.cols - 1), 0.5 * (first.rows - 1));
-    std::optional<semvs::ParallelProjection> camera;
-    if (file_camera) {
-      if (file_camera->width != static_cast<unsigned>(first.cols) ||
-          file_camera->height != static_cast<unsigned>(first.rows))
-        throw UsageError(camera_file + ": the camera is for " + std::to_string(file_camera->width) + "x" +
-                         std::to_string(file_camera->height) + " frames, these are " +
-                         std::to_string(first.cols) + "x" + std::to_string(first.rows));
-      camera = file_camera->parallel();
-    } else if (sim.sem) {
-      camera = semvs::ParallelProjection(scene->sem.pxPerMetre(), scene->sem.pyPerMetre(), sim.sem->u0(),
-                                         sim.sem->v0());
-    } else if (sem) {
-      camera =
-          semvs::ParallelProjection(1 / sem->pixelSizeX(), 1 / sem->pixelSizeY(), centre.x(), centre.y());
-    }
-    std::optional<semvs::PartialPoseEstimator> estimator;
-    if (camera) estimator.emplace(*camera, c0, Eigen::Vector2d(rect.width, rect.height));
-    std::optional<SimTruth> truth;
-    if (sim.sem && scene->sem.projection == semvs::CameraModelKind::kParallel) {
-      truth.emplace();
-      truth->sem = sim.sem.get();
-      truth->camera = semvs::ParallelProjection(scene->sem.pxPerMetre(), scene->sem.pyPerMetre(),
-                                                sim.sem->u0(), sim.sem->v0());
-      truth->initialize(frame, rect);
-    }
+void Session::declareOutputs() {
+  columns = {o.depth, o.six, scene && scene->sem.projection == semvs::CameraModelKind::kParallel,
+             scene.has_value() && o.depth};
+  if (!o.csv_out.empty()) outputs.addOutput(o.csv_out, "--log");
+  if (!o.json_out.empty()) outputs.addOutput(o.json_out, "--json");
+  if (!o.plot_out.empty()) outputs.addImageOutput(o.plot_out, "--plot");
+  if (!o.plots_dir.empty()) {
+    outputs.addOutputDirectory(o.plots_dir, "--plots");
+    for (const std::string& name : plotFiles(columns))
+      outputs.addImageOutput(o.plots_dir + "/" + name, "--plots");
+  }
+  outputs.check();
+}
 
-    // --dof 6: the planar tracker, from the sample's pose in the first frame (the file's, else the
-    // simulator's) and the metric camera.
-    std::unique_ptr<semvs::PlanarPoseTracker> planar;
-    vpHomogeneousMatrix cMo0, true_cMo0;
-    if (sim.sem) true_cMo0 = sim.sem->imagedSamplePose(0.5 * (frame.scan_start + frame.timestamp));
-    if (six) {
-      semvs::CameraModel model;
-      if (file_camera) {
-        model = *file_camera;
-      } else if (sim.sem) {
-        model = sim.sem->parallelCamera();
-      } else if (camera) {
-        model.px = camera->px(), model.py = camera->py(), model.u0 = camera->u0(), model.v0 = camera->v0();
-        model.width = static_cast<unsigned>(first.cols), model.height = static_cast<unsigned>(first.rows);
-      } else {
-        throw UsageError(
-            "--dof 6 with --images: needs --camera (the pixel size turns the image into metres)");
-      }
-      cMo0 = file_pose ? *file_pose : true_cMo0;
-      semvs::PlanarPoseTrackerOptions o;
-      o.rigid = tracker_options;
-      // The stage ramps each frame's velocity step at its acceleration limit (MovingSampleMicroscope).
-      if (stage) o.max_acceleration = stage->limits().max_linear_acceleration;
-      planar = std::make_unique<semvs::PlanarPoseTracker>(model, o);
-      planar->initialize(first, frame.scan_start, frame.timestamp, rect, cMo0);
-    }
-    // The simulator's relative blur between the template and a frame, signed as the tracker's sigma_px.
-    std::optional<semvs::BeamModel> beam;
-    double sigma_template = 0;
-    if (sim.sem) {
-      beam = semvs::beamModelFromSettings(sim.sem->settings());
-      sigma_template = beam->sigmaPixels(sim.sem->focusError(0.5 * (frame.scan_start + frame.timestamp)));
-    }
+void Session::loadInputFiles() {
+  file_fit = o.focus_curve_file.empty() ? semvs::FocusCurveFit{} : loadFocusCurve(o.focus_curve_file);
+  if (!o.camera_file.empty()) {
+    file_camera = semvs::loadCameraModel(o.camera_file);
+    if (file_camera->kind != semvs::CameraModelKind::kParallel)
+      throw UsageError(o.camera_file + ": a perspective camera; the partial pose needs the parallel model");
+  }
+  if (!o.init_pose_file.empty()) file_pose = loadPoseFile(o.init_pose_file);
+}
 
-    std::vector<Row> rows;
-    std::vector<int> planar_rows{0};  // the row of each frame given to the planar tracker (1, 2, ...)
-    int reacquisitions = 0;
-    double t_prev = 0;
-    auto finishRow = [&](Row& row, const semvs::Frame& f, const cv::Mat& image) {
-      row.t = 0.5 * (f.scan_start + f.timestamp);
-      if (estimator) {
-        row.pose = estimator->estimate(row.r);
-      } else {
-        row.pose.X = row.pose.Y = NAN;  // no camera: the angle alone, from the warp
-        row.pose.theta_z_deg = row.r.warp.theta / kDeg;
-        row.pose.covariance.setConstant(NAN);
-        row.pose.covariance(2, 2) = row.r.covariance(0, 0) / (kDeg * kDeg);
-      }
-      if (truth) {
-        row.truth = row.frame == 0 ? semvs::TemplateWarp{} : truth->warp(f);
-        if (estimator) row.truth_pose = estimator->estimate(row.truth, Eigen::Matrix<double, 5, 5>::Zero());
-      }
-      if (sim.sem) {
-        row.truth_z = sim.sem->sampleFocusDistance(row.t);
-        const double s = beam->sigmaPixels(sim.sem->focusError(row.t));
-        const double d = s * s - sigma_template * sigma_template;
-        row.truth_sigma = std::copysign(std::sqrt(std::abs(d)), d);
-        row.truth_six = relativePose(sim.sem->imagedSamplePose(row.t), true_cMo0);
-      }
-      if (filter) {
-        row.wd = microscope ? f.working_distance : w0;
-        const semvs::DepthEstimate e = filter->update(templateSharpness(image, rect, row.r.warp), row.wd,
-                                                      row.frame == 0 ? 0.0 : row.t - t_prev);
-        row.z = e.depth, row.z_std = e.depth_std;
-        if (planar) planar->setDepth(row.z, row.z_std);
-      }
-      t_prev = row.t;
-    };
-    {
-      Row row;
-      row.r.status = semvs::TrackStatus::kTracked;
-      row.r.confidence = 1;
-      finishRow(row, frame, first);
-      row.six_done = six, row.six = relativePose(cMo0, cMo0), row.six_std = {0, 0, 0, 0, 0};
-      rows.push_back(row);
-    }
-    // Re-acquisition of a lost frame: where the whole frame registers against the first, then the tracker
-    // from there. If that fails too, the tracker goes on from its last good warp.
-    semvs::TemplateWarp last_warp;
-    double last_sigma = 0;
-    auto reacquire = [&](const cv::Mat& image, semvs::TrackResult* result) {
-      try {
-        const semvs::CoarseRegistration reg = semvs::registerCoarse(image, first, centre.x(), centre.y());
-        tracker.reset(warpFromCoarse(reg, centre, c0));
-        const semvs::TrackResult again = tracker.track(image);
-        if (again.ok()) {
-          *result = again;
-          return true;
-        }
-      } catch (const Error&) {  // a frame the registration cannot use (blank): still lost
-      }
-      tracker.reset(last_warp, last_sigma);
-      return false;
-    };
-    // One frame through the tracker of the mode: the template tracker (with re-acquisition), or the planar
-    // tracker, whose final results come smoother_lag frames later.
-    auto trackFrame = [&](Row& row, const cv::Mat& image, const semvs::Frame& f) {
-      const auto t0 = std::chrono::steady_clock::now();
-      const double c0_ms = processCpuMs();
-      if (planar) {
-        planar_rows.push_back(row.frame);
-        const semvs::PlanarPoseResult p = planar->track(image, f.scan_start, f.timestamp);
-        // The rigid warp's columns, the 6-DoF fit's status: the template tracker calls frames of sparse or
-        // photographed samples lost that the fit explains down to the noise.
-        row.r = p.rigid;
-        row.r.status = p.status;
-        for (semvs::PlanarPoseResult fin; planar->popFinal(&fin);) storeFinal(rows, planar_rows, fin, cMo0);
-      } else {
-        row.r = tracker.track(image);
-        if (!row.r.ok()) row.reacquired = reacquire(image, &row.r);
-      }
-      row.ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
-      row.cpu_ms = processCpuMs() - c0_ms;
-    };
-    for (int k = 1; k <= total; ++k) {
-      if (microscope && depth) {
-        if (const semvs::Status st = microscope->setWorkingDistance(w0 + (k % 2 ? -wobble : wobble)); !st) {
-          stop = semvs::AutofocusStop::kSetFailed, fault = st;
-          break;
-        }
-      }
-      if (const semvs::Status st = acquire(&frame); !st) {
-        fault = st;
-        stop = st.code() == semvs::StatusCode::kStopped   ? semvs::AutofocusStop::kStopped
-               : moving && !moving->stageStatus()         ? semvs::AutofocusStop::kStageFault
-               : st.code() == semvs::StatusCode::kTimeout ? semvs::AutofocusStop::kFrameTimeout
-                                                          : semvs::AutofocusStop::kAcquireFailed;
-        break;
-      }
-      const cv::Mat image = semvs::asMat(frame.image);
-      if (image.size() != first.size())
-        throw Error((sequence.empty() ? "frame " + std::to_string(k) : sequence[k]) + " is " +
-                    std::to_string(image.cols) + "x" + std::to_string(image.rows) + ", the first was " +
-                    std::to_string(first.cols) + "x" + std::to_string(first.rows));
-      Row row;
-      row.frame = k;
-      // A blank or saturated frame is no measurement: the tracker would read it as an extreme blur.
-      if (semvs::frameLost(image, semvs::FrameCheckOptions{}, &row.blank)) {
-        row.r.warp = last_warp, row.r.sigma_px = last_sigma;
-        row.r.status = semvs::TrackStatus::kLost;
-      } else {
-        rows.push_back(row);  // the planar tracker's final results may arrive for this row already
-        trackFrame(rows.back(), image, frame);
-        row = rows.back();
-        rows.pop_back();
-      }
-      reacquisitions += row.reacquired;
-      row.lost = row.lost || !row.r.ok();
-      if (!row.lost) last_warp = row.r.warp, last_sigma = row.r.sigma_px;
-      finishRow(row, frame, image);
-      rows.push_back(row);
-      semvs::cli::progress(kProgram, k, total, "frame");
-    }
-    if (planar) {
-      planar->finish();
-      for (semvs::PlanarPoseResult fin; planar->popFinal(&fin);) storeFinal(rows, planar_rows, fin, cMo0);
-    }
-    if (stage && moving) stage->stop();
-    if (microscope && depth) microscope->setWorkingDistance(w0);
-    semvs::cli::checkInterrupted(std::string("tracking: ") + semvs::toString(stop) + " after " +
-                                 std::to_string(rows.size() - 1) + " frames" +
-                                 (stage ? "; stage stopped" : ""));
+void Session::openFrameSource() {
+  if (o.devices.fromPlugin())
+    lab = semvs::cli::openDevices(o.devices);
+  else if (scene)
+    sim = semvs::makeSimulation(*scene);
+  sem = lab.microscope ? lab.microscope.get() : sim.sem.get();
+  total = sem ? (o.frames > 0 ? o.frames : 100) : static_cast<int>(sequence.size()) - 1;
+  if (sim.stage) {
+    const semvs::StagePose start = sim.stage->currentPose();
+    if (const semvs::Status st =
+            o.motion.check(sim.stage->limits(), sem->frameTime(), total * sem->frameTime(), &start);
+        !st)
+      throw UsageError("--motion '" + semvs::echoed(o.motion_text) + "': " + st.message());
+  }
+  if (o.six && sim.sem && scene->sem.projection != semvs::CameraModelKind::kParallel)
+    throw UsageError(
+        "--dof 6: the scene's projection is perspective; the planar tracker needs the parallel one");
+  wrapMicroscope();
+  rect = sem ? templateRect(static_cast<int>(sem->width()), static_cast<int>(sem->height())) : cv::Rect();
+}
 
-    std::vector<int> lost_list;
-    double ms_sum = 0, cpu_sum = 0;
-    for (const Row& w : rows) {
-      if (w.frame > 0 && w.lost) lost_list.push_back(w.frame);
-      if (w.frame > 0) ms_sum += w.ms, cpu_sum += w.cpu_ms;
-    }
-    const int tracked_frames = static_cast<int>(rows.size()) - 1 - static_cast<int>(lost_list.size());
-    nlohmann::json out;
-    out["source"] = microscope ? (sim.sem ? "scene" : "devices") : "images";
-    if (scene) out["scene"] = scene_file;
-    if (!images.empty()) out["images"] = images;
-    out["motion"] = motion.toString();
-    out["dof"] = six ? 6 : 4;
-    out["template"] = {rect.x, rect.y, rect.width, rect.height};
-    out["frames"] = static_cast<int>(rows.size()) - 1;
-    out["frames_tracked"] = tracked_frames;
-    out["lost_frames"] = lost_list;
-    out["reacquisitions"] = reacquisitions;
-    const double tracked = std::max<double>(1, static_cast<double>(rows.size()) - 1);
-    out["mean_ms_per_frame"] = ms_sum / tracked;
-    out["mean_cpu_ms_per_frame"] = cpu_sum / tracked;
-    out["stop_reason"] = semvs::toString(stop);
-    if (!fault.isOk()) out["status"] = fault.toString();
-    if (depth) {
-      out["focus_curve"] = fit.summary();
-      out["depth_of_field_m"] = dof;
-      out["wobble_m"] = wobble;
-    }
-    if (columns.truth) addTruthErrors(out, rows, columns);
-    if (!csv_out.empty()) writeCsv(outputs, csv_out, rows, columns);
-    if (!json_out.empty()) outputs.stage(json_out, out.dump(2) + "\n");
-    writePlots(outputs, plot_out, plots_dir, rows, columns);
-    semvs::cli::checkInterrupted("while writing the outputs");
-    outputs.commit();
-
-    std::printf("%s: %d frames, %d lost, %d re-acquired, %.1f ms per frame (%.1f ms of CPU), %s\n", kProgram,
-                static_cast<int>(rows.size()) - 1, static_cast<int>(lost_list.size()), reacquisitions,
-                ms_sum / tracked, cpu_sum / tracked, semvs::toString(stop));
-    if (out.contains("rms_translation_px"))
-      std::printf(
-          "  against the simulator: translation rms %.3g px (max %.3g), rotation rms %.3g deg, x rms %.3g m, "
-          "y rms %.3g m\n",
-          out["rms_translation_px"].get<double>(), out["max_translation_px"].get<double>(),
-          out["rms_rotation_deg"].get<double>(), out["rms_X_m"].get<double>(), out["rms_Y_m"].get<double>());
-    if (out.contains("six_dof"))
-      std::printf("  6-DoF: x %.3g m, y %.3g m, rx %.3g deg, ry %.3g deg, rz %.3g deg rms\n",
-                  out["six_dof"]["rms_x_m"].get<double>(), out["six_dof"]["rms_y_m"].get<double>(),
-                  out["six_dof"]["rms_rx_deg"].get<double>(), out["six_dof"]["rms_ry_deg"].get<double>(),
-                  out["six_dof"]["rms_rz_deg"].get<double>());
-    return fault.isOk() ? semvs::cli::kExitOk : semvs::cli::kExitFailure;
+void Session::wrapMicroscope() {
+  if (sem) {
+    interruptible.emplace(*sem);
+    if (sim.sem)
+      moving =
+          std::make_unique<semvs::MovingSampleMicroscope>(*interruptible, *sim.stage, o.motion, sim.clock);
+  }
+  microscope = moving ? static_cast<semvs::Microscope*>(moving.get())
+                      : (interruptible ? static_cast<semvs::Microscope*>(&*interruptible) : nullptr);
+  stage = sim.stage ? sim.stage.get() : lab.stage.get();
+  stop_stage.emplace("before the tracking started", [stage = stage] {
+    if (stage) stage->stop();
   });
+}
+
+// The frame source. A microscope's frame comes with its times; an image's time is its index times
+// --frame-period.
+semvs::Status Session::acquire(semvs::Frame* frame) {
+  if (microscope) return microscope->acquire(frame);
+  // As InterruptibleMicroscope's acquire(): the loop ends with "stopped by request" at the next frame.
+  if (semvs::cli::interrupted()) return semvs::cli::interruptedStatus();
+  const cv::Mat image = semvs::readInputImage(sequence[next_image], cv::IMREAD_GRAYSCALE, "--images");
+  frame->image.resize(image.rows, image.cols);
+  for (int r = 0; r < image.rows; ++r) std::copy_n(image.ptr<uchar>(r), image.cols, frame->image[r]);
+  frame->scan_start = frame->timestamp = next_image * o.frame_period;
+  frame->working_distance = NAN;
+  ++next_image;
+  return semvs::Status();
+}
+
+cv::Rect Session::templateRect(int width, int height) const {
+  const cv::Rect r = o.rect_option ? *o.rect_option : defaultTemplate(width, height);
+  checkTemplateRect(r, width, height, o.template_text.empty() ? "default" : o.template_text);
+  return r;
+}
+
+void Session::prepareDepth() {
+  dof = o.dof_option_given ? o.dof_option : (scene ? scene->sem.depthOfField() : 0.0);
+  fit = file_fit;
+  w0 = sem ? sem->workingDistance() : NAN;
+  if (o.depth && o.focus_curve_file.empty()) fit = sweepFocus();
+  if (o.depth) {
+    semvs::DepthFilterOptions fo;
+    fo.initial_depth = fit.peak;
+    fo.initial_range = dof > 0 ? dof : 100e-6;
+    filter.emplace(semvs::DepthObservationModel::fromFit(fit), fo);
+    if (!sem) w0 = fit.peak;  // an image sequence: scanned where the sweep found the focus (no wobble)
+  }
+  wobble = sem && o.depth ? dof / 4 : 0.0;
+}
+
+// Depth: the focus curve from a sweep of the template at rest (+-4 DOF in DOF/4 steps), the working
+// distance then set back.
+semvs::FocusCurveFit Session::sweepFocus() {
+  std::vector<double> w, g;
+  semvs::Frame frame;
+  for (int i = -16; i <= 16; ++i) {
+    semvs::Status st = interruptible->setWorkingDistance(w0 + i * dof / 4);
+    if (st) st = interruptible->acquire(&frame);
+    if (!st) {
+      interruptible->setWorkingDistance(w0);
+      semvs::cli::checkInterrupted("during the focus sweep");
+      throw Error("focus sweep: " + st.toString());
+    }
+    w.push_back(frame.working_distance);
+    g.push_back(semvs::gradientEnergy(semvs::asMat(frame.image), rect));
+    semvs::cli::progress(kProgram, i + 17, 33, "focus sweep");
+  }
+  if (const semvs::Status st = interruptible->setWorkingDistance(w0); !st)
+    throw Error("focus sweep: setting the working distance back: " + st.toString());
+  return semvs::fitFocusCurve(w, g);
+}
+
+// The template's centre c0 as TemplateTracker::initialize() (and so the planar tracker) sets it: the partial
+// pose is about the point the trackers' warps are.
+Eigen::Vector2d templateCentre(const cv::Rect& rect) {
+  return Eigen::Vector2d(rect.x + 0.5 * (rect.width - 1), rect.y + 0.5 * (rect.height - 1));
+}
+
+// The frames tracked against the first: the trackers of the mode, the pose and the truth of each frame, and
+// the rows of the outputs.
+struct Tracking {
+  explicit Tracking(Session& session) : s(session) {}
+
+  Session& s;
+  semvs::Frame frame;
+  cv::Mat first;
+  semvs::TemplateTrackerOptions tracker_options;
+  // --dof 4 only: --dof 6 tracks with the planar tracker, which has a template tracker of its own.
+  std::optional<semvs::TemplateTracker> tracker;
+  Eigen::Vector2d c0, centre;
+  std::optional<semvs::ParallelProjection> camera;
+  std::optional<semvs::PartialPoseEstimator> estimator;
+  std::optional<SimTruth> truth;
+  std::unique_ptr<semvs::PlanarPoseTracker> planar;
+  vpHomogeneousMatrix cMo0, true_cMo0;
+  std::optional<semvs::BeamModel> beam;
+  double sigma_template = 0;
+  semvs::AutofocusStop stop = semvs::AutofocusStop::kFinished;
+  semvs::Status fault;
+  std::vector<Row> rows;
+  std::vector<int> planar_rows{0};  // the row of each frame given to the planar tracker (1, 2, ...)
+  int reacquisitions = 0;
+  double t_prev = 0;
+  semvs::TemplateWarp last_warp;
+  double last_sigma = 0;
+
+  void start();
+  void takeFirstFrame();
+  std::optional<semvs::ParallelProjection> metricCamera() const;
+  void setUpPartialPose();
+  semvs::CameraModel planarCamera() const;
+  void setUpPlanar();
+  void addTemplateRow();
+  void finishRow(Row& row, const semvs::Frame& f, const cv::Mat& image);
+  bool reacquire(const cv::Mat& image, semvs::TrackResult* result);
+  void trackFrame(Row& row, const cv::Mat& image, const semvs::Frame& f);
+  bool scanNext(int k);
+  void addRow(int k, const cv::Mat& image);
+  void trackFrames();
+  void finish();
+};
+
+void Tracking::start() {
+  takeFirstFrame();
+  setUpPartialPose();
+  if (s.o.six) setUpPlanar();
+  // The simulator's relative blur between the template and a frame, signed as the tracker's sigma_px.
+  if (s.sim.sem) {
+    beam = semvs::beamModelFromSettings(s.sim.sem->settings());
+    sigma_template = beam->sigmaPixels(s.sim.sem->focusError(0.5 * (frame.scan_start + frame.timestamp)));
+  }
+  addTemplateRow();
+}
+
+// The first frame: the template. With --dof 6 it is scanned before the motion starts
+// (MovingSampleMicroscope starts it at its first scan): the planar tracker models the scan of the moving
+// sample from a reference at rest. The rigid tracker of --dof 4 does better with a template sheared as
+// the frames are (a sample moving at a constant velocity): it cannot model the shear.
+void Tracking::takeFirstFrame() {
+  if (s.microscope && s.o.depth) s.microscope->setWorkingDistance(s.w0);
+  if (const semvs::Status st =
+          s.o.six && s.interruptible ? s.interruptible->acquire(&frame) : s.acquire(&frame);
+      !st) {
+    semvs::cli::checkInterrupted("at the first frame");
+    throw Error("the first frame: " + st.toString());
+  }
+  first = semvs::asMat(frame.image).clone();
+  if (std::string why; semvs::frameLost(first, semvs::FrameCheckOptions{}, &why))
+    throw Error("the first frame: " + why + ": no template to take");
+  if (!s.sem) s.rect = s.templateRect(first.cols, first.rows);
+}
+
+// The partial pose's camera: --camera's, else the scene's, else the microscope's pixel size about the
+// image centre; none for an image sequence without --camera.
+std::optional<semvs::ParallelProjection> Tracking::metricCamera() const {
+  if (s.file_camera) {
+    if (s.file_camera->width != static_cast<unsigned>(first.cols) ||
+        s.file_camera->height != static_cast<unsigned>(first.rows))
+      throw UsageError(s.o.camera_file + ": the camera is for " + std::to_string(s.file_camera->width) + "x" +
+                       std::to_string(s.file_camera->height) + " frames, these are " +
+                       std::to_string(first.cols) + "x" + std::to_string(first.rows));
+    return s.file_camera->parallel();
+  }
+  if (s.sim.sem)
+    return semvs::ParallelProjection(s.scene->sem.pxPerMetre(), s.scene->sem.pyPerMetre(), s.sim.sem->u0(),
+                                     s.sim.sem->v0());
+  if (s.sem)
+    return semvs::ParallelProjection(1 / s.sem->pixelSizeX(), 1 / s.sem->pixelSizeY(), centre.x(),
+                                     centre.y());
+  return std::nullopt;
+}
+
+void Tracking::setUpPartialPose() {
+  tracker_options.estimate_blur = !s.o.no_blur;
+  if (!s.o.six) {
+    tracker.emplace(tracker_options);
+    tracker->initialize(first, s.rect);
+  }
+  c0 = templateCentre(s.rect);
+  centre = Eigen::Vector2d(0.5 * (first.cols - 1), 0.5 * (first.rows - 1));
+  camera = metricCamera();
+  if (camera) estimator.emplace(*camera, c0, Eigen::Vector2d(s.rect.width, s.rect.height));
+  if (s.sim.sem && s.scene->sem.projection == semvs::CameraModelKind::kParallel) {
+    truth.emplace();
+    truth->sem = s.sim.sem.get();
+    truth->camera = semvs::ParallelProjection(s.scene->sem.pxPerMetre(), s.scene->sem.pyPerMetre(),
+                                              s.sim.sem->u0(), s.sim.sem->v0());
+    truth->initialize(frame, s.rect);
+  }
+  if (s.sim.sem) true_cMo0 = s.sim.sem->imagedSamplePose(0.5 * (frame.scan_start + frame.timestamp));
+}
+
+semvs::CameraModel Tracking::planarCamera() const {
+  semvs::CameraModel model;
+  if (s.file_camera) {
+    model = *s.file_camera;
+  } else if (s.sim.sem) {
+    model = s.sim.sem->parallelCamera();
+  } else if (camera) {
+    model.px = camera->px(), model.py = camera->py(), model.u0 = camera->u0(), model.v0 = camera->v0();
+    model.width = static_cast<unsigned>(first.cols), model.height = static_cast<unsigned>(first.rows);
+  } else {
+    throw UsageError("--dof 6 with --images: needs --camera (the pixel size turns the image into metres)");
+  }
+  return model;
+}
+
+// --dof 6: the planar tracker, from the sample's pose in the first frame (the file's, else the
+// simulator's) and the metric camera.
+void Tracking::setUpPlanar() {
+  const semvs::CameraModel model = planarCamera();
+  cMo0 = s.file_pose ? *s.file_pose : true_cMo0;
+  semvs::PlanarPoseTrackerOptions po;
+  po.rigid = tracker_options;
+  // The stage ramps each frame's velocity step at its acceleration limit (MovingSampleMicroscope).
+  if (s.stage) po.max_acceleration = s.stage->limits().max_linear_acceleration;
+  planar = std::make_unique<semvs::PlanarPoseTracker>(model, po);
+  planar->initialize(first, frame.scan_start, frame.timestamp, s.rect, cMo0);
+}
+
+void Tracking::addTemplateRow() {
+  Row row;
+  row.r.status = semvs::TrackStatus::kTracked;
+  row.r.confidence = 1;
+  finishRow(row, frame, first);
+  row.six_done = s.o.six, row.six = relativePose(cMo0, cMo0), row.six_std = {0, 0, 0, 0, 0};
+  rows.push_back(row);
+}
+
+void Tracking::finishRow(Row& row, const semvs::Frame& f, const cv::Mat& image) {
+  row.t = 0.5 * (f.scan_start + f.timestamp);
+  if (estimator) {
+    row.pose = estimator->estimate(row.r);
+  } else {
+    row.pose.X = row.pose.Y = NAN;  // no camera: the angle alone, from the warp
+    row.pose.theta_z_deg = row.r.warp.theta / kDeg;
+    row.pose.covariance.setConstant(NAN);
+    row.pose.covariance(2, 2) = row.r.covariance(0, 0) / (kDeg * kDeg);
+  }
+  if (truth) {
+    row.truth = row.frame == 0 ? semvs::TemplateWarp{} : truth->warp(f);
+    if (estimator) row.truth_pose = estimator->estimate(row.truth, Eigen::Matrix<double, 5, 5>::Zero());
+  }
+  if (s.sim.sem) {
+    row.truth_z = s.sim.sem->sampleFocusDistance(row.t);
+    const double sigma = beam->sigmaPixels(s.sim.sem->focusError(row.t));
+    const double d = sigma * sigma - sigma_template * sigma_template;
+    row.truth_sigma = std::copysign(std::sqrt(std::abs(d)), d);
+    row.truth_six = relativePose(s.sim.sem->imagedSamplePose(row.t), true_cMo0);
+  }
+  if (s.filter) {
+    row.wd = s.microscope ? f.working_distance : s.w0;
+    const semvs::DepthEstimate e = s.filter->update(templateSharpness(image, s.rect, row.r.warp), row.wd,
+                                                    row.frame == 0 ? 0.0 : row.t - t_prev);
+    row.z = e.depth, row.z_std = e.depth_std;
+    if (planar) planar->setDepth(row.z, row.z_std);
+  }
+  t_prev = row.t;
+}
+
+// Re-acquisition of a lost frame: where the whole frame registers against the first, then the tracker
+// from there. If that fails too, the tracker goes on from its last good warp.
+bool Tracking::reacquire(const cv::Mat& image, semvs::TrackResult* result) {
+  try {
+    const semvs::CoarseRegistration reg = semvs::registerCoarse(image, first, centre.x(), centre.y());
+    tracker->reset(warpFromCoarse(reg, centre, c0));
+    const semvs::TrackResult again = tracker->track(image);
+    if (again.ok()) {
+      *result = again;
+      return true;
+    }
+  } catch (const Error&) {  // a frame the registration cannot use (blank): still lost
+  }
+  tracker->reset(last_warp, last_sigma);
+  return false;
+}
+
+// One frame through the tracker of the mode: the template tracker (with re-acquisition), or the planar
+// tracker, whose final results come smoother_lag frames later.
+void Tracking::trackFrame(Row& row, const cv::Mat& image, const semvs::Frame& f) {
+  const auto t0 = std::chrono::steady_clock::now();
+  const double c0_ms = processCpuMs();
+  if (planar) {
+    planar_rows.push_back(row.frame);
+    const semvs::PlanarPoseResult p = planar->track(image, f.scan_start, f.timestamp);
+    // The rigid warp's columns, the 6-DoF fit's status: the template tracker calls frames of sparse or
+    // photographed samples lost that the fit explains down to the noise.
+    row.r = p.rigid;
+    row.r.status = p.status;
+    for (semvs::PlanarPoseResult fin; planar->popFinal(&fin);) storeFinal(rows, planar_rows, fin, cMo0);
+  } else {
+    row.r = tracker->track(image);
+    if (!row.r.ok()) row.reacquired = reacquire(image, &row.r);
+  }
+  row.ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+  row.cpu_ms = processCpuMs() - c0_ms;
+}
+
+// Frame k into `frame`, with the focus wobble of --depth; false, with the stop and its fault, if the
+// microscope or the sequence fails.
+bool Tracking::scanNext(int k) {
+  if (s.microscope && s.o.depth) {
+    if (const semvs::Status st = s.microscope->setWorkingDistance(s.w0 + (k % 2 ? -s.wobble : s.wobble));
+        !st) {
+      stop = semvs::AutofocusStop::kSetFailed, fault = st;
+      return false;
+    }
+  }
+  if (const semvs::Status st = s.acquire(&frame); !st) {
+    fault = st;
+    stop = st.code() == semvs::StatusCode::kStopped   ? semvs::AutofocusStop::kStopped
+           : s.moving && !s.moving->stageStatus()     ? semvs::AutofocusStop::kStageFault
+           : st.code() == semvs::StatusCode::kTimeout ? semvs::AutofocusStop::kFrameTimeout
+                                                      : semvs::AutofocusStop::kAcquireFailed;
+    return false;
+  }
+  return true;
+}
+
+void Tracking::addRow(int k, const cv::Mat& image) {
+  Row row;
+  row.frame = k;
+  // A blank or saturated frame is no measurement: the tracker would read it as an extreme blur.
+  if (semvs::frameLost(image, semvs::FrameCheckOptions{}, &row.blank)) {
+    row.r.warp = last_warp, row.r.sigma_px = last_sigma;
+    row.r.status = semvs::TrackStatus::kLost;
+  } else {
+    rows.push_back(row);  // the planar tracker's final results may arrive for this row already
+    trackFrame(rows.back(), image, frame);
+    row = rows.back();
+    rows.pop_back();
+  }
+  reacquisitions += row.reacquired;
+  row.lost = row.lost || !row.r.ok();
+  if (!row.lost) last_warp = row.r.warp, last_sigma = row.r.sigma_px;
+  finishRow(row, frame, image);
+  rows.push_back(row);
+}
+
+void Tracking::trackFrames() {
+  for (int k = 1; k <= s.total; ++k) {
+    if (!scanNext(k)) break;
+    const cv::Mat image = semvs::asMat(frame.image);
+    if (image.size() != first.size())
+      throw Error((s.sequence.empty() ? "frame " + std::to_string(k) : s.sequence[k]) + " is " +
+                  std::to_string(image.cols) + "x" + std::to_string(image.rows) + ", the first was " +
+                  std::to_string(first.cols) + "x" + std::to_string(first.rows));
+    addRow(k, image);
+    semvs::cli::progress(kProgram, k, s.total, "frame");
+  }
+}
+
+// The planar tracker's last final results, the stage stopped and the working distance set back, before an
+// interrupted run ends without outputs.
+void Tracking::finish() {
+  if (planar) {
+    planar->finish();
+    for (semvs::PlanarPoseResult fin; planar->popFinal(&fin);) storeFinal(rows, planar_rows, fin, cMo0);
+  }
+  if (s.stage && s.moving) s.stage->stop();
+  if (s.microscope && s.o.depth) s.microscope->setWorkingDistance(s.w0);
+  semvs::cli::checkInterrupted(std::string("tracking: ") + semvs::toString(stop) + " after " +
+                               std::to_string(rows.size() - 1) + " frames" +
+                               (s.stage ? "; stage stopped" : ""));
+}
+
+// The counts over the frames after the first.
+struct Counts {
+  std::vector<int> lost;
+  double ms_sum = 0, cpu_sum = 0;
+  double mean_over = 1;  // the frames the means are over: at least 1
+};
+
+Counts countFrames(const std::vector<Row>& rows) {
+  Counts c;
+  for (const Row& w : rows) {
+    if (w.frame > 0 && w.lost) c.lost.push_back(w.frame);
+    if (w.frame > 0) c.ms_sum += w.ms, c.cpu_sum += w.cpu_ms;
+  }
+  c.mean_over = std::max<double>(1, static_cast<double>(rows.size()) - 1);
+  return c;
+}
+
+// The --json summary (docs/tracking.md).
+nlohmann::json summaryJson(const Session& s, const Tracking& t, const Counts& c) {
+  const Options& o = s.o;
+  const int frames = static_cast<int>(t.rows.size()) - 1;
+  nlohmann::json out;
+  out["source"] = s.microscope ? (s.sim.sem ? "scene" : "devices") : "images";
+  if (s.scene) out["scene"] = o.scene_file;
+  if (!o.images.empty()) out["images"] = o.images;
+  out["motion"] = o.motion.toString();
+  out["dof"] = o.six ? 6 : 4;
+  out["template"] = {s.rect.x, s.rect.y, s.rect.width, s.rect.height};
+  out["frames"] = frames;
+  out["frames_tracked"] = frames - static_cast<int>(c.lost.size());
+  out["lost_frames"] = c.lost;
+  out["reacquisitions"] = t.reacquisitions;
+  out["mean_ms_per_frame"] = c.ms_sum / c.mean_over;
+  out["mean_cpu_ms_per_frame"] = c.cpu_sum / c.mean_over;
+  out["stop_reason"] = semvs::toString(t.stop);
+  if (!t.fault.isOk()) out["status"] = t.fault.toString();
+  if (o.depth) {
+    out["focus_curve"] = s.fit.summary();
+    out["depth_of_field_m"] = s.dof;
+    out["wobble_m"] = s.wobble;
+  }
+  if (s.columns.truth) addTruthErrors(out, t.rows, s.columns);
+  return out;
+}
+
+// All the outputs or none (an interrupt before the commit leaves none).
+void writeOutputs(Session& s, const std::vector<Row>& rows, const nlohmann::json& summary) {
+  const Options& o = s.o;
+  if (!o.csv_out.empty()) writeCsv(s.outputs, o.csv_out, rows, s.columns);
+  if (!o.json_out.empty()) s.outputs.stage(o.json_out, summary.dump(2) + "\n");
+  writePlots(s.outputs, o.plot_out, o.plots_dir, rows, s.columns);
+  semvs::cli::checkInterrupted("while writing the outputs");
+  s.outputs.commit();
+}
+
+void printSummary(const Tracking& t, const Counts& c, const nlohmann::json& out) {
+  std::printf("%s: %d frames, %d lost, %d re-acquired, %.1f ms per frame (%.1f ms of CPU), %s\n", kProgram,
+              static_cast<int>(t.rows.size()) - 1, static_cast<int>(c.lost.size()), t.reacquisitions,
+              c.ms_sum / c.mean_over, c.cpu_sum / c.mean_over, semvs::toString(t.stop));
+  if (out.contains("rms_translation_px"))
+    std::printf(
+        "  against the simulator: translation rms %.3g px (max %.3g), rotation rms %.3g deg, x rms %.3g m, "
+        "y rms %.3g m\n",
+        out.at("rms_translation_px").get<double>(), out.at("max_translation_px").get<double>(),
+        out.at("rms_rotation_deg").get<double>(), out.at("rms_X_m").get<double>(),
+        out.at("rms_Y_m").get<double>());
+  if (out.contains("six_dof")) {
+    const nlohmann::json& six = out.at("six_dof");
+    std::printf("  6-DoF: x %.3g m, y %.3g m, rx %.3g deg, ry %.3g deg, rz %.3g deg rms\n",
+                six.at("rms_x_m").get<double>(), six.at("rms_y_m").get<double>(),
+                six.at("rms_rx_deg").get<double>(), six.at("rms_ry_deg").get<double>(),
+                six.at("rms_rz_deg").get<double>());
+  }
+}
+
+// The run inside semvs::cli::run(): its errors, and an interrupt, end it before the outputs are committed.
+int trackRun(const Options& o) {
+  Session s(o);
+  s.declareInputs();
+  s.declareOutputs();
+  s.loadInputFiles();
+  s.openFrameSource();
+  s.prepareDepth();
+  Tracking t(s);
+  t.start();
+  t.trackFrames();
+  t.finish();
+  const Counts counts = countFrames(t.rows);
+  const nlohmann::json summary = summaryJson(s, t, counts);
+  writeOutputs(s, t.rows, summary);
+  printSummary(t, counts, summary);
+  return t.fault.isOk() ? semvs::cli::kExitOk : semvs::cli::kExitFailure;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  Options options;
+  if (const int parsed = parseCommandLine(argc, argv, &options); parsed >= 0) return parsed;
+  if (const std::optional<std::string> why = usageError(&options)) {
+    semvs::cli::printError(kProgram, *why);
+    return semvs::cli::kExitUsage;
+  }
+  return semvs::cli::run(kProgram, [&options] { return trackRun(options); });
 }
