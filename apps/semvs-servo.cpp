@@ -273,9 +273,12 @@ int main(int argc, char** argv) {
                                : options.law == semvs::ServoLaw::kHybrid
                                    ? it.step(2) * 1e6
                                    : (it.focus_error - it.desired_focus_error) * 1e6;
+      // No depth measurement yet (the first frames of a focus wobble): a blank, not "+nan".
+      char depth_text[32] = "      -";
+      if (std::isfinite(depth_err)) std::snprintf(depth_text, sizeof depth_text, "%+7.3f", depth_err);
       std::printf(
-          "iter %3d %-8s photometric_rms %7.2f  sharpness_error_um %+7.3f  |v| %.3e m/s  |w| %.3e rad/s\n",
-          it.iteration, it.phase.c_str(), it.photometric_rms, depth_err, it.command.head<3>().norm(),
+          "iter %3d %-8s photometric_rms %7.2f  sharpness_error_um %s  |v| %.3e m/s  |w| %.3e rad/s\n",
+          it.iteration, it.phase.c_str(), it.photometric_rms, depth_text, it.command.head<3>().norm(),
           it.command.tail<3>().norm());
       std::fflush(stdout);
     });
