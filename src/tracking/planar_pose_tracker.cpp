@@ -108,6 +108,7 @@ std::string PlanarPoseResult::summary() const {
 
 struct PlanarPoseTracker::Impl {
   CameraModel camera;
+  ParallelProjection projection;  // the camera's, built once: the resampling projects every template pixel
   PlanarPoseTrackerOptions options;
   TemplateTracker rigid;
   cv::Rect rect;
@@ -120,6 +121,9 @@ struct PlanarPoseTracker::Impl {
   // The reference over the template, smoothed, and the photometric
   // feature's interaction rows there (features/photometric.hpp), row-major over the rectangle.
   std::vector<float> ref_values, rows;
+  // planePoint() of every template pixel, row-major: its back-projection undoes the distortion by
+  // iterating, and the points stay fixed from the first frame on.
+  std::vector<Eigen::Vector3d> plane_points;
   cv::Mat frame_f32, blur_tmp, ref_blurred;
   Eigen::Vector3d oCentre;  // the sample point under the template centre
   bool depth_given = false;
@@ -216,14 +220,14 @@ struct PlanarPoseTracker::Impl {
     size_t k = 0;
     for (int r = 0; r < rect.height; ++r)
       for (int c = 0; c < rect.width; ++c, ++k) {
-        const Eigen::Vector3d X = transform(McP, planePoint(rect.x + c, rect.y + r));
-        Eigen::Vector2d u = camera.project(X);
+        const Eigen::Vector3d X = transform(McP, plane_points[k]);
+        Eigen::Vector2d u = projection.project(X);
         double tau = 0;
         if (scan) {
           // The line v is scanned at scan_start + (v + 1/2) T / H; first order in the motion since mid:
           // u(tau) = u + tau du, solved for the line it lands on.
           const Eigen::Vector2d du =
-              camera.project(X + v + w.cross(X - Xc)) - u;  // affine: the image velocity
+              projection.project(X + v + w.cross(X - Xc)) - u;  // affine: the image velocity
           const double line = (u.y() + tau0 * du.y()) / (1 - a * du.y());
           tau = tau0 + a * line;
           u += tau * du;
@@ -442,6 +446,7 @@ PlanarPoseTracker::PlanarPoseTracker(const CameraModel& camera, const PlanarPose
   if (camera.kind != CameraModelKind::kParallel)
     throw Error("PlanarPoseTracker: needs a parallel camera (the SEM's); got " + camera.toString());
   impl_->camera = camera;
+  impl_->projection = camera.parallel();
   impl_->options = options;
   impl_->rigid = TemplateTracker(options.rigid);
 }
@@ -474,6 +479,9 @@ void PlanarPoseTracker::initialize(const cv::Mat& first, double scan_start, doub
   m.oMcp = m.cpMo.inverse();
   m.plane = DepthPlane::fromPose(m.cpMo, CameraModelKind::kParallel);
   m.oCentre = transform(m.oMcp, m.planePoint(m.c0.x(), m.c0.y()));
+  m.plane_points.resize(static_cast<size_t>(rect.area()));
+  for (int r = 0, k = 0; r < rect.height; ++r)
+    for (int c = 0; c < rect.width; ++c, ++k) m.plane_points[k] = m.planePoint(rect.x + c, rect.y + r);
   m.tilts_seen = std::acos(std::min(1.0, std::abs(cMo[2][2]))) >= m.options.min_tilt_deg * M_PI / 180;
   first.convertTo(m.reference, CV_32F);
   m.buildFeature();
