@@ -7,7 +7,10 @@
 #
 # SEMVS_PCH (ON): most of a translation unit's compile time here is ViSP, OpenCV, Eigen, gtest and CLI11
 # being parsed again; a precompiled header parses them once per target. ccache caches such builds only
-# with sloppiness pch_defines,time_macros, which CMakeLists.txt sets for its launcher.
+# with sloppiness pch_defines,time_macros, which CMakeLists.txt sets for its launcher. Clang also writes
+# the mtime of the header CMake generates into the precompiled header, so each fresh build folder (a CI's
+# clean clone) made another one and missed the cache on every translation unit using it:
+# -fno-pch-timestamp leaves it out (ninja's depfiles still rebuild it when a header changes).
 option(SEMVS_PCH "Precompile the heavy third-party headers (ViSP, OpenCV, Eigen, gtest, CLI11)" ON)
 
 # What (nearly) every translation unit of the library includes, directly or through semvs/core/pose.hpp.
@@ -38,6 +41,7 @@ function(semvs_target_defaults target)
   cmake_parse_arguments(PARSE_ARGV 1 arg "" "PCH_FROM" "HEADERS")
   target_compile_options(${target} PRIVATE -Wall -Wextra)
   if(SEMVS_PCH)
+    target_compile_options(${target} PRIVATE "$<$<CXX_COMPILER_ID:Clang>:SHELL:-Xclang -fno-pch-timestamp>")
     if(arg_PCH_FROM)
       target_precompile_headers(${target} REUSE_FROM ${arg_PCH_FROM})
     else()
