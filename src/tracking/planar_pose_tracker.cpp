@@ -155,11 +155,11 @@ struct PlanarPoseTracker::Impl {
   std::vector<cv::Mat> spare;  // smoothed-frame buffers for reuse
 
   Eigen::Vector2d project(const vpHomogeneousMatrix& M, const Eigen::Vector3d& X) const {
-    return camera.project(transform(M, X));
+    return projection.project(transform(M, X));
   }
   // The sample point a first-frame pixel shows, in c'.
   Eigen::Vector3d planePoint(double u, double v) const {
-    const Eigen::Vector2d xy = camera.backProject({u, v});
+    const Eigen::Vector2d xy = projection.backProject({u, v});
     return {xy.x(), xy.y(), plane.depth(xy.x(), xy.y(), CameraModelKind::kParallel)};
   }
   Eigen::Vector2d centreOf(const vpHomogeneousMatrix& M) const { return transform(M, oCentre).head<2>(); }
@@ -207,10 +207,10 @@ struct PlanarPoseTracker::Impl {
     const Eigen::Vector3d v(twist[0], twist[1], twist[2]), w(twist[3], twist[4], twist[5]);
     const Eigen::Vector3d Xc = transform(M, oCentre);
     // B = A^-T, A = d(frame pixel) / d(first-frame pixel) at the template centre.
-    const Eigen::Vector2d u00 = camera.project(transform(McP, planePoint(c0.x(), c0.y())));
+    const Eigen::Vector2d u00 = projection.project(transform(McP, planePoint(c0.x(), c0.y())));
     Eigen::Matrix2d A;
-    A.col(0) = camera.project(transform(McP, planePoint(c0.x() + 1, c0.y()))) - u00;
-    A.col(1) = camera.project(transform(McP, planePoint(c0.x(), c0.y() + 1))) - u00;
+    A.col(0) = projection.project(transform(McP, planePoint(c0.x() + 1, c0.y()))) - u00;
+    A.col(1) = projection.project(transform(McP, planePoint(c0.x(), c0.y() + 1))) - u00;
     const Eigen::Matrix2d B = A.inverse().transpose();
     H->setZero();
     g->setZero();
@@ -364,7 +364,7 @@ struct PlanarPoseTracker::Impl {
     const Eigen::Vector2d pa = project(predicted, A), pb = project(predicted, B);
     const double theta_p = std::atan2(pb.y() - pa.y(), pb.x() - pa.x());
     const Eigen::Vector2d found = warp.map(c0, Eigen::Vector2d::Zero());
-    const Eigen::Vector2d xa = camera.backProject(pa), xf = camera.backProject(found);
+    const Eigen::Vector2d xa = projection.backProject(pa), xf = projection.backProject(found);
     vpHomogeneousMatrix to_origin, turn, back;
     to_origin[0][3] = -xa.x();
     to_origin[1][3] = -xa.y();
