@@ -145,6 +145,8 @@ int main(int argc, char** argv) {
   CLI::App app{"Hybrid 6-DoF visual servoing on the simulated SEM for a scene file.", kProgram};
   std::string scene_file, json_out, log_out, plots_dir, camera_file, stage_file, beam_file;
   int max_iterations = 300;
+  int slowest_scan_speed = 8;
+  bool keep_scan_speed = false;
   app.add_option("--scene", scene_file, "scene file (YAML, see docs/scene-file.md)")
       ->required()
       ->check(semvs::cli::inputFile("scene"));
@@ -168,6 +170,12 @@ int main(int argc, char** argv) {
       ->check(semvs::cli::inputFile("beam"));
   app.add_option("--max-iterations", max_iterations, "iteration budget (frames)")
       ->check(CLI::Range(1, 100000));
+  app.add_option("--slowest-scan-speed", slowest_scan_speed,
+                 "a sample too faint for the depth at the scene's scan speed is scanned slower, down to this "
+                 "speed (docs/servo.md, \"A faint sample: a slower scan\")")
+      ->check(CLI::Range(1, 8));
+  app.add_flag("--keep-scan-speed", keep_scan_speed, "scan at the scene's speed whatever the sample")
+      ->excludes("--slowest-scan-speed");
   semvs::cli::DeviceOptions devices;
   semvs::cli::addDeviceOptions(app, &devices)->excludes("--plots");
   app.footer(
@@ -203,6 +211,8 @@ int main(int argc, char** argv) {
     if (!beam_file.empty()) file_beam = semvs::loadBeamModel(beam_file);
     semvs::HybridServoOptions options;
     options.max_iterations = max_iterations;
+    options.adapt_scan_speed = !keep_scan_speed;
+    options.slowest_scan_speed = slowest_scan_speed;
     options.validate();
 
     // Start at the desired pose, acquire the references there, then go to the start pose.
@@ -253,6 +263,16 @@ int main(int argc, char** argv) {
     st = semvs::acquireDesired(*microscope, options, kDesiredFrames, cMs_desired, &desired);
     if (!st) throw Error("acquiring the desired frames: " + st.toString());
     semvs::cli::checkInterrupted("while acquiring the desired frames");
+    // A faint sample is taken again at a slower scan (HybridServoOptions::adapt_scan_speed): say so, since
+    // it sets the run's frame time.
+    for (std::size_t i = 1; i < desired.scan_speed_trials.size(); ++i) {
+      const auto &a = desired.scan_speed_trials[i - 1], &b = desired.scan_speed_trials[i];
+      std::printf(
+          "desired view: scan speed %d -> %d (depth pair std %.2f um%s at noise %.1f grey levels; "
+          "%.2f um at %.1f)\n",
+          a.scan_speed, b.scan_speed, a.pair_depth_std * 1e6, a.response_measured ? "" : ", rough",
+          a.frame_noise_std, b.pair_depth_std * 1e6, b.frame_noise_std);
+    }
     cv::Mat desired_clean, start_clean, end_clean;
     if (sim.sem) sim.sem->renderNoiseFree(cMs_desired, &desired_clean);
     st = stage->move(start);
@@ -284,8 +304,21 @@ int main(int argc, char** argv) {
     });
     semvs::cli::checkInterrupted("servo: " + summary.toString() + "; stage stopped");
     const semvs::StagePose final_error = poseError(stagePose(), desired_pose);
+    // On the simulator, the error as the beam sees it: the stage's, less the SEM's slow image drift since the
+    // desired view's references (the servo follows the view; a stage translation e moves the sample by
+    // cRf e in the SEM frame).
+    semvs::StagePose view_error = final_error;
+    vpColVector drift_F(3, 0.0);
+    if (sim.sem) {
+      drift_F = sim.cMf.getRotationMatrix().t() * vpColVector(sim.sem->imageDrift(sim.clock->now()) -
+                                                              sim.sem->imageDrift(desired.reference_time));
+      view_error.x += drift_F[0], view_error.y += drift_F[1], view_error.z += drift_F[2];
+    }
     const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0).count();
     std::printf("%s\nfinal pose error: %s\n", summary.toString().c_str(), final_error.toString().c_str());
+    if (sim.sem)
+      std::printf("final view error (image drift since the desired view removed): %s\n",
+                  view_error.toString().c_str());
 
     if (!log_out.empty()) {
       std::ostringstream csv;
@@ -333,7 +366,23 @@ int main(int argc, char** argv) {
       const semvs::PoseStd& sd = summary.final_pose_std;  // the estimate's predicted std (docs/servo.md)
       j["final_pose_std"] = {{"x_m", sd.x_m},       {"y_m", sd.y_m},       {"z_m", sd.z_m},
                              {"rx_deg", sd.rx_deg}, {"ry_deg", sd.ry_deg}, {"rz_deg", sd.rz_deg}};
+      if (sim.sem) {
+        j["final_view_error"] = {{"x_m", view_error.x},         {"y_m", view_error.y},
+                                 {"z_m", view_error.z},         {"rx_deg", view_error.rx_deg},
+                                 {"ry_deg", view_error.ry_deg}, {"rz_deg", view_error.rz_deg}};
+        j["image_drift_m"] = {drift_F[0], drift_F[1], drift_F[2]};
+      }
       j["depth_level"] = summary.depth_level;
+      j["scan_speed"] = desired.scan_speed;
+      nlohmann::json trials = nlohmann::json::array();
+      for (const auto& t : desired.scan_speed_trials)
+        trials.push_back(
+            {{"scan_speed", t.scan_speed},
+             {"frame_noise_std", t.frame_noise_std},
+             {"pair_depth_std_m",
+              std::isfinite(t.pair_depth_std) ? nlohmann::json(t.pair_depth_std) : nlohmann::json(nullptr)},
+             {"response_measured", t.response_measured}});
+      j["scan_speed_trials"] = trials;
       j["jacobian_singular_values"] = summary.jacobian_singular_values;
       j["jacobian_singular_values_units"] =
           "stage twist columns per um and per mrad; photometric rows RMS grey levels, depth row um of focus "

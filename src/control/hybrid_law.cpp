@@ -43,6 +43,7 @@ void HybridLaw::compute(const HybridLawInput& in, HybridLawOutput* out) {
   Vector6d u_p = step * in.photometric_lambda;
   for (int i = 0; i < 6; ++i)
     if (depth_dofs_[i]) u_p(i) = depth ? step(i) * in.depth_lambda : 0.0;
+  u_p += in.twist_feedforward;
   out->step = step;
   out->sample_twist = T * u_p;
   out->command = commandToSampleTwist(in.pivot_in_base).fullPivLu().solve(out->sample_twist);

@@ -115,6 +115,10 @@ void HybridServoOptions::validate() const {
   if (!(extra_goal_depth_std > 0)) bad("extra_goal_depth_std: must be positive");
   if (!(response_stop_snr >= kMinResponseSnr)) bad("response_stop_snr: must be >= 4");
   if (!(response_stop_goal_std > 0)) bad("response_stop_goal_std: must be positive");
+  if (!(target_depth_pair_std > 0)) bad("target_depth_pair_std: must be positive");
+  if (!(drift_gain >= 0 && drift_gain <= 0.5)) bad("drift_gain: must be in [0, 0.5]");
+  if (!(max_drift_speed >= 0)) bad("max_drift_speed: must be >= 0");
+  if (slowest_scan_speed < 1 || slowest_scan_speed > 8) bad("slowest_scan_speed: must be in [1, 8]");
   if (!(converge_depth > 0)) bad("converge_depth: must be positive");
   if (depth_far_level < depth_level || depth_far_level > 5)
     bad("depth_far_level: must be in [depth_level, 5]");
@@ -253,6 +257,52 @@ ResponseNeed responseNeed(const LevelAccumulators& g, double wobble, const Hybri
   return need;
 }
 
+// The least predicted pair std of f^ over the levels setDesired may pick, among those whose response is
+// measured (*measured true); where none is, among those whose response has the right sign, a rough figure
+// that only chooses a scan speed (*measured false). Infinity where no level has such a response.
+double leastPairDepthStd(const std::vector<DesiredView::LevelSharpness>& levels, const HybridServoOptions& o,
+                         bool* measured) {
+  double best = std::numeric_limits<double>::infinity(), rough = best;
+  const int first = o.adapt_depth_level ? 0 : o.depth_level;
+  const int last = o.adapt_depth_level ? static_cast<int>(levels.size()) - 1 : o.depth_level;
+  for (int l = first; l <= last && l < static_cast<int>(levels.size()); ++l) {
+    const DesiredView::LevelSharpness& ls = levels[static_cast<std::size_t>(l)];
+    if (!(ls.response < 0)) continue;
+    (responseMeasured(ls) ? best : rough) = std::min(responseMeasured(ls) ? best : rough, pairDepthStd(ls));
+  }
+  *measured = std::isfinite(best);
+  return *measured ? best : rough;
+}
+
+// The scan noise of two frames of one view (grey levels): the std of their difference over sqrt(2), the
+// texture cancelling; 8 pixels of border left out.
+double frameNoiseStd(const cv::Mat& a, const cv::Mat& b) {
+  const int m = std::min({8, a.cols / 4, a.rows / 4});
+  const cv::Rect inner(m, m, a.cols - 2 * m, a.rows - 2 * m);
+  cv::Mat d;
+  cv::subtract(a(inner), b(inner), d, cv::noArray(), CV_32F);
+  return std::sqrt(d.dot(d) / (2.0 * static_cast<double>(d.total())));
+}
+
+// The fastest scan speed above the microscope's whose frame noise, probed with two frames at each speed in
+// turn, is at most noise / sqrt(variance_ratio), or `slowest` if none is (not probed). The microscope is
+// left at the speed given in *speed.
+Status slowerScanSpeed(Microscope& sem, int slowest, double noise, double variance_ratio, int* speed) {
+  for (int v = sem.scanSpeed() + 1; v <= slowest; ++v) {
+    if (const Status st = sem.setScanSpeed(v); !st) return st;
+    *speed = v;
+    if (v == slowest) break;
+    Frame f;
+    cv::Mat first;
+    if (const Status st = sem.acquire(&f); !st) return st;
+    asMat(f.image).copyTo(first);
+    if (const Status st = sem.acquire(&f); !st) return st;
+    const double n = frameNoiseStd(first, asMat(f.image));
+    if (n > 0 && (noise / n) * (noise / n) >= variance_ratio) break;
+  }
+  return Status::ok();
+}
+
 PoseStd poseStd(const Vector6d& sd) {
   PoseStd p;
   p.x_m = sd(0), p.y_m = sd(1), p.z_m = sd(2);
@@ -269,11 +319,17 @@ Status restoreWorkingDistance(Microscope& sem, double W) {
 
 }  // namespace
 
-Status acquireDesired(Microscope& sem, const HybridServoOptions& options, int frames,
-                      const vpHomogeneousMatrix& cMs, DesiredView* out) {
-  if (!out || frames < 1)
-    return Status(StatusCode::kInvalidArgument, "acquireDesired: needs an output and frames >= 1");
-  options.validate();
+namespace {
+
+// acquireDesired at the microscope's scan speed. may_slow_down: the caller will take the view again at a
+// slower speed if its pair std is above the target, so the extra goal frames are not scanned then. *noise:
+// the frame noise of the first two references (0 with one frame).
+Status acquireAtScanSpeed(Microscope& sem, const HybridServoOptions& options, int frames,
+                          const vpHomogeneousMatrix& cMs, bool may_slow_down, DesiredView* out,
+                          double* noise) {
+  *noise = 0;
+  cv::Mat first_reference;
+  double reference_times = 0;
   const double W = sem.workingDistance(), wobble = options.wobble;
   WobbleMeter meter(options.depth_level, options.depth_far_level, options.depth_far_smoothing);
   // The candidate depth levels' G on every frame, per working distance W + j wobble (j = -2 .. 2; index
@@ -284,40 +340,45 @@ Status acquireDesired(Microscope& sem, const HybridServoOptions& options, int fr
   auto measureLevels = [&](const Frame& f, int j) { level_G.add(asMat(f.image), j, &g); };
   Status result;
   double far_squares = 0;  // squared deviations of G_far from its side's mean, both sides
-  // W +- wobble: the references (images and sharpness).
-  for (int side : {+1, -1}) {
-    Status s = sem.setWorkingDistance(W + side * wobble);
-    if (!s) {
-      result = s;
-      break;
-    }
-    cv::Mat acc;
-    WobbleSample mean;
-    LevelAccumulator far_G;
-    Frame f;
-    for (int k = 0; k < frames; ++k) {
-      s = sem.acquire(&f);
+  // W +- wobble: the references (images and sharpness), the sides interleaved frame by frame so that both
+  // have the same mean time: the SEM's slow image drift would otherwise offset one from the other (8 frames
+  // of 1.4 s at 2 nm/s: 22 nm, and the loop alternated between matching each).
+  cv::Mat acc[2];
+  WobbleSample mean[2];
+  LevelAccumulator far_G[2];
+  Frame f;
+  for (int k = 0; k < frames && result; ++k) {
+    for (int side : {+1, -1}) {
+      const int i = side > 0 ? 0 : 1;
+      Status s = sem.setWorkingDistance(W + side * wobble);
+      if (s) s = sem.acquire(&f);
       if (!s) {
         result = s;
         break;
       }
       const WobbleSample w = meter.measure(asMat(f.image));
       measureLevels(f, side);
-      far_G.add(w.G_far);
-      mean.G += w.G / frames, mean.G_far += w.G_far / frames,
-          mean.dG_dvariance_far += w.dG_dvariance_far / frames;
+      far_G[i].add(w.G_far);
+      mean[i].G += w.G / frames, mean[i].G_far += w.G_far / frames,
+          mean[i].dG_dvariance_far += w.dG_dvariance_far / frames;
       cv::Mat img;
       asMat(f.image).convertTo(img, CV_32F);
-      if (acc.empty())
-        acc = img;
+      reference_times += f.timestamp;
+      if (side > 0 && k == 0) first_reference = img.clone();
+      if (side > 0 && k == 1) *noise = frameNoiseStd(first_reference, img);
+      if (acc[i].empty())
+        acc[i] = img;
       else
-        acc += img;
+        acc[i] += img;
     }
-    if (!result) break;
-    acc /= frames;
-    far_squares += far_G.squaredDeviations();
-    (side > 0 ? out->image_plus : out->image_minus) = acc;
-    (side > 0 ? out->plus : out->minus) = mean;
+  }
+  if (result) {
+    for (int i = 0; i < 2; ++i) {
+      acc[i] /= frames;
+      far_squares += far_G[i].squaredDeviations();
+    }
+    out->image_plus = acc[0], out->image_minus = acc[1];
+    out->plus = mean[0], out->minus = mean[1];
   }
   // W + j wobble, j = 2 .. -2: the response of each level's pair difference to the working distance (a
   // second difference of G: on a faint texture it needs more frames than the references), and more frames
@@ -332,6 +393,10 @@ Status acquireDesired(Microscope& sem, const HybridServoOptions& options, int fr
     ResponseNeed need;
     if (options.adaptive_response_frames) need = responseNeed(g, wobble, options);
     if (extra) need.noise = need.response = false, need.goal = need.more_goal;
+    bool measured = false;
+    if (extra && may_slow_down &&
+        leastPairDepthStd(levelSharpness(g, wobble), options, &measured) > options.target_depth_pair_std)
+      break;
     if (!need.noise && !need.response && !need.goal) break;
     for (int j = 2; j >= -2; --j) {
       if (!need.noise && !(std::abs(j) == 1 ? need.goal : need.response)) continue;
@@ -355,7 +420,45 @@ Status acquireDesired(Microscope& sem, const HybridServoOptions& options, int fr
   const std::vector<DesiredView::LevelSharpness> levels = levelSharpness(g, wobble);
   out->levels = frames > 1 ? levels : std::vector<DesiredView::LevelSharpness>();
   out->response_frames = response_frames;
+  out->reference_time = reference_times / (2.0 * frames);
   out->G_far_std = frames > 1 ? std::sqrt(far_squares / (2 * (frames - 1))) : 0.0;
+  return Status::ok();
+}
+
+}  // namespace
+
+Status acquireDesired(Microscope& sem, const HybridServoOptions& options, int frames,
+                      const vpHomogeneousMatrix& cMs, DesiredView* out) {
+  if (!out || frames < 1)
+    return Status(StatusCode::kInvalidArgument, "acquireDesired: needs an output and frames >= 1");
+  options.validate();
+  const bool adapt = options.adapt_scan_speed && options.measure_depth_response && frames > 1;
+  const int slowest = std::min(options.slowest_scan_speed, sem.limits().scan_speed_max);
+  std::vector<DesiredView::ScanSpeedTrial> trials;
+  for (;;) {
+    DesiredView::ScanSpeedTrial t;
+    t.scan_speed = sem.scanSpeed();
+    const bool may_slow_down = adapt && t.scan_speed < slowest;
+    if (const Status st =
+            acquireAtScanSpeed(sem, options, frames, cMs, may_slow_down, out, &t.frame_noise_std);
+        !st)
+      return st;
+    t.pair_depth_std = leastPairDepthStd(out->levels, options, &t.response_measured);
+    trials.push_back(t);
+    if (!may_slow_down || !(t.frame_noise_std > 0) || t.pair_depth_std <= options.target_depth_pair_std)
+      break;
+    // On a faint texture the pair std falls about as the frame noise's variance (the noise's own share of G
+    // dominates it; measured on the bank's low-contrast texture, faster still): the speed whose noise
+    // promises the target; if it does not reach it, the next round goes slower again.
+    // Aimed at 0.8 of the target: the pair std's own estimate from about 60 degrees of freedom is uncertain
+    // by 1 / sqrt(2 dof), 9 %, and a speed that misses by a little costs a whole view more at the next one
+    // (low contrast: speed 7 at 1.53 um, then 8: 17 min of microscope time).
+    int next = t.scan_speed;
+    const double ratio = t.pair_depth_std / (0.8 * options.target_depth_pair_std);
+    if (const Status st = slowerScanSpeed(sem, slowest, t.frame_noise_std, ratio, &next); !st) return st;
+  }
+  out->scan_speed = sem.scanSpeed();
+  out->scan_speed_trials = std::move(trials);
   return Status::ok();
 }
 
@@ -574,7 +677,16 @@ void HybridServo::fineStep(const cv::Mat& frame, int parity, int rung, const Sta
   in.depth_lambda = kz / frame_time_;
   in.axis_depth = photometric_.axisDepth(rung, parity);
   in.pivot_in_base = pivotInBase(pose, stage_.pivot(), stage_.pivotMode());
+  if (finest) in.twist_feedforward.head<2>() = drift_velocity_;
   law_.compute(in, &law_out_);
+  // The integral of the x, y steps: with a drifting view the proportional part alone settles where
+  // lambda step equals the drift; the integral takes that share over. Stable with the frame's delay for
+  // drift_gain well below 1 (poles of the loop at 0.64 and 0.86 per frame for gain 0.5 and drift_gain 0.1).
+  if (finest && options_.drift_gain > 0) {
+    drift_velocity_ += options_.drift_gain * in.photometric_lambda * law_out_.step.head<2>();
+    const double n = drift_velocity_.norm();
+    if (n > options_.max_drift_speed) drift_velocity_ *= options_.max_drift_speed / n;
+  }
   out->command = law_out_.command;
   out->step = law_out_.step;
   out->parity = parity;
@@ -683,10 +795,20 @@ ServoSummary HybridServo::run(const std::function<void(const ServoIteration&)>& 
   summary.depth_level = depth_level_;
   // Room for every iteration's record, so that the loop does not grow the history.
   summary.history.reserve(static_cast<std::size_t>(options_.max_iterations));
+  // The desired view's f^* and noise figures hold at the scan speed it was taken at.
+  if (desired_.scan_speed > 0 && sem_.scanSpeed() != desired_.scan_speed) {
+    if (const Status st = sem_.setScanSpeed(desired_.scan_speed); !st) {
+      summary.stop_reason = StopReason::kFrameFailure;
+      summary.message = "setScanSpeed(" + std::to_string(desired_.scan_speed) +
+                        ") to the desired view's speed: " + st.toString();
+      return summary;
+    }
+  }
   frame_time_ = sem_.frameTime();
   law_.reset();
   depth_.reset();
   have_depth_pose_ = false;
+  drift_velocity_.setZero();
   const double W = desired_.working_distance;
   const double delta = desired_.wobble;
   // A velocity command lasts until the next one: whatever throws below (a frame of another size, the caller's

@@ -69,6 +69,15 @@ TEST(InputsCli, NanAndInfiniteNumbersAreUsageErrors) {
   test::expectOneLine(runTool("semvs-autofocus", args), 2, "--initial-defocus", args);
 }
 
+TEST(InputsCli, ScanSpeedOptionsOutsideTheMicroscopesOrTogetherAreUsageErrors) {
+  for (const char* speed : {"0", "9", "nan"}) {
+    const std::string args = "--scene " + defaultScene() + " --slowest-scan-speed " + speed;
+    test::expectOneLine(runTool("semvs-servo", args), 2, "--slowest-scan-speed", args);
+  }
+  const std::string args = "--scene " + defaultScene() + " --slowest-scan-speed 4 --keep-scan-speed";
+  test::expectOneLine(runTool("semvs-servo", args), 2, "--keep-scan-speed", args);
+}
+
 TEST(InputsCli, FramesBeyondTheBudgetAreUsageErrors) {
   for (const char* method : {"dynamic", "fit"}) {
     for (const char* frames : {"100000000", "2147483647"}) {

@@ -4,6 +4,7 @@
 // round. The frames are counted at the microscope.
 #include "semvs/control/hybrid_servo.hpp"
 #include "semvs/devices/forwarding_microscope.hpp"
+#include "semvs/devices/sim/beam_from_settings.hpp"
 #include "semvs/devices/sim/simulation.hpp"
 #include "semvs/io/scene.hpp"
 #include "test_support.hpp"
@@ -69,6 +70,7 @@ TEST(DepthResponse, OnGoldOneRoundOfThreeFramesMeasuresTheResponse) {
 TEST(DepthResponse, OnALowContrastTextureEveryRoundScansAllFiveWorkingDistances) {
   HybridServoOptions o;
   o.depth_response_frames = 3;  // the cap, kept small: every round is taken
+  o.adapt_scan_speed = false;   // at the scene's scan speed only (the slower scan: ScanSpeed below)
   const Acquired a = acquireOn(test::withBankTexture(defaultScene(), "low_contrast"), o);
   // The first round scans W + 2 wobble, W, W - 2 wobble (the references are at W +- wobble); no level's
   // response stands out of the noise there, so the next two take all five working distances.
@@ -87,6 +89,83 @@ TEST(DepthResponse, WithoutTheAdaptiveStopEveryDistanceGetsTheCap) {
   EXPECT_EQ(a.view.levels[0].frames_plus, 8 + 2);
 }
 
+// The scan speed from the sample (HybridServoOptions::adapt_scan_speed; docs/servo.md, "A faint sample: a
+// slower scan"). The rounds are capped low to keep the test short: the pair std is then a rougher figure.
+HybridServoOptions fewRounds() {
+  HybridServoOptions o;
+  o.depth_response_frames = 8;
+  o.max_goal_frames = 16;
+  return o;
+}
+
+TEST(ScanSpeed, ALowContrastTextureIsTakenAgainAtASlowerScanWhoseDepthPairStdMeetsTheTarget) {
+  const HybridServoOptions o = fewRounds();
+  Scene scene = test::withBankTexture(defaultScene(), "low_contrast");
+  scene.stage.initial_pose = scene.stage.desired_pose;
+  Simulation sim = makeSimulation(scene);
+  DesiredView view;
+  ASSERT_TRUE(acquireDesired(*sim.sem, o, 8, sim.sampleInSem(sim.clock->now()), &view).isOk());
+  const auto& trials = view.scan_speed_trials;
+  ASSERT_GE(trials.size(), 2u);
+  // At the scene's speed 2 the frame noise (34.7 grey levels) swamps the texture's (std 8): the depth pair
+  // std is above the target (about 30 um over the full rounds; a rough figure over these few).
+  EXPECT_EQ(trials.front().scan_speed, 2);
+  EXPECT_GT(trials.front().pair_depth_std, o.target_depth_pair_std);
+  for (std::size_t i = 1; i < trials.size(); ++i) {
+    EXPECT_GT(trials[i].scan_speed, trials[i - 1].scan_speed);
+    EXPECT_LT(trials[i].frame_noise_std, trials[i - 1].frame_noise_std);
+  }
+  // The view returned is the last one: measured, within the target, and the microscope is left at its speed.
+  EXPECT_TRUE(trials.back().response_measured);
+  EXPECT_LE(trials.back().pair_depth_std, o.target_depth_pair_std);
+  EXPECT_EQ(view.scan_speed, trials.back().scan_speed);
+  EXPECT_EQ(sim.sem->scanSpeed(), view.scan_speed);
+  // The frame noise measured from two references agrees with the simulator's table at both ends (5 %).
+  EXPECT_NEAR(trials.front().frame_noise_std, 34.67, 0.05 * 34.67);
+}
+
+TEST(ScanSpeed, GoldStaysAtTheMicroscopesSpeedWithoutAProbeFrame) {
+  const Acquired a = acquireOn(defaultScene(), HybridServoOptions());
+  ASSERT_EQ(a.view.scan_speed_trials.size(), 1u);
+  EXPECT_EQ(a.view.scan_speed, 2);
+  EXPECT_LT(a.view.scan_speed_trials[0].pair_depth_std, 0.5e-6);
+  EXPECT_EQ(a.frames, 16 + 3);  // as OnGoldOneRoundOfThreeFramesMeasuresTheResponse: nothing added
+}
+
+TEST(ScanSpeed, WithoutAdaptationALowContrastTextureKeepsTheScenesSpeed) {
+  HybridServoOptions o = fewRounds();
+  o.adapt_scan_speed = false;
+  const Acquired a = acquireOn(test::withBankTexture(defaultScene(), "low_contrast"), o);
+  ASSERT_EQ(a.view.scan_speed_trials.size(), 1u);
+  EXPECT_EQ(a.view.scan_speed, 2);
+}
+
+TEST(ScanSpeed, NoSlowerThanSlowestScanSpeed) {
+  HybridServoOptions o = fewRounds();
+  o.slowest_scan_speed = 4;
+  const Acquired a = acquireOn(test::withBankTexture(defaultScene(), "low_contrast"), o);
+  EXPECT_EQ(a.view.scan_speed, 4);
+  EXPECT_GT(a.view.scan_speed_trials.back().pair_depth_std, o.target_depth_pair_std);  // and says so
+}
+
+TEST(ScanSpeed, TheServoScansAtTheDesiredViewsSpeed) {
+  Scene scene = defaultScene();
+  scene.stage.initial_pose = scene.stage.desired_pose;
+  Simulation sim = makeSimulation(scene);
+  DesiredView view;
+  ASSERT_TRUE(
+      acquireDesired(*sim.sem, HybridServoOptions(), 8, sim.sampleInSem(sim.clock->now()), &view).isOk());
+  view.scan_speed = 5;  // as if the sample had asked for it
+  HybridServoOptions o;
+  o.max_iterations = 2;
+  HybridServo servo(*sim.sem, *sim.stage, sim.cMf, sim.sem->parallelCamera(),
+                    beamModelFromSettings(scene.sem), o);
+  servo.setDesired(view);
+  const ServoSummary s = servo.run();
+  EXPECT_EQ(sim.sem->scanSpeed(), 5) << s.brief();
+  EXPECT_GT(s.end_time - s.start_time, 1.0);  // two frames of 1.4 s, not of 0.22 s
+}
+
 TEST(DepthResponse, StopOptionsAreChecked) {
   HybridServoOptions o;
   o.response_stop_snr = 3;
@@ -94,6 +173,15 @@ TEST(DepthResponse, StopOptionsAreChecked) {
   o = HybridServoOptions();
   o.response_stop_goal_std = 0;
   EXPECT_NE(test::errorOf([&] { o.validate(); }).find("response_stop_goal_std"), std::string::npos);
+  o = HybridServoOptions();
+  o.target_depth_pair_std = 0;
+  EXPECT_NE(test::errorOf([&] { o.validate(); }).find("target_depth_pair_std"), std::string::npos);
+  o = HybridServoOptions();
+  o.slowest_scan_speed = 9;
+  EXPECT_NE(test::errorOf([&] { o.validate(); }).find("slowest_scan_speed"), std::string::npos);
+  o = HybridServoOptions();
+  o.drift_gain = 0.6;
+  EXPECT_NE(test::errorOf([&] { o.validate(); }).find("drift_gain"), std::string::npos);
 }
 
 }  // namespace

@@ -50,6 +50,9 @@ struct DepthOnSparse : ::testing::Test {
     scene = test::withBankTexture(loadScene(test::dataPath("scenes/default.yaml")), "sparse");
     scene.stage.initial_pose = scene.stage.desired_pose;
     sim = makeSimulation(scene);
+    // These figures are the sparse texture's at the scene's scan speed 2 (the servo would take it slower:
+    // HybridServoOptions::adapt_scan_speed).
+    options.adapt_scan_speed = false;
   }
 
   StagePose moveTo(double dz) {

@@ -55,6 +55,31 @@ TEST(HybridLaw, DiagonalNormalEquationsGiveTheClosedFormLevenbergMarquardtStep) 
   EXPECT_EQ(law.mu(), 0.25);
 }
 
+TEST(HybridLaw, TwistFeedforwardAddsToTheStepsTwistAtTheSamplePoint) {
+  HybridLaw law(semFromBase());
+  Vector6d h, g;
+  h << 4e12, 9e12, 1e12, 2e4, 3e4, 5e3;
+  g << 2e6, -3e6, 7e5, 10, -4, 2;
+  const FeatureEquations eq = diagonalEquations(h, g);
+  HybridLawInput in;
+  in.photometric = &eq;
+  in.photometric_lambda = 2.5;
+  in.axis_depth = 5e-3;
+  HybridLawOutput without, with;
+  law.compute(in, &without);
+  law.reset();
+  in.twist_feedforward << 0.3e-9, -0.2e-9, 0, 0, 0, 0;
+  law.compute(in, &with);
+  // The step is the features' alone; the twist at c's origin gains T(p) times the feed-forward, and the
+  // command the stage twist that makes it.
+  EXPECT_EQ(with.step, without.step);
+  const Vector6d expected = without.sample_twist + HybridLaw::pointToOrigin(5e-3) * in.twist_feedforward;
+  for (int i = 0; i < 6; ++i) EXPECT_NEAR(with.sample_twist(i), expected(i), 1e-18) << i;
+  const Matrix6d M = law.commandToSampleTwist(in.pivot_in_base);
+  const Vector6d back = M * with.command;
+  for (int i = 0; i < 6; ++i) EXPECT_NEAR(back(i), expected(i), 1e-15) << i;
+}
+
 TEST(HybridLaw, StepAtTheSamplePointIsTheTransformedSystemsAndItsTwistIsCarriedToTheOrigin) {
   LevenbergMarquardtOptions lm;
   lm.mu_initial = 0.1;

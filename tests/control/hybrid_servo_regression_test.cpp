@@ -42,7 +42,7 @@ TEST(HybridServoRegression, FiftySeededStartsConverge) {
   int good = 0, violations = 0;
   StagePose worst;
   std::vector<double> sv_min;
-  const DesiredView desired = test::acquireScenarioDesired(scene, HybridServoOptions());
+  const test::ScenarioDesiredView desired = test::acquireScenarioDesired(scene, HybridServoOptions());
   std::vector<int> iterations;
   for (int k = 0; k < 50; ++k) {
     scene.stage.initial_pose = test::randomStart(scene.stage.desired_pose, gen);
@@ -80,7 +80,7 @@ TEST(HybridServoRegression, At5000xNineteenOfTwentyStartsInTheFieldConverge) {
   scene.stage.desired_pose = StagePose{0, 0, 0, 5.0, 0, 0};
   std::mt19937_64 gen(5000);
   std::uniform_real_distribution<double> u(-1, 1);
-  const DesiredView desired = test::acquireScenarioDesired(scene, HybridServoOptions());
+  const test::ScenarioDesiredView desired = test::acquireScenarioDesired(scene, HybridServoOptions());
   int good = 0, violations = 0;
   std::vector<int> iterations;
   for (int k = 0; k < 20; ++k) {
@@ -105,7 +105,7 @@ TEST(HybridServoRegression, PhotometricOnlyLawDoesNotCorrectDepth) {
   Scene scene = defaultScene();
   std::mt19937 gen(77);
   // The photometric-only law acquires the desired view as the hybrid one does (same wobble and levels).
-  const DesiredView desired = test::acquireScenarioDesired(scene, HybridServoOptions());
+  const test::ScenarioDesiredView desired = test::acquireScenarioDesired(scene, HybridServoOptions());
   for (int k = 0; k < 4; ++k) {
     scene.stage.initial_pose = test::randomStart(scene.stage.desired_pose, gen);
     // A clear depth offset, either sign.
@@ -136,7 +136,7 @@ TEST(HybridServoRegression, DesiredPoseInFocusAndOutOfFocusOnEitherSide) {
     Scene scene = defaultScene();
     scene.stage.desired_pose.z = dz;
     std::mt19937 gen(dz > 0 ? 11 : dz < 0 ? 12 : 13);
-    const DesiredView desired = test::acquireScenarioDesired(scene, HybridServoOptions());
+    const test::ScenarioDesiredView desired = test::acquireScenarioDesired(scene, HybridServoOptions());
     for (int k = 0; k < 3; ++k) {
       scene.stage.initial_pose = test::randomStart(scene.stage.desired_pose, gen);
       if (k == 0) scene.stage.initial_pose.z = -dz;  // the mirror depth (for dz = 0: focus itself)
@@ -195,6 +195,43 @@ void expectStoppedWithinOneCycle(const FaultRun& f, StopReason reason, const std
   EXPECT_TRUE(f.result.summary.working_distance_restored) << f.result.summary.message;
   EXPECT_EQ(f.result.working_distance_after_run, f.result.desired_working_distance);
   std::printf("%s -> %s\n", words.c_str(), f.result.summary.toString().c_str());
+}
+
+// The SEM's slow image drift on a slow scan (HybridServoOptions::drift_gain; docs/servo.md, "Image drift"):
+// at scan speed 5 (1.4 s frames) and 2 nm/s the proportional law alone settles about 2 v T = 5.6 nm behind
+// the view, more than converge_translation (4 nm); the integral of the finest rung's steps takes that over.
+struct DriftRun {
+  test::ScenarioResult result;
+  double last_step_nm = 0;  // |x, y| of the last iteration's estimated remaining displacement
+};
+DriftRun driftingRun(double drift_gain) {
+  Scene scene = defaultScene();
+  scene.sem.scan_speed = 5;
+  scene.sem.drift_speed = 2e-9;
+  HybridServoOptions o;
+  o.drift_gain = drift_gain;
+  o.max_iterations = 120;
+  const test::ScenarioDesiredView desired = test::acquireScenarioDesired(scene, o);
+  DriftRun d;
+  ServoIteration last;
+  d.result = test::runScenario(scene, o, desired, [&](Simulation&, const ServoIteration& it) { last = it; });
+  d.last_step_nm = std::hypot(last.step(0), last.step(1)) * 1e9;
+  printRun(0, d.result);
+  std::printf("drift_gain %.2f: last step %.2f nm, stage error x %.1f y %.1f nm\n", drift_gain,
+              d.last_step_nm, d.result.stage_error.x * 1e9, d.result.stage_error.y * 1e9);
+  return d;
+}
+
+TEST(HybridServoRegression, ADriftingViewIsFollowedWithoutLagByTheStepsIntegral) {
+  const DriftRun with = driftingRun(HybridServoOptions().drift_gain);
+  EXPECT_TRUE(with.result.summary.converged) << with.result.summary.toString();
+  EXPECT_TRUE(test::withinIssueTolerances(with.result.error)) << with.result.error.toString();
+  EXPECT_LT(std::abs(with.result.error.x), 2e-9);
+  EXPECT_LT(std::abs(with.result.error.y), 2e-9);
+  EXPECT_LT(with.last_step_nm, 3.0);
+  // Without the integral the loop lags the view by about 2 v T: the same test would fail.
+  const DriftRun without = driftingRun(0.0);
+  EXPECT_GT(without.last_step_nm, 3.5);
 }
 
 TEST(HybridServoRegression, BlankFrameStopsTheStage) {

@@ -34,7 +34,7 @@ TEST(PoseTargetServoRegression, StreamedTargetsConvergeFromSeededStarts) {
   std::mt19937 gen(7);
   int converged = 0;
   const int runs = 4;
-  const DesiredView desired = test::acquireScenarioDesired(scene, HybridServoOptions{});
+  const test::ScenarioDesiredView desired = test::acquireScenarioDesired(scene, HybridServoOptions{});
   for (int k = 0; k < runs; ++k) {
     Scene s = scene;
     s.stage.initial_pose = test::randomStart(scene.stage.desired_pose, gen);

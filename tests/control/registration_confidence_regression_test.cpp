@@ -20,7 +20,7 @@ TEST(RegistrationConfidence, DesiredViewOutsideTheFieldStopsAsRegistrationFailed
   // 0.151, above the plain peak gate of 0.15: without the confidence it moved the stage.
   std::mt19937 gen(78);
   HybridServoOptions options;
-  const DesiredView desired = test::acquireScenarioDesired(scene, options);
+  const test::ScenarioDesiredView desired = test::acquireScenarioDesired(scene, options);
   for (int k = 0; k < 12; ++k) {
     const StagePose start = test::outOfFieldStart(scene.stage.desired_pose, gen);
     scene.stage.initial_pose = start;
@@ -28,12 +28,12 @@ TEST(RegistrationConfidence, DesiredViewOutsideTheFieldStopsAsRegistrationFailed
     const test::ScenarioResult r = test::runScenario(
         scene, options, desired, [&](Simulation&, const ServoIteration& it) { history.push_back(it); });
     const StagePose d = scene.stage.desired_pose;
-    const StagePose moved{d.x + r.error.x - start.x,
-                          d.y + r.error.y - start.y,
-                          d.z + r.error.z - start.z,
-                          d.rx_deg + r.error.rx_deg - start.rx_deg,
-                          d.ry_deg + r.error.ry_deg - start.ry_deg,
-                          d.rz_deg + r.error.rz_deg - start.rz_deg};
+    const StagePose moved{d.x + r.stage_error.x - start.x,
+                          d.y + r.stage_error.y - start.y,
+                          d.z + r.stage_error.z - start.z,
+                          d.rx_deg + r.stage_error.rx_deg - start.rx_deg,
+                          d.ry_deg + r.stage_error.ry_deg - start.ry_deg,
+                          d.rz_deg + r.stage_error.rz_deg - start.rz_deg};
     std::printf("start %d: %s; %zu iterations, %d moves; stage moved by %s\n", k, r.summary.brief().c_str(),
                 history.size(), r.summary.registration_moves, moved.toString().c_str());
     SCOPED_TRACE(testing::Message() << "start " << k);
@@ -58,7 +58,8 @@ TEST(RegistrationConfidence, TrueMatchesAt1000xPassTheGates) {
     if (t.external && !std::filesystem::exists(t.path)) continue;
     const Scene scene = test::withBankTexture(base, name);
     std::mt19937 gen(2025);
-    const DesiredView desired = test::acquireScenarioDesired(scene, test::registrationOptions());
+    const test::ScenarioDesiredView desired =
+        test::acquireScenarioDesired(scene, test::registrationOptions());
     for (int k = 0; k < 2; ++k) {
       const test::Confidence c =
           test::firstRegistration(scene, test::randomStart(scene.stage.desired_pose, gen), desired);

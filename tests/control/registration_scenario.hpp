@@ -33,7 +33,7 @@ inline HybridServoOptions registrationOptions() {
 // The first registration of a run from `start` to `desired` (acquireScenarioDesired of the scene with
 // registrationOptions()) with the confidence gates off, and whether the move it made brought the view home
 // (the second estimate small): a true match.
-inline Confidence firstRegistration(Scene scene, const StagePose& start, const DesiredView& desired) {
+inline Confidence firstRegistration(Scene scene, const StagePose& start, const ScenarioDesiredView& desired) {
   scene.stage.initial_pose = start;
   const HybridServoOptions o = registrationOptions();
   std::vector<ServoIteration> reg;

@@ -18,7 +18,12 @@ namespace semvs::test {
 
 struct ScenarioResult {
   ServoSummary summary;
-  StagePose error;  // true final stage pose minus desired (metres, degrees)
+  // The true error as the beam sees it (metres, degrees, stage coordinates): the final stage pose minus the
+  // desired one, less the SEM's slow image drift between the desired view's references and the last frame
+  // (the servo rightly follows the view, and on a slow scan the drift over a run is tens of nanometres and
+  // more: 0.2 nm/s over the 2000 s of 300 frames at scan speed 7).
+  StagePose error;
+  StagePose stage_error;  // the final stage pose minus the desired one, drift not removed
   double initial_focus_error = 0, final_focus_error = 0;  // true, from the simulator (metres)
   int stage_interventions = 0;                            // SimulatedStage::limitInterventions()
   // After run() returned: the stage's own status, and how far the true platform pose moved while the clock
@@ -35,10 +40,15 @@ using MicroscopeWrapper = std::function<std::unique_ptr<Microscope>(SimulatedSem
 // The same for the stage: empty, the servo drives the simulated stage directly.
 using StageWrapper = std::function<std::unique_ptr<Stage>(SimulatedStage&)>;
 
+// A desired view with the simulator's image drift at its reference time (the truth runFromStart needs).
+struct ScenarioDesiredView : DesiredView {
+  vpTranslationVector drift;  // SEM frame, metres
+};
+
 namespace detail {
 
 // The run from where the stage is in `sim` to the desired view, and the true errors afterwards.
-inline ScenarioResult runFromStart(Simulation& sim, const Scene& s, const DesiredView& desired,
+inline ScenarioResult runFromStart(Simulation& sim, const Scene& s, const ScenarioDesiredView& desired,
                                    const HybridServoOptions& options,
                                    const std::function<void(Simulation&, const ServoIteration&)>& hook,
                                    const MicroscopeWrapper& wrap, const StageWrapper& wrap_stage) {
@@ -55,7 +65,14 @@ inline ScenarioResult runFromStart(Simulation& sim, const Scene& s, const Desire
     if (hook) hook(sim, it);
   });
   const StagePose p = sim.stage->currentPose(), d = s.stage.desired_pose;
-  r.error = {p.x - d.x, p.y - d.y, p.z - d.z, p.rx_deg - d.rx_deg, p.ry_deg - d.ry_deg, p.rz_deg - d.rz_deg};
+  r.stage_error = {p.x - d.x,           p.y - d.y,           p.z - d.z,
+                   p.rx_deg - d.rx_deg, p.ry_deg - d.ry_deg, p.rz_deg - d.rz_deg};
+  // Matching the images puts the sample where the desired view saw it plus the drift since then: a stage
+  // translation e moves the sample by cRf e in the SEM frame.
+  const vpColVector drift_F =
+      sim.cMf.getRotationMatrix().t() * vpColVector(sim.sem->imageDrift(r.summary.end_time) - desired.drift);
+  r.error = r.stage_error;
+  r.error.x += drift_F[0], r.error.y += drift_F[1], r.error.z += drift_F[2];
   r.final_focus_error = sim.sem->focusError(sim.clock->now());
   r.stage_interventions = sim.stage->limitInterventions();
   r.working_distance_after_run = sim.sem->workingDistance();
@@ -86,10 +103,11 @@ inline ScenarioResult runScenario(const Scene& scene, const HybridServoOptions& 
   const StagePose start = s.stage.initial_pose;
   s.stage.initial_pose = s.stage.desired_pose;  // acquire the desired images first
   Simulation sim = makeSimulation(s, texture, stage_options);
-  DesiredView desired;
+  ScenarioDesiredView desired;
   const vpHomogeneousMatrix cMs = sim.sampleInSem(sim.clock->now());
   Status st = acquireDesired(*sim.sem, options, 8, cMs, &desired);
   if (!st) throw Error("acquireDesired: " + st.toString());
+  desired.drift = sim.sem->imageDrift(desired.reference_time);
   MoveOptions mo;
   st = sim.stage->move(start, mo);
   if (!st) throw Error("move to the start: " + st.toString());
@@ -99,22 +117,23 @@ inline ScenarioResult runScenario(const Scene& scene, const HybridServoOptions& 
 // The desired view of a scene as runScenario acquires it (8 frames per side at the desired pose, the
 // response frames), once for the several starts a test runs to the same desired pose: a lab takes its
 // desired images once. Its simulation has a seed of its own, so that no run's frames repeat its noise.
-inline DesiredView acquireScenarioDesired(const Scene& scene, const HybridServoOptions& options,
-                                          std::shared_ptr<const SampleTexture> texture = nullptr) {
+inline ScenarioDesiredView acquireScenarioDesired(const Scene& scene, const HybridServoOptions& options,
+                                                  std::shared_ptr<const SampleTexture> texture = nullptr) {
   Scene s = scene;
   s.stage.initial_pose = s.stage.desired_pose;
   s.sem.seed = scene.sem.seed + 0x5eed0000u;
   Simulation sim = makeSimulation(s, texture);
-  DesiredView desired;
+  ScenarioDesiredView desired;
   const Status st = acquireDesired(*sim.sem, options, 8, sim.sampleInSem(sim.clock->now()), &desired);
   if (!st) throw Error("acquireDesired: " + st.toString());
+  desired.drift = sim.sem->imageDrift(desired.reference_time);
   return desired;
 }
 
 // A run from the scene's initial pose to a desired view prepared by acquireScenarioDesired for the same
 // scene's desired pose (and options' wobble and depth levels).
 inline ScenarioResult runScenario(const Scene& scene, const HybridServoOptions& options,
-                                  const DesiredView& desired,
+                                  const ScenarioDesiredView& desired,
                                   const std::function<void(Simulation&, const ServoIteration&)>& hook = {},
                                   std::shared_ptr<const SampleTexture> texture = nullptr,
                                   const MicroscopeWrapper& wrap = {},

@@ -7,7 +7,7 @@
 // is not met (see there).
 // SEMVS_BANK_TEXTURES=solvay,klimt runs only the textures named; SEMVS_BANK_STARTS=20 runs the 20 starts of
 // the target (the suite runs the first 4 of the same seeded sequence: a start that does not converge costs
-// the whole 300-iteration budget, ~14 s, and most of the bank's do not yet).
+// the whole 300-iteration budget, ~14 s of CPU).
 #include "servo_scenario.hpp"
 #include "test_support.hpp"
 #include "texture_bank.hpp"
@@ -55,7 +55,8 @@ BankFigures runBankTexture(const test::BankTexture& t) {
   BankFigures f;
   std::vector<int> iterations;
   // The desired view once per texture, as a lab would take it, for all the starts.
-  const DesiredView desired = test::acquireScenarioDesired(scene, HybridServoOptions(), texture);
+  const test::ScenarioDesiredView desired =
+      test::acquireScenarioDesired(scene, HybridServoOptions(), texture);
   for (int k = 0; k < kStarts; ++k) {
     scene.stage.initial_pose = test::randomStart(scene.stage.desired_pose, gen);
     scene.sem.seed = 100 + k;
@@ -145,27 +146,28 @@ void expectAllButOneInTwenty(const std::string& name) {
   EXPECT_GE(f->converged_within, kStarts - kStarts / 20) << name << " over " << kStarts << " starts";
 }
 
-// Figures of SEMVS_BANK_STARTS=20 on the code that carries the depth's running mean with the stage's motion:
-// 20/20 (median 32 iterations).
+// Figures of SEMVS_BANK_STARTS=20 with the scan speed chosen from the sample and the image drift followed
+// (docs/servo.md, "A faint sample: a slower scan", "Image drift"); before, in brackets.
+// 20/20, median 29.5 iterations, z within 0.25 um (20/20, median 32).
 TEST(TextureBankSlow, NineteenOfTwentyWithinTheTolerancesOnGold) {
   expectAllButOneInTwenty("gold");
 }
-// 20/20 (median 62.5 iterations).
+// 20/20 at scan speed 3, median 61.5, z within 0.79 um (20/20, median 62.5, at speed 2).
 TEST(TextureBankSlow, NineteenOfTwentyWithinTheTolerancesOnSolvay) {
   expectAllButOneInTwenty("solvay");
 }
-// 19/20 (median 60.5 iterations): the miss converged 1.04 um off in z.
+// 20/20 at scan speed 3, median 60, z within 0.93 um (19/20, median 60.5: the miss 1.02 um off in z).
 TEST(TextureBankSlow, NineteenOfTwentyWithinTheTolerancesOnKlimt) {
   expectAllButOneInTwenty("klimt");
 }
-// 0/20: every run ends on the 300-iteration budget, within 15 nm in x, y and 6.3 um in z; no level's depth
-// response is measured above its noise, so no convergence is declared.
-TEST(TextureBankSlow, DISABLED_NineteenOfTwentyWithinTheTolerancesOnLowContrast) {
+// 20/20 at scan speed 8, median 62, z within 0.58 um (0/20 at speed 2: every run on the 300-iteration
+// budget, no level's depth response measured above the frame noise).
+TEST(TextureBankSlow, NineteenOfTwentyWithinTheTolerancesOnLowContrast) {
   expectAllButOneInTwenty("low_contrast");
 }
-// 4/20 (median 86.5 iterations): the other 16 declare convergence 1.1 to 3.4 um off in z (within the 10x
-// that NoStageLimitViolationAndNoFalseConvergenceOnAnyTexture allows, outside the 1 um tolerance).
-TEST(TextureBankSlow, DISABLED_NineteenOfTwentyWithinTheTolerancesOnSparse) {
+// 20/20 at scan speed 6, median 60.5, z within 0.86 um (15/20 at speed 2, median 146.5: the misses converged
+// 1.01 .. 1.62 um off in z).
+TEST(TextureBankSlow, NineteenOfTwentyWithinTheTolerancesOnSparse) {
   expectAllButOneInTwenty("sparse");
 }
 

@@ -31,6 +31,9 @@ struct HybridLawInput {
   double depth_lambda = 0;                  // 1/s
   double axis_depth = 0;                    // metres: Z of the sample point p on the optical axis
   Eigen::Vector3d pivot_in_base = Eigen::Vector3d::Zero();  // q (devices/stage.hpp pivotInBase)
+  // A sample twist at p (in c, m/s and rad/s) added to the steps' before the mapping to the stage: the
+  // feed-forward of a motion of the view the loop follows (HybridServo: the SEM's slow image drift).
+  Vector6d twist_feedforward = Vector6d::Zero();
 };
 
 struct HybridLawOutput {

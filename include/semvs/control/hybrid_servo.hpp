@@ -157,6 +157,25 @@ struct HybridServoOptions {
   double max_goal_depth_std = 0.6e-6;
   double extra_goal_depth_std = 0.3e-6;
   int max_goal_frames = 256;
+  // Scan speed from the sample (docs/servo.md, "A faint sample: a slower scan"). Where the least noisy
+  // level's predicted pair std of f^ at the microscope's scan speed exceeds target_depth_pair_std,
+  // acquireDesired scans the desired view again at a slower speed: on a faint texture the frame noise
+  // dominates G, whose pair std then falls about as the noise variance, and a frame of k times the dwell
+  // gives what k^2 frames would. The speed is the fastest whose measured frame noise (two frames each, probed
+  // in turn) promises the target, at most slowest_scan_speed (and the microscope's limit); the servo then
+  // scans at it (DesiredView::scan_speed). Off: the microscope's speed, whatever the sample. The target:
+  // the goal f^* from the references and the response rounds alone (about 32 frames a side, std pair std /
+  // sqrt(32)) within extra_goal_depth_std (0.3 um) needs a pair std of 1.7 um; 1.5 leaves a margin.
+  bool adapt_scan_speed = true;
+  double target_depth_pair_std = 1.5e-6;  // metres
+  int slowest_scan_speed = 8;
+
+  // The SEM's slow image drift (0.1 .. 1 nm/s) is a ramp the proportional law lags by drift x T / gain: on
+  // a slow scan (7.5 s frames) about 3 nm, most of converge_translation. On the finest rung the loop
+  // integrates the x, y steps into a feed-forward velocity of the view (drift_gain: the integral's share of
+  // the proportional gain per frame; 0: off), at most max_drift_speed (docs/servo.md, "Image drift").
+  double drift_gain = 0.1;
+  double max_drift_speed = 5e-9;  // m/s
 
   double max_linear_speed = 100e-6;  // m/s, besides the stage's own limits
   double max_angular_speed = 0.05;   // rad/s
@@ -214,6 +233,22 @@ struct DesiredView {
   };
   std::vector<LevelSharpness> levels;
   int response_frames = 0;  // frames acquireDesired scanned for the response, besides the references
+  // The microscope's scan speed the frames were taken at (0: not recorded); HybridServo::run() scans at it,
+  // since f^* and the noise figures above hold at that speed only.
+  int scan_speed = 0;
+  // The mean end-of-scan time of the references' frames (the microscope's clock): when the goal was seen.
+  // The SEM's slow image drift moves the view after it, and the servo follows the view.
+  double reference_time = 0;
+  // adapt_scan_speed: each scan speed acquireDesired took the view at, in order, with the frame noise it
+  // measured there (std of two frames' difference / sqrt 2, grey levels) and the least predicted pair std of
+  // f^ (metres; infinity: no level's response had the right sign). The last entry is the view's.
+  struct ScanSpeedTrial {
+    int scan_speed = 0;
+    double frame_noise_std = 0;
+    double pair_depth_std = 0;
+    bool response_measured = false;  // the pair std is from a measured response (else a rough figure)
+  };
+  std::vector<ScanSpeedTrial> scan_speed_trials;
 };
 
 // The predicted std of a remaining-displacement estimate, per DoF of the sample in the SEM frame.
@@ -227,7 +262,9 @@ struct PoseStd {
 // sharpness measures with the options' depth levels, and restores W. With frames > 1 it also records the
 // frame-to-frame scatter of G on levels 0 .. 2 and (measure_depth_response) scans up to
 // depth_response_frames more frames at each of W + j wobble, j = 2 .. -2, for the response and f^*
-// (DesiredView::levels; adaptive_response_frames: only as many as the chosen level needs).
+// (DesiredView::levels; adaptive_response_frames: only as many as the chosen level needs). With
+// adapt_scan_speed, a view too faint for the depth at the current scan speed is taken again at a slower one,
+// and the microscope is left at the speed of the view returned (DesiredView::scan_speed_trials).
 Status acquireDesired(Microscope& sem, const HybridServoOptions& options, int frames,
                       const vpHomogeneousMatrix& cMs, DesiredView* out);
 
@@ -340,6 +377,7 @@ class HybridServo {
   // Buffers kept between iterations (no allocation in the loop).
   FeatureEquations photometric_eq_, depth_eq_;
   HybridLawOutput law_out_;
+  Eigen::Vector2d drift_velocity_ = Eigen::Vector2d::Zero();  // the view's x, y velocity at p, in c (m/s)
   vpColVector command_, applied_;
   double frame_time_ = 0.2;
   int depth_level_ = 1;

@@ -330,6 +330,11 @@ vpHomogeneousMatrix SimulatedSem::imagedSamplePose(double t) const {
   return impl_->drifted(impl_->cMs(t), t);
 }
 
+vpTranslationVector SimulatedSem::imageDrift(double t) const {
+  std::lock_guard<std::mutex> lock(impl_->mutex);
+  return impl_->drifted(vpHomogeneousMatrix(), t).getTranslationVector();
+}
+
 double SimulatedSem::focusError(double t) const {
   std::lock_guard<std::mutex> lock(impl_->mutex);
   return impl_->s.working_distance - impl_->sampleFocusDistance(t);

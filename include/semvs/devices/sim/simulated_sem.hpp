@@ -75,6 +75,8 @@ class SimulatedSem : public Microscope {
   // The pose the renderer images at time t: the provider's cMs(t) with the slow drift applied (a
   // translation in the image plane). Ground truth for an image's pixels; equal to cMs(t) if drift_speed = 0.
   vpHomogeneousMatrix imagedSamplePose(double t) const;
+  // That drift alone at time t: the translation (SEM frame, metres) imagedSamplePose adds to cMs(t).
+  vpTranslationVector imageDrift(double t) const;
   double depthOfField() const;          // 2 delta WD / (A M) at the current settings
   const SemSettings& settings() const;  // current values (working distance, magnification, scan speed)
 
