@@ -432,8 +432,11 @@ Status acquireDesired(Microscope& sem, const HybridServoOptions& options, int fr
   if (!out || frames < 1)
     return Status(StatusCode::kInvalidArgument, "acquireDesired: needs an output and frames >= 1");
   options.validate();
-  const bool adapt = options.adapt_scan_speed && options.measure_depth_response && frames > 1;
+  bool adapt = options.adapt_scan_speed && options.measure_depth_response && frames > 1;
   const int slowest = std::min(options.slowest_scan_speed, sem.limits().scan_speed_max);
+  // A microscope whose driver cannot set the scan speed (kNotSupported to setting the one it has) keeps
+  // its speed, and the view gets its extra goal frames there.
+  if (adapt && sem.setScanSpeed(sem.scanSpeed()).code() == StatusCode::kNotSupported) adapt = false;
   std::vector<DesiredView::ScanSpeedTrial> trials;
   for (;;) {
     DesiredView::ScanSpeedTrial t;

@@ -140,6 +140,25 @@ TEST(ScanSpeed, WithoutAdaptationALowContrastTextureKeepsTheScenesSpeed) {
   EXPECT_EQ(a.view.scan_speed, 2);
 }
 
+// A lab's driver without a scan-speed setting.
+class FixedSpeedMicroscope : public ForwardingMicroscope {
+ public:
+  using ForwardingMicroscope::ForwardingMicroscope;
+  Status setScanSpeed(int) override { return Status(StatusCode::kNotSupported, "no scan speed setting"); }
+};
+
+TEST(ScanSpeed, AMicroscopeThatCannotSetItsSpeedKeepsItAndTheViewIsTaken) {
+  Scene scene = test::withBankTexture(defaultScene(), "low_contrast");
+  scene.stage.initial_pose = scene.stage.desired_pose;
+  Simulation sim = makeSimulation(scene);
+  FixedSpeedMicroscope sem(*sim.sem);
+  DesiredView view;
+  const Status st = acquireDesired(sem, fewRounds(), 8, sim.sampleInSem(sim.clock->now()), &view);
+  ASSERT_TRUE(st.isOk()) << st.toString();
+  ASSERT_EQ(view.scan_speed_trials.size(), 1u);
+  EXPECT_EQ(view.scan_speed, 2);
+}
+
 TEST(ScanSpeed, NoSlowerThanSlowestScanSpeed) {
   HybridServoOptions o = fewRounds();
   o.slowest_scan_speed = 4;
