@@ -273,6 +273,22 @@ int main(int argc, char** argv) {
           a.scan_speed, b.scan_speed, a.pair_depth_std * 1e6, a.response_measured ? "" : ", rough",
           a.frame_noise_std, b.pair_depth_std * 1e6, b.frame_noise_std);
     }
+    if (!desired.scan_speed_trials.empty()) {
+      const auto& last = desired.scan_speed_trials.back();
+      std::printf("desired view: %.0f s of microscope time, at scan speed %d\n", desired.acquisition_time,
+                  desired.scan_speed);
+      // Beyond what the scan speeds allowed here: the depth converges later, on a band its noise widens.
+      const int slowest = std::min(slowest_scan_speed, microscope->limits().scan_speed_max);
+      if (options.measure_depth_response && last.pair_depth_std > options.target_depth_pair_std)
+        std::printf(
+            "desired view: depth pair std %.2f um%s at scan speed %d is above the %.2f um target (%s): "
+            "the depth converges on a band widened by its noise, if at all\n",
+            last.pair_depth_std * 1e6, last.response_measured ? "" : " (rough)", desired.scan_speed,
+            options.target_depth_pair_std * 1e6,
+            keep_scan_speed                 ? "--keep-scan-speed"
+            : desired.scan_speed >= slowest ? "the slowest speed allowed"
+                                            : "no slower scan promised less noise");
+    }
     cv::Mat desired_clean, start_clean, end_clean;
     if (sim.sem) sim.sem->renderNoiseFree(cMs_desired, &desired_clean);
     st = stage->move(start);
@@ -374,6 +390,7 @@ int main(int argc, char** argv) {
       }
       j["depth_level"] = summary.depth_level;
       j["scan_speed"] = desired.scan_speed;
+      j["desired_view_time_s"] = desired.acquisition_time;
       nlohmann::json trials = nlohmann::json::array();
       for (const auto& t : desired.scan_speed_trials)
         trials.push_back(

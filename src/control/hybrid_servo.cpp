@@ -284,10 +284,20 @@ double frameNoiseStd(const cv::Mat& a, const cv::Mat& b) {
   return std::sqrt(d.dot(d) / (2.0 * static_cast<double>(d.total())));
 }
 
+// The first scan start and the last frame's end of the frames a desired view took (the microscope's clock).
+struct ScanTimes {
+  double first = std::numeric_limits<double>::quiet_NaN(), last = first;
+  void add(const Frame& f) {
+    if (!(f.scan_start >= first)) first = f.scan_start;
+    if (!(f.timestamp <= last)) last = f.timestamp;
+  }
+};
+
 // The fastest scan speed above the microscope's whose frame noise, probed with two frames at each speed in
 // turn, is at most noise / sqrt(variance_ratio), or `slowest` if none is (not probed). The microscope is
 // left at the speed given in *speed.
-Status slowerScanSpeed(Microscope& sem, int slowest, double noise, double variance_ratio, int* speed) {
+Status slowerScanSpeed(Microscope& sem, int slowest, double noise, double variance_ratio, int* speed,
+                       ScanTimes* times) {
   for (int v = sem.scanSpeed() + 1; v <= slowest; ++v) {
     if (const Status st = sem.setScanSpeed(v); !st) return st;
     *speed = v;
@@ -295,8 +305,10 @@ Status slowerScanSpeed(Microscope& sem, int slowest, double noise, double varian
     Frame f;
     cv::Mat first;
     if (const Status st = sem.acquire(&f); !st) return st;
+    times->add(f);
     asMat(f.image).copyTo(first);
     if (const Status st = sem.acquire(&f); !st) return st;
+    times->add(f);
     const double n = frameNoiseStd(first, asMat(f.image));
     if (n > 0 && (noise / n) * (noise / n) >= variance_ratio) break;
   }
@@ -325,8 +337,8 @@ namespace {
 // slower speed if its pair std is above the target, so the extra goal frames are not scanned then. *noise:
 // the frame noise of the first two references (0 with one frame).
 Status acquireAtScanSpeed(Microscope& sem, const HybridServoOptions& options, int frames,
-                          const vpHomogeneousMatrix& cMs, bool may_slow_down, DesiredView* out,
-                          double* noise) {
+                          const vpHomogeneousMatrix& cMs, bool may_slow_down, DesiredView* out, double* noise,
+                          ScanTimes* times) {
   *noise = 0;
   cv::Mat first_reference;
   double reference_times = 0;
@@ -356,6 +368,7 @@ Status acquireAtScanSpeed(Microscope& sem, const HybridServoOptions& options, in
         result = s;
         break;
       }
+      times->add(f);
       const WobbleSample w = meter.measure(asMat(f.image));
       measureLevels(f, side);
       far_G[i].add(w.G_far);
@@ -407,6 +420,7 @@ Status acquireAtScanSpeed(Microscope& sem, const HybridServoOptions& options, in
         result = s;
         break;
       }
+      times->add(f);
       measureLevels(f, j);
       ++response_frames;
     }
@@ -438,12 +452,13 @@ Status acquireDesired(Microscope& sem, const HybridServoOptions& options, int fr
   // its speed, and the view gets its extra goal frames there.
   if (adapt && sem.setScanSpeed(sem.scanSpeed()).code() == StatusCode::kNotSupported) adapt = false;
   std::vector<DesiredView::ScanSpeedTrial> trials;
+  ScanTimes times;
   for (;;) {
     DesiredView::ScanSpeedTrial t;
     t.scan_speed = sem.scanSpeed();
     const bool may_slow_down = adapt && t.scan_speed < slowest;
     if (const Status st =
-            acquireAtScanSpeed(sem, options, frames, cMs, may_slow_down, out, &t.frame_noise_std);
+            acquireAtScanSpeed(sem, options, frames, cMs, may_slow_down, out, &t.frame_noise_std, &times);
         !st)
       return st;
     t.pair_depth_std = leastPairDepthStd(out->levels, options, &t.response_measured);
@@ -458,8 +473,10 @@ Status acquireDesired(Microscope& sem, const HybridServoOptions& options, int fr
     // (low contrast: speed 7 at 1.53 um, then 8: 17 min of microscope time).
     int next = t.scan_speed;
     const double ratio = t.pair_depth_std / (0.8 * options.target_depth_pair_std);
-    if (const Status st = slowerScanSpeed(sem, slowest, t.frame_noise_std, ratio, &next); !st) return st;
+    if (const Status st = slowerScanSpeed(sem, slowest, t.frame_noise_std, ratio, &next, &times); !st)
+      return st;
   }
+  out->acquisition_time = times.last - times.first;
   out->scan_speed = sem.scanSpeed();
   out->scan_speed_trials = std::move(trials);
   return Status::ok();

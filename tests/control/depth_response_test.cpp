@@ -104,7 +104,11 @@ TEST(ScanSpeed, ALowContrastTextureIsTakenAgainAtASlowerScanWhoseDepthPairStdMee
   scene.stage.initial_pose = scene.stage.desired_pose;
   Simulation sim = makeSimulation(scene);
   DesiredView view;
-  ASSERT_TRUE(acquireDesired(*sim.sem, o, 8, sim.sampleInSem(sim.clock->now()), &view).isOk());
+  const double t0 = sim.clock->now();
+  ASSERT_TRUE(acquireDesired(*sim.sem, o, 8, sim.sampleInSem(t0), &view).isOk());
+  // The view's time on the microscope's clock, every speed and probe included (minutes at speed 8).
+  EXPECT_NEAR(view.acquisition_time, sim.clock->now() - t0, 0.02 * (sim.clock->now() - t0));
+  EXPECT_GT(view.acquisition_time, 16 * 5.0);
   const auto& trials = view.scan_speed_trials;
   ASSERT_GE(trials.size(), 2u);
   // At the scene's speed 2 the frame noise (34.7 grey levels) swamps the texture's (std 8): the depth pair

@@ -239,6 +239,9 @@ struct DesiredView {
   // The mean end-of-scan time of the references' frames (the microscope's clock): when the goal was seen.
   // The SEM's slow image drift moves the view after it, and the servo follows the view.
   double reference_time = 0;
+  // Seconds of the microscope's clock the view took, from the first frame's scan to the last's end (every
+  // scan speed tried and its probes included).
+  double acquisition_time = 0;
   // adapt_scan_speed: each scan speed acquireDesired took the view at, in order, with the frame noise it
   // measured there (std of two frames' difference / sqrt 2, grey levels) and the least predicted pair std of
   // f^ (metres; infinity: no level's response had the right sign). The last entry is the view's.
