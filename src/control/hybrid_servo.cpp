@@ -132,6 +132,7 @@ void HybridServoOptions::validate() const {
   if (!(max_linear_speed > 0) || !(max_angular_speed > 0))
     bad("max_linear_speed/max_angular_speed: must be positive");
   if (converge_consecutive < 1) bad("converge_consecutive: must be >= 1");
+  if (!(max_residual_ratio == 0 || max_residual_ratio > 1)) bad("max_residual_ratio: must be 0 (off) or > 1");
   if (!(divergence_ratio > 1)) bad("divergence_ratio: must be > 1");
   if (!(saturated_fraction > 0 && saturated_fraction <= 1)) bad("saturated_fraction: must be in (0, 1]");
 }
@@ -435,6 +436,7 @@ Status acquireAtScanSpeed(Microscope& sem, const HybridServoOptions& options, in
   out->levels = frames > 1 ? levels : std::vector<DesiredView::LevelSharpness>();
   out->response_frames = response_frames;
   out->reference_time = reference_times / (2.0 * frames);
+  out->reference_frames = frames;
   out->G_far_std = frames > 1 ? std::sqrt(far_squares / (2 * (frames - 1))) : 0.0;
   return Status::ok();
 }
@@ -977,6 +979,18 @@ ServoSummary HybridServo::run(const std::function<void(const ServoIteration&)>& 
   // --- Closed loop, coarse to fine -----------------------------------------------------------------------
   std::size_t rung = 0;
   int on_rung = 0, small_steps = 0, converged_count = 0, diverging = 0;
+  // The finest rung's residual the noise alone leaves (HybridServoOptions::max_residual_ratio); infinity
+  // where it is not known.
+  double residual_limit = std::numeric_limits<double>::infinity();
+  {
+    const PyramidStage& last = options_.pyramid.back();
+    const double noise =
+        desired_.scan_speed_trials.empty() ? 0.0 : desired_.scan_speed_trials.back().frame_noise_std;
+    if (options_.max_residual_ratio > 0 && last.level == 0 && last.smoothing_sigma == 0 && noise > 0 &&
+        desired_.reference_frames > 0)
+      residual_limit = options_.max_residual_ratio * noise * std::sqrt(1.0 + 1.0 / desired_.reference_frames);
+  }
+  bool residual_high = false;
   double best_rms = std::numeric_limits<double>::infinity();
   int parity = +1;
   law_.reset();
@@ -1040,7 +1054,9 @@ ServoSummary HybridServo::run(const std::function<void(const ServoIteration&)>& 
     if (finest) {
       summary.final_pose_std = poseStd(it.step_std);
       summary.final_pose_std.z_m = std::hypot(it.step_std(2), goal_depth_std_);
-      const bool small = within(it.step(0), options_.converge_translation, it.step_std(0)) &&
+      residual_high = it.photometric_rms > residual_limit;
+      const bool small = !residual_high &&
+                         within(it.step(0), options_.converge_translation, it.step_std(0)) &&
                          within(it.step(1), options_.converge_translation, it.step_std(1)) &&
                          within(it.step(5), options_.converge_rotation_z, it.step_std(5)) &&
                          within(it.step(3), options_.converge_rotation_xy, it.step_std(3)) &&
@@ -1073,16 +1089,19 @@ ServoSummary HybridServo::run(const std::function<void(const ServoIteration&)>& 
     }
     parity = -parity;
   }
-  return finish(StopReason::kIterationBudget,
-                "no convergence within " + std::to_string(options_.max_iterations) + " iterations" +
-                    (depth_unmeasured_ && options_.law == ServoLaw::kHybrid
-                         ? " (the depth response to the focus was not measurable on the desired view)"
-                     : depth_noise_measured_ && options_.law == ServoLaw::kHybrid && !depth_std_known_
-                         ? " (the desired view's goal depth is too noisy to converge on)"
-                     : depth_noise_measured_ && options_.law == ServoLaw::kHybrid &&
-                             depth_.steadyFilteredStd() > options_.max_depth_mean_std * (1 + 1e-9)
-                         ? " (the depth estimate is too noisy to converge on)"
-                         : ""));
+  return finish(
+      StopReason::kIterationBudget,
+      "no convergence within " + std::to_string(options_.max_iterations) + " iterations" +
+          (depth_unmeasured_ && options_.law == ServoLaw::kHybrid
+               ? " (the depth response to the focus was not measurable on the desired view)"
+           : depth_noise_measured_ && options_.law == ServoLaw::kHybrid && !depth_std_known_
+               ? " (the desired view's goal depth is too noisy to converge on)"
+           : depth_noise_measured_ && options_.law == ServoLaw::kHybrid &&
+                   depth_.steadyFilteredStd() > options_.max_depth_mean_std * (1 + 1e-9)
+               ? " (the depth estimate is too noisy to converge on)"
+           : residual_high ? " (the photometric residual stays above what the frame noise leaves: the "
+                             "view does not match the desired one)"
+                           : ""));
 }
 
 }  // namespace semvs

@@ -203,6 +203,9 @@ TEST(DepthResponse, StopOptionsAreChecked) {
   o.slowest_scan_speed = 9;
   EXPECT_NE(test::errorOf([&] { o.validate(); }).find("slowest_scan_speed"), std::string::npos);
   o = HybridServoOptions();
+  o.max_residual_ratio = 0.9;
+  EXPECT_NE(test::errorOf([&] { o.validate(); }).find("max_residual_ratio"), std::string::npos);
+  o = HybridServoOptions();
   o.drift_gain = 0.6;
   EXPECT_NE(test::errorOf([&] { o.validate(); }).find("drift_gain"), std::string::npos);
 }

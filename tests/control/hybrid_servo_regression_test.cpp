@@ -234,6 +234,28 @@ TEST(HybridServoRegression, ADriftingViewIsFollowedWithoutLagByTheStepsIntegral)
   EXPECT_GT(without.last_step_nm, 3.5);
 }
 
+// An image drift of 100 nm/s (the scene file's limit is one pixel a second) smears each frame by 22 nm and
+// the loop loses the view: the residual stays at about twice the noise's. Before the residual test of the
+// stop rule (HybridServoOptions::max_residual_ratio) this run was declared converged with the view 2.8 um
+// off and rx 0.93 deg.
+TEST(HybridServoRegression, AViewLostToAFastDriftIsNotDeclaredConverged) {
+  Scene scene = defaultScene();
+  scene.sem.drift_speed = 1e-7;
+  // The desired view acquired in the run's own simulation, as semvs-servo does (one clock, one drift).
+  const test::ScenarioResult r = test::runScenario(scene, HybridServoOptions());
+  printRun(0, r);
+  EXPECT_FALSE(r.summary.converged);
+  EXPECT_EQ(r.summary.stop_reason, StopReason::kIterationBudget);
+  EXPECT_NE(r.summary.message.find("photometric residual"), std::string::npos) << r.summary.message;
+  EXPECT_EQ(r.summary.stage_limit_violations + r.stage_interventions, 0);
+  // Without the residual test the same run is declared converged, outside the tolerances.
+  HybridServoOptions off;
+  off.max_residual_ratio = 0;
+  const test::ScenarioResult before = test::runScenario(scene, off);
+  printRun(1, before);
+  EXPECT_TRUE(before.summary.converged && !test::withinIssueTolerances(before.error));
+}
+
 TEST(HybridServoRegression, BlankFrameStopsTheStage) {
   const FaultRun f = runWithFault([](Simulation& sim) { sim.sem->injectFault(SemFault::kBlankFrame); });
   expectStoppedWithinOneCycle(f, StopReason::kLostTexture, "blank frame");

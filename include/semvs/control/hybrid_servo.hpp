@@ -192,6 +192,12 @@ struct HybridServoOptions {
   double converge_rotation_xy = 5e-4;  // rad
   double converge_depth = 0.3e-6;      // m, |f^ - f^*| (running mean)
   int converge_consecutive = 6;
+  // ... and only while the finest rung's photometric residual is within this many times the one the noise
+  // alone leaves: the desired view's frame noise times sqrt(1 + 1 / reference frames) (where the finest rung
+  // is level 0 unsmoothed and the view measured its noise; 0: off). Measured at convergence on every bank
+  // texture at 1000x and on gold at 5000x: 1.000 +- 0.003 of it. A view lost to a fast image drift (1e-7
+  // m/s) was declared converged 2.8 um off with the residual at 1.9 of it.
+  double max_residual_ratio = 1.2;
   double stall_speed = 0;  // stop (not converged) when |command| stays below this ... (0: off)
 
   // Safety.
@@ -236,6 +242,7 @@ struct DesiredView {
   // The microscope's scan speed the frames were taken at (0: not recorded); HybridServo::run() scans at it,
   // since f^* and the noise figures above hold at that speed only.
   int scan_speed = 0;
+  int reference_frames = 0;  // frames averaged into each reference (0: not recorded)
   // The mean end-of-scan time of the references' frames (the microscope's clock): when the goal was seen.
   // The SEM's slow image drift moves the view after it, and the servo follows the view.
   double reference_time = 0;
