@@ -269,7 +269,8 @@ double leastPairDepthStd(const std::vector<DesiredView::LevelSharpness>& levels,
   for (int l = first; l <= last && l < static_cast<int>(levels.size()); ++l) {
     const DesiredView::LevelSharpness& ls = levels[static_cast<std::size_t>(l)];
     if (!(ls.response < 0)) continue;
-    (responseMeasured(ls) ? best : rough) = std::min(responseMeasured(ls) ? best : rough, pairDepthStd(ls));
+    double& least = responseMeasured(ls) ? best : rough;
+    least = std::min(least, pairDepthStd(ls));
   }
   *measured = std::isfinite(best);
   return *measured ? best : rough;
@@ -296,12 +297,10 @@ struct ScanTimes {
 
 // The fastest scan speed above the microscope's whose frame noise, probed with two frames at each speed in
 // turn, is at most noise / sqrt(variance_ratio), or `slowest` if none is (not probed). The microscope is
-// left at the speed given in *speed.
-Status slowerScanSpeed(Microscope& sem, int slowest, double noise, double variance_ratio, int* speed,
-                       ScanTimes* times) {
+// left at that speed.
+Status slowerScanSpeed(Microscope& sem, int slowest, double noise, double variance_ratio, ScanTimes* times) {
   for (int v = sem.scanSpeed() + 1; v <= slowest; ++v) {
     if (const Status st = sem.setScanSpeed(v); !st) return st;
-    *speed = v;
     if (v == slowest) break;
     Frame f;
     cv::Mat first;
@@ -473,10 +472,8 @@ Status acquireDesired(Microscope& sem, const HybridServoOptions& options, int fr
     // Aimed at 0.8 of the target: the pair std's own estimate from about 60 degrees of freedom is uncertain
     // by 1 / sqrt(2 dof), 9 %, and a speed that misses by a little costs a whole view more at the next one
     // (low contrast: speed 7 at 1.53 um, then 8: 17 min of microscope time).
-    int next = t.scan_speed;
     const double ratio = t.pair_depth_std / (0.8 * options.target_depth_pair_std);
-    if (const Status st = slowerScanSpeed(sem, slowest, t.frame_noise_std, ratio, &next, &times); !st)
-      return st;
+    if (const Status st = slowerScanSpeed(sem, slowest, t.frame_noise_std, ratio, &times); !st) return st;
   }
   out->acquisition_time = times.last - times.first;
   out->scan_speed = sem.scanSpeed();
