@@ -272,9 +272,16 @@ int main(int argc, char** argv) {
         if (frames > 0) o.probe.max_frames = frames;
         summary = semvs::servoAutofocus(microscope, o);
       }
+      if (summary.scan_speed != summary.initial_scan_speed && summary.initial_scan_speed > 0)
+        std::cerr << kProgram << ": the first frame's noise is " << std::lround(100 * summary.noise_share)
+                  << " % of its grey-level variance: searched at scan speed " << summary.scan_speed
+                  << ", the microscope's " << summary.initial_scan_speed << " set back\n";
+      out["scan_speed"] = summary.scan_speed;
+      out["initial_scan_speed"] = summary.initial_scan_speed;
+      out["noise_share"] = summary.noise_share;
       for (const semvs::FocusSample& s : summary.trace) {
-        // Ground truth at mid-scan (the scan took one frame time before the timestamp).
-        const double truth = trueFocus(s.timestamp - 0.5 * sem.frameTime());
+        // Ground truth at mid-scan.
+        const double truth = trueFocus(0.5 * (s.scan_start + s.timestamp));
         rows.push_back({s.frame, s.timestamp, s.working_distance, s.sharpness, s.estimate, truth});
       }
       const double final_error = sim.sem ? sem.workingDistance() - trueFocus(sim.clock->now()) : NAN;
@@ -333,7 +340,14 @@ int main(int argc, char** argv) {
         std::printf("  final working distance %.9g m after %d frames, %s\n", summary.working_distance,
                     summary.frames_used, summary.converged ? "converged" : "not converged");
     }
-    // A device fault is a failed run; not converging is reported, not an error.
-    return summary.status.isOk() ? semvs::cli::kExitOk : semvs::cli::kExitFailure;
+    // A device fault is a failed run, and so is a search (golden, fit, servo) that did not pass its own
+    // convergence test: its working distance is left set, but a script must not take it for a focus. The
+    // sweep is a fixed scan whose converged = false says only that the first pass peaked on its edge.
+    if (!summary.status.isOk()) return semvs::cli::kExitFailure;
+    if (!dynamic && method != "sweep" && !summary.converged) {
+      std::cerr << kProgram << ": not converged: " << summary.summary() << "\n";
+      return semvs::cli::kExitFailure;
+    }
+    return semvs::cli::kExitOk;
   });
 }

@@ -42,6 +42,7 @@
 #include "semvs/features/defocus.hpp"
 #include "semvs/features/depth_feature.hpp"
 #include "semvs/features/frame_check.hpp"
+#include "semvs/features/noise_estimate.hpp"
 #include "semvs/features/photometric.hpp"
 #include "semvs/features/photometric_feature.hpp"
 #include "semvs/features/sharpness.hpp"

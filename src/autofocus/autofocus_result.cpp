@@ -39,6 +39,9 @@ std::string AutofocusResult::summary() const {
   if (!status.isOk()) s += ": " + status.toString();
   if (lost_frames > 0) s += " (" + std::to_string(lost_frames) + " blank or saturated frames discarded)";
   if (restored) s += " (last good working distance restored)";
+  if (scan_speed != initial_scan_speed && initial_scan_speed > 0)
+    s += " (scanned at speed " + std::to_string(scan_speed) + " for this sample, the microscope's " +
+         std::to_string(initial_scan_speed) + " set back)";
   return s;
 }
 

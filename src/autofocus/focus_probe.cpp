@@ -1,7 +1,10 @@
 #include "semvs/autofocus/focus_probe.hpp"
 
 #include "semvs/devices/sample_motion.hpp"
+#include "semvs/features/noise_estimate.hpp"
 #include "semvs/features/sharpness.hpp"
+
+#include <opencv2/core.hpp>
 
 #include <algorithm>
 #include <cmath>
@@ -14,6 +17,12 @@ void FocusProbeOptions::validate() const {
   if (roi.width < 0 || roi.height < 0) throw Error("FocusProbeOptions.roi must have a non-negative size");
   frame_check.validate();
   if (max_reacquisitions < 0) throw Error("FocusProbeOptions.max_reacquisitions must be >= 0");
+  if (!(max_noise_share > 0 && max_noise_share <= 1))
+    throw Error("FocusProbeOptions.max_noise_share must be in (0, 1]");
+  if (!(target_noise_share > 0 && target_noise_share <= max_noise_share))
+    throw Error("FocusProbeOptions.target_noise_share must be in (0, max_noise_share]");
+  if (slowest_scan_speed < 1 || slowest_scan_speed > 8)
+    throw Error("FocusProbeOptions.slowest_scan_speed must be in 1..8");
 }
 
 Status acquireTextured(Microscope& microscope, const FrameCheckOptions& check, int max_reacquisitions,
@@ -43,7 +52,10 @@ AutofocusStop acquireFailureStop(const Microscope& microscope, const Status& sta
 }
 
 FocusProbe::FocusProbe(Microscope& microscope, const FocusProbeOptions& options)
-    : microscope_(microscope), options_(options), last_good_wd_(microscope.workingDistance()) {
+    : microscope_(microscope),
+      options_(options),
+      initial_speed_(microscope.scanSpeed()),
+      last_good_wd_(microscope.workingDistance()) {
   options_.validate();
   trace_.reserve(static_cast<size_t>(options_.max_frames));
 }
@@ -62,14 +74,20 @@ Status FocusProbe::measureAt(double wd, double* sharpness_out) {
       return s;
     }
   }
-  bool lost_texture = false;
-  const Status s = acquireTextured(microscope_, options_.frame_check, options_.max_reacquisitions, &frame_,
-                                   &lost_frames_, &lost_texture);
-  if (!s) {
-    fault_ = lost_texture ? AutofocusStop::kLostTexture : acquireFailureStop(microscope_, s);
-    return s;
+  bool rescan = true;
+  while (rescan) {
+    bool lost_texture = false;
+    const Status s = acquireTextured(microscope_, options_.frame_check, options_.max_reacquisitions, &frame_,
+                                     &lost_frames_, &lost_texture);
+    if (!s) {
+      fault_ = lost_texture ? AutofocusStop::kLostTexture : acquireFailureStop(microscope_, s);
+      return s;
+    }
+    ++frames_;
+    rescan = false;
+    if (!speed_chosen_)
+      if (const Status c = chooseScanSpeed(&rescan); !c) return c;
   }
-  ++frames_;
   double g;
   try {
     g = options_.measure == SharpnessMeasure::kNormalizedVariance
@@ -91,6 +109,7 @@ Status FocusProbe::measureAt(double wd, double* sharpness_out) {
   FocusSample sample;
   sample.frame = frames_ - 1;
   sample.timestamp = frame_.timestamp;
+  sample.scan_start = frame_.scan_start;
   sample.working_distance = used;
   sample.sharpness = g;
   sample.estimate = used;
@@ -98,6 +117,70 @@ Status FocusProbe::measureAt(double wd, double* sharpness_out) {
   if (trace_.size() == 1 || g > trace_[best_].sharpness) best_ = trace_.size() - 1;
   if (sharpness_out) *sharpness_out = g;
   return Status::ok();
+}
+
+Status FocusProbe::chooseScanSpeed(bool* rescan) {
+  speed_chosen_ = true;
+  *rescan = false;
+  const cv::Mat image = asMat(frame_.image);
+  const cv::Rect roi = options_.roi.area() > 0 ? options_.roi & cv::Rect(0, 0, image.cols, image.rows)
+                                               : cv::Rect(0, 0, image.cols, image.rows);
+  cv::Scalar mean, stddev;
+  cv::meanStdDev(image(roi), mean, stddev);
+  const double variance = stddev[0] * stddev[0];
+  double noise;
+  try {
+    noise = frameNoiseStdSingle(image, roi);
+  } catch (const Error& e) {
+    fault_ = AutofocusStop::kNumericalFailure;
+    return Status(StatusCode::kNumericalFailure, e.what());
+  }
+  noise_share_ = variance > 0 ? std::min(1.0, noise * noise / variance) : 1.0;
+  const int speed = microscope_.scanSpeed();
+  // A budget of one frame leaves none to scan again.
+  if (!options_.adapt_scan_speed || noise_share_ <= options_.max_noise_share ||
+      speed >= options_.slowest_scan_speed || frames_ >= options_.max_frames)
+    return Status::ok();
+  // The texture's variance is what the noise's is not; the slower speed's noise variance is predicted from
+  // the frame times, the device's own account of its dwell.
+  const double texture = std::max(variance - noise * noise, 0.0);
+  const double frame_time = microscope_.frameTime();
+  double previous_time = frame_time;
+  int chosen = speed;
+  for (int v = speed + 1; v <= options_.slowest_scan_speed; ++v) {
+    const Status st = microscope_.setScanSpeed(v);
+    if (st.code() == StatusCode::kNotSupported) break;
+    if (!st) {
+      fault_ = AutofocusStop::kSetFailed;
+      return st;
+    }
+    // A device whose frame time does not grow with the speed number says nothing of its dwell: no slower
+    // speed can be predicted to help, so the search keeps the last one that did.
+    if (!(microscope_.frameTime() > previous_time)) break;
+    previous_time = microscope_.frameTime();
+    chosen = v;
+    const double predicted = noise * noise * frame_time / previous_time;
+    if (predicted <= options_.target_noise_share * (texture + predicted)) break;
+  }
+  if (microscope_.scanSpeed() != chosen)
+    if (const Status st = microscope_.setScanSpeed(chosen); !st) {
+      fault_ = AutofocusStop::kSetFailed;
+      return st;
+    }
+  if (chosen == speed) return Status::ok();
+  // The frame at the first speed is no measurement of the search's (another noise floor): scanned again.
+  *rescan = true;
+  return Status::ok();
+}
+
+void FocusProbe::restoreScanSpeed(AutofocusResult* r) {
+  r->scan_speed = microscope_.scanSpeed();
+  r->initial_scan_speed = initial_speed_;
+  r->noise_share = noise_share_;
+  if (r->scan_speed != initial_speed_) {
+    const Status st = microscope_.setScanSpeed(initial_speed_);
+    if (!st && r->status.isOk()) r->status = st;
+  }
 }
 
 void FocusProbe::setEstimate(double estimate) {
@@ -125,6 +208,7 @@ AutofocusResult FocusProbe::finish(double estimate, AutofocusStop stop, bool con
   r.working_distance = target;
   r.stop = stop;
   r.converged = converged;
+  restoreScanSpeed(&r);
   return r;
 }
 
@@ -140,6 +224,7 @@ AutofocusResult FocusProbe::fail(const Status& status) {
                           : microscope_.setWorkingDistance(last_good_wd_);
   r.restored = back.isOk() && microscope_.workingDistance() == last_good_wd_;
   r.working_distance = microscope_.workingDistance();
+  restoreScanSpeed(&r);
   return r;
 }
 

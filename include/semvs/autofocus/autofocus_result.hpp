@@ -25,7 +25,8 @@ const char* toString(AutofocusStop stop);
 // One frame of an autofocus run.
 struct FocusSample {
   int frame = 0;                // 0-based frame counter within the run
-  double timestamp = 0;         // seconds, the frame's timestamp
+  double timestamp = 0;         // seconds, the frame's timestamp (the end of its scan)
+  double scan_start = 0;        // seconds, the start of its scan
   double working_distance = 0;  // metres, the setting during the scan
   double sharpness = 0;         // the run's measure
   double estimate = 0;          // metres, the method's focus estimate after this frame
@@ -40,9 +41,15 @@ struct AutofocusResult {
   Status status;          // the device status that ended the run (ok unless it was a fault)
   bool restored = false;  // on a fault: the last good working distance was set back
   int lost_frames = 0;    // blank or saturated frames scanned and discarded (not in frames_used)
+  // Static methods: the scan speed the search ran at (0: not known), and the share of the first frame's
+  // grey-level variance that was noise (focus_probe.hpp); the microscope's own speed is set back at the end.
+  int scan_speed = 0;
+  int initial_scan_speed = 0;
+  double noise_share = 0;
   std::vector<FocusSample> trace;
 
-  // "converged after 11 frames at WD = 5.00123e-03 m" or "frame timeout after 4 frames: ...".
+  // "converged after 11 frames at WD = 5.00123e-03 m" or "frame timeout after 4 frames: ..."; with " (scanned
+  // at speed 8 for this sample, the microscope's 2 set back)" where the search slowed down.
   std::string summary() const;
 };
 

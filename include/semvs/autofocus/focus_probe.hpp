@@ -22,6 +22,18 @@ struct FocusProbeOptions {
   // then the run stops with kLostTexture. Discarded frames do not count against max_frames.
   FrameCheckOptions frame_check = focusSearchFrameCheck();
   int max_reacquisitions = 2;
+  // The scan speed from the sample. Where the noise of the first frame (estimated from the frame itself,
+  // features/noise_estimate.hpp) makes up more than `max_noise_share` of its grey-level variance, the texture
+  // barely moves the sharpness above the noise and the search scans slower: at the fastest speed whose noise,
+  // predicted from the first frame's as variance x frame time / the slower frame time (shot noise: variance
+  // ~ 1 / dwell), brings that share to `target_noise_share`, at most `slowest_scan_speed` (Zeiss numbering:
+  // higher is slower). That first frame then counts against the budget but is no measurement; the
+  // microscope's speed is set back at the end of the run. A device that cannot change its speed
+  // (kNotSupported) keeps its own.
+  bool adapt_scan_speed = true;
+  double max_noise_share = 0.9;
+  double target_noise_share = 0.3;
+  int slowest_scan_speed = 8;
   void validate() const;
 };
 
@@ -65,8 +77,17 @@ class FocusProbe {
  private:
   AutofocusResult baseResult() const;
 
+  // On the first frame: the noise share, and a slower speed if the sample needs it. *rescan: the frame was
+  // scanned at another speed than the search's and must be scanned again.
+  Status chooseScanSpeed(bool* rescan);
+  // The microscope's speed before the run, set back (once) at its end.
+  void restoreScanSpeed(AutofocusResult* r);
+
   Microscope& microscope_;
   FocusProbeOptions options_;
+  int initial_speed_ = 0;
+  bool speed_chosen_ = false;
+  double noise_share_ = 0;
   Frame frame_;
   std::vector<FocusSample> trace_;
   size_t best_ = 0;

@@ -17,8 +17,17 @@ struct SweepPass {
 
 struct SweepOptions {
   std::vector<SweepPass> passes{{50e-6, 5e-6}, {10e-6, 1e-6}};
-  FocusProbeOptions probe;  // measure, region, frame budget
+  // Measure, region, frame budget. The baseline scans at the microscope's speed, as the tools it stands for
+  // do: no scan speed from the sample.
+  FocusProbeOptions probe = baselineProbe();
   void validate() const;
+
+ private:
+  static FocusProbeOptions baselineProbe() {
+    FocusProbeOptions p;
+    p.adapt_scan_speed = false;
+    return p;
+  }
 };
 
 // Starts from the microscope's current working distance.
