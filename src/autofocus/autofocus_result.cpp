@@ -27,6 +27,8 @@ const char* toString(AutofocusStop stop) {
       return "stage fault";
     case AutofocusStop::kStopped:
       return "stopped by request";
+    case AutofocusStop::kNoFocusSignal:
+      return "no focus signal";
   }
   return "?";
 }

@@ -5,6 +5,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 
 namespace semvs {
 
@@ -27,6 +28,20 @@ void DynamicAutofocusOptions::validate() const {
     throw Error("DynamicAutofocusOptions.position_gain must be in (0, 1]");
   if (!(calibration_step_dof > 0 && calibration_step_dof <= 2))
     throw Error("DynamicAutofocusOptions.calibration_step_dof must be in (0, 2]");
+  if (calibration_widen_dof.size() > 3)
+    throw Error("DynamicAutofocusOptions.calibration_widen_dof holds at most 3 steps");
+  double previous = calibration_step_dof;
+  for (double h : calibration_widen_dof) {
+    if (!(h > previous && h <= 20))
+      throw Error(
+          "DynamicAutofocusOptions.calibration_widen_dof must grow from calibration_step_dof, each at most "
+          "20 DOF");
+    previous = h;
+  }
+  if (!(curvature_sigmas >= 0) || !std::isfinite(curvature_sigmas))
+    throw Error("DynamicAutofocusOptions.curvature_sigmas must be >= 0");
+  if (!(max_width_dof >= 4) || !std::isfinite(max_width_dof))
+    throw Error("DynamicAutofocusOptions.max_width_dof must be >= 4");
   if (!(max_offset_dof > 0)) throw Error("DynamicAutofocusOptions.max_offset_dof must be > 0");
   if (!(max_speed > 0)) throw Error("DynamicAutofocusOptions.max_speed must be > 0 (m/s)");
   if (!(dither_gain >= 0) || !std::isfinite(dither_gain))
@@ -117,11 +132,13 @@ double DynamicAutofocus::start(double theta0, double dof, double wd_min, double 
   q_ = o_.process_noise, noise_var_ = o_.log_sharpness_noise * o_.log_sharpness_noise;
   sums_ = 0, last_sum_[0] = last_sum_[1] = 0, last_pair_time_ = 0, noise_samples_ = 0;
   d_ = 1, phase_ = 1;
+  refused_ = false;
   if (o_.update == DynamicAutofocusOptions::Update::kModel) {
     // Three frames at theta0, theta0 - h, theta0 + h measure the curvature of log-sharpness.
-    const double h = o_.calibration_step_dof * dof;
+    const double h = calibrationStep(0);
+    theta0_ = theta_;
     calib_wd_[0] = theta_, calib_wd_[1] = clampWd(theta_ - h), calib_wd_[2] = clampWd(theta_ + h);
-    calib_ = 3;
+    calib_ = 3, calib_level_ = 0, calib_index_ = 0;
     wd_set_ = calib_wd_[0];
     return wd_set_;
   }
@@ -148,28 +165,72 @@ double DynamicAutofocus::startPair(double next_scan_mid) {
   return wd_set_;
 }
 
+double DynamicAutofocus::calibrationStep(int level) const {
+  return (level == 0 ? o_.calibration_step_dof : o_.calibration_widen_dof[static_cast<size_t>(level - 1)]) *
+         dof_;
+}
+
+bool DynamicAutofocus::levelCurvature(int level, double sigmas, double* width, double* vertex) const {
+  // ln S = a + b u + c u^2 through u = 0, -1, +1 (u = (W - theta0) / h): c = -h^2 / (2 w^2) for the width w.
+  const int m = 2 * level + 1, p = 2 * level + 2;
+  const double h = 0.5 * (calib_wd_[p] - calib_wd_[m]);
+  if (!(h > 0 && calib_s_[0] > 0 && calib_s_[m] > 0 && calib_s_[p] > 0)) return false;
+  const double l0 = std::log(calib_s_[0]), lm = std::log(calib_s_[m]), lp = std::log(calib_s_[p]);
+  const double c = 0.5 * (lp + lm - 2 * l0), b = 0.5 * (lp - lm);
+  // c's std from the per-frame noise of ln S: var(0.5 (lp + lm - 2 l0)) = 1.5 sigma^2; b's: 0.5 sigma^2.
+  const double sigma = o_.log_sharpness_noise;
+  if (!(c < -sigmas * std::sqrt(1.5) * sigma) || !(c < 0)) {
+    // No curvature, but one side sharper above the noise: theta0 is on the flank (from 3 DOF out on gold,
+    // the 3-DOF step's far frame is as blurred as theta0's and c is positive): the focus is that way.
+    if (!(sigmas > 0 && std::abs(b) > sigmas * std::sqrt(0.5) * sigma)) return false;
+    *width = 0;
+    *vertex = calib_wd_[0] + (b > 0 ? h : -h);
+    return true;
+  }
+  // A vertex beyond the step's frames means theta0 is on the curve's flank, where ln S is not the peak's
+  // quadratic (convex further out): the curvature is then no measure of the width (from 0.9 DOF out on gold,
+  // a 1-DOF step reads 3.8 DOF for 1.4, and the overcorrecting steps walked the focus 1 mm away). The
+  // prior width is kept (*width = 0) and the vertex is the sharper side.
+  const double u = -b / (2 * c);
+  *width = std::abs(u) <= 1 ? std::sqrt(-h * h / (2 * c)) : 0.0;
+  *vertex = calib_wd_[0] + h * std::min(std::max(u, -1.0), 1.0);
+  return true;
+}
+
 double DynamicAutofocus::calibrate(double sharpness, double timestamp, double next_scan_mid) {
-  const int i = 3 - calib_;
-  calib_wd_[i] = wd_set_;
-  calib_s_[i] = sharpness;
+  calib_wd_[calib_index_] = wd_set_;
+  calib_s_[calib_index_] = sharpness;
+  ++calib_index_;
   if (--calib_ > 0) {
-    wd_set_ = calib_wd_[i + 1];
+    wd_set_ = calib_wd_[calib_index_];
     return wd_set_;
   }
-  // ln S = a + b u + c u^2 through u = 0, -1, +1 (u = (W - theta0) / h): c = -h^2 / (2 w^2) for the width w.
-  const double h = 0.5 * (calib_wd_[2] - calib_wd_[1]);
-  const double prior = 1.5 * dof_;  // used only if the fit is flat or opens upwards (noise, far defocus)
-  double width = prior, vertex = calib_wd_[0];
-  if (h > 0 && calib_s_[0] > 0 && calib_s_[1] > 0 && calib_s_[2] > 0) {
-    const double l0 = std::log(calib_s_[0]), lm = std::log(calib_s_[1]), lp = std::log(calib_s_[2]);
-    const double c = 0.5 * (lp + lm - 2 * l0), b = 0.5 * (lp - lm);
-    if (c < 0) {
-      width = std::sqrt(-h * h / (2 * c));
-      vertex = calib_wd_[0] + h * std::min(std::max(-b / (2 * c), -1.0), 1.0);
+  double width = 0, vertex = theta0_;
+  const int levels = 1 + static_cast<int>(o_.calibration_widen_dof.size());
+  if (!levelCurvature(calib_level_, o_.curvature_sigmas, &width, &vertex)) {
+    if (calib_level_ + 1 < levels) {
+      // Not above the noise: the next step out, two frames.
+      ++calib_level_;
+      const double h = calibrationStep(calib_level_);
+      calib_wd_[calib_index_] = clampWd(theta0_ - h), calib_wd_[calib_index_ + 1] = clampWd(theta0_ + h);
+      calib_ = 2;
+      wd_set_ = calib_wd_[calib_index_];
+      return wd_set_;
     }
+    if (levels > 1) {
+      // No step showed a curvature: the sample does not tell its focus here. Hold theta0.
+      refused_ = true;
+      theta_ = theta0_;
+      theta_time_ = timestamp;
+      wd_set_ = theta0_;
+      return wd_set_;
+    }
+    // Without widening (the earlier variants): any downward curvature, else the prior width at theta0.
+    if (!levelCurvature(0, 0.0, &width, &vertex)) width = 0, vertex = theta0_;
   }
+  if (width == 0) width = 1.5 * dof_;  // the prior: gold's curve at 1000x
   // The model only has to hold near the peak; keep the width within physical reason.
-  width_ = std::min(std::max(width, 0.5 * dof_), 4 * dof_);
+  width_ = std::min(std::max(width, 0.5 * dof_), (levels > 1 ? o_.max_width_dof : 4.0) * dof_);
   theta_ = clampWd(vertex);
   theta_time_ = timestamp;
   return startPair(next_scan_mid);
@@ -320,6 +381,7 @@ DynamicResult runDynamicAutofocus(Microscope& microscope, const DynamicAutofocus
       return stop(AutofocusStop::kNumericalFailure,
                   Status(StatusCode::kNumericalFailure, "sharpness is not finite"));
     wd = af.update(s, frame.timestamp, frame.timestamp + 0.5 * microscope.frameTime());
+
     FocusSample sample;
     sample.frame = i;
     sample.timestamp = frame.timestamp;
@@ -331,6 +393,16 @@ DynamicResult runDynamicAutofocus(Microscope& microscope, const DynamicAutofocus
     out.velocity.push_back(af.velocity());
     r.sharpness = std::max(r.sharpness, s);
     if (hook) hook(frame, sample);
+    if (af.refused()) {
+      // The working distance goes back to where the run started, not to the last start frame's.
+      last_good = theta0;
+      char why[160];
+      std::snprintf(why, sizeof why,
+                    "no sharpness curvature above the noise within +-%g DOF of the start (a start far out "
+                    "of focus, or a sample too faint at this scan speed)",
+                    options.calibration_widen_dof.back());
+      return stop(AutofocusStop::kNoFocusSignal, Status(StatusCode::kNumericalFailure, why));
+    }
     if (i + 1 == run.frames) break;
     st = microscope.setWorkingDistance(wd);
     if (!st) return stop(AutofocusStop::kSetFailed, st);

@@ -134,13 +134,16 @@ TEST(AutofocusFaults, SaturatedFramesInARowEndWithLostTextureAndLastGoodWorkingD
   checkFault(SemFault::kSaturatedFrame, AutofocusStop::kLostTexture, 100, 3);
 }
 
-// One blank or saturated frame in the middle of a run: scanned again, never measured, the run goes on.
+// One blank or saturated frame in the middle of a run: scanned again, never measured, the run goes on. The
+// static methods start 3 DOF out; the dynamic one, which tracks a sample it starts in soft focus on (and
+// refuses, kNoFocusSignal, a start whose frames show no curvature within +-3 DOF), 0.3 DOF out.
 void checkSingleLostFrame(SemFault fault) {
   for (const Case& c : kMethods) {
     SCOPED_TRACE(c.name);
     Simulation sim = makeSimulation(test::autofocusScene(1000));
     const double dof = sim.scene.sem.depthOfField();
-    ASSERT_TRUE(sim.sem->setWorkingDistance(sim.sem->workingDistance() + 3 * dof));
+    const double start = std::string(c.name) == "dynamic" ? 0.3 : 3.0;
+    ASSERT_TRUE(sim.sem->setWorkingDistance(sim.sem->workingDistance() + start * dof));
     FaultAfter scope(*sim.sem, fault, 4);
     const AutofocusResult r = c.run(scope, dof);
     const double error = sim.sem->focusError(sim.clock->now());
@@ -152,7 +155,7 @@ void checkSingleLostFrame(SemFault fault) {
       EXPECT_NE(f.timestamp, scope.first_after_fault) << "frame " << f.frame << " is the lost frame";
     EXPECT_EQ(scope.frames, r.frames_used + 1) << "every frame but the lost one measured";
     // The methods that converge from 3 DOF out end in focus despite the lost frame (the sweep's coarse pass
-    // and a dynamic run from far out of focus do not claim that).
+    // does not claim that).
     const std::string name = c.name;
     if (name == "golden" || name == "fit" || name == "servo") {
       EXPECT_TRUE(r.converged) << r.summary();

@@ -107,13 +107,16 @@ TEST(DynamicAutofocus, ImprovedConvergesOnAStaticSampleAndCalibratesItsWidth) {
 // (ln S change / noise 0.6 for S, 0.8 for the Tenengrad), the start's width fit falls back on its prior
 // and, with that width, the Tenengrad's larger ln noise (0.004 against 0.0027) keeps the dither near
 // 3.5 um on seed 7 although its estimate is closer (3.4 against 4.4 um rms): a test of the dither's
-// adaptation, not of the measure (the simulator's regression compares those).
+// adaptation, not of the measure (the simulator's regression compares those). The start is not widened
+// (calibration_widen_dof empty): measured at 1 or 3 DOF, the fake's flat curve gives a width whose honest
+// measurement noise keeps the dither at its top, and the adaptation would not show.
 TEST(DynamicAutofocus, ImprovedDitherShrinksOnAStillSampleAndGrowsWhenItMoves) {
   test::FakeSem::Options o;
   const double w0 = o.working_distance, dof = o.dof(), t_move = 30, speed = 30e-6;
   test::FakeSem sem(o, [=](double t) { return t < t_move ? w0 : w0 - speed * (t - t_move); });
   DynamicAutofocusOptions options = improvedOptions();
   options.measure = SharpnessMeasure::kNormalizedVariance;
+  options.calibration_widen_dof.clear();
   options.scale.depth_of_field = dof;
   DynamicAutofocus af(options);
   const MicroscopeLimits& lim = sem.limits();

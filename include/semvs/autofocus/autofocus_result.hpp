@@ -19,6 +19,7 @@ enum class AutofocusStop {
   kLostTexture,       // frame after frame blank or saturated (beyond the re-acquisitions allowed)
   kStageFault,        // a stage command of the run failed (a moving sample: sample_motion.hpp)
   kStopped,           // stop() came from another thread (an operator, a tool's interrupt): kStopped
+  kNoFocusSignal,     // the sharpness does not change with the working distance above its noise
 };
 const char* toString(AutofocusStop stop);
 

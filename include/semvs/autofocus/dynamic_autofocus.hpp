@@ -46,6 +46,7 @@
 #include <cstdint>
 #include <functional>
 #include <random>
+#include <vector>
 
 namespace semvs {
 
@@ -70,6 +71,16 @@ struct DynamicAutofocusOptions {
   double position_gain = 0.7;  // kModel: alpha-beta filter's alpha
   double calibration_step_dof = 0.4;  // kModel: the start's three frames at theta0 and theta0 -+ this * DOF
                                       // (inside the DOF, so that even these frames are sharp)
+  // kModel: where the start's curvature is not above the noise (c > -curvature_sigmas x its std, from
+  // log_sharpness_noise), the start frames are taken again further out, at theta0 -+ each of these steps in
+  // turn (DOF), two frames each: a photograph at 1000x shows its curvature at 1 DOF, sparse particles at 3,
+  // while a step of 0.25 DOF only resolves gold's. Where none shows one, the sample does not tell the focus
+  // at this scan speed and the run stops (kNoFocusSignal) with the working distance set back to theta0:
+  // tracking on a curvature of noise walked faint samples 1.4 mm away. Empty: no widening (a flat start
+  // uses the prior width).
+  std::vector<double> calibration_widen_dof = {1.0, 3.0};
+  double curvature_sigmas = 3.0;
+  double max_width_dof = 30;    // kModel: the measured width's bound (a faint sample's curve is wide)
   double max_offset_dof = 0.5;  // kModel: largest offset one pair may report (the model holds near the peak)
   double max_speed = 200e-6;    // m/s, bound on the predicted focus velocity
 
@@ -138,11 +149,17 @@ class DynamicAutofocus {
   // calibration.
   double curveWidth() const { return width_; }
   int updates() const { return updates_; }
+  // kModel: the start found no curvature above the noise at any step: theta() is theta0 again, and the
+  // caller should stop (runDynamicAutofocus: kNoFocusSignal).
+  bool refused() const { return refused_; }
 
  private:
   double clampWd(double wd) const;
   double predictedTheta(double t) const;
   double calibrate(double sharpness, double timestamp, double next_scan_mid);
+  // kModel: the level's curvature, if above the noise: the width and the vertex from it.
+  bool levelCurvature(int level, double sigmas, double* width, double* vertex) const;
+  double calibrationStep(int level) const;
   double startPair(double next_scan_mid);
   void kalmanUpdate(double offset, double log_sum, double pair_time);
   void predictCovariance(double dt, double* pzz, double* pzv, double* pvv) const;
@@ -153,13 +170,18 @@ class DynamicAutofocus {
   double m_ = 0, v_ = 0;
   double dtheta_ = 0, dof_ = 0, wd_min_ = 0, wd_max_ = 0, width_ = 0;
   double f_first_ = 0, wd_set_ = 0;
-  double calib_wd_[3] = {0, 0, 0}, calib_s_[3] = {0, 0, 0};
+  // The start frames: theta0, then theta0 -+ each calibration step (0.25 DOF, then the widening ones).
+  static constexpr int kMaxCalibration = 9;
+  double calib_wd_[kMaxCalibration] = {}, calib_s_[kMaxCalibration] = {};
+  int calib_level_ = 0, calib_index_ = 0;
+  double theta0_ = 0;
+  bool refused_ = false;
   // kKalman: covariance of (focus, velocity), process noise, ln S noise variance, the last two pairs'
   // dither-corrected log-sharpness sums (their changes measure the noise) and how many pairs were summed.
   double p_zz_ = 0, p_zv_ = 0, p_vv_ = 0, q_ = 0, noise_var_ = 0, last_sum_[2] = {0, 0};
   double last_pair_time_ = 0;
   int noise_samples_ = 0, sums_ = 0;
-  int calib_ = 0;  // kModel: calibration frames still to scan
+  int calib_ = 0;  // kModel: calibration frames still to scan at this level
   int d_ = 1, phase_ = 1, updates_ = 0;
 };
 
