@@ -42,6 +42,11 @@ void DynamicAutofocusOptions::validate() const {
     throw Error("DynamicAutofocusOptions.curvature_sigmas must be >= 0");
   if (!(max_width_dof >= 4) || !std::isfinite(max_width_dof))
     throw Error("DynamicAutofocusOptions.max_width_dof must be >= 4");
+  if (lock_window < 0 || lock_window > 64)
+    throw Error("DynamicAutofocusOptions.lock_window must be in 0..64");
+  if (!(lock_drop_dof > 0) || !std::isfinite(lock_drop_dof))
+    throw Error("DynamicAutofocusOptions.lock_drop_dof must be > 0");
+  if (lock_pairs < 1) throw Error("DynamicAutofocusOptions.lock_pairs must be >= 1");
   if (!(max_offset_dof > 0)) throw Error("DynamicAutofocusOptions.max_offset_dof must be > 0");
   if (!(max_speed > 0)) throw Error("DynamicAutofocusOptions.max_speed must be > 0 (m/s)");
   if (!(dither_gain >= 0) || !std::isfinite(dither_gain))
@@ -133,19 +138,48 @@ double DynamicAutofocus::start(double theta0, double dof, double wd_min, double 
   sums_ = 0, last_sum_[0] = last_sum_[1] = 0, last_pair_time_ = 0, noise_samples_ = 0;
   d_ = 1, phase_ = 1;
   refused_ = false;
-  if (o_.update == DynamicAutofocusOptions::Update::kModel) {
-    // Three frames at theta0, theta0 - h, theta0 + h measure the curvature of log-sharpness.
-    const double h = calibrationStep(0);
-    theta0_ = theta_;
-    calib_wd_[0] = theta_, calib_wd_[1] = clampWd(theta_ - h), calib_wd_[2] = clampWd(theta_ + h);
-    calib_ = 3, calib_level_ = 0, calib_index_ = 0;
-    wd_set_ = calib_wd_[0];
-    return wd_set_;
-  }
+  reacquisitions_ = 0;
+  if (o_.update == DynamicAutofocusOptions::Update::kModel) return beginCalibration(theta_);
   calib_ = 0;
   // Algorithm 1, lines 1-11: the first frame at theta + d dtheta.
   wd_set_ = clampWd(theta_ + d_ * dtheta_);
   return wd_set_;
+}
+
+double DynamicAutofocus::beginCalibration(double theta0) {
+  // Three frames at theta0, theta0 - h, theta0 + h measure the curvature of log-sharpness.
+  const double h = calibrationStep(0);
+  theta_ = theta0_ = clampWd(theta0);
+  calib_wd_[0] = theta_, calib_wd_[1] = clampWd(theta_ - h), calib_wd_[2] = clampWd(theta_ + h);
+  calib_ = 3, calib_level_ = 0, calib_index_ = 0;
+  lock_n_ = lock_head_ = lock_low_ = 0;
+  wd_set_ = calib_wd_[0];
+  return wd_set_;
+}
+
+bool DynamicAutofocus::lostLock(double l) {
+  if (o_.lock_window == 0) return false;
+  double best = -HUGE_VAL, best_theta = theta_;
+  for (int k = 0; k < lock_n_; ++k)
+    if (lock_l_[k] > best) best = lock_l_[k], best_theta = lock_theta_[k];
+  // Only where the drop stands above the noise: the best of the window sits about 2 std of a pair's mean
+  // (0.7 sigma) above the curve, so 5 sigma leaves some 3 std of margin. On a wide curve (sparse particles:
+  // 0.008 at 1.5 DOF, 3 sigma) the window's noise alone tripped it, and the run went back to its start
+  // again and again (scanned std 31 -> 62 um at 10 um/s): there the lock is not observable and not tested.
+  const double drop = std::pow(o_.lock_drop_dof * dof_, 2) / (2 * width_ * width_);
+  if (drop < 5 * std::sqrt(noise_var_)) return false;
+  lock_low_ = lock_n_ > 0 && l < best - drop ? lock_low_ + 1 : 0;
+  lock_l_[lock_head_] = l, lock_theta_[lock_head_] = theta_;
+  lock_head_ = (lock_head_ + 1) % o_.lock_window;
+  lock_n_ = std::min(lock_n_ + 1, o_.lock_window);
+  if (lock_low_ < o_.lock_pairs) return false;
+  // Lost: no velocity, the prior covariance, the start's frames at the best pair's estimate.
+  ++reacquisitions_;
+  velocity_ = 0;
+  p_zz_ = std::pow(dof_ / 8, 2), p_zv_ = 0, p_vv_ = std::pow(dof_ / 4, 2);
+  sums_ = 0;
+  beginCalibration(best_theta);
+  return true;
 }
 
 double DynamicAutofocus::startPair(double next_scan_mid) {
@@ -271,6 +305,14 @@ double DynamicAutofocus::update(double sharpness, double timestamp, double next_
         sharpness > 0) {
       theta_ = predictedTheta(timestamp);
       kalmanUpdate(offset, std::log(f_first_) + std::log(sharpness), pair_time);
+      // The pair's mean log-sharpness, its dither's loss added back.
+      const double l =
+          0.5 * (std::log(f_first_) + std::log(sharpness)) + dtheta_ * dtheta_ / (2 * width_ * width_);
+      if (lostLock(l)) {
+        theta_time_ = timestamp;
+        ++updates_;
+        return wd_set_;
+      }
     } else {
       // Alpha-beta filter on (focus, velocity), innovation -offset relative to the prediction.
       theta_ = predictedTheta(timestamp) - o_.position_gain * offset;
@@ -391,6 +433,7 @@ DynamicResult runDynamicAutofocus(Microscope& microscope, const DynamicAutofocus
     r.trace.push_back(sample);
     out.theta.push_back(af.theta());
     out.velocity.push_back(af.velocity());
+    out.reacquisitions = af.reacquisitions();
     r.sharpness = std::max(r.sharpness, s);
     if (hook) hook(frame, sample);
     if (af.refused()) {

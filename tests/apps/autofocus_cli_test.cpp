@@ -31,6 +31,36 @@ TEST(AutofocusCli, AServoSearchOutOfFramesExitsOneSayingNotConvergedWithItsJsonW
   EXPECT_EQ(j["frames_used"].get<int>(), 3);
 }
 
+// The fit's `finished` (its refinements done, the last still moving the vertex) is an estimate: exit 0 with a
+// line saying it is unconfirmed.
+TEST(AutofocusCli, AFitEndingFinishedExitsZeroSayingUnconfirmedWithinDofOver4) {
+  const std::string dir = test::scratchDirectory("AutofocusCliUnconfirmed");
+  const std::string json = dir + "/af.json";
+  const test::CommandResult r =
+      test::runCommand(test::app("semvs-autofocus") + " --scene " + test::dataPath("scenes/default.yaml") +
+                       " --method fit --initial-defocus 1.66667e-4 --json " + json);
+  EXPECT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_EQ(test::lastLine(r.err).rfind("semvs-autofocus: fit: unconfirmed", 0), 0u) << r.err;
+  const nlohmann::json j = readJson(json);
+  ASSERT_TRUE(j.is_object());
+  EXPECT_EQ(j["stop_reason"].get<std::string>(), "finished");
+  EXPECT_LE(std::abs(j["final_focus_error_m"].get<double>()), 0.25 * j["dof_m"].get<double>());
+}
+
+TEST(AutofocusCli, ADynamicRunOnALowContrastSampleIsRefusedWithExitOneAndTheWorkingDistanceBack) {
+  const std::string dir = test::scratchDirectory("AutofocusCliRefused");
+  const std::string json = dir + "/af.json";
+  const test::CommandResult r = test::runCommand(
+      test::app("semvs-autofocus") + " --scene " + test::dataPath("scenes/bank_low_contrast_1000x.yaml") +
+      " --method dynamic --motion sine:axis=z,max_speed=10e-6,period=20 --frames 200 --json " + json);
+  EXPECT_EQ(r.exit_code, 1) << r.err;
+  const nlohmann::json j = readJson(json);
+  ASSERT_TRUE(j.is_object());
+  EXPECT_EQ(j["stop_reason"].get<std::string>(), "no focus signal");
+  EXPECT_TRUE(j["restored_last_good_wd"].get<bool>());
+  EXPECT_EQ(j["frames"].get<int>(), 7);
+}
+
 TEST(AutofocusCli, AConvergedFitExitsZeroAtTheMicroscopesSpeedOnGold) {
   const std::string dir = test::scratchDirectory("AutofocusCliGold");
   const std::string json = dir + "/af.json";

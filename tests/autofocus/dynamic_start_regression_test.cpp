@@ -2,7 +2,8 @@
 // its curvature within 0.25 DOF and is tracked from three start frames; a photograph is measured again at
 // 1 DOF; a sample whose frames show no curvature within +-3 DOF (the low-contrast texture at scan speed 2)
 // is refused with the working distance set back to the start; and on a 10 um/s sine no texture walks the
-// working distance away (before, the faint ones ended 0.4 to 1.4 mm off). On the simulated SEM at 1000x.
+// working distance away (before, the faint ones ended 0.4 to 1.4 mm off), nor does a start 1.75 DOF below
+// the focus on gold (the lock test). On the simulated SEM at 1000x.
 #include "semvs/autofocus/dynamic_autofocus.hpp"
 #include "semvs/autofocus/focus_error_stats.hpp"
 #include "semvs/devices/sample_motion.hpp"
@@ -25,17 +26,22 @@ struct StartRun {
   double amplitude = 0;  // the sine's stroke from its mean, metres
 };
 
-StartRun runOn(const std::string& texture, const std::string& motion, int frames, uint64_t seed = 3) {
+StartRun runOn(const std::string& texture, const std::string& motion, int frames, uint64_t seed = 3,
+               double start_dof = 0, int lock_window = improvedOptions().lock_window) {
   const test::BankTexture& t = test::bankTexture(texture);
   Scene scene = test::withBankTexture(test::autofocusScene(1000, {}, seed), texture);
   Simulation sim = makeSimulation(scene, loadRasterTexture(t.path, t.pixel_size));
   StartRun run;
   run.dof = sim.scene.sem.depthOfField();
+  if (start_dof != 0) {
+    EXPECT_TRUE(sim.sem->setWorkingDistance(sim.sem->sampleFocusDistance(0) + start_dof * run.dof));
+  }
   run.theta0 = sim.sem->workingDistance();
   const SampleMotion m = parseSampleMotion(motion);
   MovingSampleMicroscope microscope(*sim.sem, *sim.stage, m, sim.clock);
   DynamicAutofocusOptions options = improvedOptions();
   options.scale.depth_of_field = run.dof;
+  options.lock_window = lock_window;
   FocusErrorStats scanned(run.dof);
   auto hook = [&](const Frame& f, const FocusSample&) {
     const double e = f.working_distance - sim.sem->sampleFocusDistance(0.5 * (f.scan_start + f.timestamp));
@@ -47,9 +53,9 @@ StartRun runOn(const std::string& texture, const std::string& motion, int frames
   run.result = runDynamicAutofocus(microscope, options, r, hook);
   run.final_error = sim.sem->workingDistance() - sim.sem->sampleFocusDistance(sim.clock->now());
   run.scanned_std = scanned.stddev();
-  std::printf("  %-14s %-40s: %s; scanned std %.2f um, max |e| %.1f um, final %+.1f um\n", texture.c_str(),
-              motion.c_str(), run.result.summary.summary().c_str(), 1e6 * run.scanned_std,
-              1e6 * run.max_abs_error, 1e6 * run.final_error);
+  std::printf("  %-14s %-40s: %s; scanned std %.2f um, max |e| %.1f um, final %+.1f um, %d re-acquired\n",
+              texture.c_str(), motion.c_str(), run.result.summary.summary().c_str(), 1e6 * run.scanned_std,
+              1e6 * run.max_abs_error, 1e6 * run.final_error, run.result.reacquisitions);
   return run;
 }
 
@@ -110,6 +116,19 @@ TEST(DynamicStart, NoTextureWalksTheWorkingDistanceAwayOnA10umPerSecondSine) {
   }
 }
 
+// From 3 DOF below the focus the approach reads as a motion; the lock test catches the estimate leaving
+// the peak and measures the start again (within 2.4 um at the end over seeds 1 to 5). Without it the same
+// runs end 2.5 to 2.8 mm off.
+TEST(DynamicStart, AStartThreeDofBelowFocusOnGoldIsCaughtByTheLockTestAndDoesNotWalkAway) {
+  const double stroke = 10e-6 * 20 / M_PI;
+  const StartRun run = runOn("gold", "sine:axis=z,max_speed=10e-6,period=20", 200, 1, -3.0);
+  EXPECT_EQ(run.result.summary.stop, AutofocusStop::kFinished);
+  EXPECT_GE(run.result.reacquisitions, 1);
+  EXPECT_LT(std::abs(run.final_error), stroke + 2 * run.dof);
+  const StartRun unlocked = runOn("gold", "sine:axis=z,max_speed=10e-6,period=20", 200, 1, -3.0, 0);
+  EXPECT_GT(std::abs(unlocked.final_error), 10 * run.dof) << "the case no longer needs the lock test";
+}
+
 TEST(DynamicStart, WideningStepsThatDoNotGrowOrTooManyAreRefusedNamingTheField) {
   DynamicAutofocusOptions o = improvedOptions();
   o.calibration_widen_dof = {1.0, 0.5};
@@ -120,6 +139,12 @@ TEST(DynamicStart, WideningStepsThatDoNotGrowOrTooManyAreRefusedNamingTheField) 
   EXPECT_THROW(o.validate(), Error);
   o.calibration_widen_dof = {1, 3};
   o.max_width_dof = 2;
+  EXPECT_THROW(o.validate(), Error);
+  o = improvedOptions();
+  o.lock_window = 65;
+  EXPECT_THROW(o.validate(), Error);
+  o = improvedOptions();
+  o.lock_pairs = 0;
   EXPECT_THROW(o.validate(), Error);
 }
 

@@ -80,7 +80,17 @@ struct DynamicAutofocusOptions {
   // uses the prior width).
   std::vector<double> calibration_widen_dof = {1.0, 3.0};
   double curvature_sigmas = 3.0;
-  double max_width_dof = 30;    // kModel: the measured width's bound (a faint sample's curve is wide)
+  double max_width_dof = 30;  // kModel: the measured width's bound (a faint sample's curve is wide)
+  // kModel + kKalman: the lock test. A pair whose mean log-sharpness (dither-corrected) lies below the best
+  // of the last `lock_window` pairs by more than the drop the curve has at `lock_drop_dof` DOF from its peak
+  // ((lock_drop_dof DOF)^2 / (2 w^2); tested only where that is at least 5 x the per-frame noise of ln S),
+  // `lock_pairs` times in a row, means the estimate has left the peak
+  // (from a start 2 or 3 DOF out, the approach read as a 30 um/s motion carried it through the focus and on
+  // along the flat far flank, 2.6 mm): the velocity is reset and the start measured again at the best pair's
+  // focus estimate. lock_window 0: no lock test.
+  int lock_window = 20;
+  double lock_drop_dof = 1.5;
+  int lock_pairs = 3;
   double max_offset_dof = 0.5;  // kModel: largest offset one pair may report (the model holds near the peak)
   double max_speed = 200e-6;    // m/s, bound on the predicted focus velocity
 
@@ -152,6 +162,8 @@ class DynamicAutofocus {
   // kModel: the start found no curvature above the noise at any step: theta() is theta0 again, and the
   // caller should stop (runDynamicAutofocus: kNoFocusSignal).
   bool refused() const { return refused_; }
+  // kModel + kKalman: how many times the lock test sent the run back to its start measurement.
+  int reacquisitions() const { return reacquisitions_; }
 
  private:
   double clampWd(double wd) const;
@@ -160,6 +172,10 @@ class DynamicAutofocus {
   // kModel: the level's curvature, if above the noise: the width and the vertex from it.
   bool levelCurvature(int level, double sigmas, double* width, double* vertex) const;
   double calibrationStep(int level) const;
+  // The start's frames around theta0 (start(), and again after a lost lock).
+  double beginCalibration(double theta0);
+  // The lock test on the pair just taken (mean log-sharpness l); true if the start is to be measured again.
+  bool lostLock(double l);
   double startPair(double next_scan_mid);
   void kalmanUpdate(double offset, double log_sum, double pair_time);
   void predictCovariance(double dt, double* pzz, double* pzv, double* pvv) const;
@@ -176,6 +192,11 @@ class DynamicAutofocus {
   int calib_level_ = 0, calib_index_ = 0;
   double theta0_ = 0;
   bool refused_ = false;
+  // The lock test: the last pairs' mean log-sharpness and focus estimates (a ring), the count of pairs in a
+  // row below the drop, the re-acquisitions so far.
+  static constexpr int kMaxLockWindow = 64;
+  double lock_l_[kMaxLockWindow] = {}, lock_theta_[kMaxLockWindow] = {};
+  int lock_n_ = 0, lock_head_ = 0, lock_low_ = 0, reacquisitions_ = 0;
   // kKalman: covariance of (focus, velocity), process noise, ln S noise variance, the last two pairs'
   // dither-corrected log-sharpness sums (their changes measure the noise) and how many pairs were summed.
   double p_zz_ = 0, p_zv_ = 0, p_vv_ = 0, q_ = 0, noise_var_ = 0, last_sum_[2] = {0, 0};
@@ -197,6 +218,7 @@ struct DynamicResult {
   AutofocusResult summary;       // frames_used, final estimate (theta), stop reason, trace
   std::vector<double> theta;     // per frame: the estimate after the frame (metres)
   std::vector<double> velocity;  // per frame: the predicted focus velocity (m/s)
+  int reacquisitions = 0;        // times the lock test sent the run back to its start measurement
 };
 
 // Runs the loop on the microscope for options.frames frames (or until a fault: on a frame timeout, a refused
