@@ -21,6 +21,8 @@ void FocusProbeOptions::validate() const {
     throw Error("FocusProbeOptions.max_noise_share must be in (0, 1]");
   if (!(target_noise_share > 0 && target_noise_share <= max_noise_share))
     throw Error("FocusProbeOptions.target_noise_share must be in (0, max_noise_share]");
+  if (!(min_signal_sigmas >= 0) || !std::isfinite(min_signal_sigmas))
+    throw Error("FocusProbeOptions.min_signal_sigmas must be >= 0 (0: not checked)");
   if (slowest_scan_speed < 1 || slowest_scan_speed > 8)
     throw Error("FocusProbeOptions.slowest_scan_speed must be in 1..8");
 }
@@ -55,6 +57,7 @@ FocusProbe::FocusProbe(Microscope& microscope, const FocusProbeOptions& options)
     : microscope_(microscope),
       options_(options),
       initial_speed_(microscope.scanSpeed()),
+      initial_wd_(microscope.workingDistance()),
       last_good_wd_(microscope.workingDistance()) {
   options_.validate();
   trace_.reserve(static_cast<size_t>(options_.max_frames));
@@ -103,6 +106,10 @@ Status FocusProbe::measureAt(double wd, double* sharpness_out) {
     fault_ = AutofocusStop::kNumericalFailure;
     return Status(StatusCode::kNumericalFailure, "sharpness is not finite");
   }
+  if (options_.min_signal_sigmas > 0 && options_.measure == SharpnessMeasure::kNormalizedVariance) {
+    log_noise_sum_ += predictedLogNoise(asMat(frame_.image));
+    ++log_noise_count_;
+  }
   // The frame's own record of the setting is the truth (a device may round it).
   const double used = frame_.working_distance > 0 ? frame_.working_distance : target;
   last_good_wd_ = microscope_.workingDistance();
@@ -117,6 +124,27 @@ Status FocusProbe::measureAt(double wd, double* sharpness_out) {
   if (trace_.size() == 1 || g > trace_[best_].sharpness) best_ = trace_.size() - 1;
   if (sharpness_out) *sharpness_out = g;
   return Status::ok();
+}
+
+double FocusProbe::predictedLogNoise(const cv::Mat& image) const {
+  const cv::Rect roi = options_.roi.area() > 0 ? options_.roi & cv::Rect(0, 0, image.cols, image.rows)
+                                               : cv::Rect(0, 0, image.cols, image.rows);
+  cv::Scalar mean, stddev;
+  cv::meanStdDev(image(roi), mean, stddev);
+  const double variance = stddev[0] * stddev[0];
+  if (!(variance > 0) || roi.area() < 9) return 0;
+  const double n2 = std::pow(frameNoiseStdSingle(image, roi), 2), s2 = std::max(variance - n2, 0.0);
+  return std::sqrt((2 * n2 * n2 + 4 * n2 * s2) / static_cast<double>(roi.area())) / variance;
+}
+
+bool FocusProbe::noFocusSignal() const {
+  if (log_noise_count_ < 3 || trace_.size() < 3) return false;
+  double lo = HUGE_VAL, hi = -HUGE_VAL;
+  for (const FocusSample& s : trace_) {
+    if (!(s.sharpness > 0)) return false;
+    lo = std::min(lo, std::log(s.sharpness)), hi = std::max(hi, std::log(s.sharpness));
+  }
+  return hi - lo < options_.min_signal_sigmas * log_noise_sum_ / log_noise_count_;
 }
 
 Status FocusProbe::chooseScanSpeed(bool* rescan) {
@@ -198,6 +226,12 @@ AutofocusResult FocusProbe::baseResult() const {
 
 AutofocusResult FocusProbe::finish(double estimate, AutofocusStop stop, bool converged) {
   AutofocusResult r = baseResult();
+  if (converged && noFocusSignal()) {
+    // Nothing the frames show tells the focus: no estimate to leave set, the start is set back.
+    converged = false;
+    stop = AutofocusStop::kNoFocusSignal;
+    estimate = initial_wd_;
+  }
   const double target = clamp(estimate);
   const Status s =
       target == microscope_.workingDistance() ? Status::ok() : microscope_.setWorkingDistance(target);

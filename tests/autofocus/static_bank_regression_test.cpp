@@ -25,6 +25,7 @@ struct BankSummary {
   int max_frames = 0;
   double max_abs_error_dof = 0;
   int failures = 0;  // runs with |error| > DOF/4
+  int refused = 0;   // of those, runs that ended `no focus signal` (the start set back)
 };
 
 BankSummary runOnTexture(const std::string& texture, const char* name, const test::Method& method,
@@ -46,13 +47,15 @@ BankSummary runOnTexture(const std::string& texture, const char* name, const tes
     const double e = (sim.sem->workingDistance() - sim.sem->sampleFocusDistance(sim.clock->now())) / dof;
     sum.max_frames = std::max(sum.max_frames, r.frames_used);
     sum.max_abs_error_dof = std::max(sum.max_abs_error_dof, std::abs(e));
-    if (std::abs(e) > 0.25) ++sum.failures;
+    if (std::abs(e) > 0.25) ++sum.failures, sum.refused += r.stop == AutofocusStop::kNoFocusSignal;
     std::printf("  %-14s %-5s %6.0fx start %+6.2f DOF: speed %d, %2d frames, error %+7.3f DOF  %s\n",
                 texture.c_str(), name, magnification, d, r.scan_speed, r.frames_used, e, toString(r.stop));
   }
   std::printf(
-      "| %-14s | %-5s | %6.0fx | %2d frames | max |e| %.3f DOF | %2d of 11 > DOF/4 | %.0f s a run |\n",
-      texture.c_str(), name, magnification, sum.max_frames, sum.max_abs_error_dof, sum.failures,
+      "| %-14s | %-5s | %6.0fx | %2d frames | max |e| %.3f DOF | %2d of 11 > DOF/4 (%d no focus signal) | "
+      "%.0f s "
+      "a run |\n",
+      texture.c_str(), name, magnification, sum.max_frames, sum.max_abs_error_dof, sum.failures, sum.refused,
       microscope_time / 11);
   return sum;
 }

@@ -6,6 +6,7 @@
 #include "semvs/devices/sim/simulation.hpp"
 #include "semvs/features/noise_estimate.hpp"
 #include "sim_fixture.hpp"
+#include "static_methods.hpp"
 #include "texture_bank.hpp"
 
 #include <gtest/gtest.h>
@@ -134,6 +135,33 @@ TEST(StaticScanSpeed, ADeviceWhoseFrameTimeDoesNotGrowKeepsItsSpeed) {
   EXPECT_EQ(sim.sem->scanSpeed(), 2);
 }
 
+// A field without texture: the frames' log-sharpness spans less than 6 x its predicted noise, so no search
+// claims a focus; the start is set back. Gold's runs keep their verdict.
+TEST(StaticFocusSignal, AUniformFieldEndsNoFocusSignalWithTheStartSetBackForEverySearch) {
+  for (const char* name : {"fit", "servo", "golden"}) {
+    Scene scene = test::autofocusScene(1000, {}, 3);
+    Simulation sim =
+        makeSimulation(scene, makeRasterTexture(cv::Mat(256, 256, CV_8UC1, cv::Scalar(128)), 240e-9));
+    const double dof = sim.scene.sem.depthOfField();
+    const double start = sim.sem->sampleFocusDistance(0) + 2 * dof;
+    ASSERT_TRUE(sim.sem->setWorkingDistance(start));
+    const std::string n = name;
+    const AutofocusResult r = n == "fit"     ? test::fit(*sim.sem, dof)
+                              : n == "servo" ? test::servo(*sim.sem, dof)
+                                             : test::golden(*sim.sem, dof);
+    EXPECT_EQ(r.stop, AutofocusStop::kNoFocusSignal) << name << ": " << r.summary();
+    EXPECT_FALSE(r.converged) << name;
+    EXPECT_DOUBLE_EQ(sim.sem->workingDistance(), start) << name;
+  }
+}
+
+TEST(StaticFocusSignal, GoldsSearchStillConvergesWithinDofOver4) {
+  Simulation sim = bankSimulation("gold");
+  const AutofocusResult r = fitFrom(sim, 2.3);
+  EXPECT_TRUE(r.converged) << r.summary();
+  EXPECT_LE(std::abs(errorDof(sim)), 0.25);
+}
+
 TEST(StaticScanSpeed, OptionsOutsideTheirRangesAreRefusedNamingTheField) {
   FocusProbeOptions o;
   o.max_noise_share = 1.5;
@@ -143,6 +171,9 @@ TEST(StaticScanSpeed, OptionsOutsideTheirRangesAreRefusedNamingTheField) {
   EXPECT_THROW(o.validate(), Error);
   o = FocusProbeOptions();
   o.slowest_scan_speed = 9;
+  EXPECT_THROW(o.validate(), Error);
+  o = FocusProbeOptions();
+  o.min_signal_sigmas = -1;
   EXPECT_THROW(o.validate(), Error);
 }
 

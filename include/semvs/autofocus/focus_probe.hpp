@@ -34,6 +34,12 @@ struct FocusProbeOptions {
   double max_noise_share = 0.9;
   double target_noise_share = 0.3;
   int slowest_scan_speed = 8;
+  // A search's convergence stands only where the log-sharpness over its frames spans at least this many
+  // times its per-frame noise, predicted from each frame's pixel noise and variance (normalized variance:
+  // sd(ln S) = sqrt(2 n^4 + 4 n^2 s^2) / (sqrt(N) (s^2 + n^2)), n the noise, s^2 the texture's variance, N
+  // the pixels). Below it the run ends `no focus signal` with the starting working distance set back: on a
+  // uniform or featureless field the searches had claimed convergence 1 to 12 DOF away. 0: not checked.
+  double min_signal_sigmas = 6;
   void validate() const;
 };
 
@@ -88,6 +94,13 @@ class FocusProbe {
   int initial_speed_ = 0;
   bool speed_chosen_ = false;
   double noise_share_ = 0;
+  double initial_wd_ = 0;
+  double log_noise_sum_ = 0;  // the predicted per-frame sd of ln S, summed over the measured frames
+  int log_noise_count_ = 0;
+  // The normalized variance's predicted per-frame sd of ln S on the frame just scanned.
+  double predictedLogNoise(const cv::Mat& image) const;
+  // converged runs on a flat log-sharpness: not converged, kNoFocusSignal, the start set back.
+  bool noFocusSignal() const;
   Frame frame_;
   std::vector<FocusSample> trace_;
   size_t best_ = 0;
