@@ -166,8 +166,11 @@ bool DynamicAutofocus::lostLock(double l) {
   // (0.7 sigma) above the curve, so 5 sigma leaves some 3 std of margin. On a wide curve (sparse particles:
   // 0.008 at 1.5 DOF, 3 sigma) the window's noise alone tripped it, and the run went back to its start
   // again and again (scanned std 31 -> 62 um at 10 um/s): there the lock is not observable and not tested.
+  // The configured noise, not the online estimate: on the approach from far out the pairs' sums change fast,
+  // the estimate grew twentyfold, and the test switched itself off just when the run walked (3 mm at 40
+  // um/s).
   const double drop = std::pow(o_.lock_drop_dof * dof_, 2) / (2 * width_ * width_);
-  if (drop < 5 * std::sqrt(noise_var_)) return false;
+  if (drop < 5 * o_.log_sharpness_noise) return false;
   lock_low_ = lock_n_ > 0 && l < best - drop ? lock_low_ + 1 : 0;
   lock_l_[lock_head_] = l, lock_theta_[lock_head_] = theta_;
   lock_head_ = (lock_head_ + 1) % o_.lock_window;

@@ -83,7 +83,7 @@ struct DynamicAutofocusOptions {
   double max_width_dof = 30;  // kModel: the measured width's bound (a faint sample's curve is wide)
   // kModel + kKalman: the lock test. A pair whose mean log-sharpness (dither-corrected) lies below the best
   // of the last `lock_window` pairs by more than the drop the curve has at `lock_drop_dof` DOF from its peak
-  // ((lock_drop_dof DOF)^2 / (2 w^2); tested only where that is at least 5 x the per-frame noise of ln S),
+  // ((lock_drop_dof DOF)^2 / (2 w^2); tested only where that is at least 5 x log_sharpness_noise),
   // `lock_pairs` times in a row, means the estimate has left the peak
   // (from a start 2 or 3 DOF out, the approach read as a 30 um/s motion carried it through the focus and on
   // along the flat far flank, 2.6 mm): the velocity is reset and the start measured again at the best pair's
