@@ -133,7 +133,7 @@ double DynamicAutofocus::start(double theta0, double dof, double wd_min, double 
   velocity_ = 0, m_ = 0, v_ = 0, updates_ = 0, width_ = 0;
   // The start's three frames place the focus within a fraction of the DOF; the velocity is unknown
   // (a quarter of a DOF per second a priori), so the first pairs dither wider and learn it.
-  p_zz_ = std::pow(dof / 8, 2), p_zv_ = 0, p_vv_ = std::pow(dof / 4, 2);
+  resetTrackCovariance();
   q_ = o_.process_noise, noise_var_ = o_.log_sharpness_noise * o_.log_sharpness_noise;
   sums_ = 0, last_sum_[0] = last_sum_[1] = 0, last_pair_time_ = 0, noise_samples_ = 0;
   d_ = 1, phase_ = 1;
@@ -144,6 +144,10 @@ double DynamicAutofocus::start(double theta0, double dof, double wd_min, double 
   // Algorithm 1, lines 1-11: the first frame at theta + d dtheta.
   wd_set_ = clampWd(theta_ + d_ * dtheta_);
   return wd_set_;
+}
+
+void DynamicAutofocus::resetTrackCovariance() {
+  p_zz_ = std::pow(dof_ / 8, 2), p_zv_ = 0, p_vv_ = std::pow(dof_ / 4, 2);
 }
 
 double DynamicAutofocus::beginCalibration(double theta0) {
@@ -179,7 +183,7 @@ bool DynamicAutofocus::lostLock(double l) {
   // Lost: no velocity, the prior covariance, the start's frames at the best pair's estimate.
   ++reacquisitions_;
   velocity_ = 0;
-  p_zz_ = std::pow(dof_ / 8, 2), p_zv_ = 0, p_vv_ = std::pow(dof_ / 4, 2);
+  resetTrackCovariance();
   sums_ = 0;
   beginCalibration(best_theta);
   return true;

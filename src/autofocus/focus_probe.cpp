@@ -126,15 +126,32 @@ Status FocusProbe::measureAt(double wd, double* sharpness_out) {
   return Status::ok();
 }
 
-double FocusProbe::predictedLogNoise(const cv::Mat& image) const {
-  const cv::Rect roi = options_.roi.area() > 0 ? options_.roi & cv::Rect(0, 0, image.cols, image.rows)
-                                               : cv::Rect(0, 0, image.cols, image.rows);
+namespace {
+
+// A frame's grey-level variance and its noise estimated from itself, over the measured region.
+struct FrameNoise {
+  double variance = 0, noise = 0;
+  double pixels = 0;
+};
+FrameNoise frameNoise(const cv::Mat& image, const cv::Rect& region) {
+  const cv::Rect roi = region.area() > 0 ? region & cv::Rect(0, 0, image.cols, image.rows)
+                                         : cv::Rect(0, 0, image.cols, image.rows);
   cv::Scalar mean, stddev;
   cv::meanStdDev(image(roi), mean, stddev);
-  const double variance = stddev[0] * stddev[0];
-  if (!(variance > 0) || roi.area() < 9) return 0;
-  const double n2 = std::pow(frameNoiseStdSingle(image, roi), 2), s2 = std::max(variance - n2, 0.0);
-  return std::sqrt((2 * n2 * n2 + 4 * n2 * s2) / static_cast<double>(roi.area())) / variance;
+  FrameNoise f;
+  f.variance = stddev[0] * stddev[0];
+  f.noise = frameNoiseStdSingle(image, roi);  // throws semvs::Error for a region below 3x3
+  f.pixels = static_cast<double>(roi.area());
+  return f;
+}
+
+}  // namespace
+
+double FocusProbe::predictedLogNoise(const cv::Mat& image) const {
+  const FrameNoise f = frameNoise(image, options_.roi);
+  if (!(f.variance > 0)) return 0;
+  const double n2 = f.noise * f.noise, s2 = std::max(f.variance - n2, 0.0);
+  return std::sqrt((2 * n2 * n2 + 4 * n2 * s2) / f.pixels) / f.variance;
 }
 
 bool FocusProbe::noFocusSignal() const {
@@ -150,19 +167,14 @@ bool FocusProbe::noFocusSignal() const {
 Status FocusProbe::chooseScanSpeed(bool* rescan) {
   speed_chosen_ = true;
   *rescan = false;
-  const cv::Mat image = asMat(frame_.image);
-  const cv::Rect roi = options_.roi.area() > 0 ? options_.roi & cv::Rect(0, 0, image.cols, image.rows)
-                                               : cv::Rect(0, 0, image.cols, image.rows);
-  cv::Scalar mean, stddev;
-  cv::meanStdDev(image(roi), mean, stddev);
-  const double variance = stddev[0] * stddev[0];
-  double noise;
+  FrameNoise f;
   try {
-    noise = frameNoiseStdSingle(image, roi);
+    f = frameNoise(asMat(frame_.image), options_.roi);
   } catch (const Error& e) {
     fault_ = AutofocusStop::kNumericalFailure;
     return Status(StatusCode::kNumericalFailure, e.what());
   }
+  const double variance = f.variance, noise = f.noise;
   noise_share_ = variance > 0 ? std::min(1.0, noise * noise / variance) : 1.0;
   const int speed = microscope_.scanSpeed();
   // A budget of one frame leaves none to scan again.

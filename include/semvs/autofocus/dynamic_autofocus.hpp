@@ -172,6 +172,9 @@ class DynamicAutofocus {
   // kModel: the level's curvature, if above the noise: the width and the vertex from it.
   bool levelCurvature(int level, double sigmas, double* width, double* vertex) const;
   double calibrationStep(int level) const;
+  // The prior of (focus, velocity) before the first pairs: the start places the focus within a fraction of
+  // the DOF, the velocity is unknown (a quarter of a DOF per second).
+  void resetTrackCovariance();
   // The start's frames around theta0 (start(), and again after a lost lock).
   double beginCalibration(double theta0);
   // The lock test on the pair just taken (mean log-sharpness l); true if the start is to be measured again.
